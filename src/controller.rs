@@ -1,0 +1,17 @@
+//! The one interface every way of flying shares: the reactive baseline, the
+//! learned policies, and whatever the bridge runs on a real vehicle. A
+//! controller sees only observations (never the world), and carries whatever
+//! memory it has itself.
+
+use crate::observation::Observation;
+use crate::vehicle::Action;
+
+/// Maps observations to actions, one step at a time.
+pub trait Controller: Send {
+    /// Forgets everything about the previous episode.
+    fn reset(&mut self);
+    /// The action for this step's observation.
+    fn act(&mut self, observation: &Observation) -> Action;
+    /// A short name for reports ("reactive", "frsvg0", ...).
+    fn name(&self) -> String;
+}

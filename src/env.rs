@@ -1,0 +1,466 @@
+//! The POMDP episode: reset draws a world, a start and a target from a seed;
+//! step flies one action and returns the observation, the reward and the
+//! outcome. The world is immutable and shared; an episode owns only its
+//! vehicle state, its counters and its scratch buffers.
+
+use std::sync::Arc;
+
+use nalgebra::Point3;
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::error::InputError;
+use crate::observation::{GoalVector, Normalisation, Observation, RangeScan};
+use crate::reward::{RewardConfig, RewardTerms, StepFacts};
+use crate::seed;
+use crate::sensing::{SensorConfig, FORWARD_BEAM};
+use crate::vehicle::{sanitize, Action, VehicleConfig, VehicleState};
+use crate::world::generate::Knobs;
+use crate::world::{generate, Contact, EnvKind, Scenario, Scratch, World};
+
+/// Episode rules and every constant of the environment.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EnvConfig {
+    /// Time step, s (paper: 1).
+    pub dt_s: f32,
+    /// Episode time limit, s (paper: 300); reaching it is "trapped".
+    pub max_time_s: f32,
+    /// The step's segment must pass this close to the target, m.
+    pub goal_radius_m: f32,
+    /// Vehicle limits.
+    pub vehicle: VehicleConfig,
+    /// Range sensor.
+    pub sensor: SensorConfig,
+    /// Observation normalisation.
+    pub normalisation: Normalisation,
+    /// Reward constants.
+    pub reward: RewardConfig,
+}
+
+impl Default for EnvConfig {
+    fn default() -> Self {
+        EnvConfig {
+            dt_s: 1.0,
+            max_time_s: 300.0,
+            goal_radius_m: 2.0,
+            vehicle: VehicleConfig::default(),
+            sensor: SensorConfig::default(),
+            normalisation: Normalisation::default(),
+            reward: RewardConfig::default(),
+        }
+    }
+}
+
+impl EnvConfig {
+    /// Steps before the time limit.
+    pub fn max_steps(&self) -> usize {
+        (self.max_time_s / self.dt_s).round().max(1.0) as usize
+    }
+
+    /// Checks the values that would make episodes meaningless.
+    pub fn validated(self) -> Result<Self, InputError> {
+        let pos = |name: &str, v: f32| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(InputError::invalid(name, format!("must be positive, got {v}")))
+            }
+        };
+        pos("env.dt_s", self.dt_s)?;
+        pos("env.max_time_s", self.max_time_s)?;
+        pos("env.goal_radius_m", self.goal_radius_m)?;
+        pos("env.vehicle.max_speed_mps", self.vehicle.max_speed_mps)?;
+        pos("env.vehicle.radius_m", self.vehicle.radius_m)?;
+        pos("env.sensor.range_m", self.sensor.range_m)?;
+        pos("env.normalisation.range_max_m", self.normalisation.range_max_m)?;
+        pos("env.normalisation.distance_scale_m", self.normalisation.distance_scale_m)?;
+        if self.max_time_s / self.dt_s > 1e6 {
+            return Err(InputError::invalid("env.max_time_s", "more than a million steps per episode"));
+        }
+        Ok(self)
+    }
+}
+
+/// How an episode stands after a step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Outcome {
+    /// Still flying.
+    Running,
+    /// Reached the target.
+    Success,
+    /// Touched an obstacle, the ground, the ceiling or the boundary.
+    Collision,
+    /// The time limit came first.
+    Trapped,
+}
+
+impl Outcome {
+    /// Whether the episode is over.
+    pub fn is_done(self) -> bool {
+        self != Outcome::Running
+    }
+
+    /// Whether the episode ended in a true terminal state (no bootstrapping
+    /// past it); the time limit is a truncation, not a termination.
+    pub fn is_terminal(self) -> bool {
+        matches!(self, Outcome::Success | Outcome::Collision)
+    }
+}
+
+/// Everything an episode is, drawn from its seed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpisodeSpec {
+    /// The seed it was drawn from.
+    pub seed: u64,
+    /// Index into the environment's scenario list.
+    pub scenario: usize,
+    /// Seed of the world's obstacles.
+    pub world_seed: u64,
+    /// Start position.
+    pub start: Point3<f32>,
+    /// Start heading, rad.
+    pub heading: f32,
+    /// Target position.
+    pub goal: Point3<f32>,
+}
+
+/// The result of one step.
+#[derive(Debug, Clone, Copy)]
+pub struct StepResult {
+    /// The observation after the step.
+    pub observation: Observation,
+    /// The total reward of the step.
+    pub reward: f32,
+    /// Its terms.
+    pub terms: RewardTerms,
+    /// How the episode stands.
+    pub outcome: Outcome,
+}
+
+/// Errors an environment can report.
+#[derive(Debug, thiserror::Error)]
+pub enum EnvError {
+    /// No free start/target pair could be found (the world is too dense).
+    #[error("no free start and target found in {world} after {attempts} attempts (density too high?)")]
+    NoFreeSpace {
+        /// World name.
+        world: String,
+        /// Attempts made.
+        attempts: usize,
+    },
+    /// The action has a NaN or infinite channel.
+    #[error("action {0:?} is not finite")]
+    BadAction(Action),
+    /// `step` was called on a finished episode.
+    #[error("step after the episode ended ({0:?})")]
+    Finished(Outcome),
+    /// An environment needs at least one scenario.
+    #[error("no scenario given")]
+    NoScenario,
+}
+
+/// A navigation environment over a set of scenarios.
+pub struct Env {
+    config: EnvConfig,
+    scenarios: Arc<Vec<Scenario>>,
+    knobs: Knobs,
+    world: Arc<World>,
+    world_key: Option<(usize, u64)>,
+    spec: EpisodeSpec,
+    state: VehicleState,
+    step_count: usize,
+    outcome: Outcome,
+    goal_distance: f32,
+    path_length: f32,
+    last_scan: RangeScan,
+    scratch: Scratch,
+}
+
+impl Env {
+    /// An environment that draws among `scenarios` (e.g. ENV-I..IV).
+    pub fn new(config: EnvConfig, scenarios: Vec<Scenario>, knobs: Knobs) -> Result<Self, EnvError> {
+        if scenarios.is_empty() {
+            return Err(EnvError::NoScenario);
+        }
+        let spec = EpisodeSpec {
+            seed: 0,
+            scenario: 0,
+            world_seed: 0,
+            start: Point3::new(0.0, 0.0, 10.0),
+            heading: 0.0,
+            goal: Point3::new(0.0, 0.0, 10.0),
+        };
+        let world = Arc::new(World::empty([10.0, 10.0], 100.0));
+        let state = VehicleState::at_rest(spec.start, 0.0);
+        let last_scan = RangeScan::from_simulation([config.sensor.range_m; crate::observation::NUM_BEAMS], config.sensor.range_m);
+        Ok(Env {
+            config,
+            scenarios: Arc::new(scenarios),
+            knobs,
+            world,
+            world_key: None,
+            spec,
+            state,
+            step_count: 0,
+            outcome: Outcome::Running,
+            goal_distance: 0.0,
+            path_length: 0.0,
+            last_scan,
+            scratch: Scratch::default(),
+        })
+    }
+
+    /// The four paper environments.
+    pub fn paper(config: EnvConfig, envs: &[EnvKind], knobs: Knobs) -> Result<Self, EnvError> {
+        Env::new(config, envs.iter().map(|e| e.scenario()).collect(), knobs)
+    }
+
+    /// The environment's constants.
+    pub fn config(&self) -> &EnvConfig {
+        &self.config
+    }
+
+    /// The scenarios this environment draws from.
+    pub fn scenarios(&self) -> &[Scenario] {
+        &self.scenarios
+    }
+
+    /// The current world.
+    pub fn world(&self) -> &Arc<World> {
+        &self.world
+    }
+
+    /// The current episode.
+    pub fn spec(&self) -> &EpisodeSpec {
+        &self.spec
+    }
+
+    /// The vehicle now.
+    pub fn state(&self) -> &VehicleState {
+        &self.state
+    }
+
+    /// Steps taken in this episode.
+    pub fn steps(&self) -> usize {
+        self.step_count
+    }
+
+    /// Distance flown in this episode, m.
+    pub fn path_length_m(&self) -> f32 {
+        self.path_length
+    }
+
+    /// The latest range scan.
+    pub fn last_scan(&self) -> &RangeScan {
+        &self.last_scan
+    }
+
+    /// How the episode stands.
+    pub fn outcome(&self) -> Outcome {
+        self.outcome
+    }
+
+    /// Draws the episode of `seed`: scenario, world, start, heading, target.
+    pub fn draw(&mut self, seed: u64) -> Result<EpisodeSpec, EnvError> {
+        let mut rng = seed::rng(seed, seed::stream::EPISODE);
+        let scenario = rng.random_range(0..self.scenarios.len());
+        let world_seed = rng.random::<u64>();
+        self.load_world(scenario, world_seed);
+        let mission = &self.scenarios[scenario].mission;
+        let side = self.knobs.scale.sqrt();
+        let (dlo, dhi) = (mission.distance_m.lo() * side, mission.distance_m.hi() * side);
+        let (alo, ahi) = (mission.altitude_m.lo(), mission.altitude_m.hi());
+        let clearance = mission.clearance_m.max(self.config.vehicle.radius_m);
+        let margin = clearance + 5.0;
+        let half = self.world.half_extent;
+        let inside = |p: &Point3<f32>| p.x.abs() < half[0] - margin && p.y.abs() < half[1] - margin;
+        let uniform = |rng: &mut rand_chacha::ChaCha8Rng, lo: f32, hi: f32| if hi > lo { rng.random_range(lo..hi) } else { lo };
+        const ATTEMPTS: usize = 2000;
+        for _ in 0..ATTEMPTS {
+            let start = Point3::new(
+                uniform(&mut rng, -half[0] + margin, half[0] - margin),
+                uniform(&mut rng, -half[1] + margin, half[1] - margin),
+                uniform(&mut rng, alo, ahi),
+            );
+            let dist = uniform(&mut rng, dlo, dhi);
+            let bearing = rng.random_range(-std::f32::consts::PI..std::f32::consts::PI);
+            let galt = uniform(&mut rng, alo, ahi);
+            let dz = galt - start.z;
+            let horizontal = (dist * dist - dz * dz).max(0.0).sqrt();
+            let goal = Point3::new(start.x + horizontal * bearing.cos(), start.y + horizontal * bearing.sin(), galt);
+            if !inside(&goal)
+                || !self.world.sphere_is_free(&start, clearance, &mut self.scratch)
+                || !self.world.sphere_is_free(&goal, clearance, &mut self.scratch)
+            {
+                continue;
+            }
+            let heading = rng.random_range(-std::f32::consts::PI..std::f32::consts::PI);
+            return Ok(EpisodeSpec {
+                seed,
+                scenario,
+                world_seed,
+                start,
+                heading,
+                goal,
+            });
+        }
+        Err(EnvError::NoFreeSpace {
+            world: self.world.name.clone(),
+            attempts: ATTEMPTS,
+        })
+    }
+
+    fn load_world(&mut self, scenario: usize, world_seed: u64) {
+        if self.world_key != Some((scenario, world_seed)) {
+            self.world = Arc::new(generate(&self.scenarios[scenario], world_seed, self.knobs));
+            self.world_key = Some((scenario, world_seed));
+        }
+    }
+
+    /// Starts the episode of `seed` and returns its first observation.
+    pub fn reset(&mut self, seed: u64) -> Result<Observation, EnvError> {
+        let spec = self.draw(seed)?;
+        Ok(self.reset_to(spec))
+    }
+
+    /// Starts a given episode (its world is generated or reused).
+    pub fn reset_to(&mut self, spec: EpisodeSpec) -> Observation {
+        self.load_world(spec.scenario, spec.world_seed);
+        self.start(spec)
+    }
+
+    /// Starts an episode in a world the caller built (tests, hand-made worlds).
+    pub fn reset_in(&mut self, world: Arc<World>, spec: EpisodeSpec) -> Observation {
+        self.world = world;
+        self.world_key = None;
+        self.start(spec)
+    }
+
+    fn start(&mut self, spec: EpisodeSpec) -> Observation {
+        self.state = VehicleState::at_rest(spec.start, spec.heading);
+        self.spec = spec;
+        self.step_count = 0;
+        self.outcome = Outcome::Running;
+        self.path_length = 0.0;
+        self.goal_distance = (self.spec.goal - self.state.position).norm();
+        self.observe()
+    }
+
+    /// Scans and builds the observation at the current state.
+    fn observe(&mut self) -> Observation {
+        self.last_scan = self
+            .config
+            .sensor
+            .scan(&self.world, &self.state.position, self.state.heading, &mut self.scratch);
+        let goal = GoalVector::new(&self.state.position, self.state.heading, &self.spec.goal)
+            .expect("simulated state is finite");
+        self.config.normalisation.observe(&self.last_scan, &goal)
+    }
+
+    /// Flies one action.
+    pub fn step(&mut self, action: Action) -> Result<StepResult, EnvError> {
+        if self.outcome.is_done() {
+            return Err(EnvError::Finished(self.outcome));
+        }
+        let action = sanitize(action).ok_or(EnvError::BadAction(action))?;
+        let cfg = &self.config;
+        let from = self.state.position;
+        let mut next = cfg.vehicle.step(&self.state, action, cfg.dt_s);
+        let delta = next.position - from;
+        let contact = self
+            .world
+            .sweep_sphere(&from, &next.position, cfg.vehicle.radius_m, &mut self.scratch);
+        let reach = first_within(&from, &delta, &self.spec.goal, cfg.goal_radius_m);
+        let mut outcome = Outcome::Running;
+        match (contact, reach) {
+            (Some((tc, _)), Some(tg)) if tg < tc => {
+                next.position = from + delta * tg;
+                outcome = Outcome::Success;
+            }
+            (Some((tc, _)), _) => {
+                next.position = from + delta * tc;
+                next.speed = 0.0;
+                next.climb = 0.0;
+                outcome = Outcome::Collision;
+            }
+            (None, Some(tg)) => {
+                next.position = from + delta * tg;
+                outcome = Outcome::Success;
+            }
+            (None, None) => {}
+        }
+        self.path_length += (next.position - from).norm();
+        self.state = next;
+        self.step_count += 1;
+        if outcome == Outcome::Running && self.step_count >= cfg.max_steps() {
+            outcome = Outcome::Trapped;
+        }
+        self.outcome = outcome;
+        let prev = self.goal_distance;
+        let observation = self.observe();
+        self.goal_distance = (self.spec.goal - self.state.position).norm();
+        let cfg = &self.config;
+        let terms = cfg.reward.terms(&StepFacts {
+            prev_goal_distance_m: prev,
+            goal_distance_m: self.goal_distance,
+            min_range_m: self.last_scan.min_range_m(),
+            forward_range_m: self.last_scan.ranges_m()[FORWARD_BEAM],
+            max_range_m: cfg.sensor.range_m,
+            speed_mps: self.state.speed,
+            max_speed_mps: cfg.vehicle.max_speed_mps,
+            success: outcome == Outcome::Success,
+            collision: outcome == Outcome::Collision,
+        });
+        Ok(StepResult {
+            observation,
+            reward: terms.total(),
+            terms,
+            outcome,
+        })
+    }
+
+    /// What a collision touched, for reports: re-runs the last sweep.
+    pub fn contact_kind(&mut self, from: &Point3<f32>, to: &Point3<f32>) -> Option<Contact> {
+        self.world
+            .sweep_sphere(from, to, self.config.vehicle.radius_m, &mut self.scratch)
+            .map(|(_, c)| c)
+    }
+}
+
+/// The first fraction `t` in [0, 1] at which `from + t * delta` is within
+/// `radius` of `goal`, if any.
+fn first_within(from: &Point3<f32>, delta: &nalgebra::Vector3<f32>, goal: &Point3<f32>, radius: f32) -> Option<f32> {
+    let f = from - goal;
+    let c = f.norm_squared() - radius * radius;
+    if c <= 0.0 {
+        return Some(0.0);
+    }
+    let a = delta.norm_squared();
+    if a == 0.0 {
+        return None;
+    }
+    let b = 2.0 * f.dot(delta);
+    let disc = b * b - 4.0 * a * c;
+    if disc < 0.0 {
+        return None;
+    }
+    let t = (-b - disc.sqrt()) / (2.0 * a);
+    (0.0..=1.0).contains(&t).then_some(t)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn segment_goal_test() {
+        let from = Point3::new(0.0, 0.0, 0.0);
+        let d = nalgebra::Vector3::new(3.0, 0.0, 0.0);
+        let t = first_within(&from, &d, &Point3::new(1.5, 1.0, 0.0), 2.0).unwrap();
+        assert!(t < 0.5);
+        assert!(first_within(&from, &d, &Point3::new(1.5, 2.5, 0.0), 2.0).is_none());
+        assert!(first_within(&from, &d, &Point3::new(10.0, 0.0, 0.0), 2.0).is_none());
+    }
+}

@@ -1,0 +1,261 @@
+//! The evaluation harness behind the paper's Table I: many episodes per
+//! environment, success / collision / trapped rates, path lengths, and the
+//! JSON of design.md. Episodes run in parallel; each one's seed depends only
+//! on the evaluation seed, its environment and its index, and results are
+//! gathered in index order, so the numbers do not depend on thread count.
+
+use nalgebra::Point3;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::controller::Controller;
+use crate::env::{Env, EnvConfig, EnvError, EpisodeSpec, Outcome};
+use crate::seed;
+use crate::world::generate::Knobs;
+use crate::world::Scenario;
+
+/// The seed of evaluation episode `index` of environment `env_index`.
+/// Evaluation seeds are odd and training seeds ([`training_episode_seed`])
+/// are even, so the two sets are disjoint by construction.
+pub fn eval_episode_seed(eval_seed: u64, env_index: usize, index: usize) -> u64 {
+    seed::derive(eval_seed, seed::stream::EVAL + ((env_index as u64) << 24) + index as u64) | 1
+}
+
+/// The seed of training episode `index` (even; see [`eval_episode_seed`]).
+pub fn training_episode_seed(train_seed: u64, index: u64) -> u64 {
+    seed::derive(train_seed, seed::stream::TRAIN.wrapping_add(index)) & !1
+}
+
+/// What to evaluate on.
+#[derive(Debug, Clone)]
+pub struct EvalConfig {
+    /// One scenario per environment row (ENV-I..IV or user files).
+    pub scenarios: Vec<Scenario>,
+    /// Episodes per environment.
+    pub episodes: usize,
+    /// Evaluation seed.
+    pub seed: u64,
+    /// Density and scale multipliers.
+    pub knobs: Knobs,
+    /// Episode rules.
+    pub env: EnvConfig,
+    /// Keep the trajectories of the first this-many episodes per environment.
+    pub keep_trajectories: usize,
+}
+
+/// One evaluated episode.
+#[derive(Debug, Clone, Serialize)]
+pub struct EpisodeRecord {
+    /// Environment row name.
+    pub env: String,
+    /// Index within its environment.
+    pub index: usize,
+    /// Episode seed.
+    pub seed: u64,
+    /// How it ended.
+    pub outcome: Outcome,
+    /// Steps flown.
+    pub steps: usize,
+    /// Distance flown, m.
+    pub path_length_m: f32,
+    /// Sum of rewards.
+    pub return_: f32,
+    /// Straight-line start-to-target distance, m.
+    pub mission_distance_m: f32,
+    /// Positions, start first (only for the first few episodes).
+    #[serde(skip)]
+    pub trajectory: Option<Vec<Point3<f32>>>,
+    /// The episode, to redraw its world.
+    #[serde(skip)]
+    pub spec: EpisodeSpec,
+}
+
+/// The rates of one environment row (design.md's JSON fields plus extras).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EnvSummary {
+    /// Row name ("I".."IV" or a scenario name).
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub env: String,
+    /// Episodes run.
+    pub episodes: usize,
+    /// Fraction that reached the target.
+    pub success_rate: f64,
+    /// Fraction that collided.
+    pub collision_rate: f64,
+    /// Fraction that ran out of time.
+    pub trapped_rate: f64,
+    /// Mean distance flown over all episodes, m.
+    pub mean_path_length_m: f64,
+    /// Mean steps over all episodes.
+    pub mean_steps: f64,
+    /// Mean return over all episodes.
+    pub mean_return: f64,
+}
+
+impl EnvSummary {
+    fn of(env: String, records: &[&EpisodeRecord]) -> Self {
+        let n = records.len().max(1) as f64;
+        let rate = |o: Outcome| records.iter().filter(|r| r.outcome == o).count() as f64 / n;
+        EnvSummary {
+            env,
+            episodes: records.len(),
+            success_rate: rate(Outcome::Success),
+            collision_rate: rate(Outcome::Collision),
+            trapped_rate: rate(Outcome::Trapped),
+            mean_path_length_m: records.iter().map(|r| r.path_length_m as f64).sum::<f64>() / n,
+            mean_steps: records.iter().map(|r| r.steps as f64).sum::<f64>() / n,
+            mean_return: records.iter().map(|r| r.return_ as f64).sum::<f64>() / n,
+        }
+    }
+}
+
+/// The evaluation report: design.md's `--json` document.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Report {
+    /// Policy file or controller name.
+    pub policy: String,
+    /// Algorithm ("reactive", "frsvg0", ...).
+    pub algo: String,
+    /// Evaluation seed.
+    pub seed: u64,
+    /// Density multiplier used.
+    pub density: f32,
+    /// Scale multiplier used.
+    pub scale: f32,
+    /// One row per environment.
+    pub envs: Vec<EnvSummary>,
+    /// The mean of the rows (each row weighs the same).
+    pub average: EnvSummary,
+}
+
+/// Short row name: "I" for ENV-I, else the scenario's name.
+pub fn row_name(s: &Scenario) -> String {
+    s.name.strip_prefix("ENV-").unwrap_or(&s.name).to_string()
+}
+
+/// Flies one episode to its end.
+pub fn run_episode(env: &mut Env, controller: &mut dyn Controller, spec: EpisodeSpec, keep: bool) -> Result<EpisodeRecord, EnvError> {
+    controller.reset();
+    let mut obs = env.reset_to(spec.clone());
+    let mut trajectory = keep.then(|| vec![env.state().position]);
+    let mut ret = 0.0;
+    loop {
+        let action = controller.act(&obs);
+        let step = env.step(action)?;
+        ret += step.reward;
+        obs = step.observation;
+        if let Some(t) = trajectory.as_mut() {
+            t.push(env.state().position);
+        }
+        if step.outcome.is_done() {
+            return Ok(EpisodeRecord {
+                env: row_name(&env.scenarios()[spec.scenario]),
+                index: 0,
+                seed: spec.seed,
+                outcome: step.outcome,
+                steps: env.steps(),
+                path_length_m: env.path_length_m(),
+                return_: ret,
+                mission_distance_m: (spec.goal - spec.start).norm(),
+                trajectory,
+                spec,
+            });
+        }
+    }
+}
+
+/// Runs the evaluation. `make_controller` builds one controller per worker;
+/// `on_episode` is called after each episode (for a progress bar).
+pub fn evaluate<F>(cfg: &EvalConfig, make_controller: F, on_episode: &(dyn Fn() + Sync)) -> Result<Vec<EpisodeRecord>, EnvError>
+where
+    F: Fn() -> Box<dyn Controller> + Sync,
+{
+    let jobs: Vec<(usize, usize)> = (0..cfg.scenarios.len())
+        .flat_map(|e| (0..cfg.episodes).map(move |i| (e, i)))
+        .collect();
+    let results: Vec<Result<EpisodeRecord, EnvError>> = jobs
+        .par_iter()
+        .map_init(
+            || {
+                let envs: Vec<Env> = cfg
+                    .scenarios
+                    .iter()
+                    .map(|s| Env::new(cfg.env.clone(), vec![s.clone()], cfg.knobs).expect("one scenario"))
+                    .collect();
+                (envs, make_controller())
+            },
+            |(envs, controller), &(e, i)| {
+                let env = &mut envs[e];
+                let spec = env.draw(eval_episode_seed(cfg.seed, e, i))?;
+                let mut r = run_episode(env, controller.as_mut(), spec, i < cfg.keep_trajectories);
+                if let Ok(rec) = r.as_mut() {
+                    rec.index = i;
+                }
+                on_episode();
+                r
+            },
+        )
+        .collect();
+    results.into_iter().collect()
+}
+
+/// Summarises records into the report.
+pub fn summarize(cfg: &EvalConfig, policy: &str, algo: &str, records: &[EpisodeRecord]) -> Report {
+    let rows: Vec<EnvSummary> = cfg
+        .scenarios
+        .iter()
+        .map(|s| {
+            let name = row_name(s);
+            let rs: Vec<&EpisodeRecord> = records.iter().filter(|r| r.env == name).collect();
+            EnvSummary::of(name, &rs)
+        })
+        .collect();
+    let n = rows.len().max(1) as f64;
+    let mean = |f: fn(&EnvSummary) -> f64| rows.iter().map(f).sum::<f64>() / n;
+    let average = EnvSummary {
+        env: String::new(),
+        episodes: rows.iter().map(|r| r.episodes).sum(),
+        success_rate: mean(|r| r.success_rate),
+        collision_rate: mean(|r| r.collision_rate),
+        trapped_rate: mean(|r| r.trapped_rate),
+        mean_path_length_m: mean(|r| r.mean_path_length_m),
+        mean_steps: mean(|r| r.mean_steps),
+        mean_return: mean(|r| r.mean_return),
+    };
+    Report {
+        policy: policy.to_string(),
+        algo: algo.to_string(),
+        seed: cfg.seed,
+        density: cfg.knobs.density,
+        scale: cfg.knobs.scale,
+        envs: rows,
+        average,
+    }
+}
+
+impl Report {
+    /// The table printed on stdout.
+    pub fn table(&self) -> String {
+        let mut s = format!(
+            "{:<10} {:>8} {:>9} {:>10} {:>9} {:>10} {:>8}\n",
+            "env", "episodes", "success", "collision", "trapped", "path_m", "steps"
+        );
+        let row = |name: &str, r: &EnvSummary| {
+            format!(
+                "{:<10} {:>8} {:>8.2}% {:>9.2}% {:>8.2}% {:>10.1} {:>8.1}\n",
+                name,
+                r.episodes,
+                100.0 * r.success_rate,
+                100.0 * r.collision_rate,
+                100.0 * r.trapped_rate,
+                r.mean_path_length_m,
+                r.mean_steps
+            )
+        };
+        for r in &self.envs {
+            s.push_str(&row(&r.env, r));
+        }
+        s.push_str(&row("average", &self.average));
+        s
+    }
+}

@@ -1,0 +1,24 @@
+//! navbridge: fly a multirotor through large, cluttered, unknown 3D worlds
+//! with a ring of rangefinders, a goal and a learned recurrent policy.
+//!
+//! The library holds everything the binary does: the world and its
+//! generators ([`world`]), the vehicle ([`vehicle`]), the beams
+//! ([`sensing`]), the one observation builder ([`observation`]), the reward
+//! ([`reward`]), episodes ([`env`]), controllers ([`controller`],
+//! [`reactive`]), and the evaluation harness ([`eval`]) with its pictures
+//! ([`plot`]). docs/architecture.md shows how data flows between them.
+#![deny(unused_must_use)]
+#![warn(missing_docs)]
+
+pub mod controller;
+pub mod env;
+pub mod error;
+pub mod eval;
+pub mod observation;
+pub mod plot;
+pub mod reactive;
+pub mod reward;
+pub mod seed;
+pub mod sensing;
+pub mod vehicle;
+pub mod world;

@@ -1,0 +1,252 @@
+//! The policy's observation: the one function that turns ranges and the goal
+//! geometry into the normalised vector a controller sees, whether the ranges
+//! came from the simulator's ray casts or from DISTANCE_SENSOR messages.
+//!
+//! Layout (version [`LAYOUT_VERSION`], [`OBS_DIM`] = 38 floats):
+//!
+//! | index  | value                                   | normalised to              |
+//! |--------|-----------------------------------------|----------------------------|
+//! | 0..35  | beam ranges psi (sensing.rs order)      | range / range_max in [0, 1]|
+//! | 35     | d7, distance to the goal                | d / (d + distance_scale) in [0, 1) |
+//! | 36     | phi_v, vertical angle to the goal       | phi_v / π in [-0.5, 0.5]   |
+//! | 37     | phi_h, goal bearing minus heading       | phi_h / π in [-1, 1]       |
+
+use nalgebra::Point3;
+use serde::{Deserialize, Serialize};
+
+use crate::vehicle::wrap_angle;
+
+/// Number of range beams.
+pub const NUM_BEAMS: usize = 35;
+/// Width of the observation vector.
+pub const OBS_DIM: usize = NUM_BEAMS + 3;
+/// Version of the layout above; recorded in policy cards.
+pub const LAYOUT_VERSION: u32 = 1;
+
+/// Why a reading cannot become an observation.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ObservationError {
+    /// A range is NaN, infinite or negative.
+    #[error("beam {beam}: range {value} m is not a finite non-negative number")]
+    BadRange {
+        /// Beam index.
+        beam: usize,
+        /// The value received.
+        value: f32,
+    },
+    /// Position, heading or goal is not finite.
+    #[error("{what} is not finite")]
+    NotFinite {
+        /// Which input.
+        what: &'static str,
+    },
+}
+
+/// 35 ranges in metres, each in `[0, max_range]`, that know nothing about
+/// where they came from. Build one from the simulator, or from MAVLink range
+/// messages with [`RangeScan::from_measurements`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RangeScan {
+    ranges_m: [f32; NUM_BEAMS],
+    max_range_m: f32,
+}
+
+impl RangeScan {
+    /// Checks measured ranges: NaN, infinite or negative values are refused
+    /// (never silently replaced); values beyond `max_range_m` read as "no
+    /// obstacle in range".
+    pub fn from_measurements(ranges_m: [f32; NUM_BEAMS], max_range_m: f32) -> Result<Self, ObservationError> {
+        if !(max_range_m.is_finite() && max_range_m > 0.0) {
+            return Err(ObservationError::NotFinite { what: "maximum range" });
+        }
+        for (beam, &value) in ranges_m.iter().enumerate() {
+            if !value.is_finite() || value < 0.0 {
+                return Err(ObservationError::BadRange { beam, value });
+            }
+        }
+        Ok(RangeScan {
+            ranges_m: ranges_m.map(|r| r.min(max_range_m)),
+            max_range_m,
+        })
+    }
+
+    /// Ranges from the simulator's ray casts (finite by construction).
+    pub(crate) fn from_simulation(ranges_m: [f32; NUM_BEAMS], max_range_m: f32) -> Self {
+        debug_assert!(ranges_m.iter().all(|r| r.is_finite() && *r >= 0.0));
+        RangeScan {
+            ranges_m: ranges_m.map(|r| r.clamp(0.0, max_range_m)),
+            max_range_m,
+        }
+    }
+
+    /// The ranges, m.
+    pub fn ranges_m(&self) -> &[f32; NUM_BEAMS] {
+        &self.ranges_m
+    }
+
+    /// The sensor's maximum range, m.
+    pub fn max_range_m(&self) -> f32 {
+        self.max_range_m
+    }
+
+    /// The nearest reading, m.
+    pub fn min_range_m(&self) -> f32 {
+        self.ranges_m.iter().copied().fold(self.max_range_m, f32::min)
+    }
+}
+
+/// The goal relative to the vehicle: the paper's xi = [d7, phi_v, phi_h].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GoalVector {
+    /// Straight-line distance, m.
+    pub distance_m: f32,
+    /// Elevation of the goal seen from the vehicle, rad, in [-π/2, π/2].
+    pub vertical_rad: f32,
+    /// Goal bearing minus heading, rad, wrapped to (-π, π]; positive means
+    /// the goal is to the right.
+    pub horizontal_rad: f32,
+}
+
+impl GoalVector {
+    /// The goal vector from `position` at `heading` to `goal` (world frame:
+    /// x north, y east, z up).
+    pub fn new(position: &Point3<f32>, heading: f32, goal: &Point3<f32>) -> Result<Self, ObservationError> {
+        if !position.iter().all(|v| v.is_finite()) {
+            return Err(ObservationError::NotFinite { what: "position" });
+        }
+        if !goal.iter().all(|v| v.is_finite()) {
+            return Err(ObservationError::NotFinite { what: "goal" });
+        }
+        if !heading.is_finite() {
+            return Err(ObservationError::NotFinite { what: "heading" });
+        }
+        let d = goal - position;
+        let horizontal = (d.x * d.x + d.y * d.y).sqrt();
+        Ok(GoalVector {
+            distance_m: d.norm(),
+            vertical_rad: d.z.atan2(horizontal),
+            horizontal_rad: if horizontal > 1e-6 {
+                wrap_angle(d.y.atan2(d.x) - heading)
+            } else {
+                0.0
+            },
+        })
+    }
+}
+
+/// How observations are normalised; recorded in every policy card.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Normalisation {
+    /// Ranges are divided by this, m (the sensor's range).
+    pub range_max_m: f32,
+    /// The goal distance d maps to d / (d + distance_scale_m).
+    pub distance_scale_m: f32,
+}
+
+impl Default for Normalisation {
+    fn default() -> Self {
+        Normalisation {
+            range_max_m: 10.0,
+            distance_scale_m: 100.0,
+        }
+    }
+}
+
+/// The normalised observation vector.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Observation(pub [f32; OBS_DIM]);
+
+impl Normalisation {
+    /// Builds the observation: the one place where normalisation happens.
+    pub fn observe(&self, scan: &RangeScan, goal: &GoalVector) -> Observation {
+        let mut o = [0.0f32; OBS_DIM];
+        for (dst, r) in o.iter_mut().zip(scan.ranges_m()) {
+            *dst = (r / self.range_max_m).clamp(0.0, 1.0);
+        }
+        let d = goal.distance_m.max(0.0);
+        o[NUM_BEAMS] = d / (d + self.distance_scale_m);
+        o[NUM_BEAMS + 1] = (goal.vertical_rad / std::f32::consts::PI).clamp(-0.5, 0.5);
+        o[NUM_BEAMS + 2] = (goal.horizontal_rad / std::f32::consts::PI).clamp(-1.0, 1.0);
+        Observation(o)
+    }
+
+    /// Range of beam `i` in metres, read back from an observation.
+    pub fn range_m(&self, obs: &Observation, i: usize) -> f32 {
+        obs.0[i] * self.range_max_m
+    }
+
+    /// The goal vector read back from an observation.
+    pub fn goal(&self, obs: &Observation) -> GoalVector {
+        let n = obs.0[NUM_BEAMS].min(0.999_999);
+        GoalVector {
+            distance_m: self.distance_scale_m * n / (1.0 - n),
+            vertical_rad: obs.0[NUM_BEAMS + 1] * std::f32::consts::PI,
+            horizontal_rad: obs.0[NUM_BEAMS + 2] * std::f32::consts::PI,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    #[test]
+    fn bad_ranges_are_refused_with_the_beam() {
+        let mut r = [5.0; NUM_BEAMS];
+        r[12] = f32::NAN;
+        let e = RangeScan::from_measurements(r, 10.0).unwrap_err();
+        assert!(matches!(e, ObservationError::BadRange { beam: 12, value } if value.is_nan()), "{e}");
+        r[12] = -1.0;
+        assert!(RangeScan::from_measurements(r, 10.0).is_err());
+        r[12] = 1e9;
+        let s = RangeScan::from_measurements(r, 10.0).unwrap();
+        assert_eq!(s.ranges_m()[12], 10.0);
+    }
+
+    #[test]
+    fn goal_vector_signs() {
+        let p = Point3::new(0.0, 0.0, 10.0);
+        // Goal due east, vehicle facing north: to the right (+90 deg), below.
+        let g = GoalVector::new(&p, 0.0, &Point3::new(0.0, 100.0, 0.0)).unwrap();
+        assert!((g.horizontal_rad - std::f32::consts::FRAC_PI_2).abs() < 1e-6);
+        assert!(g.vertical_rad < 0.0);
+        assert!(GoalVector::new(&p, f32::NAN, &p).is_err());
+    }
+
+    #[test]
+    fn decode_inverts_encode() {
+        let n = Normalisation::default();
+        let scan = RangeScan::from_measurements([4.0; NUM_BEAMS], 10.0).unwrap();
+        let g = GoalVector { distance_m: 250.0, vertical_rad: 0.3, horizontal_rad: -2.0 };
+        let o = n.observe(&scan, &g);
+        let back = n.goal(&o);
+        assert!((back.distance_m - 250.0).abs() < 0.01);
+        assert!((back.horizontal_rad + 2.0).abs() < 1e-5);
+        assert!((n.range_m(&o, 3) - 4.0).abs() < 1e-6);
+    }
+
+    proptest! {
+        #[test]
+        fn observation_stays_in_bounds(
+            ranges in proptest::array::uniform32(0.0f32..1e6),
+            extra in proptest::array::uniform3(0.0f32..1e6),
+            px in -1e5f32..1e5, py in -1e5f32..1e5, pz in -1e3f32..1e3,
+            gx in -1e5f32..1e5, gy in -1e5f32..1e5, gz in -1e3f32..1e3,
+            heading in -100.0f32..100.0,
+        ) {
+            let mut r = [0.0f32; NUM_BEAMS];
+            r[..32].copy_from_slice(&ranges);
+            r[32..].copy_from_slice(&extra);
+            let scan = RangeScan::from_measurements(r, 10.0).unwrap();
+            let g = GoalVector::new(&Point3::new(px, py, pz), heading, &Point3::new(gx, gy, gz)).unwrap();
+            let o = Normalisation::default().observe(&scan, &g);
+            for v in &o.0[..NUM_BEAMS] { prop_assert!((0.0..=1.0).contains(v)); }
+            prop_assert!((0.0..1.0).contains(&o.0[NUM_BEAMS]));
+            prop_assert!((-0.5..=0.5).contains(&o.0[NUM_BEAMS + 1]));
+            prop_assert!((-1.0..=1.0).contains(&o.0[NUM_BEAMS + 2]));
+            prop_assert!(o.0.iter().all(|v| v.is_finite()));
+        }
+    }
+}

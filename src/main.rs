@@ -19,7 +19,11 @@ use navbridge::world::generate::Knobs;
 use navbridge::world::{generate, EnvKind, Scenario};
 
 #[derive(Parser, Debug)]
-#[command(name = "navbridge", version, about = "Fly a drone through cluttered 3D worlds with a learned recurrent policy, over MAVLink")]
+#[command(
+    name = "navbridge",
+    version,
+    about = "Fly a drone through cluttered 3D worlds with a learned recurrent policy, over MAVLink"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -154,7 +158,9 @@ fn cmd_world(args: WorldArgs, seed: u64, png: PathBuf, size: u32) -> Result<()> 
     let scenario = load_scenario(&args)?;
     let knobs = knobs(args.density, args.scale)?;
     if !(64..=8192).contains(&size) {
-        return Err(InputError::invalid("--size", format!("{size} px is outside [64, 8192]")).into());
+        return Err(
+            InputError::invalid("--size", format!("{size} px is outside [64, 8192]")).into(),
+        );
     }
     let world = generate(&scenario, seed, knobs);
     let mut counts = std::collections::BTreeMap::new();
@@ -173,7 +179,10 @@ fn cmd_world(args: WorldArgs, seed: u64, png: PathBuf, size: u32) -> Result<()> 
     }
     MapPlot {
         world: &world,
-        title: format!("{} seed {} density {} scale {}", world.name, seed, knobs.density, knobs.scale),
+        title: format!(
+            "{} seed {} density {} scale {}",
+            world.name, seed, knobs.density, knobs.scale
+        ),
         start_goal: None,
         tracks: vec![],
         view: None,
@@ -201,24 +210,43 @@ fn cmd_eval(
 ) -> Result<()> {
     let knobs = knobs(density, scale)?;
     if episodes == 0 || episodes > 1_000_000 {
-        return Err(InputError::invalid("--episodes", format!("{episodes} is outside [1, 1000000]")).into());
+        return Err(InputError::invalid(
+            "--episodes",
+            format!("{episodes} is outside [1, 1000000]"),
+        )
+        .into());
     }
     let scenarios = if scenario_files.is_empty() {
-        EnvKind::parse_list(&envs)?.into_iter().map(EnvKind::scenario).collect()
+        EnvKind::parse_list(&envs)?
+            .into_iter()
+            .map(EnvKind::scenario)
+            .collect()
     } else {
-        scenario_files.iter().map(|p| Scenario::load(p)).collect::<Result<Vec<_>, _>>()?
+        scenario_files
+            .iter()
+            .map(|p| Scenario::load(p))
+            .collect::<Result<Vec<_>, _>>()?
     };
     let env_cfg = load_env_config(config.as_deref())?;
     if controller != "reactive" {
-        return Err(InputError::invalid("--controller", format!("unknown controller {controller:?}: expected `reactive`")).into());
+        return Err(InputError::invalid(
+            "--controller",
+            format!("unknown controller {controller:?}: expected `reactive`"),
+        )
+        .into());
     }
     check_writable(&json)?;
     if let Some(dir) = &plot_dir {
-        std::fs::create_dir_all(dir).map_err(|source| InputError::Write { path: dir.clone(), source })?;
+        std::fs::create_dir_all(dir).map_err(|source| InputError::Write {
+            path: dir.clone(),
+            source,
+        })?;
     }
     if let Some(t) = threads {
         if t == 0 || t > 1024 {
-            return Err(InputError::invalid("--threads", format!("{t} is outside [1, 1024]")).into());
+            return Err(
+                InputError::invalid("--threads", format!("{t} is outside [1, 1024]")).into(),
+            );
         }
     }
     let pool = rayon::ThreadPoolBuilder::new()
@@ -240,7 +268,12 @@ fn cmd_eval(
             .expect("valid template"),
     );
     let make = || -> Box<dyn Controller> {
-        Box::new(Reactive::new(ReactiveConfig::default(), env_cfg.normalisation.clone(), env_cfg.vehicle.clone(), env_cfg.dt_s))
+        Box::new(Reactive::new(
+            ReactiveConfig::default(),
+            env_cfg.normalisation.clone(),
+            env_cfg.vehicle.clone(),
+            env_cfg.dt_s,
+        ))
     };
     let records = pool.install(|| eval::evaluate(&cfg, make, &|| bar.inc(1)))?;
     bar.finish_and_clear();
@@ -249,13 +282,22 @@ fn cmd_eval(
     write_atomic(&json, serde_json::to_string_pretty(&report)?.as_bytes())?;
     println!("wrote {}", json.display());
     if let Some(dir) = plot_dir {
-        let mut env = navbridge::env::Env::new(env_cfg, cfg.scenarios.clone(), knobs)?;
         for rec in records.iter().filter(|r| r.trajectory.is_some()) {
             let points = rec.trajectory.as_deref().unwrap_or_default();
+            let mut env = navbridge::env::Env::new(
+                env_cfg.clone(),
+                vec![cfg.scenarios[rec.row].clone()],
+                knobs,
+            )?;
             env.reset_to(rec.spec.clone());
             let world = Arc::clone(env.world());
             let view = view_around(points.iter().copied().chain([rec.spec.goal]), 40.0);
-            let path = dir.join(format!("env-{}-episode-{}.png", rec.env, rec.index));
+            let path = dir.join(format!(
+                "env-{}-episode-{}-{}.png",
+                rec.env,
+                rec.index,
+                format!("{:?}", rec.outcome).to_lowercase()
+            ));
             MapPlot {
                 world: &world,
                 title: format!(
@@ -263,7 +305,10 @@ fn cmd_eval(
                     rec.env, rec.index, controller, rec.outcome, rec.path_length_m
                 ),
                 start_goal: Some((rec.spec.start, rec.spec.goal)),
-                tracks: vec![Track { points, outcome: rec.outcome }],
+                tracks: vec![Track {
+                    points,
+                    outcome: rec.outcome,
+                }],
                 view: Some(view),
                 size_px: (900, 900),
             }
@@ -276,12 +321,19 @@ fn cmd_eval(
 
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::World { world, seed, png, size } => cmd_world(world, seed, png, size),
+        Command::World {
+            world,
+            seed,
+            png,
+            size,
+        } => cmd_world(world, seed, png, size),
         Command::Eval {
             controller,
             envs,
@@ -295,7 +347,10 @@ fn main() -> ExitCode {
             plot_dir,
             plots,
             threads,
-        } => cmd_eval(controller, envs, scenario, episodes, seed, density, scale, config, json, plot_dir, plots, threads),
+        } => cmd_eval(
+            controller, envs, scenario, episodes, seed, density, scale, config, json, plot_dir,
+            plots, threads,
+        ),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

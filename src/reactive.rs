@@ -21,6 +21,10 @@ pub struct ReactiveConfig {
     pub brake_range_m: f32,
     /// Climb away from anything closer than this above or below, m.
     pub vertical_margin_m: f32,
+    /// Keep at least this much range when stopping, m.
+    pub stop_margin_m: f32,
+    /// The sectors beside a free sector must read at least this, m.
+    pub side_range_m: f32,
 }
 
 impl Default for ReactiveConfig {
@@ -29,6 +33,8 @@ impl Default for ReactiveConfig {
             free_range_m: 7.0,
             brake_range_m: 4.0,
             vertical_margin_m: 2.5,
+            stop_margin_m: 2.0,
+            side_range_m: 4.0,
         }
     }
 }
@@ -40,17 +46,26 @@ pub struct Reactive {
     normalisation: Normalisation,
     vehicle: VehicleConfig,
     dt_s: f32,
+    /// The speed its own throttle commands have produced: the vehicle's
+    /// speed, which any autopilot reports. Not a memory of the world.
+    speed_mps: f32,
 }
 
 impl Reactive {
     /// A controller for observations normalised by `normalisation`, flying a
     /// vehicle with limits `vehicle` at time step `dt_s`.
-    pub fn new(tuning: ReactiveConfig, normalisation: Normalisation, vehicle: VehicleConfig, dt_s: f32) -> Self {
+    pub fn new(
+        tuning: ReactiveConfig,
+        normalisation: Normalisation,
+        vehicle: VehicleConfig,
+        dt_s: f32,
+    ) -> Self {
         Reactive {
             tuning,
             normalisation,
             vehicle,
             dt_s,
+            speed_mps: 0.0,
         }
     }
 
@@ -61,27 +76,45 @@ impl Reactive {
         let level = r(2);
         // A ±30° beam that hits at range d is d/2 above or below us; it only
         // matters while that is within the vertical margin.
-        let band = |d: f32| if 0.5 * d < self.tuning.vertical_margin_m { d * 0.866 } else { f32::INFINITY };
+        let band = |d: f32| {
+            if 0.5 * d < self.tuning.vertical_margin_m {
+                d * 0.866
+            } else {
+                f32::INFINITY
+            }
+        };
         level.min(band(r(1))).min(band(r(3)))
     }
 }
 
 impl Controller for Reactive {
-    fn reset(&mut self) {}
+    fn reset(&mut self) {
+        self.speed_mps = 0.0;
+    }
 
     fn act(&mut self, obs: &Observation) -> Action {
         let goal = self.normalisation.goal(obs);
         let turn_per_step = self.vehicle.max_turn_rate_rps * self.dt_s;
-        let clear: Vec<f32> = (0..AZIMUTHS_DEG.len()).map(|a| self.clearance(obs, a)).collect();
+        let clear: Vec<f32> = (0..AZIMUTHS_DEG.len())
+            .map(|a| self.clearance(obs, a))
+            .collect();
         let az: Vec<f32> = AZIMUTHS_DEG.iter().map(|d| d.to_radians()).collect();
         // Free sector closest to the goal bearing; the goal bearing itself if
         // the sectors on both sides of it are free.
         let bearing = goal.horizontal_rad;
-        let free = |i: usize| clear[i] >= self.tuning.free_range_m;
+        // A sector is free when it is clear and its neighbours leave room
+        // for the body while turning into it (obstacle enlargement).
+        let n = az.len();
+        let side = |j: Option<usize>| j.map_or(f32::INFINITY, |j| clear[j]);
+        let free = |i: usize| {
+            clear[i] >= self.tuning.free_range_m
+                && side(i.checked_sub(1)).min(side((i + 1 < n).then_some(i + 1)))
+                    >= self.tuning.side_range_m
+        };
         let mut best: Option<(f32, usize)> = None;
-        for i in 0..az.len() {
+        for (i, &a) in az.iter().enumerate() {
             if free(i) {
-                let cost = wrap_angle(az[i] - bearing).abs();
+                let cost = wrap_angle(a - bearing).abs();
                 if best.is_none_or(|(c, _)| cost < c) {
                     best = Some((cost, i));
                 }
@@ -105,22 +138,26 @@ impl Controller for Reactive {
                 // Boxed in: turn hard towards the more open side and stop.
                 let left: f32 = clear[..3].iter().sum();
                 let right: f32 = clear[4..].iter().sum();
-                (if right >= left { 1.0 } else { -1.0 } * std::f32::consts::FRAC_PI_2, 0.0)
+                (
+                    if right >= left { 1.0 } else { -1.0 } * std::f32::consts::FRAC_PI_2,
+                    0.0,
+                )
             }
         };
         let steer = (steer_to / turn_per_step).clamp(-1.0, 1.0);
-        // Throttle without memory: accelerate when the way ahead is clear and
-        // we are not turning hard, brake when it is not.
-        let forward = clear[3];
-        let throttle = if forward < self.tuning.brake_range_m || ahead_clear < self.tuning.brake_range_m {
-            -1.0
-        } else if steer.abs() > 0.99 && forward < self.tuning.free_range_m {
-            -0.5
-        } else if forward >= self.tuning.free_range_m {
-            1.0
-        } else {
-            0.0
-        };
+        // Speed: the fastest speed from which we can still stop inside the
+        // clearance of where we are heading (and of what is straight ahead),
+        // slower while turning hard.
+        let v = self.speed_mps;
+        let clearance = ahead_clear.min(clear[3]).min(clear[2].max(clear[4]));
+        let a = self.vehicle.max_accel_mps2 * self.dt_s;
+        let room = (clearance - self.tuning.stop_margin_m).max(0.0);
+        // Stopping from v at a per step covers about v (v + a) / (2 a).
+        let v_stop = 0.5 * (-a + (a * a + 8.0 * a * room).sqrt());
+        let turning = 1.0 - 0.6 * (steer_to.abs() / std::f32::consts::FRAC_PI_2).min(1.0);
+        let target = (v_stop * turning).min(self.vehicle.max_speed_mps);
+        let throttle = ((target - v) / a).clamp(-1.0, 1.0);
+        self.speed_mps = (v + throttle * a).clamp(0.0, self.vehicle.max_speed_mps);
         // Climb towards the goal's altitude, away from the ground and ceiling.
         let dz = goal.distance_m * goal.vertical_rad.sin();
         let mut climb = (dz / (self.vehicle.max_climb_mps * self.dt_s)).clamp(-1.0, 1.0);
@@ -131,6 +168,21 @@ impl Controller for Reactive {
         }
         if above < self.tuning.vertical_margin_m {
             climb = climb.min(-0.5);
+        }
+        // Do not climb or sink into something seen by the slanted beams.
+        let slanted = |el: usize| {
+            (2..5)
+                .map(|a| self.normalisation.range_m(obs, beam_index(a, el)))
+                .fold(f32::INFINITY, f32::min)
+        };
+        if climb > 0.0 && slanted(3).min(slanted(4)) < 2.0 * self.tuning.vertical_margin_m {
+            climb = 0.0;
+        }
+        if climb < 0.0
+            && slanted(1).min(slanted(0)) < 2.0 * self.tuning.vertical_margin_m
+            && below > self.tuning.vertical_margin_m
+        {
+            climb = 0.0;
         }
         [steer, throttle, climb]
     }

@@ -54,11 +54,18 @@ pub fn beam_quaternion(i: usize) -> [f32; 4] {
 pub struct SensorConfig {
     /// Maximum range of every beam, m (no hit reads this).
     pub range_m: f32,
+    /// Radius of each beam's footprint, m (0 = thin rays); see
+    /// `world::beam`. Default: the vehicle's size, so that what the vehicle
+    /// would hit along a beam shows on that beam.
+    pub beam_radius_m: f32,
 }
 
 impl Default for SensorConfig {
     fn default() -> Self {
-        SensorConfig { range_m: 10.0 }
+        SensorConfig {
+            range_m: 10.0,
+            beam_radius_m: 0.5,
+        }
     }
 }
 
@@ -74,10 +81,23 @@ impl SensorConfig {
     }
 
     /// Casts the 35 beams in `world` from `position` at `heading`.
-    pub fn scan(&self, world: &World, position: &Point3<f32>, heading: f32, scratch: &mut Scratch) -> RangeScan {
+    pub fn scan(
+        &self,
+        world: &World,
+        position: &Point3<f32>,
+        heading: f32,
+        scratch: &mut Scratch,
+    ) -> RangeScan {
         let dirs = Self::beam_directions(heading);
         let mut ranges = [self.range_m; NUM_BEAMS];
-        world.scan(position, &dirs, self.range_m, &mut ranges, scratch);
+        world.scan_footprint(
+            position,
+            &dirs,
+            self.range_m,
+            self.beam_radius_m,
+            &mut ranges,
+            scratch,
+        );
         RangeScan::from_simulation(ranges, self.range_m)
     }
 }
@@ -90,7 +110,10 @@ mod tests {
     #[test]
     fn layout_matches_design() {
         assert_eq!(FORWARD_BEAM, 17);
-        assert_eq!(beam_angles(0), ((-90f32).to_radians(), (-60f32).to_radians()));
+        assert_eq!(
+            beam_angles(0),
+            ((-90f32).to_radians(), (-60f32).to_radians())
+        );
         assert_eq!(beam_angles(34), (90f32.to_radians(), 60f32.to_radians()));
         assert_eq!(beam_index(3, 2), 17);
         let f = beam_body_frd(FORWARD_BEAM);

@@ -1,0 +1,140 @@
+//! Beams with a footprint. A real rangefinder's beam is not a line: it has a
+//! field of view, and it reports the nearest surface inside it. Modelled here
+//! as a cylinder of radius `r` around the beam's axis: the reading is how far
+//! along the axis a ball of radius `r` travels before it touches an
+//! obstacle, plus `r` (so a wall straight ahead reads its true distance).
+//! With thin rays, a 0.3 m trunk half a metre beside the forward beam is
+//! invisible until the vehicle hits it; with a footprint as wide as the
+//! vehicle, anything the vehicle would hit when flying along a beam shows
+//! up on that beam. The ground, ceiling and boundary are planes and read
+//! their exact thin-ray distance.
+//!
+//! The exact test is parry's ray cast against the obstacle's Minkowski sum
+//! with the ball (`RoundShape`), built on the stack per test.
+
+use nalgebra::{Point3, Vector3};
+use parry3d::bounding_volume::{Aabb, BoundingVolume};
+use parry3d::query::{Ray, RayCast};
+use parry3d::shape::{Ball, RoundShape, ShapeType};
+
+use super::{ray_aabb, Obstacle, Scratch, World};
+
+/// Ray cast from `ray` (world frame) against `o` grown by `radius`.
+fn cast_grown(o: &Obstacle, ray: &Ray, max: f32, radius: f32) -> Option<f32> {
+    let local = ray.inverse_transform_by(&o.pose);
+    match o.shape.shape_type() {
+        ShapeType::Ball => {
+            let b = o.shape.as_ball()?;
+            Ball::new(b.radius + radius).cast_local_ray(&local, max, true)
+        }
+        ShapeType::Cuboid => RoundShape {
+            inner_shape: *o.shape.as_cuboid()?,
+            border_radius: radius,
+        }
+        .cast_local_ray(&local, max, true),
+        ShapeType::Cylinder => RoundShape {
+            inner_shape: *o.shape.as_cylinder()?,
+            border_radius: radius,
+        }
+        .cast_local_ray(&local, max, true),
+        ShapeType::Cone => RoundShape {
+            inner_shape: *o.shape.as_cone()?,
+            border_radius: radius,
+        }
+        .cast_local_ray(&local, max, true),
+        // Any other shape: a conservative box around it.
+        _ => o
+            .aabb
+            .loosened(radius)
+            .cast_ray(&nalgebra::Isometry3::identity(), ray, max, true),
+    }
+}
+
+impl World {
+    /// Like [`World::scan`], but each beam has a footprint of `radius` (see
+    /// the module documentation). `radius = 0` gives the thin-ray scan.
+    pub fn scan_footprint(
+        &self,
+        origin: &Point3<f32>,
+        dirs: &[Vector3<f32>],
+        max: f32,
+        radius: f32,
+        out: &mut [f32],
+        scratch: &mut Scratch,
+    ) {
+        if radius <= 0.0 {
+            return self.scan(origin, dirs, max, out, scratch);
+        }
+        assert_eq!(dirs.len(), out.len(), "one output per beam");
+        let reach_r = max + radius;
+        scratch.candidates.clear();
+        self.grid.query_rect(
+            origin.x - reach_r,
+            origin.y - reach_r,
+            origin.x + reach_r,
+            origin.y + reach_r,
+            &mut scratch.candidates,
+        );
+        let reach = Aabb::new(
+            origin - Vector3::repeat(reach_r),
+            origin + Vector3::repeat(reach_r),
+        );
+        let obstacles = &self.obstacles;
+        scratch
+            .candidates
+            .retain(|&i| obstacles[i as usize].aabb.intersects(&reach));
+        for (dir, r) in dirs.iter().zip(out.iter_mut()) {
+            let inv_d = Vector3::new(super::inv(dir.x), super::inv(dir.y), super::inv(dir.z));
+            let ray = Ray::new(*origin, *dir);
+            let frame = self.cast_ray_frame(origin, dir, max).unwrap_or(max);
+            // Obstacles: the ball travels `t`, its front is at `t + radius`.
+            let mut best_t = (frame - radius).max(0.0);
+            let mut hit = false;
+            for &i in &scratch.candidates {
+                let o = &self.obstacles[i as usize];
+                let grown = o.aabb.loosened(radius);
+                if ray_aabb(origin, &inv_d, &grown, best_t).is_some() {
+                    if let Some(t) = cast_grown(o, &ray, best_t, radius) {
+                        if t < best_t || !hit {
+                            best_t = best_t.min(t);
+                            hit = true;
+                        }
+                    }
+                }
+            }
+            *r = if hit {
+                (best_t + radius).min(frame).min(max)
+            } else {
+                frame
+            };
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::world::{FamilyKind, Obstacle};
+
+    #[test]
+    fn footprint_sees_a_trunk_beside_the_axis_and_walls_at_true_range() {
+        let trunk = Obstacle::vertical_cylinder(6.0, 0.5, 0.0, 0.15, 20.0, FamilyKind::Cylinder, 0);
+        let w = World::new("t", [50.0, 50.0], 100.0, vec![trunk]);
+        let mut s = Scratch::default();
+        let o = Point3::new(0.0, 0.0, 5.0);
+        let mut thin = [0.0];
+        let mut fat = [0.0];
+        w.scan_footprint(&o, &[Vector3::x()], 10.0, 0.0, &mut thin, &mut s);
+        w.scan_footprint(&o, &[Vector3::x()], 10.0, 0.5, &mut fat, &mut s);
+        assert_eq!(thin[0], 10.0, "a thin ray misses the trunk");
+        assert!(fat[0] < 7.0 && fat[0] > 5.0, "footprint reads {}", fat[0]);
+
+        let wall =
+            Obstacle::cuboid_on_ground(5.5, 0.0, 0.0, [0.5, 20.0, 15.0], FamilyKind::Wall, 0);
+        let w = World::new("w", [50.0, 50.0], 100.0, vec![wall]);
+        w.scan_footprint(&o, &[Vector3::x()], 10.0, 0.5, &mut fat, &mut s);
+        assert!((fat[0] - 5.0).abs() < 1e-3, "wall reads {}", fat[0]);
+        w.scan_footprint(&o, &[-Vector3::x()], 10.0, 0.5, &mut fat, &mut s);
+        assert_eq!(fat[0], 10.0);
+    }
+}

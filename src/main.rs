@@ -38,10 +38,10 @@ struct WorldArgs {
     #[arg(long)]
     scenario: Option<PathBuf>,
     /// Obstacle density multiplier (paper Fig. 10).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
     density: f32,
     /// Area multiplier (paper Fig. 11).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
     scale: f32,
 }
 
@@ -52,7 +52,7 @@ enum Command {
         #[command(flatten)]
         world: WorldArgs,
         /// World seed.
-        #[arg(long, default_value_t = 0)]
+        #[arg(long, default_value_t = 0, allow_negative_numbers = true)]
         seed: u64,
         /// Where to write the PNG.
         #[arg(long)]
@@ -76,13 +76,13 @@ enum Command {
         #[arg(long, default_value_t = 100)]
         episodes: usize,
         /// Evaluation seed.
-        #[arg(long, default_value_t = 0)]
+        #[arg(long, default_value_t = 0, allow_negative_numbers = true)]
         seed: u64,
         /// Obstacle density multiplier.
-        #[arg(long, default_value_t = 1.0)]
+        #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
         density: f32,
         /// Area multiplier.
-        #[arg(long, default_value_t = 1.0)]
+        #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
         scale: f32,
         /// Environment constants (TOML with the fields of `EnvConfig`).
         #[arg(long)]

@@ -1,0 +1,7 @@
+#!/usr/bin/env bash
+# Runs every test of navbridge. This is the README's test command and the
+# one .ci/run calls. Whatever a test needs beyond the Rust toolchain is
+# installed here; a missing peer fails the run, it is never skipped.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+cargo test --all-targets

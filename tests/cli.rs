@@ -1,0 +1,384 @@
+//! The `navbridge` binary: `world` and `eval` on good and bad input.
+//! Bad input must exit with code 2 and a message that says what and where.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn navbridge(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_navbridge"))
+        .args(args)
+        .env("RUST_LOG", "warn")
+        .output()
+        .expect("the binary runs")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn expect_usage_error(args: &[&str], needles: &[&str]) {
+    let o = navbridge(args);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "args {args:?}: stderr {err}");
+    for n in needles {
+        assert!(
+            err.contains(n),
+            "args {args:?}: {err:?} should mention {n:?}"
+        );
+    }
+    assert!(!err.contains("panicked"), "{err}");
+}
+
+#[test]
+fn world_draws_a_png() {
+    let dir = tempfile::tempdir().unwrap();
+    let png = dir.path().join("iv.png");
+    let o = navbridge(&[
+        "world",
+        "--env",
+        "IV",
+        "--seed",
+        "3",
+        "--size",
+        "300",
+        "--png",
+        png.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let bytes = std::fs::read(&png).unwrap();
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains("ENV-IV") && out.contains("coverage"), "{out}");
+}
+
+#[test]
+fn bad_world_arguments_exit_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let png = dir.path().join("w.png");
+    let png = png.to_str().unwrap();
+    expect_usage_error(
+        &["world", "--env", "V", "--png", png],
+        &["unknown environment", "V"],
+    );
+    expect_usage_error(
+        &["world", "--env", "I", "--density", "-1", "--png", png],
+        &["--density"],
+    );
+    expect_usage_error(
+        &["world", "--env", "I", "--density", "NaN", "--png", png],
+        &["--density"],
+    );
+    expect_usage_error(
+        &["world", "--env", "I", "--scale", "1e9", "--png", png],
+        &["--scale"],
+    );
+    expect_usage_error(
+        &["world", "--env", "I", "--scale", "0", "--png", png],
+        &["--scale"],
+    );
+    expect_usage_error(
+        &["world", "--env", "I", "--png", "/nonexistent-dir/w.png"],
+        &["/nonexistent-dir/w.png"],
+    );
+    expect_usage_error(
+        &["world", "--env", "I", "--seed", "-4", "--png", png],
+        &["--seed"],
+    );
+    expect_usage_error(&["world", "--png"], &["--png"]);
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> String {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p.to_str().unwrap().to_string()
+}
+
+#[test]
+fn malformed_scenarios_name_file_line_and_field() {
+    let dir = tempfile::tempdir().unwrap();
+    let png = dir.path().join("w.png");
+    let png = png.to_str().unwrap();
+    let good =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/sitl/env-i.toml")).unwrap();
+
+    let syntax = write(
+        dir.path(),
+        "syntax.toml",
+        "name = \"x\"\nsize_m = [1000.0, 1000.0\n",
+    );
+    expect_usage_error(
+        &["world", "--scenario", &syntax, "--png", png],
+        &["syntax.toml", "line 2"],
+    );
+
+    let negative = write(
+        dir.path(),
+        "negative.toml",
+        &good.replacen("per_km2 = 1200.0", "per_km2 = -5.0", 1),
+    );
+    expect_usage_error(
+        &["world", "--scenario", &negative, "--png", png],
+        &["negative.toml", "line", "per_km2"],
+    );
+
+    let unknown = write(
+        dir.path(),
+        "unknown.toml",
+        &good.replacen("gap_m = 4.0", "gap_m = 4.0\nspacing = 3", 1),
+    );
+    expect_usage_error(
+        &["world", "--scenario", &unknown, "--png", png],
+        &["unknown.toml", "spacing"],
+    );
+
+    let kind = write(
+        dir.path(),
+        "kind.toml",
+        &good.replacen("kind = \"tree\"", "kind = \"pyramid\"", 1),
+    );
+    expect_usage_error(
+        &["world", "--scenario", &kind, "--png", png],
+        &["kind.toml", "pyramid"],
+    );
+
+    let interval = write(
+        dir.path(),
+        "interval.toml",
+        &good.replacen("height_m = [5.0, 16.0]", "height_m = [16.0, 5.0]", 1),
+    );
+    expect_usage_error(
+        &["world", "--scenario", &interval, "--png", png],
+        &["interval.toml", "line", "height_m"],
+    );
+
+    let tall = write(
+        dir.path(),
+        "tall.toml",
+        &good.replacen("height_m = [5.0, 16.0]", "height_m = [5.0, 160.0]", 1),
+    );
+    expect_usage_error(
+        &["world", "--scenario", &tall, "--png", png],
+        &["tall.toml", "height_m"],
+    );
+
+    expect_usage_error(
+        &[
+            "world",
+            "--scenario",
+            "/no/such/scenario.toml",
+            "--png",
+            png,
+        ],
+        &["/no/such/scenario.toml"],
+    );
+}
+
+#[test]
+fn an_edited_copy_of_a_builtin_scenario_loads_and_round_trips() {
+    let dir = tempfile::tempdir().unwrap();
+    let src =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/sitl/env-iv.toml")).unwrap();
+    let copy = write(dir.path(), "copy.toml", &src);
+    let png = dir.path().join("a.png");
+    let a = navbridge(&[
+        "world",
+        "--scenario",
+        &copy,
+        "--seed",
+        "9",
+        "--size",
+        "200",
+        "--png",
+        png.to_str().unwrap(),
+    ]);
+    let b = navbridge(&[
+        "world",
+        "--env",
+        "IV",
+        "--seed",
+        "9",
+        "--size",
+        "200",
+        "--png",
+        png.to_str().unwrap(),
+    ]);
+    assert!(a.status.success(), "{}", stderr(&a));
+    let first = |o: &Output| {
+        String::from_utf8_lossy(&o.stdout)
+            .lines()
+            .next()
+            .unwrap_or("")
+            .to_string()
+    };
+    assert_eq!(first(&a), first(&b), "a copy of sitl/env-iv.toml is ENV-IV");
+    // Editing the copy changes the world.
+    let denser = write(
+        dir.path(),
+        "denser.toml",
+        &src.replacen("per_km2 = 300.0", "per_km2 = 900.0", 1),
+    );
+    let c = navbridge(&[
+        "world",
+        "--scenario",
+        &denser,
+        "--seed",
+        "9",
+        "--size",
+        "200",
+        "--png",
+        png.to_str().unwrap(),
+    ]);
+    assert!(c.status.success(), "{}", stderr(&c));
+    assert_ne!(first(&a), first(&c));
+}
+
+#[test]
+fn eval_writes_the_design_json_deterministically() {
+    let dir = tempfile::tempdir().unwrap();
+    let j1 = dir.path().join("a.json");
+    let j2 = dir.path().join("b.json");
+    let plots = dir.path().join("plots");
+    let args = |j: &Path, threads: &str| {
+        vec![
+            "eval".to_string(),
+            "--controller".into(),
+            "reactive".into(),
+            "--envs".into(),
+            "I,IV".into(),
+            "--episodes".into(),
+            "6".into(),
+            "--seed".into(),
+            "42".into(),
+            "--threads".into(),
+            threads.into(),
+            "--json".into(),
+            j.to_str().unwrap().into(),
+        ]
+    };
+    let mut a1 = args(&j1, "1");
+    a1.extend([
+        "--plot-dir".to_string(),
+        plots.to_str().unwrap().into(),
+        "--plots".into(),
+        "1".into(),
+    ]);
+    let o1 = navbridge(&a1.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(o1.status.success(), "{}", stderr(&o1));
+    let o2 = navbridge(
+        &args(&j2, "2")
+            .iter()
+            .map(String::as_str)
+            .collect::<Vec<_>>(),
+    );
+    assert!(o2.status.success(), "{}", stderr(&o2));
+    let t1 = std::fs::read_to_string(&j1).unwrap();
+    assert_eq!(
+        t1,
+        std::fs::read_to_string(&j2).unwrap(),
+        "same seed, other thread count, same numbers"
+    );
+    let v: serde_json::Value = serde_json::from_str(&t1).unwrap();
+    assert_eq!(v["policy"], "reactive");
+    assert_eq!(v["algo"], "reactive");
+    assert_eq!(v["seed"], 42);
+    let envs = v["envs"].as_array().unwrap();
+    assert_eq!(envs.len(), 2);
+    assert_eq!(envs[0]["env"], "I");
+    assert_eq!(envs[1]["env"], "IV");
+    for row in envs.iter().chain([&v["average"]]) {
+        let mut sum = 0.0;
+        for k in ["success_rate", "collision_rate", "trapped_rate"] {
+            let r = row[k].as_f64().unwrap();
+            assert!((0.0..=1.0).contains(&r));
+            sum += r;
+        }
+        assert!((sum - 1.0).abs() < 1e-9);
+        assert!(row["mean_path_length_m"].as_f64().unwrap() > 0.0);
+        assert!(row["mean_steps"].as_f64().unwrap() > 0.0);
+    }
+    assert_eq!(envs[0]["episodes"], 6);
+    let stdout = String::from_utf8_lossy(&o1.stdout);
+    assert!(
+        stdout.contains("average") && stdout.contains("success"),
+        "{stdout}"
+    );
+    let pictures: Vec<_> = std::fs::read_dir(&plots).unwrap().collect();
+    assert_eq!(pictures.len(), 2, "one picture per environment");
+}
+
+#[test]
+fn bad_eval_arguments_exit_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("r.json");
+    let json = json.to_str().unwrap();
+    expect_usage_error(&["eval", "--envs", "I,VII", "--json", json], &["VII"]);
+    expect_usage_error(
+        &["eval", "--controller", "magic", "--json", json],
+        &["magic"],
+    );
+    expect_usage_error(
+        &["eval", "--episodes", "0", "--json", json],
+        &["--episodes"],
+    );
+    expect_usage_error(
+        &["eval", "--density", "100", "--json", json],
+        &["--density"],
+    );
+    expect_usage_error(
+        &[
+            "eval",
+            "--episodes",
+            "1",
+            "--json",
+            "/nonexistent-dir/r.json",
+        ],
+        &["/nonexistent-dir/r.json"],
+    );
+    expect_usage_error(
+        &["eval", "--threads", "0", "--episodes", "1", "--json", json],
+        &["--threads"],
+    );
+    let bad_cfg = write(dir.path(), "env.toml", "dt_s = -1.0\n");
+    expect_usage_error(
+        &[
+            "eval",
+            "--config",
+            &bad_cfg,
+            "--episodes",
+            "1",
+            "--json",
+            json,
+        ],
+        &["dt_s"],
+    );
+    let typo = write(dir.path(), "typo.toml", "[reward]\nstep_penalty = -0.5\n");
+    expect_usage_error(
+        &["eval", "--config", &typo, "--episodes", "1", "--json", json],
+        &["typo.toml", "step_penalty"],
+    );
+    expect_usage_error(&["eval", "--json"], &["--json"]);
+}
+
+#[test]
+fn an_env_config_file_changes_the_episodes() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("r.json");
+    let short = write(dir.path(), "short.toml", "max_time_s = 5.0\n");
+    let o = navbridge(&[
+        "eval",
+        "--config",
+        &short,
+        "--envs",
+        "I",
+        "--episodes",
+        "4",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    // Five seconds are too short for any mission of 150 m or more.
+    assert_eq!(v["envs"][0]["trapped_rate"], 1.0);
+    assert_eq!(v["envs"][0]["mean_steps"], 5.0);
+}

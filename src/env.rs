@@ -189,6 +189,7 @@ pub struct Env {
     goal_distance: f32,
     path_length: f32,
     last_scan: RangeScan,
+    last_contact: Option<Contact>,
     scratch: Scratch,
 }
 
@@ -229,6 +230,7 @@ impl Env {
             goal_distance: 0.0,
             path_length: 0.0,
             last_scan,
+            last_contact: None,
             scratch: Scratch::default(),
         })
     }
@@ -381,6 +383,7 @@ impl Env {
         self.spec = spec;
         self.step_count = 0;
         self.outcome = Outcome::Running;
+        self.last_contact = None;
         self.path_length = 0.0;
         self.goal_distance = (self.spec.goal - self.state.position).norm();
         self.observe()
@@ -422,7 +425,8 @@ impl Env {
                 next.position = from + delta * tg;
                 outcome = Outcome::Success;
             }
-            (Some((tc, _)), _) => {
+            (Some((tc, what)), _) => {
+                self.last_contact = Some(what);
                 next.position = from + delta * tc;
                 next.speed = 0.0;
                 next.climb = 0.0;
@@ -464,11 +468,9 @@ impl Env {
         })
     }
 
-    /// What a collision touched, for reports: re-runs the last sweep.
-    pub fn contact_kind(&mut self, from: &Point3<f32>, to: &Point3<f32>) -> Option<Contact> {
-        self.world
-            .sweep_sphere(from, to, self.config.vehicle.radius_m, &mut self.scratch)
-            .map(|(_, c)| c)
+    /// What the last step touched, if it ended in a collision.
+    pub fn last_contact(&self) -> Option<Contact> {
+        self.last_contact
     }
 }
 

@@ -207,6 +207,10 @@ fn flying_into_a_wall_collides() {
         }
     }
     assert_eq!(last, Outcome::Collision);
+    assert_eq!(
+        e.last_contact(),
+        Some(navbridge::world::Contact::Obstacle(0))
+    );
     assert!(e.state().position.x <= 20.0 - 0.4 + 1e-3);
 }
 

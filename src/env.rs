@@ -476,7 +476,7 @@ impl Env {
 
 /// The first fraction `t` in [0, 1] at which `from + t * delta` is within
 /// `radius` of `goal`, if any.
-fn first_within(
+pub fn first_within(
     from: &Point3<f32>,
     delta: &nalgebra::Vector3<f32>,
     goal: &Point3<f32>,

@@ -6,19 +6,25 @@
 //! ([`sensing`]), the one observation builder ([`observation`]), the reward
 //! ([`reward`]), episodes ([`env`]), controllers ([`controller`],
 //! [`reactive`]), and the evaluation harness ([`eval`]) with its pictures
-//! ([`plot`]). docs/architecture.md shows how data flows between them.
+//! ([`plot`]); the MAVLink edge ([`link`]), the SITL emulator ([`sitl`]),
+//! the companion-computer bridge ([`bridge`]) and the loopback [`demo`].
+//! docs/architecture.md shows how data flows between them.
 #![deny(unused_must_use)]
 #![warn(missing_docs)]
 
+pub mod bridge;
 pub mod controller;
+pub mod demo;
 pub mod env;
 pub mod error;
 pub mod eval;
+pub mod link;
 pub mod observation;
 pub mod plot;
 pub mod reactive;
 pub mod reward;
 pub mod seed;
 pub mod sensing;
+pub mod sitl;
 pub mod vehicle;
 pub mod world;

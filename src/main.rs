@@ -1,5 +1,5 @@
-//! The `navbridge` command line: `world` and `eval` (the simulation core);
-//! see docs/ and README.md.
+//! The `navbridge` command line: `world` and `eval` (the simulation core),
+//! `sitl`, `fly` and `demo` (the MAVLink edge); see docs/ and README.md.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -16,6 +16,11 @@ use navbridge::eval::{self, EvalConfig};
 use navbridge::plot::{view_around, MapPlot, Track};
 use navbridge::reactive::{Reactive, ReactiveConfig};
 use navbridge::world::generate::Knobs;
+use navbridge::bridge::{BridgeConfig, FlightReport, Geofence, Goal, Outcome};
+use navbridge::demo::{self, DemoConfig};
+use navbridge::link::{Address, Flavour};
+use navbridge::sitl::autopilot::Response;
+use navbridge::sitl::{LinkFaults, SensorFaults, Sitl, SitlConfig};
 use navbridge::world::{generate, EnvKind, Scenario};
 
 #[derive(Parser, Debug)]
@@ -100,7 +105,153 @@ enum Command {
         #[arg(long)]
         threads: Option<usize>,
     },
+    /// The SITL emulator: a MAVLink vehicle (PX4 or ArduPilot flavour) flying in a generated world.
+    Sitl(SitlArgs),
+    /// The bridge: fly a vehicle to a goal over MAVLink with a controller.
+    Fly(FlyArgs),
+    /// SITL + bridge over loopback UDP: one mission, a picture, exit 0 on success.
+    Demo(DemoArgs),
 }
+
+#[derive(clap::Args, Debug, Clone)]
+struct SitlArgs {
+    #[command(flatten)]
+    world: WorldArgs,
+    /// Episode seed (world, start, goal as the env draws them).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Autopilot flavour: px4 or ardupilot.
+    #[arg(long, default_value = "px4")]
+    autopilot: String,
+    /// Endpoint (repeatable): udpout:HOST:PORT or udpin:HOST:PORT.
+    #[arg(long = "mavlink", default_values_t = ["udpout:127.0.0.1:14540".to_string(), "udpout:127.0.0.1:14550".to_string()])]
+    mavlink: Vec<String>,
+    /// Vehicle response: ideal (eq. 7) or lag (first order, acceleration limits).
+    #[arg(long, default_value = "ideal")]
+    response: String,
+    /// Simulated seconds per wall-clock second (tests and demos run faster).
+    #[arg(long, default_value_t = 1.0)]
+    speed: f32,
+    /// Home position LAT,LON,ALT (deg, deg, m AMSL).
+    #[arg(long, default_value = "47.397742,8.545594,488.0")]
+    home: String,
+    /// Fault: probability of dropping a datagram (each direction).
+    #[arg(long, default_value_t = 0.0)]
+    loss: f32,
+    /// Fault: added one-way latency, ms (each direction).
+    #[arg(long, default_value_t = 0)]
+    latency_ms: u64,
+    /// Fault: probability of duplicating a datagram.
+    #[arg(long, default_value_t = 0.0)]
+    duplicate: f32,
+    /// Fault: Gaussian range noise, standard deviation in m.
+    #[arg(long, default_value_t = 0.0)]
+    range_noise: f32,
+    /// Fault: probability that a beam's DISTANCE_SENSOR is skipped.
+    #[arg(long, default_value_t = 0.0)]
+    beam_dropout: f32,
+    /// Environment constants (TOML with the fields of `EnvConfig`).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Stop after this many wall-clock seconds (default: run until SIGINT/SIGTERM).
+    #[arg(long)]
+    duration: Option<f32>,
+}
+
+#[derive(clap::Args, Debug, Clone)]
+struct FlyArgs {
+    /// MAVLink connection: udpin:, udpout:, tcpin:, tcpout:HOST:PORT or serial:DEVICE:BAUD.
+    #[arg(long, default_value = "udpin:0.0.0.0:14540")]
+    connect: String,
+    /// Goal N,E,ALT: metres from the vehicle's local origin, altitude above it.
+    #[arg(long, allow_hyphen_values = true)]
+    goal: Option<String>,
+    /// Goal LAT,LON,ALT: degrees, altitude in m above home.
+    #[arg(long, allow_hyphen_values = true)]
+    goal_global: Option<String>,
+    /// Controller: reactive or policy.
+    #[arg(long)]
+    controller: Option<String>,
+    /// Policy file (safetensors + JSON card); implies --controller policy.
+    #[arg(long)]
+    policy: Option<PathBuf>,
+    /// Arm and take off to this altitude (m) first.
+    #[arg(long)]
+    takeoff_alt: Option<f32>,
+    /// Land on arrival (default: hold).
+    #[arg(long)]
+    land: bool,
+    /// Record everything sent and received to this .tlog.
+    #[arg(long)]
+    record: Option<PathBuf>,
+    /// Hold and report "trapped" after this many seconds without progress.
+    #[arg(long, default_value_t = 60.0)]
+    trapped_after: f32,
+    /// Brake when no range message came for this long, ms.
+    #[arg(long, default_value_t = 500)]
+    stale_ranges_ms: u64,
+    /// Stop commanding after this long without a heartbeat, s.
+    #[arg(long, default_value_t = 3.0)]
+    heartbeat_timeout: f32,
+    /// Geofence: lowest altitude, m above home.
+    #[arg(long, default_value_t = 0.3)]
+    fence_min_alt: f32,
+    /// Geofence: highest altitude, m above home.
+    #[arg(long, default_value_t = 120.0)]
+    fence_max_alt: f32,
+    /// Geofence: largest distance from home, m.
+    #[arg(long, default_value_t = 2000.0)]
+    fence_radius: f32,
+    /// Setpoint stream rate, Hz.
+    #[arg(long, default_value_t = 20.0)]
+    setpoint_hz: f32,
+    /// Simulation only: vehicle seconds per wall second (match the SITL's --speed).
+    #[arg(long, default_value_t = 1.0)]
+    time_scale: f32,
+    /// Seconds to wait for the autopilot's first heartbeat.
+    #[arg(long, default_value_t = 30.0)]
+    connect_timeout: f32,
+    /// Environment constants (TOML with the fields of `EnvConfig`): dt, vehicle limits, normalisation.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Write the flight report as JSON here.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+#[derive(clap::Args, Debug, Clone)]
+struct DemoArgs {
+    /// Environment I, II, III or IV.
+    #[arg(long, default_value = DEMO_ENV)]
+    env: String,
+    /// Episode seed.
+    #[arg(long, default_value_t = DEMO_SEED)]
+    seed: u64,
+    /// Policy file (default: policies/frsvg0.safetensors if present).
+    #[arg(long)]
+    policy: Option<PathBuf>,
+    /// Controller: reactive or policy.
+    #[arg(long)]
+    controller: Option<String>,
+    /// Autopilot flavour of the SITL: px4 or ardupilot.
+    #[arg(long, default_value = "px4")]
+    autopilot: String,
+    /// Vehicle response: ideal or lag.
+    #[arg(long, default_value = "ideal")]
+    response: String,
+    /// Simulated seconds per wall second.
+    #[arg(long, default_value_t = 5.0)]
+    speed: f32,
+    /// Where to write the trajectory picture.
+    #[arg(long, default_value = "out/demo.png")]
+    png: PathBuf,
+}
+
+/// The demo's default mission (the reactive controller reaches it).
+const DEMO_ENV: &str = "I";
+const DEMO_SEED: u64 = 0;
+/// The bundled policy the demo flies when present.
+const BUNDLED_POLICY: &str = "policies/frsvg0.safetensors";
 
 fn load_scenario(args: &WorldArgs) -> Result<Scenario, InputError> {
     match &args.scenario {
@@ -319,6 +470,356 @@ fn cmd_eval(
     Ok(())
 }
 
+/// Loads a policy file as a controller. The learning side provides this;
+/// until then a policy cannot be flown.
+fn load_policy(path: &Path, _env: &EnvConfig) -> Result<Box<dyn Controller>, InputError> {
+    Err(InputError::invalid(
+        "--policy",
+        format!(
+            "{}: policy loading not available yet (use --controller reactive)",
+            path.display()
+        ),
+    ))
+}
+
+/// The controller a command asked for.
+fn make_controller(
+    controller: Option<&str>,
+    policy: Option<&Path>,
+    env: &EnvConfig,
+) -> Result<Box<dyn Controller>, InputError> {
+    match (controller, policy) {
+        (Some("reactive"), None) | (None, None) => Ok(Box::new(Reactive::new(
+            ReactiveConfig::default(),
+            env.normalisation.clone(),
+            env.vehicle.clone(),
+            env.dt_s,
+        ))),
+        (Some("policy") | None, Some(p)) => load_policy(p, env),
+        (Some("policy"), None) => Err(InputError::invalid(
+            "--controller",
+            "`policy` needs --policy FILE",
+        )),
+        (Some("reactive"), Some(_)) => Err(InputError::invalid(
+            "--policy",
+            "given with --controller reactive",
+        )),
+        (Some(other), _) => Err(InputError::invalid(
+            "--controller",
+            format!("unknown controller {other:?}: expected `reactive` or `policy`"),
+        )),
+    }
+}
+
+fn parse_floats<const N: usize>(what: &str, s: &str) -> Result<[f64; N], InputError> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    if parts.len() != N {
+        return Err(InputError::invalid(
+            what,
+            format!("{s:?}: expected {N} comma-separated numbers"),
+        ));
+    }
+    let mut out = [0.0; N];
+    for (o, p) in out.iter_mut().zip(&parts) {
+        *o = p
+            .parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite())
+            .ok_or_else(|| {
+                InputError::invalid(what, format!("{s:?}: {p:?} is not a finite number"))
+            })?;
+    }
+    Ok(out)
+}
+
+fn parse_flavour(s: &str) -> Result<Flavour, InputError> {
+    match s.to_ascii_lowercase().as_str() {
+        "px4" => Ok(Flavour::Px4),
+        "ardupilot" | "apm" | "arducopter" => Ok(Flavour::ArduPilot),
+        _ => Err(InputError::invalid(
+            "--autopilot",
+            format!("{s:?}: expected px4 or ardupilot"),
+        )),
+    }
+}
+
+fn parse_response(s: &str) -> Result<Response, InputError> {
+    match s {
+        "ideal" => Ok(Response::Ideal),
+        "lag" => Ok(Response::lag()),
+        _ => Err(InputError::invalid(
+            "--response",
+            format!("{s:?}: expected ideal or lag"),
+        )),
+    }
+}
+
+fn runtime() -> Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .context("starting the async runtime")
+}
+
+/// Completes on SIGINT or SIGTERM.
+async fn signals() {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{signal, SignalKind};
+        match signal(SignalKind::terminate()) {
+            Ok(mut term) => {
+                tokio::select! {
+                    _ = tokio::signal::ctrl_c() => {},
+                    _ = term.recv() => {},
+                }
+            }
+            Err(_) => {
+                let _ = tokio::signal::ctrl_c().await;
+            }
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = tokio::signal::ctrl_c().await;
+    }
+}
+
+fn sitl_config(a: &SitlArgs) -> Result<SitlConfig, InputError> {
+    let scenario = load_scenario(&a.world)?;
+    let mut cfg = SitlConfig::new(scenario, a.seed);
+    cfg.knobs = knobs(a.world.density, a.world.scale)?;
+    cfg.env = load_env_config(a.config.as_deref())?;
+    cfg.flavour = parse_flavour(&a.autopilot)?;
+    cfg.endpoints = a
+        .mavlink
+        .iter()
+        .map(|s| s.parse())
+        .collect::<Result<_, _>>()?;
+    cfg.response = parse_response(&a.response)?;
+    cfg.speed = a.speed;
+    cfg.home_global = parse_floats::<3>("--home", &a.home)?;
+    cfg.link_faults = LinkFaults {
+        loss: a.loss,
+        latency: std::time::Duration::from_millis(a.latency_ms),
+        duplicate: a.duplicate,
+    };
+    cfg.sensor_faults = SensorFaults {
+        range_noise_m: a.range_noise,
+        beam_dropout: a.beam_dropout,
+    };
+    if let Some(d) = a.duration {
+        if !(d.is_finite() && d > 0.0) {
+            return Err(InputError::invalid(
+                "--duration",
+                "must be a positive number of seconds",
+            ));
+        }
+    }
+    cfg.validated()
+}
+
+fn cmd_sitl(a: SitlArgs) -> Result<()> {
+    let cfg = sitl_config(&a)?;
+    let rt = runtime()?;
+    rt.block_on(async move {
+        let flavour = cfg.flavour;
+        let sitl = Sitl::bind(cfg).await?;
+        print!("{}", sitl.mission().describe());
+        let addrs: Vec<String> = sitl.local_addrs().iter().map(|a| a.to_string()).collect();
+        println!(
+            "{flavour:?} SITL (system 1, component 1) on {}",
+            addrs.join(", ")
+        );
+        use std::io::Write;
+        let _ = std::io::stdout().flush();
+        let duration = a.duration;
+        let report = sitl
+            .run(async move {
+                match duration {
+                    Some(d) => {
+                        tokio::select! {
+                            _ = signals() => {},
+                            _ = tokio::time::sleep(std::time::Duration::from_secs_f32(d)) => {},
+                        }
+                    }
+                    None => signals().await,
+                }
+            })
+            .await;
+        println!(
+            "stopped after {:.1} s simulated: {:.1} m flown, goal {}, {}",
+            report.sim_time_s,
+            report.path_length_m,
+            if report.reached_goal {
+                "reached"
+            } else {
+                "not reached"
+            },
+            report
+                .collision
+                .as_deref()
+                .map_or("no collision".to_string(), |c| format!(
+                    "collision with {c}"
+                )),
+        );
+        Ok::<(), anyhow::Error>(())
+    })
+}
+
+fn fly_config(a: &FlyArgs) -> Result<BridgeConfig, InputError> {
+    let connect: Address = a.connect.parse()?;
+    let goal = match (&a.goal, &a.goal_global) {
+        (Some(g), None) => {
+            let [n, e, alt] = parse_floats::<3>("--goal", g)?;
+            Goal::Local(nalgebra::Point3::new(n as f32, e as f32, alt as f32))
+        }
+        (None, Some(g)) => {
+            let [lat, lon, alt] = parse_floats::<3>("--goal-global", g)?;
+            Goal::Global {
+                lat,
+                lon,
+                alt: alt as f32,
+            }
+        }
+        (Some(_), Some(_)) => {
+            return Err(InputError::invalid(
+                "--goal",
+                "give --goal or --goal-global, not both",
+            ))
+        }
+        (None, None) => {
+            return Err(InputError::invalid(
+                "--goal",
+                "a goal is needed: --goal N,E,ALT or --goal-global LAT,LON,ALT",
+            ))
+        }
+    };
+    let mut cfg = BridgeConfig::new(connect, goal);
+    cfg.takeoff_alt_m = a.takeoff_alt;
+    cfg.land = a.land;
+    cfg.record = a.record.clone();
+    cfg.env = load_env_config(a.config.as_deref())?;
+    let secs = |what: &str, v: f32| {
+        if v.is_finite() && v > 0.0 && v < 1e6 {
+            Ok(std::time::Duration::from_secs_f32(v))
+        } else {
+            Err(InputError::invalid(
+                what,
+                format!("{v} is not a positive number of seconds"),
+            ))
+        }
+    };
+    cfg.safety.trapped_after = secs("--trapped-after", a.trapped_after)?;
+    cfg.safety.heartbeat_timeout = secs("--heartbeat-timeout", a.heartbeat_timeout)?;
+    if a.stale_ranges_ms == 0 {
+        return Err(InputError::invalid("--stale-ranges-ms", "must be positive"));
+    }
+    cfg.safety.stale_ranges = std::time::Duration::from_millis(a.stale_ranges_ms);
+    cfg.safety.geofence = Geofence {
+        min_alt_m: a.fence_min_alt,
+        max_alt_m: a.fence_max_alt,
+        max_radius_m: a.fence_radius,
+    };
+    cfg.setpoint_hz = a.setpoint_hz;
+    cfg.time_scale = a.time_scale;
+    cfg.connect_timeout = secs("--connect-timeout", a.connect_timeout)?;
+    if let Some(p) = &a.record {
+        check_writable(p)?;
+    }
+    if let Some(p) = &a.json {
+        check_writable(p)?;
+    }
+    cfg.validated()
+}
+
+fn print_flight(r: &FlightReport) {
+    println!(
+        "outcome: {:?} ({}); autopilot {}; {:.1} m flown in {:.1} s; {} controller steps; {} setpoints sent",
+        r.outcome, r.message, r.autopilot, r.path_length_m, r.duration_s, r.controller_steps, r.setpoints_sent
+    );
+}
+
+/// Exit code of a flight: 0 on arrival or an operator's interrupt.
+fn flight_exit(o: &Outcome) -> ExitCode {
+    match o {
+        Outcome::Arrived | Outcome::Interrupted => ExitCode::SUCCESS,
+        _ => ExitCode::from(1),
+    }
+}
+
+fn cmd_fly(a: FlyArgs) -> Result<ExitCode> {
+    let cfg = fly_config(&a)?;
+    let controller = make_controller(a.controller.as_deref(), a.policy.as_deref(), &cfg.env)?;
+    let rt = runtime()?;
+    let report = rt.block_on(navbridge::bridge::fly(cfg, controller, signals()))?;
+    print_flight(&report);
+    if let Some(p) = &a.json {
+        write_atomic(p, serde_json::to_string_pretty(&report)?.as_bytes())?;
+    }
+    Ok(flight_exit(&report.outcome))
+}
+
+fn cmd_demo(a: DemoArgs) -> Result<ExitCode> {
+    let scenario = a.env.parse::<EnvKind>()?.scenario();
+    let mut sitl = SitlConfig::new(scenario, a.seed);
+    sitl.flavour = parse_flavour(&a.autopilot)?;
+    sitl.response = parse_response(&a.response)?;
+    sitl.speed = a.speed;
+    let env = sitl.env.clone();
+    let bundled = Path::new(BUNDLED_POLICY);
+    let controller = match (a.controller.as_deref(), &a.policy) {
+        (None, None) if bundled.exists() => make_controller(None, Some(bundled), &env)?,
+        (None, None) => {
+            println!("{BUNDLED_POLICY} not found: flying the reactive controller");
+            make_controller(Some("reactive"), None, &env)?
+        }
+        (c, p) => make_controller(c, p.as_deref(), &env)?,
+    };
+    if let Some(dir) = a.png.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|source| InputError::Write {
+            path: dir.to_path_buf(),
+            source,
+        })?;
+    }
+    check_writable(&a.png)?;
+    println!("controller: {}", controller.name());
+    let cfg = DemoConfig {
+        sitl,
+        png: Some(a.png.clone()),
+        time_limit_s: 400.0,
+    };
+    let rt = runtime()?;
+    let r = rt.block_on(demo::run(cfg, controller, signals()))?;
+    print!("{}", r.mission.describe());
+    print_flight(&r.flight);
+    println!(
+        "simulator: {:.1} m flown in {:.0} s, goal {}, {}",
+        r.sitl.path_length_m,
+        r.sitl.sim_time_s,
+        if r.sitl.reached_goal {
+            "reached"
+        } else {
+            "not reached"
+        },
+        r.sitl
+            .collision
+            .as_deref()
+            .map_or("no collision".to_string(), |c| format!(
+                "collision with {c}"
+            )),
+    );
+    if let Some(p) = &r.png {
+        println!("wrote {}", p.display());
+    }
+    println!("demo: {}", if r.success() { "SUCCESS" } else { "FAILED" });
+    Ok(if r.success() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
+}
+
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(
@@ -333,7 +834,7 @@ fn main() -> ExitCode {
             seed,
             png,
             size,
-        } => cmd_world(world, seed, png, size),
+        } => cmd_world(world, seed, png, size).map(|()| ExitCode::SUCCESS),
         Command::Eval {
             controller,
             envs,
@@ -350,10 +851,14 @@ fn main() -> ExitCode {
         } => cmd_eval(
             controller, envs, scenario, episodes, seed, density, scale, config, json, plot_dir,
             plots, threads,
-        ),
+        )
+        .map(|()| ExitCode::SUCCESS),
+        Command::Sitl(a) => cmd_sitl(a).map(|()| ExitCode::SUCCESS),
+        Command::Fly(a) => cmd_fly(a),
+        Command::Demo(a) => cmd_demo(a),
     };
     match result {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(code) => code,
         Err(e) => {
             eprintln!("error: {e:#}");
             if e.chain().any(|c| c.downcast_ref::<InputError>().is_some()) {

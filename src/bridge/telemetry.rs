@@ -1,0 +1,187 @@
+//! The telemetry cache: every message from the autopilot decoded once into a
+//! typed latest value with the time it arrived (tokio's clock, so tests can
+//! drive it), and the range fusion that turns DISTANCE_SENSOR and
+//! OBSTACLE_DISTANCE into the 35 beams.
+
+use nalgebra::{Point3, Vector3};
+use tokio::time::Instant;
+
+use crate::link::dialect::{self, MavAutopilot, MavType};
+use crate::link::flavour::is_armed;
+use crate::link::ranges::{decode_distance_sensor, decode_obstacle_distance, BeamReading};
+use crate::link::{Flavour, Mode, Msg};
+use crate::observation::NUM_BEAMS;
+
+/// A value and when it arrived.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stamped<T> {
+    /// The value.
+    pub value: T,
+    /// When it arrived.
+    pub at: Instant,
+}
+
+/// The autopilot's HEARTBEAT, decoded.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Heartbeat {
+    /// PX4 or ArduPilot.
+    pub flavour: Flavour,
+    /// Raw custom mode.
+    pub custom_mode: u32,
+    /// Decoded mode.
+    pub mode: Mode,
+    /// Armed flag.
+    pub armed: bool,
+}
+
+/// Position and velocity in the local frame (north, east, up).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Kinematics {
+    /// Position, m (north, east, altitude above the local origin).
+    pub position: Point3<f32>,
+    /// Velocity, m/s (north, east, up).
+    pub velocity: Vector3<f32>,
+}
+
+/// The 35 beams as last heard, m (`f32::INFINITY`: nothing in range or
+/// never heard, see docs/deploy.md).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RangeFusion {
+    /// Latest range per beam.
+    pub ranges_m: [f32; NUM_BEAMS],
+    /// When each beam was last updated.
+    pub updated: [Option<Instant>; NUM_BEAMS],
+    /// When any beam was last updated.
+    pub latest: Option<Instant>,
+    scratch: Vec<BeamReading>,
+}
+
+impl Default for RangeFusion {
+    fn default() -> Self {
+        RangeFusion {
+            ranges_m: [f32::INFINITY; NUM_BEAMS],
+            updated: [None; NUM_BEAMS],
+            latest: None,
+            scratch: Vec::with_capacity(NUM_BEAMS),
+        }
+    }
+}
+
+impl RangeFusion {
+    fn apply(&mut self, now: Instant) {
+        for b in self.scratch.drain(..) {
+            self.ranges_m[b.beam] = b.range_m;
+            self.updated[b.beam] = Some(now);
+            self.latest = Some(now);
+        }
+    }
+
+    /// Folds one DISTANCE_SENSOR in.
+    pub fn distance_sensor(&mut self, d: &dialect::DISTANCE_SENSOR_DATA, now: Instant) {
+        decode_distance_sensor(d, &mut self.scratch);
+        self.apply(now);
+    }
+
+    /// Folds one OBSTACLE_DISTANCE in.
+    pub fn obstacle_distance(&mut self, d: &dialect::OBSTACLE_DISTANCE_DATA, now: Instant) {
+        decode_obstacle_distance(d, &mut self.scratch);
+        self.apply(now);
+    }
+
+    /// The ranges clipped to `max_range_m` (what `RangeScan` takes).
+    pub fn clipped(&self, max_range_m: f32) -> [f32; NUM_BEAMS] {
+        self.ranges_m
+            .map(|r| if r.is_infinite() { max_range_m } else { r })
+    }
+}
+
+/// The latest of everything, from the one vehicle we follow.
+#[derive(Debug, Clone, Default)]
+pub struct Telemetry {
+    /// (system, component) of the autopilot, once heard.
+    pub vehicle: Option<(u32, u8)>,
+    /// Its latest heartbeat.
+    pub heartbeat: Option<Stamped<Heartbeat>>,
+    /// LOCAL_POSITION_NED.
+    pub kinematics: Option<Stamped<Kinematics>>,
+    /// ATTITUDE yaw, rad.
+    pub heading: Option<Stamped<f32>>,
+    /// Home: latitude, longitude (deg), altitude AMSL (m).
+    pub home: Option<[f64; 3]>,
+    /// Landed state from EXTENDED_SYS_STATE.
+    pub landed_state: Option<dialect::MavLandedState>,
+    /// Range beams.
+    pub ranges: RangeFusion,
+    /// Frames from the vehicle decoded.
+    pub frames: u64,
+}
+
+/// Whether a HEARTBEAT comes from an autopilot (not a GCS, not a companion).
+pub fn is_autopilot(h: &dialect::HEARTBEAT_DATA) -> bool {
+    h.autopilot != MavAutopilot::MAV_AUTOPILOT_INVALID
+        && !matches!(
+            h.mavtype,
+            MavType::MAV_TYPE_GCS | MavType::MAV_TYPE_ONBOARD_CONTROLLER
+        )
+}
+
+impl Telemetry {
+    /// Folds in one message from `(system, component)` received at `now`.
+    /// Messages from other systems than the followed vehicle are ignored.
+    pub fn update(&mut self, from: (u32, u8), msg: &Msg, now: Instant) {
+        if let Msg::HEARTBEAT(h) = msg {
+            if self.vehicle.is_none()
+                && is_autopilot(h)
+                && Flavour::from_autopilot(h.autopilot).is_some()
+            {
+                self.vehicle = Some(from);
+            }
+        }
+        let Some(vehicle) = self.vehicle else { return };
+        if from.0 != vehicle.0 {
+            return;
+        }
+        self.frames += 1;
+        match msg {
+            Msg::HEARTBEAT(h) if from == vehicle => {
+                if let Some(flavour) = Flavour::from_autopilot(h.autopilot) {
+                    self.heartbeat = Some(Stamped {
+                        value: Heartbeat {
+                            flavour,
+                            custom_mode: h.custom_mode,
+                            mode: flavour.decode(h.custom_mode),
+                            armed: is_armed(h.base_mode),
+                        },
+                        at: now,
+                    });
+                }
+            }
+            Msg::LOCAL_POSITION_NED(p) => {
+                self.kinematics = Some(Stamped {
+                    value: Kinematics {
+                        position: Point3::new(p.x, p.y, -p.z),
+                        velocity: Vector3::new(p.vx, p.vy, -p.vz),
+                    },
+                    at: now,
+                });
+            }
+            Msg::ATTITUDE(a) => {
+                self.heading = Some(Stamped {
+                    value: a.yaw,
+                    at: now,
+                })
+            }
+            Msg::HOME_POSITION(h) => {
+                self.home = Some([
+                    f64::from(h.latitude) * 1e-7,
+                    f64::from(h.longitude) * 1e-7,
+                    f64::from(h.altitude) * 1e-3,
+                ]);
+            }
+            Msg::EXTENDED_SYS_STATE(e) => self.landed_state = Some(e.landed_state),
+            Msg::DISTANCE_SENSOR(d) => self.ranges.distance_sensor(d, now),
+            Msg::OBSTACLE_DISTANCE(d) => self.ranges.obstacle_distance(d, now),
+            _ => {}
+        }
+    }
+}

@@ -1,0 +1,136 @@
+//! `navbridge demo`: the SITL in-process, the bridge connected to it over
+//! loopback UDP, one mission, a picture. The two sides share nothing but
+//! the socket: the bridge only knows what comes over MAVLink.
+
+use std::future::Future;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use crate::bridge::{self, BridgeConfig, BridgeError, FlightReport, Goal, Outcome};
+use crate::controller::Controller;
+use crate::env;
+use crate::error::InputError;
+use crate::link::Address;
+use crate::plot::{view_around, MapPlot, Track};
+use crate::sitl::{Mission, Sitl, SitlConfig, SitlError, SitlReport};
+
+/// A demo run.
+#[derive(Debug, Clone)]
+pub struct DemoConfig {
+    /// The SITL (its endpoints are replaced by one loopback `udpin`).
+    pub sitl: SitlConfig,
+    /// Where to draw the trajectory.
+    pub png: Option<PathBuf>,
+    /// Give up after this much vehicle time, s.
+    pub time_limit_s: f32,
+}
+
+/// What happened.
+#[derive(Debug)]
+pub struct DemoReport {
+    /// The mission flown.
+    pub mission: Mission,
+    /// The bridge's account.
+    pub flight: FlightReport,
+    /// The simulator's account (ground truth).
+    pub sitl: SitlReport,
+    /// The picture, if drawn.
+    pub png: Option<PathBuf>,
+}
+
+impl DemoReport {
+    /// Success: the bridge says arrived, and the simulator agrees and saw no collision.
+    pub fn success(&self) -> bool {
+        self.flight.outcome == Outcome::Arrived
+            && self.sitl.reached_goal
+            && self.sitl.collision.is_none()
+    }
+}
+
+/// Errors of a demo.
+#[derive(Debug, thiserror::Error)]
+pub enum DemoError {
+    /// The SITL did not start.
+    #[error(transparent)]
+    Sitl(#[from] SitlError),
+    /// The bridge failed.
+    #[error(transparent)]
+    Bridge(#[from] BridgeError),
+    /// Bad input (the picture path).
+    #[error(transparent)]
+    Input(#[from] InputError),
+}
+
+/// Runs one demo mission with `controller`, until done or `shutdown`.
+pub async fn run(
+    cfg: DemoConfig,
+    controller: Box<dyn Controller>,
+    shutdown: impl Future<Output = ()>,
+) -> Result<DemoReport, DemoError> {
+    let mut sitl_cfg = cfg.sitl.clone();
+    sitl_cfg.endpoints = vec!["udpin:127.0.0.1:0".parse()?];
+    let sitl_cfg = sitl_cfg.validated()?;
+    let speed = sitl_cfg.speed;
+    let sitl = Sitl::bind(sitl_cfg.clone()).await?;
+    let port = sitl.local_addrs()[0].port();
+    let mission = sitl.mission().clone();
+    let (stop_sitl, sitl_stopped) = tokio::sync::oneshot::channel::<()>();
+    let sitl_task = tokio::spawn(sitl.run(async move {
+        let _ = sitl_stopped.await;
+    }));
+    let connect: Address = format!("udpout:127.0.0.1:{port}").parse()?;
+    let mut bcfg = BridgeConfig::new(connect, Goal::Local(mission.goal_local));
+    bcfg.takeoff_alt_m = Some(mission.takeoff_alt_m);
+    bcfg.env = sitl_cfg.env.clone();
+    bcfg.time_scale = speed;
+    bcfg.connect_timeout = Duration::from_secs(10);
+    let limit = Duration::from_secs_f32(cfg.time_limit_s / speed);
+    let flight = bridge::fly(bcfg, controller, async move {
+        tokio::select! {
+            _ = shutdown => {},
+            _ = tokio::time::sleep(limit) => {},
+        }
+    })
+    .await;
+    // Let the vehicle settle into hold, then stop the simulator.
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let _ = stop_sitl.send(());
+    let sitl_report = sitl_task.await.unwrap_or_default();
+    let flight = flight?;
+    let mut report = DemoReport {
+        mission,
+        flight,
+        sitl: sitl_report,
+        png: None,
+    };
+    if let Some(path) = cfg.png {
+        draw(&report, &path)?;
+        report.png = Some(path);
+    }
+    Ok(report)
+}
+
+fn draw(r: &DemoReport, path: &std::path::Path) -> Result<(), InputError> {
+    let outcome = if r.success() {
+        env::Outcome::Success
+    } else if r.sitl.collision.is_some() {
+        env::Outcome::Collision
+    } else {
+        env::Outcome::Trapped
+    };
+    let spec = &r.mission.spec;
+    let points = &r.sitl.trajectory;
+    let view = view_around(points.iter().copied().chain([spec.start, spec.goal]), 30.0);
+    MapPlot {
+        world: &r.mission.world,
+        title: format!(
+            "demo {} seed {}: {:?} via MAVLink, {:.0} m flown",
+            r.mission.world.name, spec.seed, r.flight.outcome, r.sitl.path_length_m
+        ),
+        start_goal: Some((spec.start, spec.goal)),
+        tracks: vec![Track { points, outcome }],
+        view: Some(view),
+        size_px: (900, 900),
+    }
+    .render_png(path)
+}

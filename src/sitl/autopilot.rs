@@ -1,0 +1,610 @@
+//! The emulated autopilot: arming, modes, takeoff and landing, the setpoint
+//! rules of each flavour, and the vehicle's response. Pure state and time
+//! (simulated seconds): no sockets, so it is tested directly.
+
+use nalgebra::{Point3, Vector3};
+
+use crate::link::{Flavour, Mode};
+use crate::vehicle::{wrap_angle, VehicleConfig};
+use crate::world::{Contact, Scratch, World};
+
+/// How the vehicle follows velocity commands.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Response {
+    /// Eq. 7-ideal: the commanded velocity and heading at once.
+    Ideal,
+    /// A first-order lag with acceleration and yaw-rate limits.
+    Lag {
+        /// Time constant, s.
+        tau_s: f32,
+        /// Acceleration limit, m/s².
+        max_accel_mps2: f32,
+        /// Yaw rate limit, rad/s.
+        max_yaw_rate_rps: f32,
+    },
+}
+
+impl Response {
+    /// The lag model's defaults.
+    pub fn lag() -> Self {
+        Response::Lag {
+            tau_s: 0.5,
+            max_accel_mps2: 3.0,
+            max_yaw_rate_rps: std::f32::consts::FRAC_PI_2,
+        }
+    }
+}
+
+/// A velocity setpoint as received (world frame: north, east, up).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VelocityTarget {
+    /// Velocity, m/s (north, east, up).
+    pub velocity: Vector3<f32>,
+    /// Yaw to hold, rad, if given.
+    pub yaw: Option<f32>,
+    /// Yaw rate, rad/s, if given instead.
+    pub yaw_rate: Option<f32>,
+}
+
+/// Landed state, as EXTENDED_SYS_STATE reports it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Landed {
+    /// On the ground.
+    OnGround,
+    /// Climbing out.
+    Takeoff,
+    /// Flying.
+    InAir,
+    /// Descending to land.
+    Landing,
+}
+
+/// What happened during a step that the outside should hear about.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Event {
+    /// Text for a STATUSTEXT, with "critical" severity or not.
+    Text(bool, String),
+}
+
+/// Seconds without setpoints after which PX4 leaves OFFBOARD.
+pub const PX4_OFFBOARD_LOSS_S: f64 = 1.0;
+/// Seconds without velocity commands after which ArduPilot GUIDED stops.
+pub const ARDUPILOT_GUIDED_TIMEOUT_S: f64 = 3.0;
+/// PX4 grants OFFBOARD only if a setpoint arrived this recently.
+pub const PX4_OFFBOARD_ENTRY_S: f64 = 0.5;
+const CLIMB_MPS: f32 = 1.5;
+const DESCENT_MPS: f32 = 1.0;
+const RTL_MPS: f32 = 3.0;
+
+/// Autopilot and vehicle state.
+#[derive(Debug, Clone)]
+pub struct Autopilot {
+    /// The flavour it emulates.
+    pub flavour: Flavour,
+    /// Whether armed.
+    pub armed: bool,
+    /// Current mode.
+    pub mode: Mode,
+    /// Landed state.
+    pub landed: Landed,
+    /// Position, world frame (x north, y east, z up), m.
+    pub position: Point3<f32>,
+    /// Velocity, world frame, m/s.
+    pub velocity: Vector3<f32>,
+    /// Heading, rad.
+    pub heading: f32,
+    /// Yaw rate, rad/s.
+    pub yaw_rate: f32,
+    /// Home (the take-off point), world frame.
+    pub home: Point3<f32>,
+    /// Altitude a takeoff climbs to, m above home.
+    pub takeoff_target: Option<f32>,
+    /// The latest velocity setpoint and when it came (sim s).
+    pub setpoint: Option<(f64, VelocityTarget)>,
+    /// Set once the vehicle has hit something: it stays where it stopped.
+    pub crashed: Option<Contact>,
+    /// When it touched down (for the auto-disarm), sim s.
+    touchdown_at: Option<f64>,
+    /// Vehicle limits (speed clamps) and radius.
+    pub vehicle: VehicleConfig,
+    /// Response model.
+    pub response: Response,
+    /// Default takeoff altitude (NaN in the command), m above home.
+    pub default_takeoff_alt: f32,
+    scratch: Scratch,
+}
+
+/// Result of a command, as COMMAND_ACK will say.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CommandResult {
+    /// Done or started.
+    Accepted,
+    /// Not now (e.g. OFFBOARD without a setpoint stream).
+    TemporarilyRejected,
+    /// Not allowed in this state.
+    Denied,
+    /// Unknown command.
+    Unsupported,
+    /// A parameter is out of range.
+    Failed,
+}
+
+impl Autopilot {
+    /// A disarmed vehicle on the ground at `home`, facing `heading`.
+    pub fn new(
+        flavour: Flavour,
+        home: Point3<f32>,
+        heading: f32,
+        vehicle: VehicleConfig,
+        response: Response,
+        default_takeoff_alt: f32,
+    ) -> Self {
+        Autopilot {
+            flavour,
+            armed: false,
+            mode: match flavour {
+                Flavour::Px4 => Mode::Hold,
+                Flavour::ArduPilot => Mode::Manual,
+            },
+            landed: Landed::OnGround,
+            position: home,
+            velocity: Vector3::zeros(),
+            heading: wrap_angle(heading),
+            yaw_rate: 0.0,
+            home,
+            takeoff_target: None,
+            setpoint: None,
+            crashed: None,
+            touchdown_at: None,
+            vehicle,
+            response,
+            default_takeoff_alt,
+            scratch: Scratch::default(),
+        }
+    }
+
+    /// Height above home, m.
+    pub fn altitude(&self) -> f32 {
+        self.position.z - self.home.z
+    }
+
+    /// Arm (`true`) or disarm; `force` disarms in the air.
+    pub fn arm(&mut self, arm: bool, force: bool) -> CommandResult {
+        if arm {
+            if self.crashed.is_some() {
+                return CommandResult::Denied;
+            }
+            self.armed = true;
+            CommandResult::Accepted
+        } else if self.landed == Landed::OnGround || force {
+            self.armed = false;
+            self.takeoff_target = None;
+            CommandResult::Accepted
+        } else {
+            CommandResult::Denied
+        }
+    }
+
+    /// MAV_CMD_NAV_TAKEOFF: `param7` is AMSL on PX4 (`home_amsl` given),
+    /// relative on ArduPilot; NaN means the default altitude.
+    pub fn takeoff(&mut self, param7: f32, home_amsl: f32) -> CommandResult {
+        if !self.armed || self.crashed.is_some() {
+            return CommandResult::Denied;
+        }
+        let alt = if param7.is_nan() {
+            self.default_takeoff_alt
+        } else {
+            match self.flavour {
+                Flavour::Px4 => param7 - home_amsl,
+                Flavour::ArduPilot => param7,
+            }
+        };
+        if !(alt.is_finite() && alt > 0.5 && alt < 1000.0) {
+            return CommandResult::Failed;
+        }
+        match self.flavour {
+            Flavour::Px4 => self.mode = Mode::Takeoff,
+            Flavour::ArduPilot => {
+                if self.mode != Mode::External {
+                    return CommandResult::Denied;
+                }
+            }
+        }
+        self.takeoff_target = Some(alt);
+        self.landed = Landed::Takeoff;
+        CommandResult::Accepted
+    }
+
+    /// MAV_CMD_NAV_LAND.
+    pub fn land(&mut self) -> CommandResult {
+        if self.crashed.is_some() {
+            return CommandResult::Denied;
+        }
+        self.mode = Mode::Land;
+        self.takeoff_target = None;
+        CommandResult::Accepted
+    }
+
+    /// A mode change requested at sim time `now`.
+    pub fn set_mode(&mut self, mode: Mode, now: f64) -> CommandResult {
+        match (self.flavour, mode) {
+            (_, Mode::Other(_)) => return CommandResult::Unsupported,
+            (Flavour::Px4, Mode::External) => {
+                let fresh = self
+                    .setpoint
+                    .is_some_and(|(t, _)| now - t <= PX4_OFFBOARD_ENTRY_S);
+                if !fresh {
+                    return CommandResult::TemporarilyRejected;
+                }
+            }
+            (Flavour::Px4, Mode::Takeoff) => return self.takeoff(f32::NAN, 0.0),
+            _ => {}
+        }
+        if mode == Mode::Land {
+            return self.land();
+        }
+        self.mode = mode;
+        if mode != Mode::External && self.flavour == Flavour::ArduPilot {
+            self.takeoff_target = None;
+        }
+        CommandResult::Accepted
+    }
+
+    /// A velocity setpoint arrived at sim time `now`.
+    pub fn on_setpoint(&mut self, target: VelocityTarget, now: f64) {
+        self.setpoint = Some((now, target));
+    }
+
+    /// Setpoint rules that depend on time: PX4 leaves OFFBOARD when the
+    /// stream stops.
+    fn supervise(&mut self, now: f64, events: &mut Vec<Event>) {
+        if self.flavour == Flavour::Px4 && self.mode == Mode::External {
+            let lost = self
+                .setpoint
+                .is_none_or(|(t, _)| now - t > PX4_OFFBOARD_LOSS_S);
+            if lost {
+                self.mode = Mode::Hold;
+                events.push(Event::Text(true, "Offboard signal lost: holding".into()));
+            }
+        }
+    }
+
+    /// What the vehicle is asked to do now: velocity (north, east, up) and
+    /// yaw target or yaw rate.
+    fn command(&mut self, now: f64) -> (Vector3<f32>, Option<f32>, f32) {
+        if !self.armed || self.crashed.is_some() {
+            return (Vector3::zeros(), None, 0.0);
+        }
+        if let Some(target) = self.takeoff_target {
+            if self.mode == Mode::Takeoff
+                || (self.flavour == Flavour::ArduPilot && self.mode == Mode::External)
+            {
+                return (
+                    Vector3::new(
+                        0.0,
+                        0.0,
+                        CLIMB_MPS.min((target - self.altitude()) * 2.0 + 0.2),
+                    ),
+                    None,
+                    0.0,
+                );
+            }
+        }
+        match self.mode {
+            Mode::Land => (Vector3::new(0.0, 0.0, -DESCENT_MPS), None, 0.0),
+            Mode::Rtl => {
+                let d = self.home - self.position;
+                let h = Vector3::new(d.x, d.y, 0.0);
+                if h.norm() < 0.5 {
+                    self.mode = Mode::Land;
+                    (Vector3::zeros(), None, 0.0)
+                } else {
+                    (h.normalize() * RTL_MPS.min(h.norm()), None, 0.0)
+                }
+            }
+            Mode::External => {
+                let timeout = match self.flavour {
+                    Flavour::Px4 => PX4_OFFBOARD_LOSS_S,
+                    Flavour::ArduPilot => ARDUPILOT_GUIDED_TIMEOUT_S,
+                };
+                match self.setpoint {
+                    Some((t, sp)) if now - t <= timeout => {
+                        let mut v = sp.velocity;
+                        let hs = (v.x * v.x + v.y * v.y).sqrt();
+                        if hs > self.vehicle.max_speed_mps {
+                            let k = self.vehicle.max_speed_mps / hs;
+                            v.x *= k;
+                            v.y *= k;
+                        }
+                        v.z =
+                            v.z.clamp(-self.vehicle.max_climb_mps, self.vehicle.max_climb_mps);
+                        (v, sp.yaw, sp.yaw_rate.unwrap_or(0.0))
+                    }
+                    _ => (Vector3::zeros(), None, 0.0),
+                }
+            }
+            _ => (Vector3::zeros(), None, 0.0),
+        }
+    }
+
+    /// Advances `h` simulated seconds at sim time `now`, with collisions
+    /// against `world`; what the outside should hear goes to `events`.
+    pub fn step(&mut self, world: &World, now: f64, h: f32, events: &mut Vec<Event>) {
+        self.supervise(now, events);
+        let (cmd, yaw, yaw_rate) = self.command(now);
+        match self.response {
+            Response::Ideal => {
+                self.velocity = cmd;
+                match yaw {
+                    Some(y) if y.is_finite() => {
+                        self.yaw_rate = wrap_angle(y - self.heading) / h.max(1e-3);
+                        self.heading = wrap_angle(y);
+                    }
+                    _ => {
+                        self.yaw_rate = yaw_rate;
+                        self.heading = wrap_angle(self.heading + yaw_rate * h);
+                    }
+                }
+            }
+            Response::Lag {
+                tau_s,
+                max_accel_mps2,
+                max_yaw_rate_rps,
+            } => {
+                let want = (cmd - self.velocity) * (h / tau_s.max(h)).min(1.0);
+                let max_dv = max_accel_mps2 * h;
+                let dv = if want.norm() > max_dv {
+                    want.normalize() * max_dv
+                } else {
+                    want
+                };
+                self.velocity += dv;
+                let rate = match yaw {
+                    Some(y) if y.is_finite() => (wrap_angle(y - self.heading) / tau_s.max(h))
+                        .clamp(-max_yaw_rate_rps, max_yaw_rate_rps),
+                    _ => yaw_rate.clamp(-max_yaw_rate_rps, max_yaw_rate_rps),
+                };
+                self.yaw_rate = rate;
+                self.heading = wrap_angle(self.heading + rate * h);
+            }
+        }
+        if !self.armed || self.crashed.is_some() {
+            self.velocity = Vector3::zeros();
+            self.yaw_rate = 0.0;
+            return;
+        }
+        let from = self.position;
+        let mut to = from + self.velocity * h;
+        if to.z <= self.home.z && self.velocity.z <= 0.0 {
+            to.z = self.home.z;
+        }
+        // The ground counts as an obstacle only in free flight.
+        let near_ground = matches!(
+            self.landed,
+            Landed::OnGround | Landed::Takeoff | Landed::Landing
+        ) || matches!(self.mode, Mode::Land);
+        let contact = world
+            .sweep_sphere(&from, &to, self.vehicle.radius_m, &mut self.scratch)
+            .filter(|(_, c)| !(near_ground && *c == Contact::Ground));
+        let contact = if near_ground && contact.is_some() {
+            // A sphere resting on the ground "touches" it; re-test clear of it.
+            let lift = Vector3::new(0.0, 0.0, self.vehicle.radius_m + 0.01);
+            let (a, b) = (from + lift, to + lift);
+            world
+                .sweep_sphere(&a, &b, self.vehicle.radius_m, &mut self.scratch)
+                .filter(|(_, c)| *c != Contact::Ground)
+        } else {
+            contact
+        };
+        if let Some((t, c)) = contact {
+            self.position = from + (to - from) * t;
+            self.velocity = Vector3::zeros();
+            self.crashed = Some(c);
+            self.mode = Mode::Hold;
+            events.push(Event::Text(
+                true,
+                format!("Collision with {c:?}: vehicle stopped"),
+            ));
+            return;
+        }
+        self.position = to;
+        self.update_landed(now, events);
+    }
+
+    fn update_landed(&mut self, now: f64, events: &mut Vec<Event>) {
+        let alt = self.altitude();
+        match self.landed {
+            Landed::Takeoff => {
+                let climbing = self.mode == Mode::Takeoff
+                    || (self.flavour == Flavour::ArduPilot && self.mode == Mode::External);
+                if !climbing {
+                    // Another mode took over mid-climb.
+                    self.takeoff_target = None;
+                }
+                if let Some(t) = self.takeoff_target {
+                    if alt >= t - 0.05 {
+                        self.takeoff_target = None;
+                        self.landed = Landed::InAir;
+                        if self.flavour == Flavour::Px4 && self.mode == Mode::Takeoff {
+                            self.mode = Mode::Hold;
+                        }
+                        events.push(Event::Text(
+                            false,
+                            format!("Takeoff complete at {alt:.1} m"),
+                        ));
+                    }
+                } else {
+                    self.landed = Landed::InAir;
+                }
+            }
+            Landed::OnGround => {
+                if alt > 0.1 {
+                    self.landed = Landed::InAir;
+                    self.touchdown_at = None;
+                } else if self.mode == Mode::Land && self.armed {
+                    // Landed: disarm after a second on the ground, as PX4 does.
+                    let t = *self.touchdown_at.get_or_insert(now);
+                    if now - t > 1.0 {
+                        self.armed = false;
+                        self.touchdown_at = None;
+                        self.mode = match self.flavour {
+                            Flavour::Px4 => Mode::Hold,
+                            Flavour::ArduPilot => Mode::Land,
+                        };
+                        events.push(Event::Text(false, "Landed and disarmed".into()));
+                    }
+                }
+            }
+            Landed::InAir | Landed::Landing => {
+                if self.mode == Mode::Land {
+                    self.landed = Landed::Landing;
+                }
+                if alt <= 0.01 {
+                    self.landed = Landed::OnGround;
+                    self.velocity = Vector3::zeros();
+                    self.touchdown_at = Some(now);
+                    events.push(Event::Text(false, "Touchdown".into()));
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ap(f: Flavour) -> Autopilot {
+        Autopilot::new(
+            f,
+            Point3::new(0.0, 0.0, 0.0),
+            0.0,
+            VehicleConfig::default(),
+            Response::Ideal,
+            5.0,
+        )
+    }
+
+    fn fly(a: &mut Autopilot, w: &World, t: &mut f64, secs: f64) -> Vec<Event> {
+        let mut ev = Vec::new();
+        let h = 0.02;
+        let end = *t + secs;
+        while *t < end {
+            *t += h as f64;
+            a.step(w, *t, h, &mut ev);
+        }
+        ev
+    }
+
+    #[test]
+    fn px4_takeoff_offboard_and_loss() {
+        let w = World::empty([100.0, 100.0], 50.0);
+        let mut a = ap(Flavour::Px4);
+        let mut t = 0.0;
+        assert_eq!(a.takeoff(f32::NAN, 0.0), CommandResult::Denied);
+        assert_eq!(a.arm(true, false), CommandResult::Accepted);
+        assert_eq!(a.takeoff(f32::NAN, 0.0), CommandResult::Accepted);
+        fly(&mut a, &w, &mut t, 6.0);
+        assert!((a.altitude() - 5.0).abs() < 0.2, "{}", a.altitude());
+        assert_eq!(a.mode, Mode::Hold);
+        // OFFBOARD needs a live stream first.
+        assert_eq!(
+            a.set_mode(Mode::External, t),
+            CommandResult::TemporarilyRejected
+        );
+        let sp = VelocityTarget {
+            velocity: Vector3::new(2.0, 0.0, 0.0),
+            yaw: Some(0.0),
+            yaw_rate: None,
+        };
+        a.on_setpoint(sp, t);
+        assert_eq!(a.set_mode(Mode::External, t), CommandResult::Accepted);
+        for _ in 0..10 {
+            a.on_setpoint(sp, t);
+            fly(&mut a, &w, &mut t, 0.1);
+        }
+        assert!(a.position.x > 1.5);
+        // Stream stops: hold after 1 s.
+        let ev = fly(&mut a, &w, &mut t, 1.5);
+        assert_eq!(a.mode, Mode::Hold);
+        assert!(ev.iter().any(|Event::Text(_, s)| s.contains("Offboard")));
+        assert_eq!(a.velocity, Vector3::zeros());
+    }
+
+    #[test]
+    fn ardupilot_guided_stops_after_three_seconds() {
+        let w = World::empty([100.0, 100.0], 50.0);
+        let mut a = ap(Flavour::ArduPilot);
+        let mut t = 0.0;
+        a.arm(true, false);
+        assert_eq!(a.takeoff(4.0, 0.0), CommandResult::Denied, "needs GUIDED");
+        a.set_mode(Mode::External, t);
+        assert_eq!(a.takeoff(4.0, 0.0), CommandResult::Accepted);
+        fly(&mut a, &w, &mut t, 5.0);
+        assert!((a.altitude() - 4.0).abs() < 0.2);
+        a.on_setpoint(
+            VelocityTarget {
+                velocity: Vector3::new(0.0, 1.0, 0.0),
+                yaw: None,
+                yaw_rate: None,
+            },
+            t,
+        );
+        fly(&mut a, &w, &mut t, 2.0);
+        assert!(a.velocity.y > 0.9);
+        fly(&mut a, &w, &mut t, 1.5);
+        assert_eq!(a.velocity, Vector3::zeros());
+        assert_eq!(a.mode, Mode::External, "GUIDED stays");
+    }
+
+    #[test]
+    fn collisions_stop_the_vehicle() {
+        use crate::world::{FamilyKind, Obstacle};
+        let wall =
+            Obstacle::cuboid_on_ground(5.5, 0.0, 0.0, [0.5, 20.0, 15.0], FamilyKind::Wall, 0);
+        let w = World::new("wall", [100.0, 100.0], 50.0, vec![wall]);
+        let mut a = ap(Flavour::ArduPilot);
+        let mut t = 0.0;
+        a.arm(true, false);
+        a.set_mode(Mode::External, t);
+        a.takeoff(3.0, 0.0);
+        fly(&mut a, &w, &mut t, 4.0);
+        let mut ev = Vec::new();
+        for _ in 0..100 {
+            a.on_setpoint(
+                VelocityTarget {
+                    velocity: Vector3::new(3.0, 0.0, 0.0),
+                    yaw: Some(0.0),
+                    yaw_rate: None,
+                },
+                t,
+            );
+            ev.extend(fly(&mut a, &w, &mut t, 0.1));
+        }
+        assert!(a.crashed.is_some());
+        assert!(
+            a.position.x < 5.0 - 0.39 && a.position.x > 4.0,
+            "{}",
+            a.position.x
+        );
+        assert!(ev
+            .iter()
+            .any(|Event::Text(c, s)| *c && s.contains("Collision")));
+    }
+
+    #[test]
+    fn land_and_disarm() {
+        let w = World::empty([100.0, 100.0], 50.0);
+        let mut a = ap(Flavour::Px4);
+        let mut t = 0.0;
+        a.arm(true, false);
+        a.takeoff(f32::NAN, 0.0);
+        fly(&mut a, &w, &mut t, 6.0);
+        assert_eq!(a.arm(false, false), CommandResult::Denied);
+        a.land();
+        fly(&mut a, &w, &mut t, 8.0);
+        assert_eq!(a.landed, Landed::OnGround);
+        assert!(!a.armed);
+        assert!(a.crashed.is_none());
+    }
+}

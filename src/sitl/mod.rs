@@ -1,0 +1,662 @@
+//! `navbridge sitl`: a MAVLink vehicle endpoint (system 1, component 1) that
+//! steps the same world, vehicle and beams as the env, and answers like PX4
+//! or ArduPilot copter would. Time is simulated: each physics tick advances
+//! `speed` times the wall-clock tick, so tests can fly faster than real time.
+//!
+//! Pieces: [`autopilot`] (modes, setpoint rules, response, collisions; pure),
+//! [`telemetry`] (what goes on the wire), [`transport`] (UDP endpoints and
+//! fault injection), and the loop here that ties them together.
+
+pub mod autopilot;
+pub mod telemetry;
+pub mod transport;
+
+use std::future::Future;
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::time::Duration;
+
+use nalgebra::{Point3, Vector3};
+use rand::Rng;
+use rand_distr::{Distribution, Normal};
+use tokio::sync::{mpsc, watch};
+
+use crate::env::{Env, EnvConfig, EnvError, EpisodeSpec};
+use crate::error::InputError;
+use crate::link::dialect::{self, MavCmd, MavResult, MavSeverity};
+use crate::link::{encode_v2, Address, Flavour, LinkError, Mode, Msg};
+use crate::observation::NUM_BEAMS;
+use crate::sensing::SensorConfig;
+use crate::world::generate::Knobs;
+use crate::world::{Scenario, Scratch, World};
+use autopilot::{Autopilot, CommandResult, Event, Response};
+use telemetry::{Streams, Telemetry};
+pub use transport::LinkFaults;
+
+/// Our system and component id.
+pub const SYSTEM_ID: u8 = 1;
+/// The autopilot component.
+pub const COMPONENT_ID: u8 = 1;
+
+/// Faults of the sensors, all off by default.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SensorFaults {
+    /// Gaussian noise added to every range, standard deviation, m.
+    pub range_noise_m: f32,
+    /// Probability that a beam's DISTANCE_SENSOR is not sent in a burst.
+    pub beam_dropout: f32,
+}
+
+/// Everything a SITL run is.
+#[derive(Debug, Clone)]
+pub struct SitlConfig {
+    /// The environment to fly in.
+    pub scenario: Scenario,
+    /// Density and scale knobs.
+    pub knobs: Knobs,
+    /// Episode seed: draws the world, start and goal as the env does.
+    pub seed: u64,
+    /// Env constants (vehicle limits, sensor, goal radius).
+    pub env: EnvConfig,
+    /// Which autopilot to emulate.
+    pub flavour: Flavour,
+    /// Endpoints (udpin / udpout).
+    pub endpoints: Vec<Address>,
+    /// Vehicle response model.
+    pub response: Response,
+    /// Link faults.
+    pub link_faults: LinkFaults,
+    /// Sensor faults.
+    pub sensor_faults: SensorFaults,
+    /// Simulated seconds per wall-clock second.
+    pub speed: f32,
+    /// Physics step, simulated seconds.
+    pub physics_dt_s: f32,
+    /// Home latitude, longitude (deg) and altitude AMSL (m).
+    pub home_global: [f64; 3],
+}
+
+impl SitlConfig {
+    /// Defaults for `scenario` and `seed`: PX4, the two standard udpout
+    /// endpoints, ideal response, no faults, real time.
+    pub fn new(scenario: Scenario, seed: u64) -> Self {
+        SitlConfig {
+            scenario,
+            knobs: Knobs::default(),
+            seed,
+            env: EnvConfig::default(),
+            flavour: Flavour::Px4,
+            endpoints: vec![
+                "udpout:127.0.0.1:14540".parse().expect("literal address"),
+                "udpout:127.0.0.1:14550".parse().expect("literal address"),
+            ],
+            response: Response::Ideal,
+            link_faults: LinkFaults::default(),
+            sensor_faults: SensorFaults::default(),
+            speed: 1.0,
+            physics_dt_s: 0.02,
+            home_global: [47.397_742, 8.545_594, 488.0],
+        }
+    }
+
+    /// Checks the values a user can get wrong.
+    pub fn validated(self) -> Result<Self, InputError> {
+        let unit = |what: &str, v: f32| {
+            if (0.0..=1.0).contains(&v) {
+                Ok(())
+            } else {
+                Err(InputError::invalid(
+                    what,
+                    format!("{v} is not a probability in [0, 1]"),
+                ))
+            }
+        };
+        unit("--loss", self.link_faults.loss)?;
+        unit("--duplicate", self.link_faults.duplicate)?;
+        unit("--beam-dropout", self.sensor_faults.beam_dropout)?;
+        if !(self.sensor_faults.range_noise_m.is_finite()
+            && self.sensor_faults.range_noise_m >= 0.0)
+        {
+            return Err(InputError::invalid(
+                "--range-noise",
+                "must be a non-negative number of metres",
+            ));
+        }
+        if self.link_faults.latency > Duration::from_secs(10) {
+            return Err(InputError::invalid("--latency-ms", "more than 10 s"));
+        }
+        if !(self.speed.is_finite() && (0.1..=50.0).contains(&self.speed)) {
+            return Err(InputError::invalid(
+                "--speed",
+                format!("{} is outside [0.1, 50]", self.speed),
+            ));
+        }
+        let [lat, lon, alt] = self.home_global;
+        if !(lat.abs() <= 89.0 && lon.abs() <= 180.0 && alt.is_finite()) {
+            return Err(InputError::invalid(
+                "--home",
+                "latitude must be within ±89°, longitude within ±180°",
+            ));
+        }
+        if self.endpoints.is_empty() {
+            return Err(InputError::invalid(
+                "--mavlink",
+                "at least one endpoint is needed",
+            ));
+        }
+        for a in &self.endpoints {
+            if !matches!(
+                a.kind,
+                crate::link::AddressKind::UdpIn(_) | crate::link::AddressKind::UdpOut(_)
+            ) {
+                return Err(InputError::invalid(
+                    "--mavlink",
+                    format!("{a}: the SITL speaks udpin and udpout only"),
+                ));
+            }
+        }
+        Ok(self)
+    }
+}
+
+/// The mission the SITL drew from its seed, in the vehicle's local frame
+/// (origin on the ground below the start, NED horizontal, altitude up).
+#[derive(Debug, Clone)]
+pub struct Mission {
+    /// The env episode it came from.
+    pub spec: EpisodeSpec,
+    /// The world.
+    pub world: Arc<World>,
+    /// The local origin in world coordinates (ground below the start).
+    pub origin: Point3<f32>,
+    /// Goal in the local frame: north, east, altitude (m).
+    pub goal_local: Point3<f32>,
+    /// Altitude to take off to (the start's), m.
+    pub takeoff_alt_m: f32,
+    /// Seeds skipped because the take-off column was blocked.
+    pub skipped: u64,
+}
+
+impl Mission {
+    /// Draws the episode of `seed` (or the next one whose take-off column,
+    /// straight up from the ground to the start, is clear).
+    pub fn draw(cfg: &SitlConfig) -> Result<Mission, EnvError> {
+        let mut env = Env::new(cfg.env.clone(), vec![cfg.scenario.clone()], cfg.knobs)?;
+        let mut scratch = Scratch::default();
+        let r = cfg.env.vehicle.radius_m;
+        for skipped in 0..1000u64 {
+            let spec = env.draw(cfg.seed.wrapping_add(skipped))?;
+            let world = Arc::clone(env.world());
+            let ground = Point3::new(spec.start.x, spec.start.y, r + 0.05);
+            let clear = spec.start.z > ground.z
+                && world
+                    .sweep_sphere(&ground, &spec.start, r, &mut scratch)
+                    .is_none();
+            if clear {
+                let origin = Point3::new(spec.start.x, spec.start.y, 0.0);
+                return Ok(Mission {
+                    goal_local: Point3::new(
+                        spec.goal.x - origin.x,
+                        spec.goal.y - origin.y,
+                        spec.goal.z,
+                    ),
+                    takeoff_alt_m: spec.start.z,
+                    origin,
+                    world,
+                    spec,
+                    skipped,
+                });
+            }
+        }
+        Err(EnvError::NoFreeSpace {
+            world: cfg.scenario.name.clone(),
+            attempts: 1000,
+        })
+    }
+
+    /// The `fly` arguments that fly this mission.
+    pub fn fly_args(&self) -> String {
+        format!(
+            "--goal {:.1},{:.1},{:.1} --takeoff-alt {:.1}",
+            self.goal_local.x, self.goal_local.y, self.goal_local.z, self.takeoff_alt_m
+        )
+    }
+
+    /// A human description (what `navbridge sitl` prints).
+    pub fn describe(&self) -> String {
+        let d = self.goal_local - Point3::new(0.0, 0.0, self.takeoff_alt_m);
+        let mut s = format!(
+            "{}: episode seed {}{}, world seed {}\n  start: world ({:.1}, {:.1}) on the ground = local origin; take off to {:.1} m\n  goal:  local N {:.1} E {:.1} alt {:.1} m ({:.0} m from the start)\n  fly with: {}",
+            self.world.name,
+            self.spec.seed,
+            if self.skipped > 0 { format!(" (the requested seed's take-off column was blocked; skipped {})", self.skipped) } else { String::new() },
+            self.spec.world_seed,
+            self.origin.x,
+            self.origin.y,
+            self.takeoff_alt_m,
+            self.goal_local.x,
+            self.goal_local.y,
+            self.goal_local.z,
+            d.norm(),
+            self.fly_args(),
+        );
+        s.push('\n');
+        s
+    }
+}
+
+/// What the SITL saw, for `demo` and tests.
+#[derive(Debug, Clone, Default)]
+pub struct SitlReport {
+    /// Positions (world frame) every 0.5 s of simulated time while airborne.
+    pub trajectory: Vec<Point3<f32>>,
+    /// Distance flown, m.
+    pub path_length_m: f32,
+    /// Whether the vehicle came within the goal radius.
+    pub reached_goal: bool,
+    /// What it hit, if anything.
+    pub collision: Option<String>,
+    /// Simulated seconds run.
+    pub sim_time_s: f64,
+    /// Messages received and decoded.
+    pub received: u64,
+    /// Setpoints received.
+    pub setpoints: u64,
+}
+
+/// Errors of a SITL run.
+#[derive(Debug, thiserror::Error)]
+pub enum SitlError {
+    /// Drawing the mission failed.
+    #[error(transparent)]
+    Env(#[from] EnvError),
+    /// A socket could not be opened.
+    #[error(transparent)]
+    Link(#[from] LinkError),
+}
+
+/// A bound SITL, ready to run.
+pub struct Sitl {
+    cfg: SitlConfig,
+    mission: Mission,
+    transport: transport::Transport,
+    incoming: mpsc::Receiver<transport::Incoming>,
+    state_tx: watch::Sender<SitlState>,
+}
+
+/// A snapshot of the vehicle, published every tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SitlState {
+    /// Simulated time, s.
+    pub sim_time_s: f64,
+    /// Position, world frame.
+    pub position: Point3<f32>,
+    /// Armed.
+    pub armed: bool,
+    /// Mode.
+    pub mode: Mode,
+    /// Crashed.
+    pub crashed: bool,
+}
+
+impl Sitl {
+    /// Draws the mission and binds the endpoints.
+    pub async fn bind(cfg: SitlConfig) -> Result<Sitl, SitlError> {
+        let mission = Mission::draw(&cfg)?;
+        let (tx, incoming) = mpsc::channel(4096);
+        let rng = crate::seed::rng(cfg.seed, crate::seed::stream::NOISE);
+        let transport =
+            transport::Transport::bind(&cfg.endpoints, cfg.link_faults.clone(), rng, tx).await?;
+        let (state_tx, _) = watch::channel(SitlState {
+            sim_time_s: 0.0,
+            position: mission.origin,
+            armed: false,
+            mode: Mode::Hold,
+            crashed: false,
+        });
+        Ok(Sitl {
+            cfg,
+            mission,
+            transport,
+            incoming,
+            state_tx,
+        })
+    }
+
+    /// The local address of each endpoint (a `udpin:...:0` gets a port here).
+    pub fn local_addrs(&self) -> Vec<SocketAddr> {
+        self.transport.local_addrs().to_vec()
+    }
+
+    /// The mission.
+    pub fn mission(&self) -> &Mission {
+        &self.mission
+    }
+
+    /// A live view of the vehicle.
+    pub fn watch(&self) -> watch::Receiver<SitlState> {
+        self.state_tx.subscribe()
+    }
+
+    /// Runs until `shutdown` completes.
+    pub async fn run(self, shutdown: impl Future<Output = ()>) -> SitlReport {
+        let Sitl {
+            cfg,
+            mission,
+            transport,
+            mut incoming,
+            state_tx,
+        } = self;
+        let mut sim = Runner::new(cfg, mission, transport);
+        let wall_tick = Duration::from_secs_f32(sim.cfg.physics_dt_s / sim.cfg.speed);
+        let mut tick = tokio::time::interval(wall_tick);
+        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+        tokio::pin!(shutdown);
+        loop {
+            tokio::select! {
+                _ = &mut shutdown => break,
+                _ = tick.tick() => {
+                    sim.tick();
+                    state_tx.send_replace(sim.snapshot());
+                }
+                Some(inc) = incoming.recv() => sim.handle(inc),
+            }
+        }
+        sim.report
+    }
+}
+
+struct Runner {
+    cfg: SitlConfig,
+    mission: Mission,
+    transport: transport::Transport,
+    ap: Autopilot,
+    tel: Telemetry,
+    streams: Streams,
+    now: f64,
+    seq: u8,
+    scratch: Scratch,
+    rng: rand_chacha::ChaCha8Rng,
+    report: SitlReport,
+    last_track: f64,
+    events: Vec<Event>,
+}
+
+impl Runner {
+    fn new(cfg: SitlConfig, mission: Mission, transport: transport::Transport) -> Self {
+        let ap = Autopilot::new(
+            cfg.flavour,
+            mission.origin,
+            mission.spec.heading,
+            cfg.env.vehicle.clone(),
+            cfg.response,
+            mission.takeoff_alt_m,
+        );
+        let tel = Telemetry::new(
+            cfg.flavour,
+            mission.origin,
+            cfg.home_global,
+            cfg.env.sensor.range_m,
+        );
+        let rng = crate::seed::rng(cfg.seed ^ 0x5eed, crate::seed::stream::NOISE);
+        Runner {
+            cfg,
+            mission,
+            transport,
+            ap,
+            tel,
+            streams: Streams::default(),
+            now: 0.0,
+            seq: 0,
+            scratch: Scratch::default(),
+            rng,
+            report: SitlReport::default(),
+            last_track: -1.0,
+            events: Vec::new(),
+        }
+    }
+
+    fn snapshot(&self) -> SitlState {
+        SitlState {
+            sim_time_s: self.now,
+            position: self.ap.position,
+            armed: self.ap.armed,
+            mode: self.ap.mode,
+            crashed: self.ap.crashed.is_some(),
+        }
+    }
+
+    fn send(&mut self, msg: &Msg) {
+        let frame = encode_v2(SYSTEM_ID, COMPONENT_ID, self.seq, msg);
+        self.seq = self.seq.wrapping_add(1);
+        self.transport.broadcast(&frame);
+    }
+
+    fn text(&mut self, critical: bool, text: &str) {
+        if critical {
+            tracing::warn!("{text}");
+        } else {
+            tracing::info!("{text}");
+        }
+        let sev = if critical {
+            MavSeverity::MAV_SEVERITY_CRITICAL
+        } else {
+            MavSeverity::MAV_SEVERITY_INFO
+        };
+        self.send(&crate::link::statustext(sev, text));
+    }
+
+    fn tick(&mut self) {
+        let h = self.cfg.physics_dt_s;
+        self.now += f64::from(h);
+        let from = self.ap.position;
+        let was_crashed = self.ap.crashed.is_some();
+        self.ap
+            .step(&self.mission.world, self.now, h, &mut self.events);
+        let to = self.ap.position;
+        self.report.path_length_m += (to - from).norm();
+        self.report.sim_time_s = self.now;
+        if !self.report.reached_goal {
+            let goal = self.mission.spec.goal;
+            if crate::env::first_within(&from, &(to - from), &goal, self.cfg.env.goal_radius_m)
+                .is_some()
+            {
+                self.report.reached_goal = true;
+                self.events.push(Event::Text(
+                    false,
+                    "Vehicle reached the mission goal".into(),
+                ));
+            }
+        }
+        if !was_crashed {
+            if let Some(c) = self.ap.crashed {
+                self.report.collision = Some(format!("{c:?}"));
+            }
+        }
+        if self.now - self.last_track >= 0.5 && self.ap.armed {
+            self.report.trajectory.push(to);
+            self.last_track = self.now;
+        }
+        let events = std::mem::take(&mut self.events);
+        for Event::Text(critical, text) in &events {
+            self.text(*critical, text);
+        }
+        let due = self.streams.due(self.now);
+        for id in due {
+            self.emit(id);
+        }
+    }
+
+    /// Sends the message with id `id` now.
+    fn emit(&mut self, id: u32) {
+        use telemetry::ids;
+        let now = self.now;
+        match id {
+            ids::DISTANCE_SENSOR => {
+                let ranges = self.scan();
+                let ms = (now * 1000.0) as u32;
+                for (i, &r) in ranges.iter().enumerate() {
+                    let dropout = self.cfg.sensor_faults.beam_dropout;
+                    if dropout > 0.0 && self.rng.random::<f32>() < dropout {
+                        continue;
+                    }
+                    let msg =
+                        crate::link::ranges::distance_sensor(ms, i, r, self.cfg.env.sensor.range_m);
+                    self.send(&msg);
+                }
+            }
+            ids::OBSTACLE_DISTANCE => {
+                let ranges = self.scan();
+                let msg = crate::link::ranges::obstacle_distance(
+                    (now * 1e6) as u64,
+                    &ranges,
+                    self.cfg.env.sensor.range_m,
+                );
+                self.send(&msg);
+            }
+            other => {
+                if let Some(msg) = self.tel.message(other, &self.ap, now) {
+                    self.send(&msg);
+                }
+            }
+        }
+    }
+
+    fn scan(&mut self) -> [f32; NUM_BEAMS] {
+        let scan = self.cfg.env.sensor.scan(
+            &self.mission.world,
+            &self.ap.position,
+            self.ap.heading,
+            &mut self.scratch,
+        );
+        let mut r = *scan.ranges_m();
+        let sigma = self.cfg.sensor_faults.range_noise_m;
+        if sigma > 0.0 {
+            if let Ok(n) = Normal::new(0.0f32, sigma) {
+                let max = self.cfg.env.sensor.range_m;
+                for v in r.iter_mut().filter(|v| **v < max) {
+                    *v = (*v + n.sample(&mut self.rng)).clamp(0.0, max);
+                }
+            }
+        }
+        let _ = SensorConfig::beam_directions;
+        r
+    }
+
+    fn handle(&mut self, inc: transport::Incoming) {
+        self.report.received += 1;
+        let from = (inc.header.system_id, inc.header.component_id);
+        match inc.msg {
+            Msg::COMMAND_LONG(c) => {
+                if !targets_us(c.target_system, c.target_component) {
+                    return;
+                }
+                let p = [
+                    c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
+                ];
+                self.command(c.command, p, from);
+            }
+            Msg::COMMAND_INT(c) => {
+                if !targets_us(c.target_system, c.target_component) {
+                    return;
+                }
+                let p = [
+                    c.param1, c.param2, c.param3, c.param4, c.x as f32, c.y as f32, c.z,
+                ];
+                self.command(c.command, p, from);
+            }
+            Msg::SET_POSITION_TARGET_LOCAL_NED(sp) => {
+                if !targets_us(sp.target_system, sp.target_component) {
+                    return;
+                }
+                if let Some(t) = telemetry::velocity_target(&sp, self.ap.heading) {
+                    self.report.setpoints += 1;
+                    self.ap.on_setpoint(t, self.now);
+                }
+            }
+            _ => {}
+        }
+    }
+
+    // REQUEST_AUTOPILOT_CAPABILITIES is deprecated but still sent by MAVSDK.
+    #[allow(deprecated)]
+    fn command(&mut self, cmd: MavCmd, p: [f32; 7], from: (u32, u8)) {
+        let result = match cmd {
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
+                let r = self.ap.arm(p[0] > 0.5, (p[1] - 21196.0).abs() < 0.5);
+                if r == CommandResult::Accepted {
+                    self.text(false, if p[0] > 0.5 { "Armed" } else { "Disarmed" });
+                }
+                r
+            }
+            MavCmd::MAV_CMD_NAV_TAKEOFF => self.ap.takeoff(p[6], self.cfg.home_global[2] as f32),
+            MavCmd::MAV_CMD_NAV_LAND => self.ap.land(),
+            MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH => self.ap.set_mode(Mode::Rtl, self.now),
+            MavCmd::MAV_CMD_DO_SET_MODE => {
+                if (p[0] as u32) & 1 == 0 {
+                    CommandResult::Denied
+                } else {
+                    let mode = self
+                        .cfg
+                        .flavour
+                        .decode(self.cfg.flavour.custom_mode_from_params(p[1], p[2]));
+                    let r = self.ap.set_mode(mode, self.now);
+                    if r == CommandResult::Accepted {
+                        let name = self.cfg.flavour.mode_name(mode);
+                        self.text(false, &format!("Mode {name}"));
+                    }
+                    r
+                }
+            }
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => {
+                if self.streams.set_interval(p[0] as u32, p[1], self.now) {
+                    CommandResult::Accepted
+                } else {
+                    CommandResult::Denied
+                }
+            }
+            MavCmd::MAV_CMD_REQUEST_MESSAGE => {
+                let id = p[0] as u32;
+                if telemetry::ids::can_send(id) {
+                    self.ack(cmd, MavResult::MAV_RESULT_ACCEPTED, from);
+                    self.emit(id);
+                    return;
+                }
+                CommandResult::Denied
+            }
+            MavCmd::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES => {
+                self.ack(cmd, MavResult::MAV_RESULT_ACCEPTED, from);
+                self.emit(telemetry::ids::AUTOPILOT_VERSION);
+                return;
+            }
+            _ => CommandResult::Unsupported,
+        };
+        let r = match result {
+            CommandResult::Accepted => MavResult::MAV_RESULT_ACCEPTED,
+            CommandResult::TemporarilyRejected => MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
+            CommandResult::Denied => MavResult::MAV_RESULT_DENIED,
+            CommandResult::Unsupported => MavResult::MAV_RESULT_UNSUPPORTED,
+            CommandResult::Failed => MavResult::MAV_RESULT_FAILED,
+        };
+        self.ack(cmd, r, from);
+    }
+
+    fn ack(&mut self, command: MavCmd, result: MavResult, to: (u32, u8)) {
+        let msg = Msg::COMMAND_ACK(dialect::COMMAND_ACK_DATA {
+            command,
+            result,
+            progress: 0,
+            result_param2: 0,
+            target_system: to.0.min(255) as u8,
+            target_component: to.1,
+        });
+        self.send(&msg);
+    }
+}
+
+fn targets_us(system: u8, component: u8) -> bool {
+    (system == 0 || system == SYSTEM_ID) && (component == 0 || component == COMPONENT_ID)
+}
+
+#[allow(dead_code)]
+fn _unused(_: Vector3<f32>) {}

@@ -9,18 +9,18 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 
+use navbridge::bridge::{BridgeConfig, FlightReport, Geofence, Goal, Outcome};
 use navbridge::controller::Controller;
+use navbridge::demo::{self, DemoConfig};
 use navbridge::env::EnvConfig;
 use navbridge::error::InputError;
 use navbridge::eval::{self, EvalConfig};
+use navbridge::link::{Address, Flavour};
 use navbridge::plot::{view_around, MapPlot, Track};
 use navbridge::reactive::{Reactive, ReactiveConfig};
-use navbridge::world::generate::Knobs;
-use navbridge::bridge::{BridgeConfig, FlightReport, Geofence, Goal, Outcome};
-use navbridge::demo::{self, DemoConfig};
-use navbridge::link::{Address, Flavour};
 use navbridge::sitl::autopilot::Response;
 use navbridge::sitl::{LinkFaults, SensorFaults, Sitl, SitlConfig};
+use navbridge::world::generate::Knobs;
 use navbridge::world::{generate, EnvKind, Scenario};
 
 #[derive(Parser, Debug)]

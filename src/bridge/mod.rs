@@ -277,7 +277,9 @@ impl Pilot {
 struct Flight {
     cfg: BridgeConfig,
     link: Arc<Link>,
-    pilot: Pilot,
+    // In a mutex only so that the flight future is Send (controllers are
+    // Send, not Sync); there is no contention.
+    pilot: std::sync::Mutex<Pilot>,
     setpoint: watch::Sender<Option<Setpoint>>,
     inbound: mpsc::Receiver<InboundCommand>,
     monitor: Monitor,
@@ -543,7 +545,7 @@ impl Flight {
             format!(
                 "navbridge: {} engaged, {} flying to N {:.0} E {:.0} alt {:.0}",
                 flavour.mode_name(Mode::External),
-                self.pilot.name(),
+                self.pilot.lock().expect("pilot lock").name(),
                 g.x,
                 g.y,
                 g.z
@@ -616,7 +618,12 @@ impl Flight {
                         .await;
                         // Resume on the next control step; keep holding till then.
                     } else if control_step {
-                        match self.pilot.decide(&t, &self.goal) {
+                        let decided = self
+                            .pilot
+                            .get_mut()
+                            .expect("pilot lock")
+                            .decide(&t, &self.goal);
+                        match decided {
                             Ok(sp) => {
                                 self.steps += 1;
                                 self.last_yaw = sp.yaw;
@@ -780,7 +787,7 @@ pub async fn fly(
             }
             .scaled(scale),
         ),
-        pilot: Pilot::new(controller, &cfg.env),
+        pilot: std::sync::Mutex::new(Pilot::new(controller, &cfg.env)),
         cfg,
         link: Arc::clone(&link),
         setpoint: sp_tx,

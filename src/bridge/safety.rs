@@ -188,7 +188,9 @@ impl Monitor {
                     Outcome::Released,
                     format!(
                         "mode changed to {} by someone else: released control",
-                        hb.value.flavour.mode_name(hb.value.mode)
+                        hb.value
+                            .flavour
+                            .mode_name(hb.value.flavour.decode(hb.value.custom_mode))
                     ),
                 );
             }

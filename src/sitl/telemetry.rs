@@ -371,7 +371,7 @@ mod tests {
     fn streams_follow_intervals() {
         let mut s = Streams::default();
         assert!(s.set_interval(ids::ATTITUDE, 100_000.0, 0.0));
-        assert_eq!(s.interval(ids::ATTITUDE), Some(0.1));
+        assert!((s.interval(ids::ATTITUDE).unwrap() - 0.1).abs() < 1e-9);
         assert!(s.set_interval(ids::ATTITUDE, -1.0, 0.0));
         assert_eq!(s.interval(ids::ATTITUDE), None);
         assert!(!s.set_interval(9999, 1e5, 0.0));

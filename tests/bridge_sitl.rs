@@ -1,0 +1,401 @@
+//! The bridge against the SITL over real UDP sockets on loopback: whole
+//! missions in both autopilot flavours, a mission under 20 % loss and 200 ms
+//! latency, a ground station taking over mid-flight, a .tlog, and thousands
+//! of garbage datagrams at both sides. Deadlines here only guard against
+//! hangs; no assertion is about how long something took.
+
+use std::net::UdpSocket;
+use std::path::Path;
+use std::time::Duration;
+
+use navbridge::bridge::{self, BridgeConfig, Goal, Outcome};
+use navbridge::controller::Controller;
+use navbridge::env::EnvConfig;
+use navbridge::link::dialect::{self, MavCmd, MavResult};
+use navbridge::link::{decode_all, encode_v2, Flavour, Msg};
+use navbridge::reactive::{Reactive, ReactiveConfig};
+use navbridge::sitl::{LinkFaults, Sitl, SitlConfig, SitlReport};
+use navbridge::world::Scenario;
+use rand::{Rng, SeedableRng};
+
+fn scenario() -> Scenario {
+    Scenario::load(Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/data/short.toml"
+    )))
+    .unwrap()
+}
+
+fn reactive(env: &EnvConfig) -> Box<dyn Controller> {
+    Box::new(Reactive::new(
+        ReactiveConfig::default(),
+        env.normalisation.clone(),
+        env.vehicle.clone(),
+        env.dt_s,
+    ))
+}
+
+struct Run {
+    flight: bridge::FlightReport,
+    sitl: SitlReport,
+}
+
+/// SITL on `udpin:127.0.0.1:0` (+ extra endpoints), the bridge on `udpout` to it.
+async fn mission(
+    flavour: Flavour,
+    speed: f32,
+    faults: LinkFaults,
+    tweak: impl FnOnce(&mut BridgeConfig),
+) -> Run {
+    let mut cfg = SitlConfig::new(scenario(), 1);
+    cfg.flavour = flavour;
+    cfg.endpoints = vec!["udpin:127.0.0.1:0".parse().unwrap()];
+    cfg.speed = speed;
+    cfg.link_faults = faults;
+    let cfg = cfg.validated().unwrap();
+    let sitl = Sitl::bind(cfg.clone()).await.unwrap();
+    let port = sitl.local_addrs()[0].port();
+    let m = sitl.mission().clone();
+    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+    let task = tokio::spawn(sitl.run(async move {
+        let _ = stopped.await;
+    }));
+    let mut b = BridgeConfig::new(
+        format!("udpout:127.0.0.1:{port}").parse().unwrap(),
+        Goal::Local(m.goal_local),
+    );
+    b.takeoff_alt_m = Some(m.takeoff_alt_m);
+    b.time_scale = speed;
+    b.connect_timeout = Duration::from_secs(20);
+    tweak(&mut b);
+    let env = b.env.clone();
+    let guard = Duration::from_secs_f32(240.0 / speed);
+    let flight = bridge::fly(b, reactive(&env), tokio::time::sleep(guard))
+        .await
+        .expect("flight");
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    stop.send(()).unwrap();
+    let sitl = task.await.unwrap();
+    Run { flight, sitl }
+}
+
+fn assert_arrived(r: &Run) {
+    assert_eq!(r.flight.outcome, Outcome::Arrived, "{:#?}", r.flight);
+    assert!(
+        r.sitl.reached_goal,
+        "the simulator agrees the goal was reached: {:?}",
+        r.sitl.collision
+    );
+    assert!(r.sitl.collision.is_none());
+    assert!(r.flight.controller_steps > 5);
+    assert!(r.flight.path_length_m > 20.0, "{}", r.flight.path_length_m);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn px4_mission_over_udp() {
+    let dir = tempfile::tempdir().unwrap();
+    let tlog = dir.path().join("flight.tlog");
+    let t = tlog.clone();
+    let r = mission(Flavour::Px4, 4.0, LinkFaults::default(), move |b| {
+        b.record = Some(t)
+    })
+    .await;
+    assert_arrived(&r);
+    assert_eq!(r.flight.autopilot, "px4");
+    // The .tlog: [u64 big-endian µs][frame]..., every frame decodes.
+    let bytes = std::fs::read(&tlog).unwrap();
+    let mut off = 0;
+    let mut frames = 0;
+    let mut kinds = std::collections::BTreeSet::new();
+    while off + 8 < bytes.len() {
+        let ts = u64::from_be_bytes(bytes[off..off + 8].try_into().unwrap());
+        assert!(ts > 1_600_000_000_000_000, "timestamp {ts}");
+        let len = if bytes[off + 8] == 0xFD {
+            12 + bytes[off + 9] as usize
+        } else {
+            8 + bytes[off + 9] as usize
+        };
+        let frame = &bytes[off + 8..off + 8 + len];
+        let msgs = decode_all(frame);
+        assert_eq!(msgs.len(), 1, "frame at {off}");
+        kinds.insert(format!("{:?}", std::mem::discriminant(&msgs[0].1)));
+        if let Msg::SET_POSITION_TARGET_LOCAL_NED(_) = msgs[0].1 {
+            frames += 1;
+        }
+        off += 8 + len;
+    }
+    assert_eq!(off, bytes.len(), "no trailing bytes");
+    assert!(frames > 50, "setpoints recorded: {frames}");
+    assert!(kinds.len() > 8, "sent and received kinds recorded");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn ardupilot_mission_over_udp() {
+    let r = mission(Flavour::ArduPilot, 4.0, LinkFaults::default(), |_| {}).await;
+    assert_arrived(&r);
+    assert_eq!(r.flight.autopilot, "ardupilot");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn mission_survives_20_percent_loss_and_200_ms_latency() {
+    let faults = LinkFaults {
+        loss: 0.2,
+        latency: Duration::from_millis(200),
+        duplicate: 0.0,
+    };
+    // Real time, so that 200 ms is 200 ms of vehicle time too. With 20 %
+    // loss, three heartbeats in a row go missing too often for the 3 s
+    // default; the deploy guide recommends 5 s on lossy radios.
+    let r = mission(Flavour::Px4, 1.0, faults, |b| {
+        b.safety.heartbeat_timeout = Duration::from_secs(5)
+    })
+    .await;
+    assert_arrived(&r);
+}
+
+fn reply_port(sock: &UdpSocket) -> Vec<(mavlink::MavHeader, Msg)> {
+    let mut buf = [0u8; 2048];
+    match sock.recv_from(&mut buf) {
+        Ok((n, _)) => decode_all(&buf[..n]),
+        Err(_) => Vec::new(),
+    }
+}
+
+fn garbage(rng: &mut rand_chacha::ChaCha8Rng, valid: &[u8]) -> Vec<u8> {
+    match rng.random_range(0..4) {
+        0 => (0..rng.random_range(0..300))
+            .map(|_| rng.random())
+            .collect(),
+        1 => valid[..rng.random_range(0..valid.len())].to_vec(),
+        2 => {
+            let mut v = valid.to_vec();
+            let i = rng.random_range(0..v.len());
+            v[i] ^= 1 << rng.random_range(0..8);
+            v
+        }
+        _ => {
+            let mut v = vec![0xFD, rng.random(), 0, 0];
+            v.extend((0..rng.random_range(0..40)).map(|_| rng.random::<u8>()));
+            v
+        }
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn garbage_datagrams_do_not_crash_the_sitl() {
+    let peer = UdpSocket::bind("127.0.0.1:0").unwrap();
+    peer.set_read_timeout(Some(Duration::from_millis(200)))
+        .unwrap();
+    let mut cfg = SitlConfig::new(scenario(), 2);
+    cfg.endpoints = vec![format!("udpout:{}", peer.local_addr().unwrap())
+        .parse()
+        .unwrap()];
+    let sitl = Sitl::bind(cfg.validated().unwrap()).await.unwrap();
+    let sitl_addr = tokio::task::spawn_blocking({
+        let peer = peer.try_clone().unwrap();
+        move || loop {
+            let mut buf = [0u8; 512];
+            if let Ok((_, from)) = peer.recv_from(&mut buf) {
+                return from;
+            }
+        }
+    });
+    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+    let task = tokio::spawn(sitl.run(async move {
+        let _ = stopped.await;
+    }));
+    let sitl_addr = sitl_addr.await.unwrap();
+    let request = Msg::COMMAND_LONG(dialect::COMMAND_LONG_DATA {
+        param1: 148.0,
+        param2: 0.0,
+        param3: 0.0,
+        param4: 0.0,
+        param5: 0.0,
+        param6: 0.0,
+        param7: 0.0,
+        command: MavCmd::MAV_CMD_REQUEST_MESSAGE,
+        target_system: 1,
+        target_component: 1,
+        confirmation: 0,
+    });
+    let valid = encode_v2(255, 190, 0, &request);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let peer2 = peer.try_clone().unwrap();
+    tokio::task::spawn_blocking(move || {
+        for _ in 0..5000 {
+            let g = garbage(&mut rng, &valid);
+            let _ = peer2.send_to(&g, sitl_addr);
+        }
+    })
+    .await
+    .unwrap();
+    // Still alive and answering.
+    let valid = encode_v2(255, 190, 1, &request);
+    let acked = tokio::task::spawn_blocking(move || {
+        for _ in 0..100 {
+            peer.send_to(&valid, sitl_addr).unwrap();
+            for _ in 0..20 {
+                for (_, m) in reply_port(&peer) {
+                    if let Msg::COMMAND_ACK(a) = m {
+                        if a.command == MavCmd::MAV_CMD_REQUEST_MESSAGE {
+                            return a.result == MavResult::MAV_RESULT_ACCEPTED;
+                        }
+                    }
+                }
+            }
+        }
+        false
+    })
+    .await
+    .unwrap();
+    assert!(acked, "the SITL answers after 5000 bad datagrams");
+    stop.send(()).unwrap();
+    let report = task.await.unwrap();
+    assert!(report.received >= 1);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn garbage_datagrams_do_not_crash_the_bridge() {
+    // We play the vehicle on a plain socket; the bridge connects to us.
+    let vehicle = UdpSocket::bind("127.0.0.1:0").unwrap();
+    vehicle
+        .set_read_timeout(Some(Duration::from_millis(200)))
+        .unwrap();
+    let addr = vehicle.local_addr().unwrap();
+    let cfg = BridgeConfig::new(
+        format!("udpout:{addr}").parse().unwrap(),
+        Goal::Local(nalgebra::Point3::new(10.0, 0.0, 5.0)),
+    );
+    let env = cfg.env.clone();
+    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+    let fly = tokio::spawn(bridge::fly(cfg, reactive(&env), async move {
+        let _ = stopped.await;
+    }));
+    let v = vehicle.try_clone().unwrap();
+    let heard_command = tokio::task::spawn_blocking(move || {
+        // The bridge speaks first (its heartbeat): learn its address.
+        let mut buf = [0u8; 2048];
+        let (_, bridge_addr) = loop {
+            if let Ok(x) = v.recv_from(&mut buf) {
+                break x;
+            }
+        };
+        let hb = Msg::HEARTBEAT(dialect::HEARTBEAT_DATA {
+            custom_mode: 0,
+            mavtype: dialect::MavType::MAV_TYPE_QUADROTOR,
+            autopilot: dialect::MavAutopilot::MAV_AUTOPILOT_PX4,
+            base_mode: dialect::MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+            system_status: dialect::MavState::MAV_STATE_STANDBY,
+            mavlink_version: 3,
+        });
+        let valid = encode_v2(1, 1, 0, &hb);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        for _ in 0..5000 {
+            let g = garbage(&mut rng, &valid);
+            // Garbage that happens to be a valid heartbeat is fine too.
+            let _ = v.send_to(&g, bridge_addr);
+        }
+        // Now a real heartbeat: the bridge must react by asking for streams.
+        for _ in 0..50 {
+            v.send_to(&encode_v2(1, 1, 1, &hb), bridge_addr).unwrap();
+            for _ in 0..5 {
+                for (h, m) in reply_port(&v) {
+                    if let Msg::COMMAND_LONG(c) = m {
+                        if c.command == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL
+                            && h.component_id == 191
+                        {
+                            return true;
+                        }
+                    }
+                }
+            }
+        }
+        false
+    })
+    .await
+    .unwrap();
+    assert!(
+        heard_command,
+        "the bridge still works after 5000 bad datagrams"
+    );
+    assert!(!fly.is_finished(), "the bridge is still running");
+    stop.send(()).unwrap();
+    let r = fly.await.expect("no panic");
+    // Interrupted before the flight, or an error for missing telemetry: never a panic.
+    if let Ok(report) = r {
+        assert_eq!(report.outcome, Outcome::Interrupted);
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_ground_station_mode_change_releases_the_bridge() {
+    let gcs = UdpSocket::bind("127.0.0.1:0").unwrap();
+    gcs.set_read_timeout(Some(Duration::from_millis(100)))
+        .unwrap();
+    let mut cfg = SitlConfig::new(scenario(), 1);
+    cfg.endpoints = vec![
+        "udpin:127.0.0.1:0".parse().unwrap(),
+        format!("udpout:{}", gcs.local_addr().unwrap())
+            .parse()
+            .unwrap(),
+    ];
+    cfg.speed = 4.0;
+    let sitl = Sitl::bind(cfg.validated().unwrap()).await.unwrap();
+    let port = sitl.local_addrs()[0].port();
+    let m = sitl.mission().clone();
+    let mut state = sitl.watch();
+    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+    let task = tokio::spawn(sitl.run(async move {
+        let _ = stopped.await;
+    }));
+    let mut b = BridgeConfig::new(
+        format!("udpout:127.0.0.1:{port}").parse().unwrap(),
+        Goal::Local(m.goal_local),
+    );
+    b.takeoff_alt_m = Some(m.takeoff_alt_m);
+    b.time_scale = 4.0;
+    let env = b.env.clone();
+    let fly = tokio::spawn(bridge::fly(
+        b,
+        reactive(&env),
+        tokio::time::sleep(Duration::from_secs(60)),
+    ));
+    // Wait until the bridge flies in OFFBOARD, then switch to POSCTL from the GCS.
+    state
+        .wait_for(|s| s.mode == navbridge::link::Mode::External && s.armed)
+        .await
+        .unwrap();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let sitl_addr = {
+        let mut buf = [0u8; 2048];
+        loop {
+            if let Ok((_, from)) = gcs.recv_from(&mut buf) {
+                break from;
+            }
+        }
+    };
+    let (p2, p3) = Flavour::Px4.set_mode_params(navbridge::link::Mode::Manual);
+    let cmd = Msg::COMMAND_LONG(dialect::COMMAND_LONG_DATA {
+        param1: 1.0,
+        param2: p2,
+        param3: p3,
+        param4: 0.0,
+        param5: 0.0,
+        param6: 0.0,
+        param7: 0.0,
+        command: MavCmd::MAV_CMD_DO_SET_MODE,
+        target_system: 1,
+        target_component: 1,
+        confirmation: 0,
+    });
+    gcs.send_to(&encode_v2(255, 190, 0, &cmd), sitl_addr)
+        .unwrap();
+    let report = fly.await.unwrap().unwrap();
+    assert_eq!(report.outcome, Outcome::Released, "{report:#?}");
+    assert!(report.events.iter().any(|e| e.contains("released")));
+    // The bridge never took it back: the vehicle stays in the pilot's mode.
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    assert_eq!(state.borrow().mode, navbridge::link::Mode::Manual);
+    stop.send(()).unwrap();
+    let _ = task.await.unwrap();
+}

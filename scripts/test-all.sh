@@ -5,3 +5,6 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo test --all-targets
+# Real MAVLink peers (pymavlink ground station and scripted PX4, MAVSDK):
+# installs them into .venv; a missing peer fails.
+bash tests/peers/run.sh

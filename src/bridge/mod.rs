@@ -236,6 +236,13 @@ impl Pilot {
         }
     }
 
+    /// Starts the controller afresh (after the bridge overrode it: the
+    /// vehicle was braked, so whatever the controller remembers of its
+    /// motion is wrong).
+    pub fn reset(&mut self) {
+        self.controller.reset();
+    }
+
     /// The controller's name.
     pub fn name(&self) -> String {
         self.controller.name()
@@ -538,6 +545,7 @@ impl Flight {
             }
         }
         self.monitor.engage(external);
+        self.pilot.get_mut().expect("pilot lock").reset();
         self.engaged_at = Some(Instant::now());
         let g = self.goal;
         self.event(
@@ -611,6 +619,7 @@ impl Flight {
                 }
                 Verdict::Go => {
                     if braking.take().is_some() {
+                        self.pilot.get_mut().expect("pilot lock").reset();
                         self.event(
                             MavSeverity::MAV_SEVERITY_INFO,
                             "navbridge: inputs back: resuming".into(),

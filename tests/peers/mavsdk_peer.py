@@ -1,0 +1,87 @@
+"""MAVSDK (the native `mavsdk` 4.x Python binding, unmodified) against
+`navbridge sitl` (PX4 flavour): connect, arm, take off, offboard velocity,
+land."""
+import argparse
+import asyncio
+
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+from common import check, fail, free_udp_port, start, stop
+
+ap = argparse.ArgumentParser()
+ap.add_argument("--bin", required=True)
+args = ap.parse_args()
+SPEED = 4.0
+
+
+async def until(what, timeout, probe):
+    """Polls `probe` until it returns true (timeout only guards against hangs)."""
+    loop = asyncio.get_running_loop()
+    end = loop.time() + timeout
+    while loop.time() < end:
+        if await probe():
+            return
+        await asyncio.sleep(0.1)
+    fail(f"{what} not within {timeout} s")
+
+
+async def main():
+    port = free_udp_port()
+    sitl = start(args.bin, "sitl", "--env", "I", "--seed", "3", "--autopilot", "px4",
+                 "--mavlink", f"udpout:127.0.0.1:{port}", "--speed", SPEED, "--duration", 150)
+    try:
+        config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+        async with Mavsdk(config) as mavsdk:
+            await mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
+            system = await mavsdk.first_autopilot(timeout_s=20.0)
+            check(system is not None, "MAVSDK found the autopilot")
+            check(await system.is_connected(), "connected")
+            action = ActionAsync(system)
+            offboard = OffboardAsync(system)
+            telemetry = TelemetryAsync(system)
+            await action.arm()
+            await until("armed", 20, telemetry.armed)
+            print("ok: armed", flush=True)
+            await action.takeoff()
+
+            async def high():
+                p = await telemetry.position()
+                return p.relative_altitude_m > 2.0 and await telemetry.in_air()
+
+            await until("in the air", 60, high)
+            print("ok: took off", flush=True)
+            start_pos = (await telemetry.position_velocity_ned()).position
+            await offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+            await offboard.start()
+            check(await offboard.is_active(), "offboard active")
+            await offboard.set_velocity_ned(VelocityNedYaw(2.0, 0.0, 0.0, 0.0))
+
+            async def moved():
+                p = (await telemetry.position_velocity_ned()).position
+                return p.north_m - start_pos.north_m > 4.0
+
+            await until("moved 4 m north in offboard", 30, moved)
+            print("ok: offboard velocity moves the vehicle", flush=True)
+            await offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+            await offboard.stop()
+            await action.land()
+
+            async def landed():
+                return not await telemetry.in_air()
+
+            await until("landed", 90, landed)
+            await until("disarmed", 30, lambda: _not(telemetry.armed))
+            print("ok: landed and disarmed", flush=True)
+        print("PASS mavsdk", flush=True)
+    finally:
+        stop(sitl)
+
+
+async def _not(probe):
+    return not await probe()
+
+
+asyncio.run(main())

@@ -1,0 +1,152 @@
+//! Bridge benchmarks (docs/benchmarks.md, "Bridge"):
+//! - `sensor_to_setpoint`: one telemetry burst (35 DISTANCE_SENSOR,
+//!   LOCAL_POSITION_NED, ATTITUDE) from wire bytes to the encoded setpoint
+//!   frame: decode, telemetry cache, observation, controller, setpoint,
+//!   encode. Also printed as p50/p99 over 20 000 runs.
+//! - `decode`: MAVLink decode throughput on a recorded-like stream (the same
+//!   bytes `benches/decode_pymavlink.py` times with pymavlink); the stream is
+//!   written to target/bridge-bench-stream.bin.
+
+use std::time::Instant;
+
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use navbridge::bridge::telemetry::Telemetry;
+use navbridge::bridge::{offboard, Pilot};
+use navbridge::env::EnvConfig;
+use navbridge::link::dialect::{self, MavAutopilot, MavModeFlag, MavState, MavType};
+use navbridge::link::ranges::distance_sensor;
+use navbridge::link::{decode_all, encode_v2, Msg};
+use navbridge::reactive::{Reactive, ReactiveConfig};
+
+fn burst(seq: &mut u8, t_ms: u32) -> Vec<u8> {
+    let mut out = Vec::new();
+    let mut push = |m: &Msg, out: &mut Vec<u8>| {
+        out.extend(encode_v2(1, 1, *seq, m));
+        *seq = seq.wrapping_add(1);
+    };
+    push(
+        &Msg::HEARTBEAT(dialect::HEARTBEAT_DATA {
+            custom_mode: 6 << 16,
+            mavtype: MavType::MAV_TYPE_QUADROTOR,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
+            base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+                | MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED,
+            system_status: MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        }),
+        &mut out,
+    );
+    push(
+        &Msg::LOCAL_POSITION_NED(dialect::LOCAL_POSITION_NED_DATA {
+            time_boot_ms: t_ms,
+            x: 10.0,
+            y: -3.0,
+            z: -8.0,
+            vx: 2.0,
+            vy: 0.5,
+            vz: 0.0,
+        }),
+        &mut out,
+    );
+    push(
+        &Msg::ATTITUDE(dialect::ATTITUDE_DATA {
+            time_boot_ms: t_ms,
+            roll: 0.0,
+            pitch: 0.0,
+            yaw: 0.3,
+            rollspeed: 0.0,
+            pitchspeed: 0.0,
+            yawspeed: 0.0,
+        }),
+        &mut out,
+    );
+    for i in 0..35 {
+        let r = 2.0 + (i as f32 * 0.37 + t_ms as f32 * 1e-3).sin().abs() * 8.0;
+        push(&distance_sensor(t_ms, i, r, 10.0), &mut out);
+    }
+    out
+}
+
+fn pipeline(
+    bytes: &[u8],
+    tel: &mut Telemetry,
+    pilot: &mut Pilot,
+    goal: &nalgebra::Point3<f32>,
+) -> Vec<u8> {
+    let now = tokio::time::Instant::now();
+    for (h, m) in decode_all(bytes) {
+        tel.update((h.system_id, h.component_id), &m, now);
+    }
+    let sp = pilot.decide(tel, goal).expect("fresh telemetry");
+    encode_v2(1, 191, 0, &offboard::message(&sp, (1, 1), 0))
+}
+
+fn sensor_to_setpoint(c: &mut Criterion) {
+    let env = EnvConfig::default();
+    let mut pilot = Pilot::new(
+        Box::new(Reactive::new(
+            ReactiveConfig::default(),
+            env.normalisation.clone(),
+            env.vehicle.clone(),
+            env.dt_s,
+        )),
+        &env,
+    );
+    let mut tel = Telemetry::default();
+    let mut seq = 0u8;
+    let bursts: Vec<Vec<u8>> = (0..64).map(|k| burst(&mut seq, k * 100)).collect();
+    let goal = nalgebra::Point3::new(150.0, 40.0, 10.0);
+    // Percentiles, measured by hand (criterion reports means).
+    let mut samples = Vec::with_capacity(20_000);
+    for k in 0..20_000 {
+        let b = &bursts[k % bursts.len()];
+        let t = Instant::now();
+        let out = pipeline(b, &mut tel, &mut pilot, &goal);
+        samples.push(t.elapsed().as_nanos() as u64);
+        std::hint::black_box(out);
+    }
+    samples.sort_unstable();
+    let p = |q: f64| samples[((samples.len() as f64 - 1.0) * q) as usize] as f64 / 1000.0;
+    eprintln!(
+        "sensor_to_setpoint ({} bytes, 38 frames in, 1 frame out): p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs",
+        bursts[0].len(),
+        p(0.5),
+        p(0.99),
+        p(1.0)
+    );
+    let mut k = 0;
+    c.bench_function("sensor_to_setpoint", |b| {
+        b.iter(|| {
+            k += 1;
+            pipeline(&bursts[k % bursts.len()], &mut tel, &mut pilot, &goal)
+        })
+    });
+}
+
+fn decode(c: &mut Criterion) {
+    let mut seq = 0u8;
+    let mut stream = Vec::new();
+    for k in 0..200 {
+        stream.extend(burst(&mut seq, k * 100));
+    }
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("target/bridge-bench-stream.bin");
+    if let Err(e) = std::fs::write(&path, &stream) {
+        eprintln!("cannot write {}: {e}", path.display());
+    }
+    let frames = decode_all(&stream).len();
+    eprintln!(
+        "decode stream: {} bytes, {frames} frames -> {}",
+        stream.len(),
+        path.display()
+    );
+    let mut g = c.benchmark_group("decode");
+    g.throughput(Throughput::Bytes(stream.len() as u64));
+    g.bench_function("navbridge_decode_all", |b| {
+        b.iter(|| decode_all(std::hint::black_box(&stream)).len())
+    });
+    g.finish();
+}
+
+criterion_group!(benches, sensor_to_setpoint, decode);
+criterion_main!(benches);

@@ -43,6 +43,7 @@ class Vehicle:
         self.ranges = True
         self.offboard_requests = 0
         self.boot = time.time()
+        self.reposition_ack = None
 
     def ms(self):
         return int((time.time() - self.boot) * 1000)
@@ -75,6 +76,8 @@ def send_telemetry(now, last):
 
 def handle(msg, now):
     t = msg.get_type()
+    if t == "COMMAND_ACK" and msg.get_srcComponent() == 191 and msg.command == m.MAV_CMD_DO_REPOSITION:
+        v.reposition_ack = msg.result
     if t == "COMMAND_LONG":
         result = m.MAV_RESULT_ACCEPTED
         if msg.command == m.MAV_CMD_COMPONENT_ARM_DISARM:
@@ -168,6 +171,24 @@ try:
     if not again:
         print([(round(s[0] - t1, 2), round(s[1], 2), round(s[2], 2)) for s in v.setpoints if s[0] > t1][::5])
     check(len(again) > 0, "moves again when ranges return")
+
+    # A ground station moves the goal 150 m east (DO_REPOSITION to the bridge).
+    gcs = mavutil.mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    lat0, lon0 = 47.397742, 8.545594
+    east_lon = lon0 + 150.0 / (6378137.0 * math.pi / 180.0 * math.cos(math.radians(lat0)))
+    cmd = gcs.command_long_encode(1, 191, m.MAV_CMD_DO_REPOSITION, 0, -1, 0, 0, math.nan,
+                                  lat0 + v.pos[0] / (6378137.0 * math.pi / 180.0), east_lon, 5.0)
+    link.write(cmd.pack(gcs))
+    t3 = time.time()
+    acked = False
+    end = time.time() + 5
+    while time.time() < end and not acked:
+        run(0.05)
+        acked = v.reposition_ack == m.MAV_RESULT_ACCEPTED
+    check(acked, "the bridge accepted DO_REPOSITION")
+    run(8.0)
+    east = [s for s in v.setpoints if s[0] > t3 + 5.0 and s[2] > 0.5 and abs(s[1]) < s[2]]
+    check(len(east) > 0, "the bridge turned toward the new goal in the east")
 
     # A pilot switches to POSCTL: the bridge must stop streaming at once.
     v.mode = PX4_POSCTL

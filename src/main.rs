@@ -130,31 +130,31 @@ struct SitlArgs {
     #[arg(long, default_value = "ideal")]
     response: String,
     /// Simulated seconds per wall-clock second (tests and demos run faster).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
     speed: f32,
     /// Home position LAT,LON,ALT (deg, deg, m AMSL).
     #[arg(long, default_value = "47.397742,8.545594,488.0")]
     home: String,
     /// Fault: probability of dropping a datagram (each direction).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     loss: f32,
     /// Fault: added one-way latency, ms (each direction).
     #[arg(long, default_value_t = 0)]
     latency_ms: u64,
     /// Fault: probability of duplicating a datagram.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     duplicate: f32,
     /// Fault: Gaussian range noise, standard deviation in m.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     range_noise: f32,
     /// Fault: probability that a beam's DISTANCE_SENSOR is skipped.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     beam_dropout: f32,
     /// Environment constants (TOML with the fields of `EnvConfig`).
     #[arg(long)]
     config: Option<PathBuf>,
     /// Stop after this many wall-clock seconds (default: run until SIGINT/SIGTERM).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     duration: Option<f32>,
 }
 
@@ -176,7 +176,7 @@ struct FlyArgs {
     #[arg(long)]
     policy: Option<PathBuf>,
     /// Arm and take off to this altitude (m) first.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     takeoff_alt: Option<f32>,
     /// Land on arrival (default: hold).
     #[arg(long)]
@@ -185,31 +185,31 @@ struct FlyArgs {
     #[arg(long)]
     record: Option<PathBuf>,
     /// Hold and report "trapped" after this many seconds without progress.
-    #[arg(long, default_value_t = 60.0)]
+    #[arg(long, default_value_t = 60.0, allow_negative_numbers = true)]
     trapped_after: f32,
     /// Brake when no range message came for this long, ms.
     #[arg(long, default_value_t = 500)]
     stale_ranges_ms: u64,
     /// Stop commanding after this long without a heartbeat, s.
-    #[arg(long, default_value_t = 3.0)]
+    #[arg(long, default_value_t = 3.0, allow_negative_numbers = true)]
     heartbeat_timeout: f32,
     /// Geofence: lowest altitude, m above home.
-    #[arg(long, default_value_t = 0.3)]
+    #[arg(long, default_value_t = 0.3, allow_negative_numbers = true)]
     fence_min_alt: f32,
     /// Geofence: highest altitude, m above home.
-    #[arg(long, default_value_t = 120.0)]
+    #[arg(long, default_value_t = 120.0, allow_negative_numbers = true)]
     fence_max_alt: f32,
     /// Geofence: largest distance from home, m.
-    #[arg(long, default_value_t = 2000.0)]
+    #[arg(long, default_value_t = 2000.0, allow_negative_numbers = true)]
     fence_radius: f32,
     /// Setpoint stream rate, Hz.
-    #[arg(long, default_value_t = 20.0)]
+    #[arg(long, default_value_t = 20.0, allow_negative_numbers = true)]
     setpoint_hz: f32,
     /// Simulation only: vehicle seconds per wall second (match the SITL's --speed).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
     time_scale: f32,
     /// Seconds to wait for the autopilot's first heartbeat.
-    #[arg(long, default_value_t = 30.0)]
+    #[arg(long, default_value_t = 30.0, allow_negative_numbers = true)]
     connect_timeout: f32,
     /// Environment constants (TOML with the fields of `EnvConfig`): dt, vehicle limits, normalisation.
     #[arg(long)]
@@ -240,7 +240,7 @@ struct DemoArgs {
     #[arg(long, default_value = "ideal")]
     response: String,
     /// Simulated seconds per wall second.
-    #[arg(long, default_value_t = 5.0)]
+    #[arg(long, default_value_t = 5.0, allow_negative_numbers = true)]
     speed: f32,
     /// Where to write the trajectory picture.
     #[arg(long, default_value = "out/demo.png")]

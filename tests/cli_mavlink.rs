@@ -19,43 +19,100 @@ fn expect_usage_error(args: &[&str], needles: &[&str]) {
     let err = String::from_utf8_lossy(&o.stderr).into_owned();
     assert_eq!(o.status.code(), Some(2), "args {args:?}: stderr {err}");
     for n in needles {
-        assert!(err.contains(n), "args {args:?}: {err:?} should mention {n:?}");
+        assert!(
+            err.contains(n),
+            "args {args:?}: {err:?} should mention {n:?}"
+        );
     }
     assert!(!err.contains("panicked"), "{err}");
 }
 
 #[test]
 fn fly_refuses_bad_input() {
-    expect_usage_error(&["fly", "--connect", "bogus", "--goal", "1,2,3"], &["connection address"]);
-    expect_usage_error(&["fly", "--connect", "udpin:0.0.0.0:99999", "--goal", "1,2,3"], &["port"]);
-    expect_usage_error(&["fly", "--connect", "serial:/dev/ttyS0:fast", "--goal", "1,2,3"], &["baud"]);
-    expect_usage_error(&["fly", "--goal", "1,2"], &["--goal", "3 comma-separated"]);
-    expect_usage_error(&["fly", "--goal", "1,x,3"], &["--goal", "not a finite number"]);
-    expect_usage_error(&["fly"], &["a goal is needed"]);
-    expect_usage_error(&["fly", "--goal", "1,2,3", "--goal-global", "47,8,10"], &["not both"]);
-    expect_usage_error(&["fly", "--goal-global", "95,8,10"], &["--goal-global"]);
-    expect_usage_error(&["fly", "--goal", "1,2,3", "--takeoff-alt", "-4"], &["--takeoff-alt"]);
-    expect_usage_error(&["fly", "--goal", "1,2,3", "--setpoint-hz", "5"], &["--setpoint-hz"]);
-    expect_usage_error(&["fly", "--goal", "1,2,3", "--controller", "magic"], &["--controller", "magic"]);
     expect_usage_error(
-        &["fly", "--goal", "1,2,3", "--policy", "policies/frsvg0.safetensors"],
+        &["fly", "--connect", "bogus", "--goal", "1,2,3"],
+        &["connection address"],
+    );
+    expect_usage_error(
+        &["fly", "--connect", "udpin:0.0.0.0:99999", "--goal", "1,2,3"],
+        &["port"],
+    );
+    expect_usage_error(
+        &[
+            "fly",
+            "--connect",
+            "serial:/dev/ttyS0:fast",
+            "--goal",
+            "1,2,3",
+        ],
+        &["baud"],
+    );
+    expect_usage_error(&["fly", "--goal", "1,2"], &["--goal", "3 comma-separated"]);
+    expect_usage_error(
+        &["fly", "--goal", "1,x,3"],
+        &["--goal", "not a finite number"],
+    );
+    expect_usage_error(&["fly"], &["a goal is needed"]);
+    expect_usage_error(
+        &["fly", "--goal", "1,2,3", "--goal-global", "47,8,10"],
+        &["not both"],
+    );
+    expect_usage_error(&["fly", "--goal-global", "95,8,10"], &["--goal-global"]);
+    expect_usage_error(
+        &["fly", "--goal", "1,2,3", "--takeoff-alt", "-4"],
+        &["--takeoff-alt"],
+    );
+    expect_usage_error(
+        &["fly", "--goal", "1,2,3", "--setpoint-hz", "5"],
+        &["--setpoint-hz"],
+    );
+    expect_usage_error(
+        &["fly", "--goal", "1,2,3", "--controller", "magic"],
+        &["--controller", "magic"],
+    );
+    expect_usage_error(
+        &[
+            "fly",
+            "--goal",
+            "1,2,3",
+            "--policy",
+            "policies/frsvg0.safetensors",
+        ],
         &["--policy", "policy loading not available yet"],
     );
-    expect_usage_error(&["fly", "--goal", "1,2,3", "--record", "/nonexistent-dir/x.tlog"], &["/nonexistent-dir/x.tlog"]);
+    expect_usage_error(
+        &[
+            "fly",
+            "--goal",
+            "1,2,3",
+            "--record",
+            "/nonexistent-dir/x.tlog",
+        ],
+        &["/nonexistent-dir/x.tlog"],
+    );
 }
 
 #[test]
 fn sitl_and_demo_refuse_bad_input() {
     expect_usage_error(&["sitl", "--autopilot", "inav"], &["--autopilot", "inav"]);
-    expect_usage_error(&["sitl", "--mavlink", "tcpin:127.0.0.1:5760"], &["udpin and udpout only"]);
-    expect_usage_error(&["sitl", "--mavlink", "udpout:nowhere"], &["connection address"]);
+    expect_usage_error(
+        &["sitl", "--mavlink", "tcpin:127.0.0.1:5760"],
+        &["udpin and udpout only"],
+    );
+    expect_usage_error(
+        &["sitl", "--mavlink", "udpout:nowhere"],
+        &["connection address"],
+    );
     expect_usage_error(&["sitl", "--loss", "1.5"], &["--loss"]);
     expect_usage_error(&["sitl", "--speed", "0"], &["--speed"]);
     expect_usage_error(&["sitl", "--response", "springy"], &["--response"]);
     expect_usage_error(&["sitl", "--home", "47,8"], &["--home"]);
     expect_usage_error(&["sitl", "--env", "IX"], &["IX"]);
     expect_usage_error(&["demo", "--env", "V"], &["V"]);
-    expect_usage_error(&["demo", "--policy", "nope.safetensors"], &["policy loading not available yet"]);
+    expect_usage_error(
+        &["demo", "--policy", "nope.safetensors"],
+        &["policy loading not available yet"],
+    );
 }
 
 /// Reads lines from `r` until one contains `needle`.
@@ -73,7 +130,17 @@ fn line_with(r: &mut impl BufRead, needle: &str) -> String {
 #[test]
 fn sigterm_leaves_the_vehicle_holding_and_exits_0() {
     let mut sitl = Command::new(env!("CARGO_BIN_EXE_navbridge"))
-        .args(["sitl", "--seed", "1", "--speed", "4", "--mavlink", "udpin:127.0.0.1:0", "--duration", "120"])
+        .args([
+            "sitl",
+            "--seed",
+            "1",
+            "--speed",
+            "4",
+            "--mavlink",
+            "udpin:127.0.0.1:0",
+            "--duration",
+            "120",
+        ])
         .env("RUST_LOG", "info")
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -81,12 +148,26 @@ fn sigterm_leaves_the_vehicle_holding_and_exits_0() {
         .unwrap();
     let mut out = BufReader::new(sitl.stdout.take().unwrap());
     let fly_args = line_with(&mut out, "fly with:");
-    let fly_args: Vec<String> = fly_args.split("fly with:").nth(1).unwrap().split_whitespace().map(String::from).collect();
+    let fly_args: Vec<String> = fly_args
+        .split("fly with:")
+        .nth(1)
+        .unwrap()
+        .split_whitespace()
+        .map(String::from)
+        .collect();
     let addr = line_with(&mut out, "SITL (system 1, component 1) on");
     let addr = addr.trim().rsplit(' ').next().unwrap().to_string();
     let mut err = BufReader::new(sitl.stderr.take().unwrap());
     let mut fly = Command::new(env!("CARGO_BIN_EXE_navbridge"))
-        .args(["fly", "--connect", &format!("udpout:{addr}"), "--time-scale", "4", "--controller", "reactive"])
+        .args([
+            "fly",
+            "--connect",
+            &format!("udpout:{addr}"),
+            "--time-scale",
+            "4",
+            "--controller",
+            "reactive",
+        ])
         .args(&fly_args)
         .env("RUST_LOG", "info")
         .stdout(Stdio::piped())
@@ -97,13 +178,20 @@ fn sigterm_leaves_the_vehicle_holding_and_exits_0() {
     line_with(&mut err, "Mode OFFBOARD");
     std::thread::sleep(Duration::from_millis(500));
     let pid = fly.id().to_string();
-    assert!(Command::new("kill").args(["-TERM", &pid]).status().unwrap().success());
+    assert!(Command::new("kill")
+        .args(["-TERM", &pid])
+        .status()
+        .unwrap()
+        .success());
     let deadline = Instant::now() + Duration::from_secs(30);
     let status = loop {
         if let Some(s) = fly.try_wait().unwrap() {
             break s;
         }
-        assert!(Instant::now() < deadline, "the bridge did not exit after SIGTERM");
+        assert!(
+            Instant::now() < deadline,
+            "the bridge did not exit after SIGTERM"
+        );
         std::thread::sleep(Duration::from_millis(50));
     };
     let mut report = String::new();

@@ -47,13 +47,26 @@ async fn mission(
     faults: LinkFaults,
     tweak: impl FnOnce(&mut BridgeConfig),
 ) -> Run {
+    mission_with(flavour, speed, faults, |_| {}, tweak, false).await
+}
+
+async fn mission_with(
+    flavour: Flavour,
+    speed: f32,
+    faults: LinkFaults,
+    sitl_tweak: impl FnOnce(&mut SitlConfig),
+    tweak: impl FnOnce(&mut BridgeConfig),
+    wait_disarmed: bool,
+) -> Run {
     let mut cfg = SitlConfig::new(scenario(), 1);
     cfg.flavour = flavour;
     cfg.endpoints = vec!["udpin:127.0.0.1:0".parse().unwrap()];
     cfg.speed = speed;
     cfg.link_faults = faults;
+    sitl_tweak(&mut cfg);
     let cfg = cfg.validated().unwrap();
     let sitl = Sitl::bind(cfg.clone()).await.unwrap();
+    let mut state = sitl.watch();
     let port = sitl.local_addrs()[0].port();
     let m = sitl.mission().clone();
     let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
@@ -73,6 +86,13 @@ async fn mission(
     let flight = bridge::fly(b, reactive(&env), tokio::time::sleep(guard))
         .await
         .expect("flight");
+    if wait_disarmed {
+        let guard = Duration::from_secs_f32(120.0 / speed);
+        tokio::time::timeout(guard, state.wait_for(|s| !s.armed))
+            .await
+            .expect("the vehicle lands and disarms")
+            .unwrap();
+    }
     tokio::time::sleep(Duration::from_millis(100)).await;
     stop.send(()).unwrap();
     let sitl = task.await.unwrap();
@@ -134,6 +154,67 @@ async fn ardupilot_mission_over_udp() {
     let r = mission(Flavour::ArduPilot, 4.0, LinkFaults::default(), |_| {}).await;
     assert_arrived(&r);
     assert_eq!(r.flight.autopilot, "ardupilot");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn ardupilot_lag_response_mission_lands_on_arrival() {
+    let r = mission_with(
+        Flavour::ArduPilot,
+        4.0,
+        LinkFaults::default(),
+        |s| s.response = navbridge::sitl::autopilot::Response::lag(),
+        |b| b.land = true,
+        true,
+    )
+    .await;
+    assert_arrived(&r);
+    assert!(r.flight.events.iter().any(|e| e.contains("arrived")));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_silent_vehicle_is_a_lost_link() {
+    let mut cfg = SitlConfig::new(scenario(), 1);
+    cfg.endpoints = vec!["udpin:127.0.0.1:0".parse().unwrap()];
+    cfg.speed = 4.0;
+    let sitl = Sitl::bind(cfg.validated().unwrap()).await.unwrap();
+    let port = sitl.local_addrs()[0].port();
+    let m = sitl.mission().clone();
+    let mut state = sitl.watch();
+    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+    let task = tokio::spawn(sitl.run(async move {
+        let _ = stopped.await;
+    }));
+    let mut b = BridgeConfig::new(
+        format!("udpout:127.0.0.1:{port}").parse().unwrap(),
+        Goal::Local(m.goal_local),
+    );
+    b.takeoff_alt_m = Some(m.takeoff_alt_m);
+    b.time_scale = 4.0;
+    let env = b.env.clone();
+    let fly = tokio::spawn(bridge::fly(
+        b,
+        reactive(&env),
+        tokio::time::sleep(Duration::from_secs(60)),
+    ));
+    // Flying under the bridge's setpoints: in OFFBOARD and away from the start.
+    let origin = m.origin;
+    state
+        .wait_for(|s| {
+            let d = s.position - origin;
+            s.mode == navbridge::link::Mode::External && (d.x * d.x + d.y * d.y).sqrt() > 3.0
+        })
+        .await
+        .unwrap();
+    // The vehicle goes silent (the SITL stops and closes its socket).
+    stop.send(()).unwrap();
+    let _ = task.await.unwrap();
+    let report = fly.await.unwrap().unwrap();
+    assert_eq!(report.outcome, Outcome::LinkLost, "{report:#?}");
+    assert!(
+        report.message.contains("heartbeat lost"),
+        "{}",
+        report.message
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

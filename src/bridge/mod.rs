@@ -38,6 +38,10 @@ pub use safety::{Geofence, Outcome, SafetyConfig};
 use safety::{Hazard, Monitor, Verdict};
 use telemetry::Telemetry;
 
+/// How often a command is sent before giving up (each waits 1 s for its
+/// ack): enough for a 20 %-loss link in both directions.
+const COMMAND_TRIES: u8 = 6;
+
 /// Where to fly.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Goal {
@@ -335,7 +339,12 @@ impl Flight {
     async fn command(&self, what: &str, cmd: MavCmd, params: [f32; 7]) -> Result<(), BridgeError> {
         let r = self
             .link
-            .command(cmd, params, self.scaled(Duration::from_millis(1000)), 3)
+            .command(
+                cmd,
+                params,
+                self.scaled(Duration::from_millis(1000)),
+                COMMAND_TRIES,
+            )
             .await;
         match r {
             Some(MavResult::MAV_RESULT_ACCEPTED) => Ok(()),

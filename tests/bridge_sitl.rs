@@ -151,7 +151,16 @@ async fn px4_mission_over_udp() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn ardupilot_mission_over_udp() {
-    let r = mission(Flavour::ArduPilot, 4.0, LinkFaults::default(), |_| {}).await;
+    // With the goal given as latitude/longitude (--goal-global).
+    let home = SitlConfig::new(scenario(), 1).home_global;
+    let r = mission(Flavour::ArduPilot, 4.0, LinkFaults::default(), move |b| {
+        let Goal::Local(g) = b.goal else {
+            unreachable!()
+        };
+        let (lat, lon) = navbridge::link::local_to_global(home, f64::from(g.x), f64::from(g.y));
+        b.goal = Goal::Global { lat, lon, alt: g.z };
+    })
+    .await;
     assert_arrived(&r);
     assert_eq!(r.flight.autopilot, "ardupilot");
 }

@@ -203,3 +203,23 @@ fn sigterm_leaves_the_vehicle_holding_and_exits_0() {
     let _ = sitl.kill();
     let _ = sitl.wait();
 }
+
+#[test]
+fn the_default_demo_succeeds() {
+    let dir = tempfile::tempdir().unwrap();
+    let png = dir.path().join("demo.png");
+    let o = navbridge(&["demo", "--png", png.to_str().unwrap()]);
+    let out = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{out}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(out.contains("flying the reactive controller"), "{out}");
+    assert!(
+        out.contains("demo: SUCCESS") && out.contains("goal reached"),
+        "{out}"
+    );
+    assert!(std::fs::metadata(&png).unwrap().len() > 10_000);
+}

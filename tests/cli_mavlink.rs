@@ -205,10 +205,18 @@ fn sigterm_leaves_the_vehicle_holding_and_exits_0() {
 }
 
 #[test]
-fn the_default_demo_succeeds() {
+fn the_demo_succeeds_with_the_reactive_controller() {
     let dir = tempfile::tempdir().unwrap();
     let png = dir.path().join("demo.png");
-    let o = navbridge(&["demo", "--png", png.to_str().unwrap()]);
+    // The default mission (ENV-I, seed 0); the controller named so that the
+    // test still means the same once a bundled policy exists.
+    let o = navbridge(&[
+        "demo",
+        "--controller",
+        "reactive",
+        "--png",
+        png.to_str().unwrap(),
+    ]);
     let out = String::from_utf8_lossy(&o.stdout).into_owned();
     assert_eq!(
         o.status.code(),
@@ -216,7 +224,7 @@ fn the_default_demo_succeeds() {
         "{out}\n{}",
         String::from_utf8_lossy(&o.stderr)
     );
-    assert!(out.contains("flying the reactive controller"), "{out}");
+    assert!(out.contains("controller: reactive"), "{out}");
     assert!(
         out.contains("demo: SUCCESS") && out.contains("goal reached"),
         "{out}"

@@ -489,3 +489,84 @@ async fn a_ground_station_mode_change_releases_the_bridge() {
     stop.send(()).unwrap();
     let _ = task.await.unwrap();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_pilot_taking_over_during_the_climb_releases_the_bridge() {
+    let gcs = UdpSocket::bind("127.0.0.1:0").unwrap();
+    gcs.set_read_timeout(Some(Duration::from_millis(100)))
+        .unwrap();
+    let mut cfg = SitlConfig::new(scenario(), 1);
+    cfg.endpoints = vec![
+        "udpin:127.0.0.1:0".parse().unwrap(),
+        format!("udpout:{}", gcs.local_addr().unwrap())
+            .parse()
+            .unwrap(),
+    ];
+    cfg.speed = 2.0;
+    let sitl = Sitl::bind(cfg.validated().unwrap()).await.unwrap();
+    let port = sitl.local_addrs()[0].port();
+    let m = sitl.mission().clone();
+    let mut state = sitl.watch();
+    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+    let task = tokio::spawn(sitl.run(async move {
+        let _ = stopped.await;
+    }));
+    let mut b = BridgeConfig::new(
+        format!("udpout:127.0.0.1:{port}").parse().unwrap(),
+        Goal::Local(m.goal_local),
+    );
+    b.takeoff_alt_m = Some(m.takeoff_alt_m);
+    b.time_scale = 2.0;
+    let env = b.env.clone();
+    let fly = tokio::spawn(bridge::fly(
+        b,
+        reactive(&env),
+        tokio::time::sleep(Duration::from_secs(60)),
+    ));
+    state
+        .wait_for(|s| s.mode == navbridge::link::Mode::Takeoff)
+        .await
+        .unwrap();
+    let sitl_addr = {
+        let mut buf = [0u8; 2048];
+        loop {
+            if let Ok((_, from)) = gcs.recv_from(&mut buf) {
+                break from;
+            }
+        }
+    };
+    let (p2, p3) = Flavour::Px4.set_mode_params(navbridge::link::Mode::Manual);
+    let cmd = Msg::COMMAND_LONG(dialect::COMMAND_LONG_DATA {
+        param1: 1.0,
+        param2: p2,
+        param3: p3,
+        param4: 0.0,
+        param5: 0.0,
+        param6: 0.0,
+        param7: 0.0,
+        command: MavCmd::MAV_CMD_DO_SET_MODE,
+        target_system: 1,
+        target_component: 1,
+        confirmation: 0,
+    });
+    gcs.send_to(&encode_v2(255, 190, 0, &cmd), sitl_addr)
+        .unwrap();
+    let report = match fly.await.unwrap() {
+        Ok(r) => r,
+        Err(e) => panic!(
+            "{e}: sitl mode {:?} at {:?}",
+            state.borrow().mode,
+            state.borrow().position
+        ),
+    };
+    assert_eq!(report.outcome, Outcome::Released, "{report:#?}");
+    assert!(
+        report.message.contains("during the climb"),
+        "{}",
+        report.message
+    );
+    assert_eq!(report.setpoints_sent, 0, "never streamed");
+    assert_eq!(state.borrow().mode, navbridge::link::Mode::Manual);
+    stop.send(()).unwrap();
+    let _ = task.await.unwrap();
+}

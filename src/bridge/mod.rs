@@ -213,6 +213,9 @@ pub enum BridgeError {
         /// The result, or "no answer".
         result: String,
     },
+    /// Someone else changed the mode before the flight began.
+    #[error("{0}")]
+    TakenOver(String),
     /// Disarmed and no take-off asked for.
     #[error("the vehicle is disarmed; pass --takeoff-alt M to arm and take off")]
     Disarmed,
@@ -497,17 +500,30 @@ impl Flight {
         )
         .await;
         let wait = Duration::from_secs_f32(target / 0.5 + 30.0);
-        self.wait_for(self.scaled(wait), |t| {
-            t.kinematics
-                .filter(|k| k.value.position.z >= target - 0.3)
-                .map(|_| ())
+        // A pilot who switches modes during the climb takes the vehicle.
+        let ours = |m: Mode| match flavour {
+            Flavour::Px4 => matches!(m, Mode::Takeoff | Mode::Hold | Mode::External),
+            Flavour::ArduPilot => m == Mode::External,
+        };
+        let r = self
+            .wait_for(self.scaled(wait), |t| {
+                if let Some(h) = t.heartbeat.filter(|h| !ours(h.value.mode)) {
+                    return Some(Err(flavour.mode_name(h.value.mode)));
+                }
+                t.kinematics
+                    .filter(|k| k.value.position.z >= target - 0.3)
+                    .map(|_| Ok(()))
+            })
+            .await
+            .ok_or_else(|| BridgeError::Refused {
+                what: format!("climb to {target:.1} m"),
+                result: "not reached in time".into(),
+            })?;
+        r.map_err(|mode| {
+            BridgeError::TakenOver(format!(
+                "mode changed to {mode} by someone else during the climb: released control"
+            ))
         })
-        .await
-        .ok_or_else(|| BridgeError::Refused {
-            what: format!("climb to {target:.1} m"),
-            result: "not reached in time".into(),
-        })?;
-        Ok(())
     }
 
     async fn engage(&mut self, flavour: Flavour) -> Result<(), BridgeError> {
@@ -765,7 +781,24 @@ pub async fn fly(
 ) -> Result<FlightReport, BridgeError> {
     let cfg = cfg.validated()?;
     let tlog = cfg.record.as_deref().map(Tlog::create).transpose()?;
-    let link = Link::open(&cfg.connect, cfg.system_id, cfg.component_id, tlog).await?;
+    tokio::pin!(shutdown);
+    // Opening can wait (tcpin waits for its client): interruptible too.
+    let link = tokio::select! {
+        l = Link::open(&cfg.connect, cfg.system_id, cfg.component_id, tlog) => l?,
+        _ = &mut shutdown => {
+            return Ok(FlightReport {
+                outcome: Outcome::Interrupted,
+                message: format!("interrupted while opening {}", cfg.connect),
+                autopilot: "unknown".into(),
+                path_length_m: 0.0,
+                trajectory: Vec::new(),
+                duration_s: 0.0,
+                setpoints_sent: 0,
+                controller_steps: 0,
+                events: Vec::new(),
+            });
+        }
+    };
     let (stop_tx, stop_rx) = watch::channel(false);
     let (inbound_tx, inbound_rx) = mpsc::channel(16);
     let (sp_tx, sp_rx) = watch::channel::<Option<Setpoint>>(None);
@@ -819,12 +852,12 @@ pub async fn fly(
         engaged_at: None,
         last_yaw: 0.0,
     };
-    tokio::pin!(shutdown);
     let prepared = tokio::select! {
         r = flight.prepare() => Some(r),
         _ = &mut shutdown => None,
     };
     let result = match prepared {
+        Some(Err(BridgeError::TakenOver(why))) => Ok((Outcome::Released, why)),
         Some(Err(e)) => Err(e),
         None => Ok((
             Outcome::Interrupted,

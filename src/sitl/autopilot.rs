@@ -382,7 +382,9 @@ impl Autopilot {
         let near_ground = matches!(
             self.landed,
             Landed::OnGround | Landed::Takeoff | Landed::Landing
-        ) || matches!(self.mode, Mode::Land);
+        ) || matches!(self.mode, Mode::Land)
+            // Hovering just above the ground (a climb cut short) touches it.
+            || self.altitude() < self.vehicle.radius_m + 0.2;
         let contact = world
             .sweep_sphere(&from, &to, self.vehicle.radius_m, &mut self.scratch)
             .filter(|(_, c)| !(near_ground && *c == Contact::Ground));
@@ -590,6 +592,21 @@ mod tests {
         assert!(ev
             .iter()
             .any(|Event::Text(c, s)| *c && s.contains("Collision")));
+    }
+
+    #[test]
+    fn a_climb_cut_short_near_the_ground_is_no_crash() {
+        let w = World::empty([100.0, 100.0], 50.0);
+        let mut a = ap(Flavour::Px4);
+        let mut t = 0.0;
+        a.arm(true, false);
+        a.takeoff(f32::NAN, 0.0);
+        fly(&mut a, &w, &mut t, 0.04);
+        assert!(a.altitude() > 0.0 && a.altitude() < 0.2);
+        assert_eq!(a.set_mode(Mode::Manual, t), CommandResult::Accepted);
+        fly(&mut a, &w, &mut t, 2.0);
+        assert!(a.crashed.is_none());
+        assert_eq!(a.mode, Mode::Manual);
     }
 
     #[test]

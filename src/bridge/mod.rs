@@ -505,10 +505,17 @@ impl Flight {
             Flavour::Px4 => matches!(m, Mode::Takeoff | Mode::Hold | Mode::External),
             Flavour::ArduPilot => m == Mode::External,
         };
+        // (A heartbeat sent before our mode change may still be the latest:
+        // only leaving our mode after it was seen counts.)
+        let mut seen_ours = false;
         let r = self
             .wait_for(self.scaled(wait), |t| {
-                if let Some(h) = t.heartbeat.filter(|h| !ours(h.value.mode)) {
-                    return Some(Err(flavour.mode_name(h.value.mode)));
+                if let Some(h) = t.heartbeat {
+                    if ours(h.value.mode) {
+                        seen_ours = true;
+                    } else if seen_ours {
+                        return Some(Err(flavour.mode_name(h.value.mode)));
+                    }
                 }
                 t.kinematics
                     .filter(|k| k.value.position.z >= target - 0.3)

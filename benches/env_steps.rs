@@ -5,11 +5,13 @@
 //!   fixed, seeded action sequence; a finished episode is restarted at the
 //!   next of a fixed list of free start/goal pairs in the same world (no world
 //!   generation inside the loop).
-//! - `rays/ENV-*/{grid_scan,grid_cast_ray,bvh,brute_force}`: the same 35-beam
-//!   scans from the same free origins (3-20 m altitude) in the same world,
-//!   through the grid (`World::scan`, and `World::cast_ray` one beam at a
-//!   time), parry's `Bvh` (`World::cast_ray_bvh`) and brute force
-//!   (`World::cast_ray_brute_force`). Throughput is rays, so criterion prints
+//! - `rays/ENV-*/{grid_scan,grid_scan_footprint,grid_cast_ray,bvh,brute_force}`:
+//!   the same 35-beam scans from the same free origins (3-20 m altitude) in
+//!   the same world, through the grid (`World::scan`; `World::scan_footprint`
+//!   with the sensor's default 0.5 m footprint, which is what `Env::step`
+//!   uses; `World::cast_ray` one beam at a time), parry's `Bvh`
+//!   (`World::cast_ray_bvh`) and brute force (`World::cast_ray_brute_force`),
+//!   all thin rays except the footprint row. Throughput is rays, so criterion prints
 //!   rays/s; ns per ray is the time per iteration divided by 35.
 //! - `generate/ENV-*`: world generation time.
 //!
@@ -212,6 +214,16 @@ fn bench_rays(c: &mut Criterion) {
                 let (o, dirs) = &scans[k % scans.len()];
                 k += 1;
                 world.scan(o, dirs, RANGE_M, &mut out, &mut scratch);
+                black_box(out[0])
+            })
+        });
+        // What `Env::step` uses: beams with the default footprint (0.5 m).
+        let footprint = SensorConfig::default().beam_radius_m;
+        group.bench_function("grid_scan_footprint", |b| {
+            b.iter(|| {
+                let (o, dirs) = &scans[k % scans.len()];
+                k += 1;
+                world.scan_footprint(o, dirs, RANGE_M, footprint, &mut out, &mut scratch);
                 black_box(out[0])
             })
         });

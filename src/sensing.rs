@@ -48,6 +48,18 @@ pub fn beam_quaternion(i: usize) -> [f32; 4] {
     [cy * cp, -sy * sp, cy * sp, sy * cp]
 }
 
+/// `(cos, sin)` of the 5 elevations, computed once.
+fn elevation_trig() -> &'static [(f32, f32); ELEVATIONS_DEG.len()] {
+    static TRIG: std::sync::OnceLock<[(f32, f32); ELEVATIONS_DEG.len()]> =
+        std::sync::OnceLock::new();
+    TRIG.get_or_init(|| {
+        std::array::from_fn(|e| {
+            let el = ELEVATIONS_DEG[e].to_radians();
+            (el.cos(), el.sin())
+        })
+    })
+}
+
 /// The sensor's settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -72,11 +84,21 @@ impl Default for SensorConfig {
 impl SensorConfig {
     /// World-frame unit vectors of the 35 beams for a level vehicle at
     /// `heading` (x north, y east, z up).
+    ///
+    /// Hot path (once per step): the trigonometry is done once per azimuth
+    /// plane (7 bearings) and once per process for the 5 elevations, instead
+    /// of once per beam; every value is computed by the same expression as
+    /// per beam, so the directions are bit for bit the same.
     pub fn beam_directions(heading: f32) -> [Vector3<f32>; NUM_BEAMS] {
+        let elevations = elevation_trig();
+        let bearings: [(f32, f32); AZIMUTHS_DEG.len()] = std::array::from_fn(|a| {
+            let bearing = heading + AZIMUTHS_DEG[a].to_radians();
+            (bearing.cos(), bearing.sin())
+        });
         std::array::from_fn(|i| {
-            let (az, el) = beam_angles(i);
-            let bearing = heading + az;
-            Vector3::new(el.cos() * bearing.cos(), el.cos() * bearing.sin(), el.sin())
+            let (cb, sb) = bearings[i / ELEVATIONS_DEG.len()];
+            let (ce, se) = elevations[i % ELEVATIONS_DEG.len()];
+            Vector3::new(ce * cb, ce * sb, se)
         })
     }
 
@@ -131,6 +153,21 @@ mod tests {
             let q = UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z));
             let v = q * Vector3::x();
             assert!((v - beam_body_frd(i)).norm() < 1e-5, "beam {i}: {v:?}");
+        }
+    }
+
+    #[test]
+    fn cached_trigonometry_gives_the_same_directions_bit_for_bit() {
+        for k in -40..=40 {
+            let heading = k as f32 * 0.0797;
+            let d = SensorConfig::beam_directions(heading);
+            for (i, di) in d.iter().enumerate() {
+                let (az, el) = beam_angles(i);
+                let bearing = heading + az;
+                let want =
+                    Vector3::new(el.cos() * bearing.cos(), el.cos() * bearing.sin(), el.sin());
+                assert_eq!(*di, want, "heading {heading}, beam {i}");
+            }
         }
     }
 

@@ -13,11 +13,11 @@
 //! with the ball (`RoundShape`), built on the stack per test.
 
 use nalgebra::{Point3, Vector3};
-use parry3d::bounding_volume::{Aabb, BoundingVolume};
+use parry3d::bounding_volume::BoundingVolume;
 use parry3d::query::{Ray, RayCast};
 use parry3d::shape::{Ball, RoundShape, ShapeType};
 
-use super::{ray_aabb, Obstacle, Scratch, World};
+use super::{Obstacle, Scratch, World};
 
 /// Ray cast from `ray` (world frame) against `o` grown by `radius`.
 fn cast_grown(o: &Obstacle, ray: &Ray, max: f32, radius: f32) -> Option<f32> {
@@ -66,6 +66,10 @@ impl World {
             return self.scan(origin, dirs, max, out, scratch);
         }
         assert_eq!(dirs.len(), out.len(), "one output per beam");
+        if !self.in_bounds(origin) {
+            out.fill(0.0);
+            return;
+        }
         let reach_r = max + radius;
         scratch.candidates.clear();
         self.grid.query_rect(
@@ -75,30 +79,35 @@ impl World {
             origin.y + reach_r,
             &mut scratch.candidates,
         );
-        let reach = Aabb::new(
-            origin - Vector3::repeat(reach_r),
-            origin + Vector3::repeat(reach_r),
-        );
-        let obstacles = &self.obstacles;
-        scratch
-            .candidates
-            .retain(|&i| obstacles[i as usize].aabb.intersects(&reach));
+        // The ball travels at most `max`, so a grown box farther than that
+        // from the origin cannot be touched.
+        self.gather_beam_candidates(origin, max, radius, scratch);
         for (dir, r) in dirs.iter().zip(out.iter_mut()) {
-            let inv_d = Vector3::new(super::inv(dir.x), super::inv(dir.y), super::inv(dir.z));
             let ray = Ray::new(*origin, *dir);
-            let frame = self.cast_ray_frame(origin, dir, max).unwrap_or(max);
+            let frame = self.frame_exit(origin, dir);
+            let frame = if frame <= max { frame } else { max };
             // Obstacles: the ball travels `t`, its front is at `t + radius`.
             let mut best_t = (frame - radius).max(0.0);
             let mut hit = false;
-            for &i in &scratch.candidates {
+            // Nearest (lower bound of the) entry first: the exact test runs
+            // only until an entry lies beyond the best hit.
+            self.order_candidates(
+                &ray,
+                best_t,
+                radius,
+                false,
+                &scratch.beams,
+                &mut scratch.order,
+            );
+            for &(t_entry, i) in &scratch.order {
+                if t_entry > best_t {
+                    break;
+                }
                 let o = &self.obstacles[i as usize];
-                let grown = o.aabb.loosened(radius);
-                if ray_aabb(origin, &inv_d, &grown, best_t).is_some() {
-                    if let Some(t) = cast_grown(o, &ray, best_t, radius) {
-                        if t < best_t || !hit {
-                            best_t = best_t.min(t);
-                            hit = true;
-                        }
+                if let Some(t) = cast_grown(o, &ray, best_t, radius) {
+                    if t < best_t || !hit {
+                        best_t = best_t.min(t);
+                        hit = true;
                     }
                 }
             }
@@ -115,6 +124,82 @@ impl World {
 mod tests {
     use super::*;
     use crate::world::{FamilyKind, Obstacle};
+
+    /// The reference: every obstacle whose grown box the ray meets (parry's
+    /// own box test), in index order, with no culling.
+    fn footprint_brute_force(
+        w: &World,
+        origin: &Point3<f32>,
+        dir: &Vector3<f32>,
+        max: f32,
+        radius: f32,
+    ) -> f32 {
+        let ray = Ray::new(*origin, *dir);
+        let frame = w.cast_ray_frame(origin, dir, max).unwrap_or(max);
+        let mut best_t = (frame - radius).max(0.0);
+        let mut hit = false;
+        for o in w.obstacles() {
+            let id = nalgebra::Isometry3::identity();
+            if o.aabb
+                .loosened(radius)
+                .cast_ray(&id, &ray, best_t, true)
+                .is_none()
+            {
+                continue;
+            }
+            if let Some(t) = cast_grown(o, &ray, best_t, radius) {
+                if t < best_t || !hit {
+                    best_t = best_t.min(t);
+                    hit = true;
+                }
+            }
+        }
+        if hit {
+            (best_t + radius).min(frame).min(max)
+        } else {
+            frame
+        }
+    }
+
+    #[test]
+    fn footprint_scan_agrees_with_brute_force_in_generated_worlds() {
+        use crate::sensing::SensorConfig;
+        use crate::world::generate::{generate, Knobs};
+        use crate::world::EnvKind;
+        use rand::{Rng, SeedableRng};
+        for (kind, seed) in [(EnvKind::II, 7), (EnvKind::IV, 8)] {
+            let w = generate(&kind.scenario(), seed, Knobs::default());
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let mut s = Scratch::default();
+            let [hx, hy] = w.half_extent;
+            let mut out = [0.0f32; crate::observation::NUM_BEAMS];
+            let mut near = 0;
+            for k in 0..60 {
+                let p = Point3::new(
+                    rng.random_range(-hx + 5.0..hx - 5.0),
+                    rng.random_range(-hy + 5.0..hy - 5.0),
+                    rng.random_range(0.5..25.0),
+                );
+                if k % 3 != 0 && !w.sphere_is_free(&p, 0.5, &mut s) {
+                    continue;
+                }
+                let dirs = SensorConfig::beam_directions(rng.random_range(-3.2..3.2));
+                for radius in [0.5, 0.2] {
+                    w.scan_footprint(&p, &dirs, 10.0, radius, &mut out, &mut s);
+                    for (d, &r) in dirs.iter().zip(&out) {
+                        let want = footprint_brute_force(&w, &p, d, 10.0, radius);
+                        assert!(
+                            (r - want).abs() < 1e-4,
+                            "{}: footprint {radius}: scan {r} vs brute force {want} from {p:?} along {d:?}",
+                            w.name
+                        );
+                        near += usize::from(want < 10.0);
+                    }
+                }
+            }
+            assert!(near > 100, "{}: only {near} beams read something", w.name);
+        }
+    }
 
     #[test]
     fn footprint_sees_a_trunk_beside_the_axis_and_walls_at_true_range() {

@@ -173,6 +173,115 @@ pub enum Contact {
 #[derive(Debug, Default, Clone)]
 pub struct Scratch {
     candidates: Vec<u32>,
+    beams: Vec<Candidate>,
+    order: Vec<(f32, u32)>,
+}
+
+/// A cheap, conservative stand-in for an obstacle's exact shape, used to
+/// skip parry's exact test when a beam cannot touch the obstacle. Only for
+/// the shapes whose exact test is expensive.
+#[derive(Debug, Clone, Copy)]
+enum Cull {
+    /// No cheaper test than the bounding box.
+    None,
+    /// A vertical circle `(x, y, r)` around the footprint of a vertical
+    /// cylinder or cone at every height (margin included).
+    Circle([f32; 3]),
+    /// A cuboid: its half extents in its own frame (the pose is the
+    /// obstacle's).
+    Cuboid(Vector3<f32>),
+}
+
+/// What a ray cast needs of one candidate obstacle, packed together so that
+/// the per-beam loop reads one small contiguous array.
+#[derive(Debug, Clone, Copy)]
+struct Candidate {
+    /// The obstacle's box, grown by the beam's footprint radius.
+    aabb: Aabb,
+    cull: Cull,
+    index: u32,
+}
+
+/// Margin of every culling test (m): far beyond the tolerance of parry's
+/// GJK-based tests, so that a beam a culling test rejects cannot be a hit
+/// that parry would report.
+const CULL_MARGIN_M: f32 = 1e-3;
+
+/// The culling stand-in of an obstacle (see [`Cull`]).
+fn cull_of(shape: &SharedShape, pose: &Isometry3<f32>) -> Cull {
+    if let Some(c) = shape.as_cuboid() {
+        return Cull::Cuboid(c.half_extents);
+    }
+    let (half_height, radius) = if let Some(c) = shape.as_cylinder() {
+        (c.half_height, c.radius)
+    } else if let Some(c) = shape.as_cone() {
+        (c.half_height, c.radius)
+    } else {
+        return Cull::None;
+    };
+    // The axis is local y; a tilted axis moves its end points sideways by
+    // half_height * sin(tilt), the horizontal part of the unit axis.
+    let axis = pose.rotation * Vector3::y();
+    let sin_tilt = (axis.x * axis.x + axis.y * axis.y).sqrt();
+    if !(sin_tilt < 0.01) {
+        return Cull::None;
+    }
+    let r = radius + half_height * sin_tilt + CULL_MARGIN_M;
+    Cull::Circle([pose.translation.x, pose.translation.y, r])
+}
+
+/// Whether the horizontal projection of the ray segment `origin + t dir`,
+/// `t` in `[0, len]`, stays farther than `r` from `(cx, cy)` (then the ray
+/// cannot touch what that vertical cylinder contains).
+#[inline]
+fn misses_circle(
+    origin: &Point3<f32>,
+    dir: &Vector3<f32>,
+    len: f32,
+    [cx, cy, r]: [f32; 3],
+) -> bool {
+    let (wx, wy) = (cx - origin.x, cy - origin.y);
+    let dh2 = dir.x * dir.x + dir.y * dir.y;
+    let t = if dh2 > 1e-12 {
+        ((wx * dir.x + wy * dir.y) / dh2).clamp(0.0, len)
+    } else {
+        0.0
+    };
+    let (ex, ey) = (wx - t * dir.x, wy - t * dir.y);
+    ex * ex + ey * ey > r * r
+}
+
+impl Candidate {
+    /// A lower bound on where `ray` (within `max`) can first touch the
+    /// obstacle grown by `radius`, or `None` where it cannot. `t_box` is the
+    /// entry into the grown bounding box.
+    #[inline]
+    fn entry(
+        &self,
+        obstacle: &Obstacle,
+        ray: &Ray,
+        t_box: f32,
+        max: f32,
+        radius: f32,
+        exact_is_cheap: bool,
+    ) -> Option<f32> {
+        match self.cull {
+            Cull::None => Some(t_box),
+            Cull::Circle([x, y, r]) => {
+                (!misses_circle(&ray.origin, &ray.dir, max, [x, y, r + radius])).then_some(t_box)
+            }
+            Cull::Cuboid(_) if exact_is_cheap => Some(t_box),
+            Cull::Cuboid(half) => {
+                // The grown cuboid lies inside the cuboid grown by `radius`
+                // on every side: a slab test in the cuboid's frame.
+                let local = ray.inverse_transform_by(&obstacle.pose);
+                let h = half.add_scalar(radius + CULL_MARGIN_M);
+                let inv_d = Vector3::new(inv(local.dir.x), inv(local.dir.y), inv(local.dir.z));
+                let b = Aabb::new((-h).into(), h.into());
+                ray_aabb(&local.origin, &inv_d, &b, max).map(|t| t.max(t_box))
+            }
+        }
+    }
 }
 
 /// The static world.
@@ -186,6 +295,8 @@ pub struct World {
     obstacles: Vec<Obstacle>,
     grid: Grid,
     bvh: Bvh,
+    /// Per obstacle: its culling stand-in.
+    culls: Vec<Cull>,
 }
 
 impl std::fmt::Debug for World {
@@ -246,6 +357,10 @@ impl World {
             &aabbs,
         );
         let bvh = Bvh::from_leaves(BvhBuildStrategy::default(), &aabbs);
+        let culls = obstacles
+            .iter()
+            .map(|o| cull_of(&o.shape, &o.pose))
+            .collect();
         World {
             name: name.into(),
             half_extent,
@@ -253,6 +368,7 @@ impl World {
             obstacles,
             grid,
             bvh,
+            culls,
         }
     }
 
@@ -300,46 +416,127 @@ impl World {
     /// Distance along a unit `dir` from `origin` to the ground, ceiling or
     /// boundary, if within `max`.
     fn cast_ray_frame(&self, origin: &Point3<f32>, dir: &Vector3<f32>, max: f32) -> Option<f32> {
-        let mut best = f32::INFINITY;
-        let mut plane = |pos: f32, lo_is_inside: bool, o: f32, d: f32| {
-            // Distance to leave through the plane `coord = pos`.
-            let t = (pos - o) / d;
-            let heading_out = if lo_is_inside { d > 0.0 } else { d < 0.0 };
-            if heading_out && t >= 0.0 && t < best {
-                best = t;
-            }
-        };
-        plane(0.0, false, origin.z, dir.z);
-        plane(self.ceiling, true, origin.z, dir.z);
-        plane(self.half_extent[0], true, origin.x, dir.x);
-        plane(-self.half_extent[0], false, origin.x, dir.x);
-        plane(self.half_extent[1], true, origin.y, dir.y);
-        plane(-self.half_extent[1], false, origin.y, dir.y);
         if !self.in_bounds(origin) {
             return Some(0.0);
         }
+        let best = self.frame_exit(origin, dir);
         (best <= max).then_some(best)
     }
 
+    /// Distance along `dir` from `origin`, which lies inside the frame, to
+    /// the plane of the frame the ray leaves through (infinite for a zero
+    /// direction). On each axis only the plane the ray heads towards counts.
+    #[inline]
+    fn frame_exit(&self, origin: &Point3<f32>, dir: &Vector3<f32>) -> f32 {
+        #[inline]
+        fn exit(o: f32, d: f32, lo: f32, hi: f32) -> f32 {
+            if d > 0.0 {
+                (hi - o) / d
+            } else if d < 0.0 {
+                (lo - o) / d
+            } else {
+                f32::INFINITY
+            }
+        }
+        let [hx, hy] = self.half_extent;
+        exit(origin.z, dir.z, 0.0, self.ceiling)
+            .min(exit(origin.x, dir.x, -hx, hx))
+            .min(exit(origin.y, dir.y, -hy, hy))
+    }
+
+    /// Fills `scratch.beams` with the candidates of `scratch.candidates`
+    /// whose box, grown by `radius`, comes within `reach` of `origin`.
+    fn gather_beam_candidates(
+        &self,
+        origin: &Point3<f32>,
+        reach: f32,
+        radius: f32,
+        scratch: &mut Scratch,
+    ) {
+        scratch.beams.clear();
+        // A little slack so that rounding never drops a box at the limit.
+        let reach2 = reach * reach * (1.0 + 1e-4) + 1e-6;
+        for &i in &scratch.candidates {
+            let o = &self.obstacles[i as usize];
+            let aabb = if radius > 0.0 {
+                o.aabb.loosened(radius)
+            } else {
+                o.aabb
+            };
+            // Squared distance from the origin to the box.
+            let mut d2 = 0.0f32;
+            for k in 0..3 {
+                let e = (aabb.mins[k] - origin[k])
+                    .max(origin[k] - aabb.maxs[k])
+                    .max(0.0);
+                d2 += e * e;
+            }
+            if d2 <= reach2 {
+                scratch.beams.push(Candidate {
+                    aabb,
+                    cull: self.culls[i as usize],
+                    index: i,
+                });
+            }
+        }
+    }
+
+    /// Fills `order` with `(lower bound of the entry, obstacle)` for every
+    /// candidate that `ray` may touch within `max` when grown by `radius`,
+    /// nearest first, so that the exact tests can stop at the first bound
+    /// beyond the best hit.
+    #[inline]
+    fn order_candidates(
+        &self,
+        ray: &Ray,
+        max: f32,
+        radius: f32,
+        exact_is_cheap: bool,
+        candidates: &[Candidate],
+        order: &mut Vec<(f32, u32)>,
+    ) {
+        let dir = &ray.dir;
+        let inv_d = Vector3::new(inv(dir.x), inv(dir.y), inv(dir.z));
+        order.clear();
+        for c in candidates {
+            if let Some(t_box) = ray_aabb(&ray.origin, &inv_d, &c.aabb, max) {
+                let o = &self.obstacles[c.index as usize];
+                if let Some(t) = c.entry(o, ray, t_box, max, radius, exact_is_cheap) {
+                    order.push((t, c.index));
+                }
+            }
+        }
+        // Few entries: insertion sort, stable, no allocation.
+        for k in 1..order.len() {
+            let mut m = k;
+            while m > 0 && order[m - 1].0 > order[m].0 {
+                order.swap(m - 1, m);
+                m -= 1;
+            }
+        }
+    }
+
+    /// Range along one thin beam against the gathered candidates; `frame`
+    /// is the range to the frame (or `max`).
     #[inline]
     fn cast_ray_candidates(
         &self,
         origin: &Point3<f32>,
         dir: &Vector3<f32>,
-        max: f32,
-        candidates: &[u32],
+        frame: f32,
+        scratch: &mut Scratch,
     ) -> f32 {
-        let inv_d = Vector3::new(inv(dir.x), inv(dir.y), inv(dir.z));
         let ray = Ray::new(*origin, *dir);
-        let mut best = self.cast_ray_frame(origin, dir, max).unwrap_or(max);
-        for &i in candidates {
+        let mut best = frame;
+        self.order_candidates(&ray, best, 0.0, true, &scratch.beams, &mut scratch.order);
+        for &(t_entry, i) in &scratch.order {
+            if t_entry >= best {
+                // Sorted: nothing further can be nearer.
+                break;
+            }
             let o = &self.obstacles[i as usize];
-            if let Some(t_box) = ray_aabb(origin, &inv_d, &o.aabb, best) {
-                if t_box < best {
-                    if let Some(t) = o.shape.cast_ray(&o.pose, &ray, best, true) {
-                        best = best.min(t);
-                    }
-                }
+            if let Some(t) = o.shape.cast_ray(&o.pose, &ray, best, true) {
+                best = best.min(t);
             }
         }
         best
@@ -355,6 +552,7 @@ impl World {
         max: f32,
         scratch: &mut Scratch,
     ) -> f32 {
+        let frame = self.cast_ray_frame(origin, dir, max).unwrap_or(max);
         scratch.candidates.clear();
         let end = origin + dir * max;
         self.grid.query_rect(
@@ -364,12 +562,14 @@ impl World {
             origin.y.max(end.y),
             &mut scratch.candidates,
         );
-        self.cast_ray_candidates(origin, dir, max, &scratch.candidates)
+        self.gather_beam_candidates(origin, max, 0.0, scratch);
+        self.cast_ray_candidates(origin, dir, frame, scratch)
     }
 
     /// Ranges along every unit vector of `dirs` from one `origin`, written to
     /// `out` (same length); `max` where nothing is within `max`. The grid is
-    /// queried once for the whole scan.
+    /// queried once for the whole scan, and only the obstacles whose box
+    /// comes within `max` of the origin are tried, nearest first.
     pub fn scan(
         &self,
         origin: &Point3<f32>,
@@ -379,6 +579,10 @@ impl World {
         scratch: &mut Scratch,
     ) {
         assert_eq!(dirs.len(), out.len(), "one output per beam");
+        if !self.in_bounds(origin) {
+            out.fill(0.0);
+            return;
+        }
         scratch.candidates.clear();
         self.grid.query_rect(
             origin.x - max,
@@ -387,14 +591,11 @@ impl World {
             origin.y + max,
             &mut scratch.candidates,
         );
-        // Keep only candidates whose box comes within `max` of the origin.
-        let reach = Aabb::new(origin - Vector3::repeat(max), origin + Vector3::repeat(max));
-        let obstacles = &self.obstacles;
-        scratch
-            .candidates
-            .retain(|&i| obstacles[i as usize].aabb.intersects(&reach));
+        self.gather_beam_candidates(origin, max, 0.0, scratch);
         for (dir, r) in dirs.iter().zip(out.iter_mut()) {
-            *r = self.cast_ray_candidates(origin, dir, max, &scratch.candidates);
+            let frame = self.frame_exit(origin, dir);
+            let frame = if frame <= max { frame } else { max };
+            *r = self.cast_ray_candidates(origin, dir, frame, scratch);
         }
     }
 
@@ -576,6 +777,91 @@ mod tests {
         assert!((w.cast_ray_bvh(&o, &d, 10.0) - 5.0).abs() < 1e-4);
         assert!((w.cast_ray_brute_force(&o, &d, 10.0) - 5.0).abs() < 1e-4);
         assert_eq!(w.cast_ray(&o, &-d, 10.0, &mut s), 10.0);
+    }
+
+    /// The grid paths (`scan` and `cast_ray`) and the BVH agree with brute
+    /// force on many rays in generated worlds: 35-beam scans from free and
+    /// from arbitrary points (some inside obstacles), and random directions.
+    #[test]
+    fn grid_scan_agrees_with_brute_force_in_generated_worlds() {
+        use crate::sensing::SensorConfig;
+        use rand::{Rng, SeedableRng};
+        for (kind, seed) in [(EnvKind::II, 5), (EnvKind::IV, 6)] {
+            let w = generate(&kind.scenario(), seed, generate::Knobs::default());
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let mut s = Scratch::default();
+            let [hx, hy] = w.half_extent;
+            let mut hits = 0;
+            let mut out = [0.0f32; crate::observation::NUM_BEAMS];
+            for k in 0..60 {
+                let p = Point3::new(
+                    rng.random_range(-hx + 5.0..hx - 5.0),
+                    rng.random_range(-hy + 5.0..hy - 5.0),
+                    rng.random_range(0.5..25.0),
+                );
+                // Two thirds of the origins are free, as the vehicle's are.
+                if k % 3 != 0 && !w.sphere_is_free(&p, 0.4, &mut s) {
+                    continue;
+                }
+                let dirs = SensorConfig::beam_directions(rng.random_range(-3.2..3.2));
+                w.scan(&p, &dirs, 10.0, &mut out, &mut s);
+                for (d, &r) in dirs.iter().zip(&out) {
+                    let want = w.cast_ray_brute_force(&p, d, 10.0);
+                    assert!(
+                        (r - want).abs() < 1e-4,
+                        "{}: scan {r} vs brute force {want} from {p:?} along {d:?}",
+                        w.name
+                    );
+                    hits += usize::from(want < 10.0);
+                }
+                for _ in 0..10 {
+                    let d = Vector3::new(
+                        rng.random_range(-1.0..1.0),
+                        rng.random_range(-1.0..1.0),
+                        rng.random_range(-1.0..1.0),
+                    )
+                    .try_normalize(1e-3)
+                    .unwrap_or_else(Vector3::x);
+                    let want = w.cast_ray_brute_force(&p, &d, 10.0);
+                    let grid = w.cast_ray(&p, &d, 10.0, &mut s);
+                    let bvh = w.cast_ray_bvh(&p, &d, 10.0);
+                    assert!(
+                        (grid - want).abs() < 1e-4,
+                        "{}: cast_ray {grid} vs brute force {want}",
+                        w.name
+                    );
+                    assert!(
+                        (bvh - want).abs() < 1e-4,
+                        "{}: bvh {bvh} vs brute force {want}",
+                        w.name
+                    );
+                }
+            }
+            // The test means something only if many beams hit obstacles.
+            assert!(hits > 100, "{}: only {hits} beams hit something", w.name);
+        }
+    }
+
+    #[test]
+    fn culling_circle_contains_vertical_cylinders_and_cones() {
+        let c = Obstacle::vertical_cylinder(3.0, -2.0, 0.0, 0.3, 12.0, FamilyKind::Cylinder, 0);
+        let Cull::Circle([x, y, r]) = cull_of(&c.shape, &c.pose) else {
+            panic!("a vertical cylinder has a circle")
+        };
+        assert!((x - 3.0).abs() < 1e-6 && (y + 2.0).abs() < 1e-6);
+        assert!(r >= 0.3 && r < 0.3 + 2e-3, "r = {r}");
+        let k = Obstacle::vertical_cone(0.0, 0.0, 0.0, 2.0, 10.0, FamilyKind::Cone, 0);
+        assert!(matches!(cull_of(&k.shape, &k.pose), Cull::Circle([_, _, r]) if r >= 2.0));
+        // Nothing for shapes with cheap exact tests.
+        let b = Obstacle::ball(0.0, 0.0, 5.0, 1.0, FamilyKind::Ball, 0);
+        assert!(matches!(cull_of(&b.shape, &b.pose), Cull::None));
+        // A beam passing 0.31 m from the trunk axis misses, 0.29 m does not.
+        let o = Point3::new(0.0, -2.31, 5.0);
+        assert!(misses_circle(&o, &Vector3::x(), 10.0, [3.0, -2.0, 0.3]));
+        let o = Point3::new(0.0, -2.29, 5.0);
+        assert!(!misses_circle(&o, &Vector3::x(), 10.0, [3.0, -2.0, 0.3]));
+        // Too short to reach it.
+        assert!(misses_circle(&o, &Vector3::x(), 2.0, [3.0, -2.0, 0.3]));
     }
 
     #[test]

@@ -223,7 +223,8 @@ fn cull_of(shape: &SharedShape, pose: &Isometry3<f32>) -> Cull {
     // half_height * sin(tilt), the horizontal part of the unit axis.
     let axis = pose.rotation * Vector3::y();
     let sin_tilt = (axis.x * axis.x + axis.y * axis.y).sqrt();
-    if !(sin_tilt < 0.01) {
+    // A NaN (a degenerate pose) fails the test too.
+    if sin_tilt.is_nan() || sin_tilt >= 0.01 {
         return Cull::None;
     }
     let r = radius + half_height * sin_tilt + CULL_MARGIN_M;
@@ -849,7 +850,7 @@ mod tests {
             panic!("a vertical cylinder has a circle")
         };
         assert!((x - 3.0).abs() < 1e-6 && (y + 2.0).abs() < 1e-6);
-        assert!(r >= 0.3 && r < 0.3 + 2e-3, "r = {r}");
+        assert!((0.3..0.3 + 2e-3).contains(&r), "r = {r}");
         let k = Obstacle::vertical_cone(0.0, 0.0, 0.0, 2.0, 10.0, FamilyKind::Cone, 0);
         assert!(matches!(cull_of(&k.shape, &k.pose), Cull::Circle([_, _, r]) if r >= 2.0));
         // Nothing for shapes with cheap exact tests.

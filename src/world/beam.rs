@@ -89,25 +89,17 @@ impl World {
             // Obstacles: the ball travels `t`, its front is at `t + radius`.
             let mut best_t = (frame - radius).max(0.0);
             let mut hit = false;
-            // Nearest (lower bound of the) entry first: the exact test runs
-            // only until an entry lies beyond the best hit.
-            self.order_candidates(
-                &ray,
-                best_t,
-                radius,
-                false,
-                &scratch.beams,
-                &mut scratch.order,
-            );
-            for &(t_entry, i) in &scratch.order {
-                if t_entry > best_t {
-                    break;
-                }
-                let o = &self.obstacles[i as usize];
-                if let Some(t) = cast_grown(o, &ray, best_t, radius) {
-                    if t < best_t || !hit {
-                        best_t = best_t.min(t);
-                        hit = true;
+            let inv_d = Vector3::new(super::inv(dir.x), super::inv(dir.y), super::inv(dir.z));
+            for c in &scratch.beams {
+                let o = &self.obstacles[c.index as usize];
+                if super::ray_aabb(origin, &inv_d, &c.aabb, best_t).is_some()
+                    && c.may_touch(o, &ray, best_t, radius, false)
+                {
+                    if let Some(t) = cast_grown(o, &ray, best_t, radius) {
+                        if t < best_t || !hit {
+                            best_t = best_t.min(t);
+                            hit = true;
+                        }
                     }
                 }
             }
@@ -124,82 +116,6 @@ impl World {
 mod tests {
     use super::*;
     use crate::world::{FamilyKind, Obstacle};
-
-    /// The reference: every obstacle whose grown box the ray meets (parry's
-    /// own box test), in index order, with no culling.
-    fn footprint_brute_force(
-        w: &World,
-        origin: &Point3<f32>,
-        dir: &Vector3<f32>,
-        max: f32,
-        radius: f32,
-    ) -> f32 {
-        let ray = Ray::new(*origin, *dir);
-        let frame = w.cast_ray_frame(origin, dir, max).unwrap_or(max);
-        let mut best_t = (frame - radius).max(0.0);
-        let mut hit = false;
-        for o in w.obstacles() {
-            let id = nalgebra::Isometry3::identity();
-            if o.aabb
-                .loosened(radius)
-                .cast_ray(&id, &ray, best_t, true)
-                .is_none()
-            {
-                continue;
-            }
-            if let Some(t) = cast_grown(o, &ray, best_t, radius) {
-                if t < best_t || !hit {
-                    best_t = best_t.min(t);
-                    hit = true;
-                }
-            }
-        }
-        if hit {
-            (best_t + radius).min(frame).min(max)
-        } else {
-            frame
-        }
-    }
-
-    #[test]
-    fn footprint_scan_agrees_with_brute_force_in_generated_worlds() {
-        use crate::sensing::SensorConfig;
-        use crate::world::generate::{generate, Knobs};
-        use crate::world::EnvKind;
-        use rand::{Rng, SeedableRng};
-        for (kind, seed) in [(EnvKind::II, 7), (EnvKind::IV, 8)] {
-            let w = generate(&kind.scenario(), seed, Knobs::default());
-            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-            let mut s = Scratch::default();
-            let [hx, hy] = w.half_extent;
-            let mut out = [0.0f32; crate::observation::NUM_BEAMS];
-            let mut near = 0;
-            for k in 0..60 {
-                let p = Point3::new(
-                    rng.random_range(-hx + 5.0..hx - 5.0),
-                    rng.random_range(-hy + 5.0..hy - 5.0),
-                    rng.random_range(0.5..25.0),
-                );
-                if k % 3 != 0 && !w.sphere_is_free(&p, 0.5, &mut s) {
-                    continue;
-                }
-                let dirs = SensorConfig::beam_directions(rng.random_range(-3.2..3.2));
-                for radius in [0.5, 0.2] {
-                    w.scan_footprint(&p, &dirs, 10.0, radius, &mut out, &mut s);
-                    for (d, &r) in dirs.iter().zip(&out) {
-                        let want = footprint_brute_force(&w, &p, d, 10.0, radius);
-                        assert!(
-                            (r - want).abs() < 1e-4,
-                            "{}: footprint {radius}: scan {r} vs brute force {want} from {p:?} along {d:?}",
-                            w.name
-                        );
-                        near += usize::from(want < 10.0);
-                    }
-                }
-            }
-            assert!(near > 100, "{}: only {near} beams read something", w.name);
-        }
-    }
 
     #[test]
     fn footprint_sees_a_trunk_beside_the_axis_and_walls_at_true_range() {
@@ -221,5 +137,115 @@ mod tests {
         assert!((fat[0] - 5.0).abs() < 1e-3, "wall reads {}", fat[0]);
         w.scan_footprint(&o, &[-Vector3::x()], 10.0, 0.5, &mut fat, &mut s);
         assert_eq!(fat[0], 10.0);
+    }
+}
+#[cfg(test)]
+mod same_answers {
+    use super::*;
+    use parry3d::bounding_volume::Aabb;
+
+    /// The footprint scan as it was before the culling tests were added,
+    /// verbatim: grid candidates in a cube, index order, the grown box, parry.
+    fn reference(
+        w: &World,
+        origin: &Point3<f32>,
+        dirs: &[Vector3<f32>],
+        max: f32,
+        radius: f32,
+        out: &mut [f32],
+        scratch: &mut Scratch,
+    ) {
+        let reach_r = max + radius;
+        scratch.candidates.clear();
+        w.grid.query_rect(
+            origin.x - reach_r,
+            origin.y - reach_r,
+            origin.x + reach_r,
+            origin.y + reach_r,
+            &mut scratch.candidates,
+        );
+        let reach = Aabb::new(
+            origin - Vector3::repeat(reach_r),
+            origin + Vector3::repeat(reach_r),
+        );
+        let obstacles = &w.obstacles;
+        scratch
+            .candidates
+            .retain(|&i| obstacles[i as usize].aabb.intersects(&reach));
+        for (dir, r) in dirs.iter().zip(out.iter_mut()) {
+            let inv_d = Vector3::new(
+                super::super::inv(dir.x),
+                super::super::inv(dir.y),
+                super::super::inv(dir.z),
+            );
+            let ray = Ray::new(*origin, *dir);
+            let frame = w.cast_ray_frame(origin, dir, max).unwrap_or(max);
+            let mut best_t = (frame - radius).max(0.0);
+            let mut hit = false;
+            for &i in &scratch.candidates {
+                let o = &w.obstacles[i as usize];
+                let grown = o.aabb.loosened(radius);
+                if super::super::ray_aabb(origin, &inv_d, &grown, best_t).is_some() {
+                    if let Some(t) = cast_grown(o, &ray, best_t, radius) {
+                        if t < best_t || !hit {
+                            best_t = best_t.min(t);
+                            hit = true;
+                        }
+                    }
+                }
+            }
+            *r = if hit {
+                (best_t + radius).min(frame).min(max)
+            } else {
+                frame
+            };
+        }
+    }
+
+    /// Culling only skips exact tests that cannot hit: the readings are the
+    /// same bit for bit (parry's GJK answers carry a tolerance, so a culling
+    /// test that was too tight, or a different order, shows up here).
+    #[test]
+    fn footprint_scan_is_bit_for_bit_the_unculled_scan() {
+        use crate::sensing::SensorConfig;
+        use crate::world::generate::{generate, Knobs};
+        use crate::world::EnvKind;
+        use rand::{Rng, SeedableRng};
+        for (kind, seed) in [(EnvKind::IV, 3), (EnvKind::II, 4)] {
+            let w = generate(&kind.scenario(), seed, Knobs::default());
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let (mut s, mut s2) = (Scratch::default(), Scratch::default());
+            let mut out = [0.0f32; 35];
+            let mut want = [0.0f32; 35];
+            let [hx, hy] = w.half_extent;
+            let mut near = 0;
+            for _ in 0..3000 {
+                let p = Point3::new(
+                    rng.random_range(-hx + 5.0..hx - 5.0),
+                    rng.random_range(-hy + 5.0..hy - 5.0),
+                    rng.random_range(0.5..25.0),
+                );
+                if !w.sphere_is_free(&p, 0.4, &mut s) {
+                    continue;
+                }
+                let dirs = SensorConfig::beam_directions(rng.random_range(-3.2..3.2));
+                for radius in [0.5, 0.2] {
+                    w.scan_footprint(&p, &dirs, 10.0, radius, &mut out, &mut s);
+                    reference(&w, &p, &dirs, 10.0, radius, &mut want, &mut s2);
+                    for k in 0..35 {
+                        assert_eq!(
+                            out[k].to_bits(),
+                            want[k].to_bits(),
+                            "{}: beam {k} from {p:?}: {} vs {}",
+                            w.name,
+                            out[k],
+                            want[k]
+                        );
+                        near += usize::from(want[k] < 10.0);
+                    }
+                }
+            }
+            assert!(near > 1000, "{}: only {near} beams read something", w.name);
+        }
     }
 }

@@ -174,7 +174,6 @@ pub enum Contact {
 pub struct Scratch {
     candidates: Vec<u32>,
     beams: Vec<Candidate>,
-    order: Vec<(f32, u32)>,
 }
 
 /// A cheap, conservative stand-in for an obstacle's exact shape, used to
@@ -205,7 +204,7 @@ struct Candidate {
 /// Margin of every culling test (m): far beyond the tolerance of parry's
 /// GJK-based tests, so that a beam a culling test rejects cannot be a hit
 /// that parry would report.
-const CULL_MARGIN_M: f32 = 1e-3;
+const CULL_MARGIN_M: f32 = 1e-2;
 
 /// The culling stand-in of an obstacle (see [`Cull`]).
 fn cull_of(shape: &SharedShape, pose: &Isometry3<f32>) -> Cull {
@@ -253,25 +252,24 @@ fn misses_circle(
 }
 
 impl Candidate {
-    /// A lower bound on where `ray` (within `max`) can first touch the
-    /// obstacle grown by `radius`, or `None` where it cannot. `t_box` is the
-    /// entry into the grown bounding box.
+    /// Whether `ray` (within `max`) may touch the obstacle grown by
+    /// `radius`: `false` only where it certainly cannot. `exact_is_cheap`
+    /// skips the cuboid test (parry's thin-ray cuboid test is analytic).
     #[inline]
-    fn entry(
+    fn may_touch(
         &self,
         obstacle: &Obstacle,
         ray: &Ray,
-        t_box: f32,
         max: f32,
         radius: f32,
         exact_is_cheap: bool,
-    ) -> Option<f32> {
+    ) -> bool {
         match self.cull {
-            Cull::None => Some(t_box),
+            Cull::None => true,
             Cull::Circle([x, y, r]) => {
-                (!misses_circle(&ray.origin, &ray.dir, max, [x, y, r + radius])).then_some(t_box)
+                !misses_circle(&ray.origin, &ray.dir, max, [x, y, r + radius])
             }
-            Cull::Cuboid(_) if exact_is_cheap => Some(t_box),
+            Cull::Cuboid(_) if exact_is_cheap => true,
             Cull::Cuboid(half) => {
                 // The grown cuboid lies inside the cuboid grown by `radius`
                 // on every side: a slab test in the cuboid's frame.
@@ -279,7 +277,7 @@ impl Candidate {
                 let h = half.add_scalar(radius + CULL_MARGIN_M);
                 let inv_d = Vector3::new(inv(local.dir.x), inv(local.dir.y), inv(local.dir.z));
                 let b = Aabb::new((-h).into(), h.into());
-                ray_aabb(&local.origin, &inv_d, &b, max).map(|t| t.max(t_box))
+                ray_aabb(&local.origin, &inv_d, &b, max).is_some()
             }
         }
     }
@@ -482,41 +480,6 @@ impl World {
         }
     }
 
-    /// Fills `order` with `(lower bound of the entry, obstacle)` for every
-    /// candidate that `ray` may touch within `max` when grown by `radius`,
-    /// nearest first, so that the exact tests can stop at the first bound
-    /// beyond the best hit.
-    #[inline]
-    fn order_candidates(
-        &self,
-        ray: &Ray,
-        max: f32,
-        radius: f32,
-        exact_is_cheap: bool,
-        candidates: &[Candidate],
-        order: &mut Vec<(f32, u32)>,
-    ) {
-        let dir = &ray.dir;
-        let inv_d = Vector3::new(inv(dir.x), inv(dir.y), inv(dir.z));
-        order.clear();
-        for c in candidates {
-            if let Some(t_box) = ray_aabb(&ray.origin, &inv_d, &c.aabb, max) {
-                let o = &self.obstacles[c.index as usize];
-                if let Some(t) = c.entry(o, ray, t_box, max, radius, exact_is_cheap) {
-                    order.push((t, c.index));
-                }
-            }
-        }
-        // Few entries: insertion sort, stable, no allocation.
-        for k in 1..order.len() {
-            let mut m = k;
-            while m > 0 && order[m - 1].0 > order[m].0 {
-                order.swap(m - 1, m);
-                m -= 1;
-            }
-        }
-    }
-
     /// Range along one thin beam against the gathered candidates; `frame`
     /// is the range to the frame (or `max`).
     #[inline]
@@ -525,19 +488,21 @@ impl World {
         origin: &Point3<f32>,
         dir: &Vector3<f32>,
         frame: f32,
-        scratch: &mut Scratch,
+        candidates: &[Candidate],
     ) -> f32 {
+        let inv_d = Vector3::new(inv(dir.x), inv(dir.y), inv(dir.z));
         let ray = Ray::new(*origin, *dir);
         let mut best = frame;
-        self.order_candidates(&ray, best, 0.0, true, &scratch.beams, &mut scratch.order);
-        for &(t_entry, i) in &scratch.order {
-            if t_entry >= best {
-                // Sorted: nothing further can be nearer.
-                break;
-            }
-            let o = &self.obstacles[i as usize];
-            if let Some(t) = o.shape.cast_ray(&o.pose, &ray, best, true) {
-                best = best.min(t);
+        // In index order with the bound shrinking as hits come: parry's
+        // answers carry a tolerance, so the order is part of the answer.
+        for c in candidates {
+            if let Some(t_box) = ray_aabb(origin, &inv_d, &c.aabb, best) {
+                let o = &self.obstacles[c.index as usize];
+                if t_box < best && c.may_touch(o, &ray, best, 0.0, true) {
+                    if let Some(t) = o.shape.cast_ray(&o.pose, &ray, best, true) {
+                        best = best.min(t);
+                    }
+                }
             }
         }
         best
@@ -564,13 +529,13 @@ impl World {
             &mut scratch.candidates,
         );
         self.gather_beam_candidates(origin, max, 0.0, scratch);
-        self.cast_ray_candidates(origin, dir, frame, scratch)
+        self.cast_ray_candidates(origin, dir, frame, &scratch.beams)
     }
 
     /// Ranges along every unit vector of `dirs` from one `origin`, written to
     /// `out` (same length); `max` where nothing is within `max`. The grid is
     /// queried once for the whole scan, and only the obstacles whose box
-    /// comes within `max` of the origin are tried, nearest first.
+    /// comes within `max` of the origin are tried.
     pub fn scan(
         &self,
         origin: &Point3<f32>,
@@ -596,7 +561,7 @@ impl World {
         for (dir, r) in dirs.iter().zip(out.iter_mut()) {
             let frame = self.frame_exit(origin, dir);
             let frame = if frame <= max { frame } else { max };
-            *r = self.cast_ray_candidates(origin, dir, frame, scratch);
+            *r = self.cast_ray_candidates(origin, dir, frame, &scratch.beams);
         }
     }
 
@@ -850,7 +815,7 @@ mod tests {
             panic!("a vertical cylinder has a circle")
         };
         assert!((x - 3.0).abs() < 1e-6 && (y + 2.0).abs() < 1e-6);
-        assert!((0.3..0.3 + 2e-3).contains(&r), "r = {r}");
+        assert!((0.3..0.3 + 2e-2).contains(&r), "r = {r}");
         let k = Obstacle::vertical_cone(0.0, 0.0, 0.0, 2.0, 10.0, FamilyKind::Cone, 0);
         assert!(matches!(cull_of(&k.shape, &k.pose), Cull::Circle([_, _, r]) if r >= 2.0));
         // Nothing for shapes with cheap exact tests.

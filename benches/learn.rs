@@ -1,0 +1,173 @@
+//! Learning benchmarks: the policy's batch-1 step (LSTM state carried) for
+//! the default and paper presets against a hand-written matrix-vector
+//! forward of the same weights (the floor), one training update, and
+//! environment steps per second in the training loop.
+//!
+//! `cargo bench --bench learn` (candle on one thread, as `navbridge` runs it).
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use navbridge::env::Outcome;
+use navbridge::learn::agent::{ActorCritic, UpdateConfig};
+use navbridge::learn::replay::{Episode, Replay};
+use navbridge::learn::TrainConfig;
+use navbridge::observation::{Observation, OBS_DIM};
+use navbridge::policy::file::{ActionScales, ObservationCard, PolicyCard, TrainingCard};
+use navbridge::policy::net::NetConfig;
+use navbridge::policy::reference::ReferenceActor;
+use navbridge::policy::Policy;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn card(net: &NetConfig) -> PolicyCard {
+    PolicyCard {
+        format: navbridge::policy::file::CARD_FORMAT.into(),
+        format_version: navbridge::policy::file::CARD_VERSION,
+        algorithm: "frsvg0".into(),
+        network: net.clone(),
+        parameters: net.actor_parameters(),
+        observation: ObservationCard {
+            layout_version: navbridge::observation::LAYOUT_VERSION,
+            obs_dim: OBS_DIM,
+            normalisation: Default::default(),
+        },
+        dt_s: 1.0,
+        action_scales: ActionScales::from(&navbridge::vehicle::VehicleConfig::default()),
+        training: TrainingCard {
+            config: serde_json::Value::Null,
+            seed: 0,
+            episodes: 0,
+            env_steps: 0,
+            updates: 0,
+            wall_time_s: 0.0,
+        },
+        commit: "bench".into(),
+        weights_fnv1a64: String::new(),
+        evaluation: None,
+    }
+}
+
+fn replay(len: usize) -> Replay {
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let mut r = Replay::new(1_000_000);
+    for _ in 0..50 {
+        let mut ep = Episode::start([0.5; OBS_DIM]);
+        for t in 0..len {
+            let o: [f32; OBS_DIM] = std::array::from_fn(|_| rng.random::<f32>());
+            let out = if t + 1 == len {
+                Outcome::Collision
+            } else {
+                Outcome::Running
+            };
+            ep.push(
+                [rng.random(), rng.random(), rng.random()],
+                rng.random(),
+                o,
+                out,
+            );
+        }
+        r.push(ep);
+    }
+    r
+}
+
+fn policy_step(c: &mut Criterion) {
+    let mut g = c.benchmark_group("policy_step_batch1");
+    for preset in ["small", "default", "paper"] {
+        let net = NetConfig::preset(preset, true).unwrap();
+        let ac = ActorCritic::new(&net, true, UpdateConfig::default(), 0).unwrap();
+        let t = ac.actor_tensors().unwrap();
+        let mut p = Policy::from_tensors(card(&net), t.clone()).unwrap();
+        let mut r = ReferenceActor::new(&net, &t).unwrap();
+        let o = Observation([0.4; OBS_DIM]);
+        g.bench_function(format!("candle/{preset}"), |b| {
+            b.iter(|| p.try_act(&o).unwrap())
+        });
+        let x = [0.4f32; OBS_DIM + 3];
+        g.bench_function(format!("hand_loops/{preset}"), |b| b.iter(|| r.step(&x)));
+    }
+    g.finish();
+}
+
+fn update(c: &mut Criterion) {
+    let mut g = c.benchmark_group("training_update");
+    g.sample_size(10);
+    let r = replay(120);
+    let d = TrainConfig::default();
+    for (preset, window, burn, batch) in [
+        ("small", 8, 4, 32),
+        ("small", 16, 8, 32),
+        ("default", 16, 8, 32),
+    ] {
+        let net = NetConfig::preset(preset, true).unwrap();
+        let mut ac = ActorCritic::new(&net, true, d.update.clone(), 0).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        g.bench_function(
+            format!("frsvg0/{preset}/B{batch}_T{window}_burn{burn}"),
+            |b| {
+                b.iter(|| {
+                    let batch = r.sample_windows(batch, window, burn, &mut rng).unwrap();
+                    ac.update(&batch, &mut rng).unwrap()
+                })
+            },
+        );
+    }
+    let net = NetConfig::preset("default", false).unwrap();
+    let mut ac = ActorCritic::new(&net, false, d.update.clone(), 0).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    g.bench_function("ddpg/default/B64", |b| {
+        b.iter(|| {
+            let batch = r.sample_windows(64, 1, 0, &mut rng).unwrap();
+            ac.update(&batch, &mut rng).unwrap()
+        })
+    });
+    g.finish();
+}
+
+/// Environment steps per second of the whole training loop (acting,
+/// stepping, storing, updating) on a short FRSVG(0) run of ENV-I..IV.
+fn train_throughput(c: &mut Criterion) {
+    let mut g = c.benchmark_group("train_loop");
+    g.sample_size(10);
+    let dir = tempfile::tempdir().unwrap();
+    for (name, warmup) in [("acting_only", usize::MAX), ("acting_and_updates", 200)] {
+        g.bench_function(name, |b| {
+            b.iter_custom(|iters| {
+                let mut total = std::time::Duration::ZERO;
+                for _ in 0..iters {
+                    let cfg = TrainConfig {
+                        episodes: 8,
+                        workers: 8,
+                        threads: 2,
+                        warmup_steps: warmup,
+                        checkpoint_every_episodes: 1_000,
+                        ..TrainConfig::default()
+                    };
+                    let t = std::time::Instant::now();
+                    let s = navbridge::learn::train(cfg, dir.path(), false, &mut |_| {}).unwrap();
+                    let el = t.elapsed();
+                    // Report time per 1000 env steps.
+                    total += el.mul_f64(1000.0 / s.card.training.env_steps as f64);
+                }
+                total
+            })
+        });
+    }
+    g.finish();
+}
+
+fn config() -> Criterion {
+    // candle follows RAYON_NUM_THREADS; navbridge runs it on one thread.
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        std::env::set_var("RAYON_NUM_THREADS", "1");
+    }
+    Criterion::default()
+        .warm_up_time(std::time::Duration::from_secs(1))
+        .measurement_time(std::time::Duration::from_secs(3))
+}
+
+criterion_group! {
+    name = benches;
+    config = config();
+    targets = policy_step, update, train_throughput
+}
+criterion_main!(benches);

@@ -1,0 +1,524 @@
+//! The actor-critic update that FRSVG(0), RSVG(0) and DDPG share: online
+//! and target networks, the TD target with its terminal mask, the critic's
+//! regression, the actor's ascent of dQ/da through its (reparameterised)
+//! action, BPTT through whatever window the batch holds, Adam, and the soft
+//! target update. What differs between the three algorithms is which nets
+//! (recurrent or not), which actor (stochastic or deterministic), and when
+//! and from what the update is called; that lives in their own files.
+
+use std::collections::HashMap;
+
+use candle_core::{backprop::GradStore, DType, Device, Tensor, Var};
+use candle_nn::{VarBuilder, VarMap};
+use rand::Rng;
+use rand_distr::StandardNormal;
+use serde::{Deserialize, Serialize};
+
+use crate::learn::replay::Batch;
+use crate::policy::net::{inputs, Actor, Critic, Lstm, NetConfig};
+
+/// Hyperparameters of the update (paper values as defaults).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct UpdateConfig {
+    /// Discount gamma (paper: 0.99).
+    pub gamma: f32,
+    /// Soft target update rate tau (paper: 0.001).
+    pub tau: f64,
+    /// Adam learning rate of the actor (paper: 1e-4).
+    pub actor_lr: f64,
+    /// Adam learning rate of the critic (paper: 1e-3).
+    pub critic_lr: f64,
+    /// Critic L2 weight decay, coupled (added to the gradient, as PyTorch's
+    /// Adam `weight_decay` and the paper's DDPG lineage do; paper: 1e-2).
+    pub critic_weight_decay: f64,
+    /// Entropy bonus alpha on the actor and in the target (not in the
+    /// paper; 0 = off).
+    pub entropy_coef: f32,
+    /// Clip each network's gradient to this global norm (0 = off).
+    pub grad_clip: f64,
+    /// Rewards are multiplied by this before the TD target (1 = paper).
+    pub reward_scale: f32,
+}
+
+impl Default for UpdateConfig {
+    fn default() -> Self {
+        UpdateConfig {
+            gamma: 0.99,
+            tau: 0.001,
+            actor_lr: 1e-4,
+            critic_lr: 1e-3,
+            critic_weight_decay: 1e-2,
+            entropy_coef: 0.0,
+            grad_clip: 10.0,
+            reward_scale: 1.0,
+        }
+    }
+}
+
+/// What one update measured.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Losses {
+    /// Mean squared TD error.
+    pub critic: f32,
+    /// -mean Q(h, pi(h)) (+ entropy term).
+    pub actor: f32,
+    /// Mean Q of the stored actions.
+    pub q_mean: f32,
+    /// Mean log standard deviation of the actor (0 for deterministic).
+    pub log_std: f32,
+}
+
+/// Adam with coupled L2 decay; its moments are saved in checkpoints.
+#[derive(Debug)]
+pub struct Adam {
+    vars: Vec<(String, Var)>,
+    m: Vec<Tensor>,
+    v: Vec<Tensor>,
+    step: u64,
+    lr: f64,
+    weight_decay: f64,
+}
+
+impl Adam {
+    const B1: f64 = 0.9;
+    const B2: f64 = 0.999;
+    const EPS: f64 = 1e-8;
+
+    fn new(map: &VarMap, lr: f64, weight_decay: f64) -> candle_core::Result<Self> {
+        let vars = named_vars(map);
+        let m = vars
+            .iter()
+            .map(|(_, v)| v.zeros_like())
+            .collect::<candle_core::Result<Vec<_>>>()?;
+        let v = m.clone();
+        Ok(Adam {
+            vars,
+            m,
+            v,
+            step: 0,
+            lr,
+            weight_decay,
+        })
+    }
+
+    fn apply(&mut self, grads: &GradStore, clip: f64) -> candle_core::Result<()> {
+        self.step += 1;
+        let mut gs = Vec::with_capacity(self.vars.len());
+        let mut sq = 0.0f64;
+        for (_, var) in &self.vars {
+            let g = match grads.get(var.as_tensor()) {
+                Some(g) => g.clone(),
+                None => var.zeros_like()?,
+            };
+            if clip > 0.0 {
+                sq += g.sqr()?.sum_all()?.to_scalar::<f32>()? as f64;
+            }
+            gs.push(g);
+        }
+        let scale = if clip > 0.0 && sq.sqrt() > clip {
+            clip / sq.sqrt()
+        } else {
+            1.0
+        };
+        let bc1 = 1.0 - Self::B1.powi(self.step as i32);
+        let bc2 = 1.0 - Self::B2.powi(self.step as i32);
+        for (i, (_, var)) in self.vars.iter().enumerate() {
+            let mut g = gs[i].affine(scale, 0.0)?;
+            if self.weight_decay > 0.0 {
+                g = (g + var.as_tensor().affine(self.weight_decay, 0.0)?)?;
+            }
+            self.m[i] = ((&self.m[i] * Self::B1)? + (&g * (1.0 - Self::B1))?)?;
+            self.v[i] = ((&self.v[i] * Self::B2)? + (g.sqr()? * (1.0 - Self::B2))?)?;
+            let mhat = (&self.m[i] / bc1)?;
+            let denom = ((&self.v[i] / bc2)?.sqrt()? + Self::EPS)?;
+            let next = (var.as_tensor() - (mhat / denom)?.affine(self.lr, 0.0)?)?;
+            var.set(&next)?;
+        }
+        Ok(())
+    }
+
+    fn state(&self, prefix: &str, out: &mut HashMap<String, Tensor>) {
+        for (i, (n, _)) in self.vars.iter().enumerate() {
+            out.insert(format!("{prefix}.m.{n}"), self.m[i].clone());
+            out.insert(format!("{prefix}.v.{n}"), self.v[i].clone());
+        }
+    }
+
+    fn restore(
+        &mut self,
+        prefix: &str,
+        t: &HashMap<String, Tensor>,
+        step: u64,
+    ) -> candle_core::Result<()> {
+        for (i, (n, _)) in self.vars.iter().enumerate() {
+            let get = |k: String| {
+                t.get(&k)
+                    .cloned()
+                    .ok_or_else(|| candle_core::Error::Msg(format!("checkpoint lacks {k}")))
+            };
+            self.m[i] = get(format!("{prefix}.m.{n}"))?;
+            self.v[i] = get(format!("{prefix}.v.{n}"))?;
+        }
+        self.step = step;
+        Ok(())
+    }
+}
+
+/// A var map's variables sorted by name (HashMap order is not stable).
+fn named_vars(map: &VarMap) -> Vec<(String, Var)> {
+    let data = map.data().lock().expect("var map lock");
+    let mut v: Vec<(String, Var)> = data.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+    v.sort_by(|a, b| a.0.cmp(&b.0));
+    v
+}
+
+/// Copies of a var map's current values.
+pub fn snapshot(map: &VarMap) -> candle_core::Result<HashMap<String, Tensor>> {
+    named_vars(map)
+        .into_iter()
+        .map(|(k, v)| Ok((k, v.as_tensor().detach().copy()?)))
+        .collect()
+}
+
+fn set_all(
+    map: &VarMap,
+    values: &HashMap<String, Tensor>,
+    prefix: &str,
+) -> candle_core::Result<()> {
+    for (k, var) in named_vars(map) {
+        let key = format!("{prefix}{k}");
+        let t = values
+            .get(&key)
+            .ok_or_else(|| candle_core::Error::Msg(format!("checkpoint lacks {key}")))?;
+        var.set(t)?;
+    }
+    Ok(())
+}
+
+/// target <- tau * online + (1 - tau) * target.
+fn soft_update(online: &VarMap, target: &VarMap, tau: f64) -> candle_core::Result<()> {
+    let t = named_vars(target);
+    for ((_, o), (_, tv)) in named_vars(online).iter().zip(&t) {
+        let next = ((o.as_tensor() * tau)? + (tv.as_tensor() * (1.0 - tau))?)?;
+        tv.set(&next)?;
+    }
+    Ok(())
+}
+
+/// Draws every parameter from `rng` (candle's CPU device cannot be
+/// seeded): PyTorch's defaults (U(+-1/sqrt(fan_in)) for linear layers,
+/// U(+-1/sqrt(hidden)) for the LSTM), small output heads (U(+-3e-3)),
+/// forget-gate bias 1, log-std bias -0.5.
+fn init_params(map: &VarMap, cfg: &NetConfig, rng: &mut impl Rng) -> candle_core::Result<()> {
+    let vars = named_vars(map);
+    let fan_in: HashMap<String, usize> = vars
+        .iter()
+        .filter(|(k, _)| k.ends_with(".weight"))
+        .map(|(k, v)| (k.trim_end_matches(".weight").to_string(), v.dims()[1]))
+        .collect();
+    for (k, v) in &vars {
+        let n = v.elem_count();
+        let layer = k.rsplit_once('.').map(|x| x.0).unwrap_or("");
+        let head = ["mu", "log_std", "q2"].contains(&layer);
+        let uniform = |rng: &mut dyn rand::RngCore, b: f32| -> Vec<f32> {
+            (0..n).map(|_| rng.random_range(-b..=b)).collect()
+        };
+        let values: Vec<f32> = if layer == "lstm" {
+            if k.contains("bias_ih") {
+                Lstm::forget_bias_init(cfg.core)
+            } else if k.contains("bias") {
+                vec![0.0; n]
+            } else {
+                uniform(rng, 1.0 / (cfg.core as f32).sqrt())
+            }
+        } else if head {
+            match (k.ends_with(".bias"), layer) {
+                (true, "log_std") => vec![-0.5; n],
+                (true, _) => vec![0.0; n],
+                (false, _) => uniform(rng, 3e-3),
+            }
+        } else {
+            let f = fan_in.get(layer).copied().unwrap_or(1).max(1);
+            uniform(rng, 1.0 / (f as f32).sqrt())
+        };
+        v.set(&Tensor::from_vec(values, v.shape(), &Device::Cpu)?)?;
+    }
+    Ok(())
+}
+
+/// Standard normal noise of a shape, from `rng`.
+pub fn normal(rng: &mut impl Rng, shape: &[usize]) -> candle_core::Result<Tensor> {
+    let n: usize = shape.iter().product();
+    let v: Vec<f32> = (0..n)
+        .map(|_| rng.sample::<f32, _>(StandardNormal))
+        .collect();
+    Tensor::from_vec(v, shape, &Device::Cpu)
+}
+
+/// Online and target actor and critic, their optimisers, and the update.
+pub struct ActorCritic {
+    /// Network sizes (the same for all four).
+    pub net: NetConfig,
+    /// Stochastic actor (SVG) or deterministic (DDPG).
+    pub stochastic: bool,
+    /// Hyperparameters.
+    pub cfg: UpdateConfig,
+    actor_vars: VarMap,
+    critic_vars: VarMap,
+    target_actor_vars: VarMap,
+    target_critic_vars: VarMap,
+    /// The online actor.
+    pub actor: Actor,
+    critic: Critic,
+    target_actor: Actor,
+    target_critic: Critic,
+    opt_actor: Adam,
+    opt_critic: Adam,
+    /// Updates made.
+    pub updates: u64,
+}
+
+impl ActorCritic {
+    /// Fresh networks with weights drawn from `seed`; targets start equal
+    /// to the online nets (a soft update with tau = 1).
+    pub fn new(
+        net: &NetConfig,
+        stochastic: bool,
+        cfg: UpdateConfig,
+        seed: u64,
+    ) -> candle_core::Result<Self> {
+        let dev = Device::Cpu;
+        let mut rng = crate::seed::rng(seed, crate::seed::stream::TRAIN + 0xA11);
+        let build_a = |m: &VarMap| Actor::new(VarBuilder::from_varmap(m, DType::F32, &dev), net);
+        let build_c = |m: &VarMap| Critic::new(VarBuilder::from_varmap(m, DType::F32, &dev), net);
+        let (av, cv, tav, tcv) = (VarMap::new(), VarMap::new(), VarMap::new(), VarMap::new());
+        let actor = build_a(&av)?;
+        let critic = build_c(&cv)?;
+        let target_actor = build_a(&tav)?;
+        let target_critic = build_c(&tcv)?;
+        init_params(&av, net, &mut rng)?;
+        init_params(&cv, net, &mut rng)?;
+        soft_update(&av, &tav, 1.0)?;
+        soft_update(&cv, &tcv, 1.0)?;
+        let opt_actor = Adam::new(&av, cfg.actor_lr, 0.0)?;
+        let opt_critic = Adam::new(&cv, cfg.critic_lr, cfg.critic_weight_decay)?;
+        Ok(ActorCritic {
+            net: net.clone(),
+            stochastic,
+            cfg,
+            actor_vars: av,
+            critic_vars: cv,
+            target_actor_vars: tav,
+            target_critic_vars: tcv,
+            actor,
+            critic,
+            target_actor,
+            target_critic,
+            opt_actor,
+            opt_critic,
+            updates: 0,
+        })
+    }
+
+    /// The actor's current weights (what a policy file stores).
+    pub fn actor_tensors(&self) -> candle_core::Result<HashMap<String, Tensor>> {
+        snapshot(&self.actor_vars)
+    }
+
+    /// Every variable, by group (for tests that check gradients reach them).
+    pub fn critic_var_names(&self) -> Vec<String> {
+        named_vars(&self.critic_vars)
+            .into_iter()
+            .map(|(k, _)| k)
+            .collect()
+    }
+
+    /// Critic loss on a batch without changing anything (tests, logs).
+    pub fn critic_loss(&self, batch: &Batch, rng: &mut impl Rng) -> candle_core::Result<f32> {
+        let (loss, _) = self.critic_loss_tensor(batch, rng)?;
+        loss.to_scalar::<f32>()
+    }
+
+    fn masked_mean(x: &Tensor, mask: &Tensor) -> candle_core::Result<Tensor> {
+        let n = mask.sum_all()?.to_scalar::<f32>()?.max(1.0) as f64;
+        (x * mask)?.sum_all()? / n
+    }
+
+    /// y = r + gamma * (1 - terminal) * Q'(h_{t+1}, pi'(h_{t+1}, nu)).
+    pub fn td_targets(&self, batch: &Batch, rng: &mut impl Rng) -> candle_core::Result<Tensor> {
+        let x = inputs(&self.net, &batch.obs, &batch.prev)?;
+        let (b, s1, _) = x.dims3()?;
+        let s = s1 - 1;
+        let out = self.target_actor.seq(&x, None, 0)?;
+        let (a, logp) = if self.stochastic {
+            let nu = normal(rng, &[b, s1, self.net.act_dim])?;
+            out.sample(&nu, self.cfg.entropy_coef > 0.0)?
+        } else {
+            (out.mean_action()?, None)
+        };
+        let z = self.target_critic.features(&x, 0)?;
+        let mut q_next = self.target_critic.q(&z, &a)?;
+        if let Some(lp) = logp {
+            q_next = (q_next - (lp * self.cfg.entropy_coef as f64)?)?;
+        }
+        let q_next = q_next.narrow(1, 1, s)?;
+        let cont = batch.terminal.affine(-1.0, 1.0)?;
+        let r = (&batch.rewards * self.cfg.reward_scale as f64)?;
+        Ok((r + ((q_next * cont)? * self.cfg.gamma as f64)?)?.detach())
+    }
+
+    fn critic_loss_tensor(
+        &self,
+        batch: &Batch,
+        rng: &mut impl Rng,
+    ) -> candle_core::Result<(Tensor, Tensor)> {
+        let y = self.td_targets(batch, rng)?;
+        let x = inputs(&self.net, &batch.obs, &batch.prev)?;
+        let s = batch.actions.dim(1)?;
+        let z = self.critic.features(&x.narrow(1, 0, s)?, batch.burn_in)?;
+        let q = self.critic.q(&z, &batch.actions)?;
+        let loss = Self::masked_mean(&(q - y)?.sqr()?, &batch.mask)?;
+        Ok((loss, z))
+    }
+
+    /// Gradients of the critic loss (tests).
+    pub fn critic_grads(
+        &self,
+        batch: &Batch,
+        rng: &mut impl Rng,
+    ) -> candle_core::Result<HashMap<String, Option<f32>>> {
+        let (loss, _) = self.critic_loss_tensor(batch, rng)?;
+        let g = loss.backward()?;
+        Ok(named_vars(&self.critic_vars)
+            .into_iter()
+            .map(|(k, v)| {
+                (
+                    k,
+                    g.get(v.as_tensor()).map(|t| {
+                        t.abs()
+                            .unwrap()
+                            .sum_all()
+                            .unwrap()
+                            .to_scalar::<f32>()
+                            .unwrap()
+                    }),
+                )
+            })
+            .collect())
+    }
+
+    /// Gradients of the actor loss (tests).
+    pub fn actor_grads(
+        &self,
+        batch: &Batch,
+        rng: &mut impl Rng,
+    ) -> candle_core::Result<HashMap<String, Option<f32>>> {
+        let (_, z) = self.critic_loss_tensor(batch, rng)?;
+        let (loss, _) = self.actor_loss(batch, &z.detach(), rng)?;
+        let g = loss.backward()?;
+        Ok(named_vars(&self.actor_vars)
+            .into_iter()
+            .map(|(k, v)| {
+                (
+                    k,
+                    g.get(v.as_tensor()).map(|t| {
+                        t.abs()
+                            .unwrap()
+                            .sum_all()
+                            .unwrap()
+                            .to_scalar::<f32>()
+                            .unwrap()
+                    }),
+                )
+            })
+            .collect())
+    }
+
+    fn actor_loss(
+        &self,
+        batch: &Batch,
+        z: &Tensor,
+        rng: &mut impl Rng,
+    ) -> candle_core::Result<(Tensor, f32)> {
+        let x = inputs(&self.net, &batch.obs, &batch.prev)?;
+        let (b, s) = batch.mask.dims2()?;
+        let out = self.actor.seq(&x.narrow(1, 0, s)?, None, batch.burn_in)?;
+        let (a, logp) = if self.stochastic {
+            let nu = normal(rng, &[b, s, self.net.act_dim])?;
+            out.sample(&nu, self.cfg.entropy_coef > 0.0)?
+        } else {
+            (out.mean_action()?, None)
+        };
+        let q = self.critic.q(z, &a)?;
+        let mut loss = Self::masked_mean(&q.neg()?, &batch.mask)?;
+        if let Some(lp) = logp {
+            loss = (loss + (Self::masked_mean(&lp, &batch.mask)? * self.cfg.entropy_coef as f64)?)?;
+        }
+        let log_std = if self.stochastic {
+            out.log_std.mean_all()?.to_scalar::<f32>()?
+        } else {
+            0.0
+        };
+        Ok((loss, log_std))
+    }
+
+    /// One update of critic, actor and targets from `batch`.
+    pub fn update(&mut self, batch: &Batch, rng: &mut impl Rng) -> candle_core::Result<Losses> {
+        let (closs, z) = self.critic_loss_tensor(batch, rng)?;
+        let q_mean = {
+            let s = batch.actions.dim(1)?;
+            let _ = s;
+            let q = self.critic.q(&z.detach(), &batch.actions)?;
+            Self::masked_mean(&q, &batch.mask)?.to_scalar::<f32>()?
+        };
+        let g = closs.backward()?;
+        self.opt_critic.apply(&g, self.cfg.grad_clip)?;
+        let (aloss, log_std) = self.actor_loss(batch, &z.detach(), rng)?;
+        let g = aloss.backward()?;
+        self.opt_actor.apply(&g, self.cfg.grad_clip)?;
+        soft_update(&self.actor_vars, &self.target_actor_vars, self.cfg.tau)?;
+        soft_update(&self.critic_vars, &self.target_critic_vars, self.cfg.tau)?;
+        self.updates += 1;
+        Ok(Losses {
+            critic: closs.to_scalar()?,
+            actor: aloss.to_scalar()?,
+            q_mean,
+            log_std,
+        })
+    }
+
+    /// Everything a checkpoint needs, as named tensors.
+    pub fn state(&self) -> candle_core::Result<HashMap<String, Tensor>> {
+        let mut out = HashMap::new();
+        for (prefix, map) in [
+            ("actor.", &self.actor_vars),
+            ("critic.", &self.critic_vars),
+            ("target_actor.", &self.target_actor_vars),
+            ("target_critic.", &self.target_critic_vars),
+        ] {
+            for (k, v) in snapshot(map)? {
+                out.insert(format!("{prefix}{k}"), v);
+            }
+        }
+        self.opt_actor.state("adam_actor", &mut out);
+        self.opt_critic.state("adam_critic", &mut out);
+        Ok(out)
+    }
+
+    /// Restores what [`ActorCritic::state`] saved.
+    pub fn restore(
+        &mut self,
+        t: &HashMap<String, Tensor>,
+        updates: u64,
+    ) -> candle_core::Result<()> {
+        set_all(&self.actor_vars, t, "actor.")?;
+        set_all(&self.critic_vars, t, "critic.")?;
+        set_all(&self.target_actor_vars, t, "target_actor.")?;
+        set_all(&self.target_critic_vars, t, "target_critic.")?;
+        self.opt_actor.restore("adam_actor", t, updates)?;
+        self.opt_critic.restore("adam_critic", t, updates)?;
+        self.updates = updates;
+        Ok(())
+    }
+}

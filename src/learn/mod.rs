@@ -1,0 +1,271 @@
+//! Learning: the history replay ([`replay`]), the shared actor-critic
+//! update ([`agent`]), the three algorithms ([`frsvg0`], [`rsvg0`],
+//! [`ddpg`]: each says only when it updates and from what), and the
+//! training harness ([`train`]: environment workers, metrics, checkpoints,
+//! the final policy file) with its metrics and pictures ([`metrics`]).
+
+pub mod agent;
+pub mod ddpg;
+pub mod frsvg0;
+pub mod metrics;
+pub mod replay;
+pub mod rsvg0;
+pub mod train;
+
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::env::EnvConfig;
+use crate::error::InputError;
+use crate::policy::net::NetConfig;
+use agent::{ActorCritic, Losses, UpdateConfig};
+use replay::Replay;
+
+pub use train::{train, Progress, TrainSummary};
+
+/// What distinguishes one algorithm from another: its nets, its actor, and
+/// when and from what it updates. `rng()` hands out a fresh generator per
+/// update (derived from the training seed and a counter).
+pub trait Algorithm: Send {
+    /// "frsvg0", "rsvg0" or "ddpg".
+    fn name(&self) -> &'static str;
+    /// LSTM nets fed the history (true) or feed-forward nets (false).
+    fn recurrent(&self) -> bool;
+    /// Stochastic reparameterised actor (true) or deterministic (false).
+    fn stochastic(&self) -> bool;
+    /// Std of the Gaussian noise added to a deterministic actor's action.
+    fn exploration_noise(&self) -> f32 {
+        0.0
+    }
+    /// Called after `steps` more environment steps.
+    fn after_steps(
+        &mut self,
+        ac: &mut ActorCritic,
+        replay: &Replay,
+        steps: usize,
+        rng: &mut dyn FnMut() -> ChaCha8Rng,
+    ) -> candle_core::Result<Vec<Losses>>;
+    /// Called after an episode was stored.
+    fn after_episode(
+        &mut self,
+        ac: &mut ActorCritic,
+        replay: &Replay,
+        rng: &mut dyn FnMut() -> ChaCha8Rng,
+    ) -> candle_core::Result<Vec<Losses>>;
+}
+
+/// The algorithms `train --algo` knows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Algo {
+    /// The paper's Fast Recurrent SVG(0).
+    Frsvg0,
+    /// Recurrent SVG(0), episode-end updates.
+    Rsvg0,
+    /// Feed-forward DDPG.
+    Ddpg,
+}
+
+impl std::str::FromStr for Algo {
+    type Err = InputError;
+    fn from_str(s: &str) -> Result<Self, InputError> {
+        match s.to_ascii_lowercase().as_str() {
+            "frsvg0" => Ok(Algo::Frsvg0),
+            "rsvg0" => Ok(Algo::Rsvg0),
+            "ddpg" => Ok(Algo::Ddpg),
+            _ => Err(InputError::invalid(
+                "--algo",
+                format!("unknown algorithm {s:?}: expected frsvg0, rsvg0 or ddpg"),
+            )),
+        }
+    }
+}
+
+impl Algo {
+    /// Its lowercase name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Algo::Frsvg0 => "frsvg0",
+            Algo::Rsvg0 => "rsvg0",
+            Algo::Ddpg => "ddpg",
+        }
+    }
+}
+
+/// A curriculum stage: easier worlds until an episode count.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Stage {
+    /// The stage lasts while fewer episodes than this have finished.
+    pub until_episode: u64,
+    /// Obstacle density multiplier.
+    #[serde(default = "one")]
+    pub density: f32,
+    /// Area multiplier (missions shrink with its square root).
+    #[serde(default = "one")]
+    pub scale: f32,
+    /// Episode time limit, s (default: the env's).
+    #[serde(default)]
+    pub max_time_s: Option<f32>,
+}
+
+fn one() -> f32 {
+    1.0
+}
+
+/// Everything `navbridge train` reads (a TOML file; every field optional).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Algorithm.
+    pub algo: Algo,
+    /// Training seed: weights, episodes, noise.
+    pub seed: u64,
+    /// Episodes to train (in total, counting resumed runs).
+    pub episodes: u64,
+    /// Network preset: default, small or paper.
+    pub preset: String,
+    /// Environments, comma separated (each episode draws one).
+    pub envs: String,
+    /// Environments stepped in lockstep (one batched actor step for all).
+    pub workers: usize,
+    /// Threads that step them.
+    pub threads: usize,
+    /// Replay capacity, steps.
+    pub replay_capacity_steps: usize,
+    /// No updates before the replay holds this many steps.
+    pub warmup_steps: usize,
+    /// Checkpoint after every this many finished episodes.
+    pub checkpoint_every_episodes: u64,
+    /// Episodes per environment of the evaluation run at the end (0: none).
+    pub eval_episodes: usize,
+    /// Curriculum stages, in order; after the last, the full task.
+    pub curriculum: Vec<Stage>,
+    /// Environment constants.
+    pub env: EnvConfig,
+    /// The shared update's hyperparameters.
+    pub update: UpdateConfig,
+    /// FRSVG(0) knobs.
+    pub frsvg0: frsvg0::Config,
+    /// RSVG(0) knobs.
+    pub rsvg0: rsvg0::Config,
+    /// DDPG knobs.
+    pub ddpg: ddpg::Config,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            algo: Algo::Frsvg0,
+            seed: 0,
+            episodes: 3000,
+            preset: "default".into(),
+            envs: "I,II,III,IV".into(),
+            workers: 8,
+            threads: 2,
+            replay_capacity_steps: 200_000,
+            warmup_steps: 2_000,
+            checkpoint_every_episodes: 50,
+            eval_episodes: 0,
+            curriculum: vec![],
+            env: EnvConfig::default(),
+            update: UpdateConfig::default(),
+            frsvg0: frsvg0::Config::default(),
+            rsvg0: rsvg0::Config::default(),
+            ddpg: ddpg::Config::default(),
+        }
+    }
+}
+
+impl TrainConfig {
+    /// Parses a TOML document (`path` names it in errors).
+    pub fn from_toml(text: &str, path: &std::path::Path) -> Result<Self, InputError> {
+        toml::from_str(text).map_err(|e| InputError::Parse {
+            path: path.to_path_buf(),
+            message: e.to_string().trim_end().to_string(),
+        })
+    }
+
+    /// The network sizes for this algorithm.
+    pub fn net(&self) -> Result<NetConfig, InputError> {
+        NetConfig::preset(&self.preset, self.algo != Algo::Ddpg).ok_or_else(|| {
+            InputError::invalid(
+                "preset",
+                format!(
+                    "unknown preset {:?}: expected default, small or paper",
+                    self.preset
+                ),
+            )
+        })
+    }
+
+    /// The algorithm object.
+    pub fn algorithm(&self) -> Box<dyn Algorithm> {
+        match self.algo {
+            Algo::Frsvg0 => Box::new(frsvg0::Frsvg0::new(self.frsvg0.clone())),
+            Algo::Rsvg0 => Box::new(rsvg0::Rsvg0::new(self.rsvg0.clone())),
+            Algo::Ddpg => Box::new(ddpg::Ddpg::new(self.ddpg.clone())),
+        }
+    }
+
+    /// Checks values that would make training meaningless.
+    pub fn validated(self) -> Result<Self, InputError> {
+        let env = self.env.clone().validated()?;
+        self.net()?;
+        crate::world::EnvKind::parse_list(&self.envs)?;
+        let pos = |what: &str, v: usize| {
+            if v == 0 {
+                Err(InputError::invalid(what, "must be at least 1"))
+            } else {
+                Ok(())
+            }
+        };
+        pos("workers", self.workers)?;
+        pos("threads", self.threads)?;
+        pos("replay_capacity_steps", self.replay_capacity_steps)?;
+        pos("frsvg0.batch", self.frsvg0.batch)?;
+        pos("frsvg0.window", self.frsvg0.window)?;
+        pos("frsvg0.update_every", self.frsvg0.update_every)?;
+        pos("rsvg0.batch", self.rsvg0.batch)?;
+        pos("ddpg.batch", self.ddpg.batch)?;
+        pos("ddpg.update_every", self.ddpg.update_every)?;
+        if self.episodes == 0 {
+            return Err(InputError::invalid("episodes", "must be at least 1"));
+        }
+        let u = &self.update;
+        if !(0.0..=1.0).contains(&u.gamma)
+            || !(0.0..=1.0).contains(&u.tau)
+            || u.actor_lr <= 0.0
+            || u.critic_lr <= 0.0
+        {
+            return Err(InputError::invalid(
+                "update",
+                "gamma and tau must be in [0, 1], learning rates positive",
+            ));
+        }
+        let mut last = 0;
+        for (i, s) in self.curriculum.iter().enumerate() {
+            if s.until_episode <= last && i > 0 {
+                return Err(InputError::invalid(
+                    format!("curriculum[{i}].until_episode"),
+                    "must increase",
+                ));
+            }
+            last = s.until_episode;
+            crate::world::generate::Knobs {
+                density: s.density,
+                scale: s.scale,
+            }
+            .validated()?;
+            if let Some(t) = s.max_time_s {
+                if !(t.is_finite() && t > 0.0) {
+                    return Err(InputError::invalid(
+                        format!("curriculum[{i}].max_time_s"),
+                        "must be positive",
+                    ));
+                }
+            }
+        }
+        Ok(TrainConfig { env, ..self })
+    }
+}

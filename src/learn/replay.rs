@@ -1,0 +1,394 @@
+//! Replay of histories: episodes are stored whole and minibatches are
+//! windows cut from them, never across an episode boundary.
+//!
+//! Recurrent state: every sampled sequence starts from a zero LSTM state
+//! and is recomputed over a burn-in prefix of up to `burn_in` steps before
+//! the window (R2D2's burn-in). A window near its episode's start begins at
+//! the episode's first step, where zero is the true state, and its burn-in is
+//! shorter. We recompute rather than store states because a stored state was
+//! made by old parameters and goes stale as they change; recomputing costs a
+//! forward pass over the prefix (no backward) and is exact at episode starts.
+//!
+//! Memory is bounded by `capacity_steps`: when full, the oldest episodes are
+//! dropped whole. One step costs (38 + 3 + 2) * 4 = 172 bytes, so the default
+//! 200 000 steps hold about 34 MB.
+
+use std::collections::VecDeque;
+use std::io::{Read, Write};
+
+use candle_core::{Device, Tensor};
+use rand::Rng;
+
+use crate::env::Outcome;
+use crate::observation::OBS_DIM;
+use crate::policy::net::ACT_DIM;
+
+/// One finished episode: n actions, n + 1 observations.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Episode {
+    /// o_0 .. o_n.
+    pub obs: Vec<[f32; OBS_DIM]>,
+    /// a_0 .. a_{n-1}.
+    pub actions: Vec<[f32; ACT_DIM]>,
+    /// r_0 .. r_{n-1}.
+    pub rewards: Vec<f32>,
+    /// Whether the last step was terminal (success, collision): no
+    /// bootstrapping past it. A time limit is a truncation: false.
+    pub terminal: bool,
+}
+
+impl Episode {
+    /// An episode that starts at `o0`.
+    pub fn start(o0: [f32; OBS_DIM]) -> Self {
+        Episode {
+            obs: vec![o0],
+            actions: vec![],
+            rewards: vec![],
+            terminal: false,
+        }
+    }
+
+    /// Records one step.
+    pub fn push(
+        &mut self,
+        action: [f32; ACT_DIM],
+        reward: f32,
+        next_obs: [f32; OBS_DIM],
+        outcome: Outcome,
+    ) {
+        self.actions.push(action);
+        self.rewards.push(reward);
+        self.obs.push(next_obs);
+        self.terminal = outcome.is_terminal();
+    }
+
+    /// Steps.
+    pub fn len(&self) -> usize {
+        self.actions.len()
+    }
+
+    /// No steps yet.
+    pub fn is_empty(&self) -> bool {
+        self.actions.is_empty()
+    }
+}
+
+/// A minibatch of `b` sequences of `s = burn_in + window` steps.
+///
+/// Position k of sequence i holds o_k with its previous action a_{k-1}
+/// (zero at an episode's start), the action a_k, the reward r_k and whether
+/// step k ended the episode in a terminal state. `obs`/`prev` have s + 1
+/// positions (the target networks need o_{k+1}); `mask` is 1 where a
+/// position's loss counts (in the window, inside the episode).
+#[derive(Debug, Clone)]
+pub struct Batch {
+    /// `[b, s + 1, OBS_DIM]`.
+    pub obs: Tensor,
+    /// `[b, s + 1, ACT_DIM]`: the action before each observation.
+    pub prev: Tensor,
+    /// `[b, s, ACT_DIM]`.
+    pub actions: Tensor,
+    /// `[b, s]`.
+    pub rewards: Tensor,
+    /// `[b, s]`: 1 where the step was terminal.
+    pub terminal: Tensor,
+    /// `[b, s]`: 1 where the loss counts.
+    pub mask: Tensor,
+    /// Steps at the front of every sequence after which gradients may flow
+    /// (the longest burn-in in the batch; shorter ones are masked).
+    pub burn_in: usize,
+}
+
+/// Builds a [`Batch`] from (episode, first step, burn-in steps) picks.
+fn assemble(
+    eps: &[&Episode],
+    picks: &[(usize, usize, usize)],
+    burn_in: usize,
+    window: usize,
+) -> candle_core::Result<Batch> {
+    let b = picks.len();
+    let s = burn_in + window;
+    let mut obs = vec![0.0f32; b * (s + 1) * OBS_DIM];
+    let mut prev = vec![0.0f32; b * (s + 1) * ACT_DIM];
+    let mut act = vec![0.0f32; b * s * ACT_DIM];
+    let mut rew = vec![0.0f32; b * s];
+    let mut term = vec![0.0f32; b * s];
+    let mut mask = vec![0.0f32; b * s];
+    for (i, &(e, first, burn)) in picks.iter().enumerate() {
+        let ep = eps[e];
+        for k in 0..=s {
+            let t = first + k;
+            if t > ep.len() {
+                break;
+            }
+            let o = (i * (s + 1) + k) * OBS_DIM;
+            obs[o..o + OBS_DIM].copy_from_slice(&ep.obs[t]);
+            if t > 0 {
+                let p = (i * (s + 1) + k) * ACT_DIM;
+                prev[p..p + ACT_DIM].copy_from_slice(&ep.actions[t - 1]);
+            }
+            if k < s && t < ep.len() {
+                let j = i * s + k;
+                act[j * ACT_DIM..(j + 1) * ACT_DIM].copy_from_slice(&ep.actions[t]);
+                rew[j] = ep.rewards[t];
+                term[j] = if ep.terminal && t + 1 == ep.len() {
+                    1.0
+                } else {
+                    0.0
+                };
+                mask[j] = if k >= burn && k < burn + window {
+                    1.0
+                } else {
+                    0.0
+                };
+            }
+        }
+    }
+    let d = Device::Cpu;
+    Ok(Batch {
+        obs: Tensor::from_vec(obs, (b, s + 1, OBS_DIM), &d)?,
+        prev: Tensor::from_vec(prev, (b, s + 1, ACT_DIM), &d)?,
+        actions: Tensor::from_vec(act, (b, s, ACT_DIM), &d)?,
+        rewards: Tensor::from_vec(rew, (b, s), &d)?,
+        terminal: Tensor::from_vec(term, (b, s), &d)?,
+        mask: Tensor::from_vec(mask, (b, s), &d)?,
+        burn_in,
+    })
+}
+
+/// The replay memory.
+#[derive(Debug, Clone, Default)]
+pub struct Replay {
+    episodes: VecDeque<Episode>,
+    steps: usize,
+    capacity_steps: usize,
+}
+
+impl Replay {
+    /// An empty memory that holds at most `capacity_steps` steps.
+    pub fn new(capacity_steps: usize) -> Self {
+        Replay {
+            episodes: VecDeque::new(),
+            steps: 0,
+            capacity_steps: capacity_steps.max(1),
+        }
+    }
+
+    /// Stores a finished episode, dropping the oldest ones beyond capacity.
+    pub fn push(&mut self, ep: Episode) {
+        if ep.is_empty() {
+            return;
+        }
+        self.steps += ep.len();
+        self.episodes.push_back(ep);
+        while self.steps > self.capacity_steps && self.episodes.len() > 1 {
+            let old = self.episodes.pop_front().expect("non-empty");
+            self.steps -= old.len();
+        }
+    }
+
+    /// Steps stored.
+    pub fn steps(&self) -> usize {
+        self.steps
+    }
+
+    /// Episodes stored.
+    pub fn len(&self) -> usize {
+        self.episodes.len()
+    }
+
+    /// Nothing stored.
+    pub fn is_empty(&self) -> bool {
+        self.episodes.is_empty()
+    }
+
+    /// A uniformly drawn step (episode index, step index).
+    fn draw_step(&self, rng: &mut impl Rng) -> (usize, usize) {
+        let mut k = rng.random_range(0..self.steps);
+        for (e, ep) in self.episodes.iter().enumerate() {
+            if k < ep.len() {
+                return (e, k);
+            }
+            k -= ep.len();
+        }
+        unreachable!("k < steps")
+    }
+
+    /// `n` windows of `window` steps, each starting at a uniformly drawn
+    /// step, with up to `burn_in` steps of the same episode before it.
+    pub fn sample_windows(
+        &self,
+        n: usize,
+        window: usize,
+        burn_in: usize,
+        rng: &mut impl Rng,
+    ) -> candle_core::Result<Batch> {
+        assert!(!self.is_empty(), "sampling an empty replay");
+        let eps: Vec<&Episode> = self.episodes.iter().collect();
+        // Draw all steps first, then map them to episodes in one pass.
+        let picks: Vec<(usize, usize, usize)> = (0..n)
+            .map(|_| {
+                let (e, t) = self.draw_step(rng);
+                let burn = t.min(burn_in);
+                (e, t - burn, burn)
+            })
+            .collect();
+        // The batch shares one sequence length: the longest burn-in plus the
+        // window; shorter burn-ins (windows near an episode start) are masked.
+        let longest = picks.iter().map(|p| p.2).max().unwrap_or(0);
+        assemble(&eps, &picks, longest, window)
+    }
+
+    /// `n` whole episodes drawn uniformly (RSVG(0)): sequences as long as
+    /// the longest drawn, shorter ones masked at the end.
+    pub fn sample_episodes(&self, n: usize, rng: &mut impl Rng) -> candle_core::Result<Batch> {
+        assert!(!self.is_empty(), "sampling an empty replay");
+        let eps: Vec<&Episode> = self.episodes.iter().collect();
+        let picks: Vec<(usize, usize, usize)> = (0..n)
+            .map(|_| (rng.random_range(0..eps.len()), 0, 0))
+            .collect();
+        let longest = picks.iter().map(|p| eps[p.0].len()).max().unwrap_or(1);
+        assemble(&eps, &picks, 0, longest)
+    }
+
+    /// Writes the memory (little-endian binary).
+    pub fn write_to(&self, w: &mut impl Write) -> std::io::Result<()> {
+        let u = |w: &mut dyn Write, v: u64| w.write_all(&v.to_le_bytes());
+        u(w, self.capacity_steps as u64)?;
+        u(w, self.episodes.len() as u64)?;
+        let mut buf = Vec::new();
+        for ep in &self.episodes {
+            buf.clear();
+            buf.extend_from_slice(&(ep.len() as u64).to_le_bytes());
+            buf.push(ep.terminal as u8);
+            for o in &ep.obs {
+                o.iter()
+                    .for_each(|v| buf.extend_from_slice(&v.to_le_bytes()));
+            }
+            for a in &ep.actions {
+                a.iter()
+                    .for_each(|v| buf.extend_from_slice(&v.to_le_bytes()));
+            }
+            ep.rewards
+                .iter()
+                .for_each(|v| buf.extend_from_slice(&v.to_le_bytes()));
+            w.write_all(&buf)?;
+        }
+        Ok(())
+    }
+
+    /// Reads what [`Replay::write_to`] wrote.
+    pub fn read_from(r: &mut impl Read) -> std::io::Result<Self> {
+        fn u(r: &mut dyn Read) -> std::io::Result<u64> {
+            let mut b = [0u8; 8];
+            r.read_exact(&mut b)?;
+            Ok(u64::from_le_bytes(b))
+        }
+        fn f(r: &mut dyn Read, out: &mut [f32]) -> std::io::Result<()> {
+            let mut b = vec![0u8; 4 * out.len()];
+            r.read_exact(&mut b)?;
+            for (o, c) in out.iter_mut().zip(b.chunks_exact(4)) {
+                *o = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
+            }
+            Ok(())
+        }
+        let bad = |m: &str| std::io::Error::new(std::io::ErrorKind::InvalidData, m.to_string());
+        let capacity = u(r)? as usize;
+        let n = u(r)? as usize;
+        let mut replay = Replay::new(capacity);
+        for _ in 0..n {
+            let len = u(r)? as usize;
+            if len == 0 || len > 10_000_000 {
+                return Err(bad("episode length out of range"));
+            }
+            let mut t = [0u8; 1];
+            r.read_exact(&mut t)?;
+            let mut ep = Episode {
+                obs: vec![[0.0; OBS_DIM]; len + 1],
+                actions: vec![[0.0; ACT_DIM]; len],
+                rewards: vec![0.0; len],
+                terminal: t[0] == 1,
+            };
+            for o in ep.obs.iter_mut() {
+                f(r, o)?;
+            }
+            for a in ep.actions.iter_mut() {
+                f(r, a)?;
+            }
+            f(r, &mut ep.rewards)?;
+            replay.push(ep);
+        }
+        Ok(replay)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    fn episode(len: usize, tag: f32, outcome: Outcome) -> Episode {
+        let mut e = Episode::start([tag; OBS_DIM]);
+        for t in 0..len {
+            let last = t + 1 == len;
+            e.push(
+                [tag, t as f32, 0.0],
+                t as f32,
+                [tag + (t + 1) as f32 * 1e-3; OBS_DIM],
+                if last { outcome } else { Outcome::Running },
+            );
+        }
+        e
+    }
+
+    #[test]
+    fn windows_never_cross_episodes_and_respect_masks() {
+        let mut r = Replay::new(10_000);
+        r.push(episode(5, 1.0, Outcome::Collision));
+        r.push(episode(40, 2.0, Outcome::Trapped));
+        r.push(episode(3, 3.0, Outcome::Success));
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        for _ in 0..50 {
+            let b = r.sample_windows(8, 6, 4, &mut rng).unwrap();
+            let act: Vec<Vec<Vec<f32>>> = b.actions.to_vec3().unwrap();
+            let mask: Vec<Vec<f32>> = b.mask.to_vec2().unwrap();
+            let term: Vec<Vec<f32>> = b.terminal.to_vec2().unwrap();
+            for i in 0..8 {
+                // Every real position carries the same episode tag.
+                let tags: Vec<f32> = act[i]
+                    .iter()
+                    .filter(|a| a[0] != 0.0)
+                    .map(|a| a[0])
+                    .collect();
+                assert!(
+                    tags.windows(2).all(|w| w[0] == w[1]),
+                    "mixed episodes: {tags:?}"
+                );
+                let tag = tags[0];
+                let valid = mask[i].iter().filter(|m| **m > 0.0).count();
+                assert!((1..=6).contains(&valid));
+                for k in 0..mask[i].len() {
+                    if term[i][k] > 0.0 {
+                        // Terminal flag only on the last step of a terminal episode.
+                        assert!(tag == 1.0 || tag == 3.0, "trapped episode marked terminal");
+                    }
+                }
+            }
+        }
+        assert_eq!(r.steps(), 48);
+    }
+
+    #[test]
+    fn memory_is_bounded_by_whole_episodes() {
+        let mut r = Replay::new(50);
+        for i in 0..10 {
+            r.push(episode(20, i as f32 + 1.0, Outcome::Trapped));
+        }
+        assert!(r.steps() <= 50);
+        assert_eq!(r.len(), 2);
+        let mut bytes = Vec::new();
+        r.write_to(&mut bytes).unwrap();
+        let back = Replay::read_from(&mut bytes.as_slice()).unwrap();
+        assert_eq!(back.episodes, r.episodes);
+    }
+}

@@ -1,0 +1,82 @@
+//! RSVG(0) (Heess et al. 2015) as the paper describes it: the same
+//! recurrent networks and update as FRSVG(0), but parameters change only
+//! after an episode has ended, and each update backpropagates through
+//! whole episodes drawn from the replay (no windows, no burn-in).
+
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::learn::agent::{ActorCritic, Losses};
+use crate::learn::replay::Replay;
+use crate::learn::Algorithm;
+
+/// RSVG(0)'s own knobs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Config {
+    /// Whole episodes per minibatch.
+    pub batch: usize,
+    /// Updates after each finished episode.
+    pub updates_per_episode: usize,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Config {
+            batch: 8,
+            updates_per_episode: 4,
+        }
+    }
+}
+
+/// The algorithm's state.
+#[derive(Debug, Clone)]
+pub struct Rsvg0 {
+    cfg: Config,
+}
+
+impl Rsvg0 {
+    /// From its config.
+    pub fn new(cfg: Config) -> Self {
+        Rsvg0 { cfg }
+    }
+}
+
+impl Algorithm for Rsvg0 {
+    fn name(&self) -> &'static str {
+        "rsvg0"
+    }
+
+    fn recurrent(&self) -> bool {
+        true
+    }
+
+    fn stochastic(&self) -> bool {
+        true
+    }
+
+    fn after_steps(
+        &mut self,
+        _ac: &mut ActorCritic,
+        _replay: &Replay,
+        _steps: usize,
+        _rng: &mut dyn FnMut() -> ChaCha8Rng,
+    ) -> candle_core::Result<Vec<Losses>> {
+        Ok(vec![])
+    }
+
+    fn after_episode(
+        &mut self,
+        ac: &mut ActorCritic,
+        replay: &Replay,
+        rng: &mut dyn FnMut() -> ChaCha8Rng,
+    ) -> candle_core::Result<Vec<Losses>> {
+        let mut out = Vec::new();
+        for _ in 0..self.cfg.updates_per_episode {
+            let mut r = rng();
+            let batch = replay.sample_episodes(self.cfg.batch, &mut r)?;
+            out.push(ac.update(&batch, &mut r)?);
+        }
+        Ok(out)
+    }
+}

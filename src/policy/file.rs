@@ -1,0 +1,378 @@
+//! The frozen policy file: `NAME.safetensors` (the actor's weights, PyTorch
+//! names) plus `NAME.json`, the card that says what the weights are for.
+//! Loading checks the card against the weights and against this build
+//! (observation layout, sizes, checksum) and refuses anything that does not
+//! fit, with a message that names the file and the field.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use candle_core::{Device, Tensor};
+use serde::{Deserialize, Serialize};
+
+use crate::eval::EnvSummary;
+use crate::observation::{Normalisation, LAYOUT_VERSION, OBS_DIM};
+use crate::policy::net::{NetConfig, ACT_DIM};
+use crate::vehicle::VehicleConfig;
+
+/// Card format tag.
+pub const CARD_FORMAT: &str = "navbridge-policy";
+/// Card format version.
+pub const CARD_VERSION: u32 = 1;
+
+/// Why a policy file cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum PolicyError {
+    /// A file cannot be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The card is not valid JSON of the expected shape.
+    #[error("{path}: not a policy card: {message}")]
+    Card {
+        /// The card.
+        path: PathBuf,
+        /// What the parser said.
+        message: String,
+    },
+    /// Card and weights, or card and this build, disagree.
+    #[error("{path}: {what}")]
+    Mismatch {
+        /// The file.
+        path: PathBuf,
+        /// What disagrees.
+        what: String,
+    },
+    /// The weights file is damaged.
+    #[error("{path}: corrupt weights: {message}")]
+    Corrupt {
+        /// The file.
+        path: PathBuf,
+        /// Details.
+        message: String,
+    },
+    /// A tensor operation failed (not the user's fault).
+    #[error("tensor error: {0}")]
+    Tensor(#[from] candle_core::Error),
+}
+
+impl PolicyError {
+    /// Whether the error is about the input files (exit code 2).
+    pub fn is_input(&self) -> bool {
+        !matches!(self, PolicyError::Tensor(_))
+    }
+}
+
+/// The observation contract a policy was trained with.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObservationCard {
+    /// [`LAYOUT_VERSION`] at training time.
+    pub layout_version: u32,
+    /// Observation width.
+    pub obs_dim: usize,
+    /// Normalisation.
+    pub normalisation: Normalisation,
+}
+
+/// What an action channel means physically.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ActionScales {
+    /// Heading change at full steering, rad/s.
+    pub max_turn_rate_rps: f32,
+    /// Speed change at full throttle, m/s².
+    pub max_accel_mps2: f32,
+    /// Vertical speed at full climb, m/s.
+    pub max_climb_mps: f32,
+    /// Top speed, m/s.
+    pub max_speed_mps: f32,
+}
+
+impl From<&VehicleConfig> for ActionScales {
+    fn from(v: &VehicleConfig) -> Self {
+        ActionScales {
+            max_turn_rate_rps: v.max_turn_rate_rps,
+            max_accel_mps2: v.max_accel_mps2,
+            max_climb_mps: v.max_climb_mps,
+            max_speed_mps: v.max_speed_mps,
+        }
+    }
+}
+
+/// How the policy was trained.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainingCard {
+    /// The resolved training configuration.
+    pub config: serde_json::Value,
+    /// Training seed.
+    pub seed: u64,
+    /// Episodes trained.
+    pub episodes: u64,
+    /// Environment steps trained.
+    pub env_steps: u64,
+    /// Gradient updates made.
+    pub updates: u64,
+    /// Wall time of training, s (summed over resumed runs).
+    pub wall_time_s: f64,
+}
+
+/// The card: `NAME.json` next to `NAME.safetensors`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PolicyCard {
+    /// Always [`CARD_FORMAT`].
+    pub format: String,
+    /// Always [`CARD_VERSION`].
+    pub format_version: u32,
+    /// "frsvg0", "rsvg0" or "ddpg".
+    pub algorithm: String,
+    /// Network sizes.
+    pub network: NetConfig,
+    /// Number of actor parameters.
+    pub parameters: usize,
+    /// Observation contract.
+    pub observation: ObservationCard,
+    /// Policy step, s.
+    pub dt_s: f32,
+    /// Action scales.
+    pub action_scales: ActionScales,
+    /// Training record.
+    pub training: TrainingCard,
+    /// Git commit of the code that trained it ("unknown" outside a checkout).
+    pub commit: String,
+    /// FNV-1a 64 of the weights file, hex.
+    pub weights_fnv1a64: String,
+    /// Evaluation summary (average over environments), if evaluated.
+    #[serde(default)]
+    pub evaluation: Option<EvaluationCard>,
+}
+
+/// An evaluation recorded in the card.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvaluationCard {
+    /// Evaluation seed.
+    pub seed: u64,
+    /// Per-environment rows.
+    pub envs: Vec<EnvSummary>,
+    /// Their mean.
+    pub average: EnvSummary,
+}
+
+/// FNV-1a, 64 bit: a dependency-free checksum that catches damaged files.
+pub fn fnv1a64(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bytes {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}
+
+/// The card path for a weights path (`x.safetensors` -> `x.json`).
+pub fn card_path(weights: &Path) -> PathBuf {
+    weights.with_extension("json")
+}
+
+/// The weights path for a policy path given either as `x.safetensors`,
+/// `x.json` or `x`.
+pub fn weights_path(path: &Path) -> PathBuf {
+    match path.extension().and_then(|e| e.to_str()) {
+        Some("safetensors") => path.to_path_buf(),
+        Some("json") => path.with_extension("safetensors"),
+        _ => {
+            let mut p = path.as_os_str().to_owned();
+            p.push(".safetensors");
+            PathBuf::from(p)
+        }
+    }
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> PolicyError + '_ {
+    move |source| PolicyError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// Writes `bytes` to `path` atomically (temporary file + rename).
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), PolicyError> {
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = PathBuf::from(tmp);
+    std::fs::write(&tmp, bytes).map_err(io(path))?;
+    std::fs::rename(&tmp, path).map_err(io(path))
+}
+
+/// Serialises named tensors to safetensors bytes (sorted by name, so the
+/// same weights give the same bytes).
+pub fn safetensors_bytes(tensors: &HashMap<String, Tensor>) -> Result<Vec<u8>, PolicyError> {
+    let mut names: Vec<&String> = tensors.keys().collect();
+    names.sort();
+    let mut views = Vec::with_capacity(names.len());
+    let datas: Vec<Vec<u8>> = names
+        .iter()
+        .map(|n| {
+            let v: Vec<f32> = tensors[*n].flatten_all()?.to_vec1()?;
+            Ok(v.iter().flat_map(|x| x.to_le_bytes()).collect())
+        })
+        .collect::<Result<_, candle_core::Error>>()?;
+    for (n, d) in names.iter().zip(&datas) {
+        let view = safetensors::tensor::TensorView::new(
+            safetensors::Dtype::F32,
+            tensors[*n].dims().to_vec(),
+            d,
+        )
+        .map_err(|e| candle_core::Error::Msg(e.to_string()))?;
+        views.push((n.as_str(), view));
+    }
+    safetensors::serialize(views, None)
+        .map_err(|e| PolicyError::Tensor(candle_core::Error::Msg(e.to_string())))
+}
+
+/// Writes a policy: weights, then the card (with the weights' checksum).
+pub fn save(
+    weights: &Path,
+    tensors: &HashMap<String, Tensor>,
+    card: &PolicyCard,
+) -> Result<PolicyCard, PolicyError> {
+    let bytes = safetensors_bytes(tensors)?;
+    let mut card = card.clone();
+    card.weights_fnv1a64 = format!("{:016x}", fnv1a64(&bytes));
+    write_atomic(weights, &bytes)?;
+    write_card(&card_path(weights), &card)?;
+    Ok(card)
+}
+
+/// Writes a card alone (e.g. to record an evaluation).
+pub fn write_card(path: &Path, card: &PolicyCard) -> Result<(), PolicyError> {
+    let text = serde_json::to_string_pretty(card).map_err(|e| PolicyError::Card {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    write_atomic(path, text.as_bytes())
+}
+
+/// Reads and checks a card on its own.
+pub fn read_card(path: &Path) -> Result<PolicyCard, PolicyError> {
+    let text = std::fs::read_to_string(path).map_err(io(path))?;
+    let card: PolicyCard = serde_json::from_str(&text).map_err(|e| PolicyError::Card {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    let mismatch = |what: String| PolicyError::Mismatch {
+        path: path.to_path_buf(),
+        what,
+    };
+    if card.format != CARD_FORMAT || card.format_version != CARD_VERSION {
+        return Err(mismatch(format!(
+            "card format {:?} v{} is not {CARD_FORMAT:?} v{CARD_VERSION}",
+            card.format, card.format_version
+        )));
+    }
+    if card.observation.layout_version != LAYOUT_VERSION {
+        return Err(mismatch(format!(
+            "observation layout version {} but this build uses {LAYOUT_VERSION}",
+            card.observation.layout_version
+        )));
+    }
+    if card.observation.obs_dim != OBS_DIM || card.network.obs_dim != OBS_DIM {
+        return Err(mismatch(format!(
+            "observation width {} (network {}) but this build's is {OBS_DIM}",
+            card.observation.obs_dim, card.network.obs_dim
+        )));
+    }
+    if card.network.act_dim != ACT_DIM {
+        return Err(mismatch(format!(
+            "action width {} but this build's is {ACT_DIM}",
+            card.network.act_dim
+        )));
+    }
+    let n = &card.network;
+    if [n.fc1, n.fc2, n.core].iter().any(|&s| s == 0 || s > 8192) {
+        return Err(mismatch(format!(
+            "network sizes {}/{}/{} outside [1, 8192]",
+            n.fc1, n.fc2, n.core
+        )));
+    }
+    if n.prev_action_input != n.recurrent {
+        return Err(mismatch("prev_action_input must equal recurrent".into()));
+    }
+    Ok(card)
+}
+
+/// Reads a policy: the card, the weights, and every check between them.
+/// Returns the card and the actor's tensors (plain tensors, not variables).
+pub fn load(path: &Path) -> Result<(PolicyCard, HashMap<String, Tensor>), PolicyError> {
+    let weights = weights_path(path);
+    let card = read_card(&card_path(&weights))?;
+    let bytes = std::fs::read(&weights).map_err(io(&weights))?;
+    let sum = format!("{:016x}", fnv1a64(&bytes));
+    if sum != card.weights_fnv1a64 {
+        return Err(PolicyError::Corrupt {
+            path: weights,
+            message: format!(
+                "checksum {sum} differs from the card's {}",
+                card.weights_fnv1a64
+            ),
+        });
+    }
+    let tensors = candle_core::safetensors::load_buffer(&bytes, &Device::Cpu).map_err(|e| {
+        PolicyError::Corrupt {
+            path: weights.clone(),
+            message: e.to_string(),
+        }
+    })?;
+    let expected = card.network.actor_shapes();
+    let mismatch = |what: String| PolicyError::Mismatch {
+        path: weights.clone(),
+        what,
+    };
+    for (name, shape) in &expected {
+        let t = tensors.get(name).ok_or_else(|| {
+            mismatch(format!(
+                "tensor {name} missing (card says {:?})",
+                card.network
+            ))
+        })?;
+        if t.dims() != shape.as_slice() {
+            return Err(mismatch(format!(
+                "tensor {name} has shape {:?}, the card says {shape:?}",
+                t.dims()
+            )));
+        }
+        if t.dtype() != candle_core::DType::F32 {
+            return Err(mismatch(format!(
+                "tensor {name} is {:?}, expected f32",
+                t.dtype()
+            )));
+        }
+        let finite = t
+            .flatten_all()?
+            .to_vec1::<f32>()?
+            .iter()
+            .all(|v| v.is_finite());
+        if !finite {
+            return Err(PolicyError::Corrupt {
+                path: weights.clone(),
+                message: format!("tensor {name} has non-finite values"),
+            });
+        }
+    }
+    if let Some(extra) = tensors
+        .keys()
+        .find(|k| !expected.iter().any(|(n, _)| n == *k))
+    {
+        return Err(mismatch(format!(
+            "unexpected tensor {extra} for network {:?}",
+            card.network
+        )));
+    }
+    Ok((card, tensors))
+}

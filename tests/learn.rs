@@ -1,0 +1,267 @@
+//! Learning, piece by piece: the update on a fixed batch, gradients, the
+//! terminal mask, and the policy file round trip.
+
+use std::collections::HashMap;
+
+use candle_core::Tensor;
+use navbridge::env::Outcome;
+use navbridge::learn::agent::{ActorCritic, UpdateConfig};
+use navbridge::learn::replay::{Episode, Replay};
+use navbridge::observation::{Observation, OBS_DIM};
+use navbridge::policy::file::{self, ActionScales, ObservationCard, PolicyCard, TrainingCard};
+use navbridge::policy::net::NetConfig;
+use navbridge::policy::reference::ReferenceActor;
+use navbridge::policy::Policy;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn tiny(recurrent: bool) -> NetConfig {
+    NetConfig {
+        preset: "custom".into(),
+        fc1: 24,
+        fc2: 20,
+        core: 16,
+        ..NetConfig::preset("small", recurrent).unwrap()
+    }
+}
+
+fn synthetic_replay(seed: u64) -> Replay {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut r = Replay::new(100_000);
+    for e in 0..12 {
+        let len = 5 + e * 3;
+        let mut ep = Episode::start([0.5; OBS_DIM]);
+        for t in 0..len {
+            let o: [f32; OBS_DIM] = std::array::from_fn(|_| rng.random::<f32>());
+            let a = [
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+            ];
+            let out = if t + 1 == len {
+                if e % 2 == 0 {
+                    Outcome::Collision
+                } else {
+                    Outcome::Trapped
+                }
+            } else {
+                Outcome::Running
+            };
+            ep.push(a, o[0] - 0.5 + a[0], o, out);
+        }
+        r.push(ep);
+    }
+    r
+}
+
+#[test]
+fn critic_loss_decreases_on_a_fixed_batch() {
+    let replay = synthetic_replay(1);
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let batch = replay.sample_windows(16, 6, 3, &mut rng).unwrap();
+    let cfg = UpdateConfig {
+        critic_lr: 3e-3,
+        ..UpdateConfig::default()
+    };
+    let mut ac = ActorCritic::new(&tiny(true), true, cfg, 3).unwrap();
+    let before = ac
+        .critic_loss(&batch, &mut ChaCha8Rng::seed_from_u64(9))
+        .unwrap();
+    for _ in 0..60 {
+        ac.update(&batch, &mut ChaCha8Rng::seed_from_u64(9))
+            .unwrap();
+    }
+    let after = ac
+        .critic_loss(&batch, &mut ChaCha8Rng::seed_from_u64(9))
+        .unwrap();
+    assert!(after < 0.5 * before, "critic loss {before} -> {after}");
+}
+
+#[test]
+fn gradients_reach_every_parameter() {
+    for recurrent in [true, false] {
+        let replay = synthetic_replay(4);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let batch = if recurrent {
+            replay.sample_windows(8, 6, 4, &mut rng).unwrap()
+        } else {
+            replay.sample_windows(8, 1, 0, &mut rng).unwrap()
+        };
+        let ac = ActorCritic::new(&tiny(recurrent), recurrent, UpdateConfig::default(), 6).unwrap();
+        let cg = ac.critic_grads(&batch, &mut rng).unwrap();
+        let ag = ac.actor_grads(&batch, &mut rng).unwrap();
+        assert!(cg.len() >= 8 && ag.len() >= 8);
+        for (name, g) in cg.iter().chain(ag.iter()) {
+            if !recurrent && name.starts_with("log_std") {
+                // DDPG's actor is deterministic: its log-std head is unused.
+                assert!(g.is_none_or(|g| g == 0.0), "{name}");
+                continue;
+            }
+            let g =
+                g.unwrap_or_else(|| panic!("no gradient reaches {name} (recurrent {recurrent})"));
+            assert!(g > 0.0 && g.is_finite(), "gradient of {name} is {g}");
+        }
+    }
+}
+
+#[test]
+fn burn_in_gets_no_gradient_but_the_window_backpropagates_through_time() {
+    // A loss at the window's last step reaches the input of its first step
+    // (BPTT), and nothing before the detach point.
+    let replay = synthetic_replay(7);
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    let batch = replay.sample_windows(4, 5, 3, &mut rng).unwrap();
+    let net = tiny(true);
+    let ac = ActorCritic::new(&net, true, UpdateConfig::default(), 1).unwrap();
+    let x = candle_core::Var::from_tensor(
+        &navbridge::policy::net::inputs(&net, &batch.obs, &batch.prev).unwrap(),
+    )
+    .unwrap();
+    let s = batch.mask.dim(1).unwrap();
+    let out = ac
+        .actor
+        .seq(&x.as_tensor().narrow(1, 0, s).unwrap(), None, batch.burn_in)
+        .unwrap();
+    let last = out.mu.narrow(1, s - 1, 1).unwrap().sum_all().unwrap();
+    let g = last.backward().unwrap();
+    let gx = g
+        .get(x.as_tensor())
+        .unwrap()
+        .abs()
+        .unwrap()
+        .sum(2)
+        .unwrap()
+        .sum(0)
+        .unwrap();
+    let gx: Vec<f32> = gx.to_vec1().unwrap();
+    if batch.burn_in > 0 {
+        assert!(
+            gx[..batch.burn_in].iter().all(|v| *v == 0.0),
+            "burn-in got gradient: {gx:?}"
+        );
+    }
+    assert!(
+        gx[batch.burn_in] > 0.0,
+        "no BPTT to the window's first step: {gx:?}"
+    );
+}
+
+#[test]
+fn terminal_stops_bootstrapping_and_truncation_does_not() {
+    let mut ep_term = Episode::start([0.3; OBS_DIM]);
+    ep_term.push([0.1, 0.2, 0.3], 2.0, [0.7; OBS_DIM], Outcome::Collision);
+    assert!(ep_term.terminal);
+    let mut ep_trunc = Episode::start([0.3; OBS_DIM]);
+    ep_trunc.push([0.1, 0.2, 0.3], 2.0, [0.7; OBS_DIM], Outcome::Trapped);
+    assert!(!ep_trunc.terminal, "a time limit is not a terminal state");
+    let mut ep_succ = Episode::start([0.3; OBS_DIM]);
+    ep_succ.push([0.1, 0.2, 0.3], 2.0, [0.7; OBS_DIM], Outcome::Success);
+    assert!(ep_succ.terminal);
+    let ac = ActorCritic::new(&tiny(true), true, UpdateConfig::default(), 11).unwrap();
+    let target = |ep: &Episode| -> f32 {
+        let mut r = Replay::new(100);
+        r.push(ep.clone());
+        let b = r
+            .sample_episodes(1, &mut ChaCha8Rng::seed_from_u64(0))
+            .unwrap();
+        let y: Vec<Vec<f32>> = ac
+            .td_targets(&b, &mut ChaCha8Rng::seed_from_u64(0))
+            .unwrap()
+            .to_vec2()
+            .unwrap();
+        y[0][0]
+    };
+    assert_eq!(target(&ep_term), 2.0);
+    assert_eq!(target(&ep_succ), 2.0);
+    let y = target(&ep_trunc);
+    assert!(
+        (y - 2.0).abs() > 1e-6,
+        "truncated step must bootstrap: y = {y}"
+    );
+}
+
+fn card(net: &NetConfig) -> PolicyCard {
+    PolicyCard {
+        format: file::CARD_FORMAT.into(),
+        format_version: file::CARD_VERSION,
+        algorithm: "frsvg0".into(),
+        network: net.clone(),
+        parameters: net.actor_parameters(),
+        observation: ObservationCard {
+            layout_version: navbridge::observation::LAYOUT_VERSION,
+            obs_dim: OBS_DIM,
+            normalisation: Default::default(),
+        },
+        dt_s: 1.0,
+        action_scales: ActionScales::from(&navbridge::vehicle::VehicleConfig::default()),
+        training: TrainingCard {
+            config: serde_json::Value::Null,
+            seed: 0,
+            episodes: 0,
+            env_steps: 0,
+            updates: 0,
+            wall_time_s: 0.0,
+        },
+        commit: "test".into(),
+        weights_fnv1a64: String::new(),
+        evaluation: None,
+    }
+}
+
+#[test]
+fn policy_file_round_trip_gives_bit_identical_actions() {
+    let dir = tempfile::tempdir().unwrap();
+    for recurrent in [true, false] {
+        let net = tiny(recurrent);
+        let ac = ActorCritic::new(&net, recurrent, UpdateConfig::default(), 21).unwrap();
+        // Perturb the heads so that actions are far from zero.
+        let mut t: HashMap<String, Tensor> = ac.actor_tensors().unwrap();
+        for k in ["mu.weight", "mu.bias"] {
+            let v = t[k].clone();
+            t.insert(k.into(), (v * 300.0).unwrap());
+        }
+        let path = dir.path().join(format!("p{recurrent}.safetensors"));
+        let c = file::save(&path, &t, &card(&net)).unwrap();
+        let mut a = Policy::from_tensors(c, t.clone()).unwrap();
+        let mut b = Policy::load(&path).unwrap();
+        let mut r = ReferenceActor::new(&net, &t).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut prev = [0.0f32; 3];
+        let mut moved = false;
+        for _ in 0..40 {
+            let o = Observation(std::array::from_fn(|_| rng.random::<f32>()));
+            let x = a.try_act(&o).unwrap();
+            let y = b.try_act(&o).unwrap();
+            assert_eq!(
+                x.map(f32::to_bits),
+                y.map(f32::to_bits),
+                "loaded policy differs"
+            );
+            let mut inp = o.0.to_vec();
+            if recurrent {
+                inp.extend_from_slice(&prev);
+            }
+            let z = r.step(&inp);
+            for k in 0..3 {
+                assert!(
+                    (x[k] - z[k]).abs() < 1e-4,
+                    "candle {x:?} vs hand-written {z:?}"
+                );
+            }
+            moved |= x.iter().any(|v| v.abs() > 0.05);
+            prev = x;
+        }
+        assert!(
+            moved,
+            "actions stayed near zero; the test would prove nothing"
+        );
+        // Reset clears the memory: the first action repeats.
+        use navbridge::controller::Controller;
+        let o = Observation([0.5; OBS_DIM]);
+        a.reset();
+        let first = a.act(&o);
+        a.act(&o);
+        a.reset();
+        assert_eq!(first, a.act(&o));
+    }
+}

@@ -1,0 +1,210 @@
+//! The `train` and `eval --policy` commands, run as real processes: bad
+//! policy files exit 2, the same seed gives the same curve, a killed run
+//! resumes, and a short run on an easy world beats a random policy.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+const BIN: &str = env!("CARGO_BIN_EXE_navbridge");
+
+/// An easy task: an empty world of 224 m x 224 m (scale 0.05), missions of
+/// 22-67 m, 60 s to fly them.
+const EASY: &str = r#"
+envs = "I"
+workers = 4
+threads = 2
+preset = "small"
+warmup_steps = 300
+checkpoint_every_episodes = 4
+curriculum = [{ until_episode = 1000000, density = 0.0, scale = 0.05, max_time_s = 60.0 }]
+[frsvg0]
+batch = 16
+window = 8
+burn_in = 4
+update_every = 8
+"#;
+
+fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn train(dir: &Path, cfg: &Path, episodes: u64, extra: &[&str]) -> std::process::Output {
+    Command::new(BIN)
+        .args(["train", "--algo", "frsvg0", "--quiet", "--out"])
+        .arg(dir)
+        .arg("--config")
+        .arg(cfg)
+        .args(["--episodes", &episodes.to_string(), "--seed", "5"])
+        .args(extra)
+        .output()
+        .unwrap()
+}
+
+/// metrics.csv without the wall-time column.
+fn curve(dir: &Path) -> Vec<String> {
+    std::fs::read_to_string(dir.join("metrics.csv"))
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let mut f: Vec<&str> = l.split(',').collect();
+            f.remove(3);
+            f.join(",")
+        })
+        .collect()
+}
+
+#[test]
+fn bad_policy_files_exit_2_with_a_message() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = write(tmp.path(), "easy.toml", EASY);
+    let run = tmp.path().join("run");
+    let out = train(&run, &cfg, 4, &[]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let good = run.join("frsvg0.safetensors");
+    let eval = |policy: &Path| {
+        Command::new(BIN)
+            .args([
+                "eval",
+                "--envs",
+                "I",
+                "--episodes",
+                "2",
+                "--scale",
+                "0.05",
+                "--density",
+                "0",
+                "--policy",
+            ])
+            .arg(policy)
+            .arg("--json")
+            .arg(tmp.path().join("e.json"))
+            .output()
+            .unwrap()
+    };
+    let ok = eval(&good);
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    let copy = |name: &str| -> PathBuf {
+        let w = tmp.path().join(format!("{name}.safetensors"));
+        std::fs::copy(&good, &w).unwrap();
+        std::fs::copy(
+            run.join("frsvg0.json"),
+            tmp.path().join(format!("{name}.json")),
+        )
+        .unwrap();
+        w
+    };
+    let expect2 = |p: &Path, needle: &str| {
+        let o = eval(p);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{}: {err}", p.display());
+        assert!(err.contains(needle), "message lacks {needle:?}: {err}");
+    };
+    // Flipped bytes in the weights.
+    let w = copy("flipped");
+    let mut bytes = std::fs::read(&w).unwrap();
+    let n = bytes.len();
+    bytes[n - 5] ^= 0x55;
+    std::fs::write(&w, bytes).unwrap();
+    expect2(&w, "corrupt");
+    // Truncated weights.
+    let w = copy("truncated");
+    let bytes = std::fs::read(&w).unwrap();
+    std::fs::write(&w, &bytes[..bytes.len() / 2]).unwrap();
+    expect2(&w, "corrupt");
+    // A card from another observation layout.
+    let w = copy("layout");
+    let c = tmp.path().join("layout.json");
+    let text = std::fs::read_to_string(&c)
+        .unwrap()
+        .replace("\"layout_version\": 1", "\"layout_version\": 99");
+    std::fs::write(&c, text).unwrap();
+    expect2(&w, "layout version");
+    // A card whose sizes do not match the weights (checksum still fine).
+    let w = copy("sizes");
+    let c = tmp.path().join("sizes.json");
+    let text = std::fs::read_to_string(&c)
+        .unwrap()
+        .replace("\"fc1\": 64", "\"fc1\": 65");
+    std::fs::write(&c, text).unwrap();
+    expect2(&w, "shape");
+    // Not JSON, and no file at all.
+    let w = copy("garbage");
+    std::fs::write(tmp.path().join("garbage.json"), "{ not json").unwrap();
+    expect2(&w, "not a policy card");
+    expect2(&tmp.path().join("missing.safetensors"), "missing");
+}
+
+#[test]
+fn same_seed_same_curve_and_a_killed_run_resumes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = write(tmp.path(), "easy.toml", EASY);
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    for d in [&a, &b] {
+        let o = train(d, &cfg, 12, &[]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    let ca = curve(&a);
+    assert_eq!(ca.len(), 13);
+    assert_eq!(ca, curve(&b), "same seed, different curves");
+    assert_eq!(
+        std::fs::read(a.join("frsvg0.safetensors")).unwrap(),
+        std::fs::read(b.join("frsvg0.safetensors")).unwrap()
+    );
+
+    // Kill a run once its first checkpoint is on disk, then resume it.
+    let c = tmp.path().join("c");
+    let mut child = Command::new(BIN)
+        .args(["train", "--algo", "frsvg0", "--quiet", "--out"])
+        .arg(&c)
+        .arg("--config")
+        .arg(&cfg)
+        .args(["--episodes", "100000", "--seed", "5"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    while !c.join("checkpoint/counters.json").exists() {
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        assert!(child.try_wait().unwrap().is_none(), "training exited early");
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let counters: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(c.join("checkpoint/counters.json")).unwrap())
+            .unwrap();
+    let done = counters["episodes"].as_u64().unwrap();
+    assert!(done >= 4);
+    let o = train(&c, &cfg, done + 6, &["--resume"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rows = curve(&c);
+    assert_eq!(
+        rows.len() as u64,
+        done + 6 + 1,
+        "episodes 1..{} once each",
+        done + 6
+    );
+    let eps: Vec<u64> = rows[1..]
+        .iter()
+        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(eps, (1..=done + 6).collect::<Vec<_>>());
+    // The resumed run started from the checkpoint, not from scratch: its
+    // update counter continues.
+    let card: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(c.join("frsvg0.json")).unwrap()).unwrap();
+    assert_eq!(card["training"]["episodes"].as_u64(), Some(done + 6));
+    assert!(card["training"]["updates"].as_u64().unwrap() > counters["updates"].as_u64().unwrap());
+    // Resuming where there is no checkpoint is bad input.
+    let o = train(&tmp.path().join("none"), &cfg, 5, &["--resume"]);
+    assert_eq!(o.status.code(), Some(2));
+}

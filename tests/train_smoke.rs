@@ -1,0 +1,104 @@
+//! A short FRSVG(0) run on an easy world must clearly beat a random policy
+//! on evaluation seeds (disjoint from the training seeds).
+
+use navbridge::controller::Controller;
+use navbridge::env::EnvConfig;
+use navbridge::eval::{evaluate, summarize, EvalConfig};
+use navbridge::learn::{Stage, TrainConfig};
+use navbridge::observation::Observation;
+use navbridge::policy::Policy;
+use navbridge::vehicle::Action;
+use navbridge::world::generate::Knobs;
+use navbridge::world::EnvKind;
+use rand::{Rng, SeedableRng};
+
+struct Random(rand_chacha::ChaCha8Rng);
+
+impl Controller for Random {
+    fn reset(&mut self) {}
+    fn act(&mut self, _: &Observation) -> Action {
+        std::array::from_fn(|_| self.0.random_range(-1.0..1.0))
+    }
+    fn name(&self) -> String {
+        "random".into()
+    }
+}
+
+#[test]
+fn a_short_run_on_an_easy_world_beats_a_random_policy() {
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        std::env::set_var("RAYON_NUM_THREADS", "1");
+    }
+    let (density, scale, max_time_s) = (0.0, 0.05, 60.0);
+    let mut cfg = TrainConfig {
+        envs: "I".into(),
+        preset: "small".into(),
+        episodes: SMOKE_EPISODES,
+        workers: 8,
+        threads: 2,
+        seed: 1,
+        warmup_steps: 500,
+        checkpoint_every_episodes: 1_000_000,
+        curriculum: vec![Stage {
+            until_episode: u64::MAX,
+            density,
+            scale,
+            max_time_s: Some(max_time_s),
+        }],
+        ..TrainConfig::default()
+    };
+    cfg.frsvg0.batch = 16;
+    cfg.frsvg0.window = 8;
+    cfg.frsvg0.burn_in = 4;
+    cfg.frsvg0.update_every = 4;
+    cfg.update.actor_lr = 1e-3;
+    cfg.update.tau = 0.01;
+    cfg.update.reward_scale = 0.1;
+    let dir = tempfile::tempdir().unwrap();
+    let summary = navbridge::learn::train(cfg, dir.path(), false, &mut |_| {}).unwrap();
+    let policy = Policy::load(&summary.policy).unwrap();
+    let ecfg = EvalConfig {
+        scenarios: vec![EnvKind::I.scenario()],
+        episodes: 40,
+        seed: 3,
+        knobs: Knobs { density, scale },
+        env: EnvConfig {
+            max_time_s,
+            ..EnvConfig::default()
+        },
+        keep_trajectories: 0,
+    };
+    let learned = summarize(
+        &ecfg,
+        "p",
+        "frsvg0",
+        &evaluate(&ecfg, || Box::new(policy.clone()), &|| {}).unwrap(),
+    );
+    let random = summarize(
+        &ecfg,
+        "r",
+        "random",
+        &evaluate(
+            &ecfg,
+            || Box::new(Random(rand_chacha::ChaCha8Rng::seed_from_u64(4))),
+            &|| {},
+        )
+        .unwrap(),
+    );
+    eprintln!(
+        "learned: success {:.2} return {:.1}; random: success {:.2} return {:.1}",
+        learned.average.success_rate,
+        learned.average.mean_return,
+        random.average.success_rate,
+        random.average.mean_return
+    );
+    assert!(
+        learned.average.success_rate >= random.average.success_rate + 0.3,
+        "learned {:?} vs random {:?}",
+        learned.average,
+        random.average
+    );
+    assert!(learned.average.mean_return > random.average.mean_return + 20.0);
+}
+
+const SMOKE_EPISODES: u64 = 150;

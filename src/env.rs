@@ -64,7 +64,10 @@ impl EnvConfig {
             if v.is_finite() && v > 0.0 {
                 Ok(())
             } else {
-                Err(InputError::invalid(name, format!("must be positive, got {v}")))
+                Err(InputError::invalid(
+                    name,
+                    format!("must be positive, got {v}"),
+                ))
             }
         };
         pos("env.dt_s", self.dt_s)?;
@@ -73,10 +76,19 @@ impl EnvConfig {
         pos("env.vehicle.max_speed_mps", self.vehicle.max_speed_mps)?;
         pos("env.vehicle.radius_m", self.vehicle.radius_m)?;
         pos("env.sensor.range_m", self.sensor.range_m)?;
-        pos("env.normalisation.range_max_m", self.normalisation.range_max_m)?;
-        pos("env.normalisation.distance_scale_m", self.normalisation.distance_scale_m)?;
+        pos(
+            "env.normalisation.range_max_m",
+            self.normalisation.range_max_m,
+        )?;
+        pos(
+            "env.normalisation.distance_scale_m",
+            self.normalisation.distance_scale_m,
+        )?;
         if self.max_time_s / self.dt_s > 1e6 {
-            return Err(InputError::invalid("env.max_time_s", "more than a million steps per episode"));
+            return Err(InputError::invalid(
+                "env.max_time_s",
+                "more than a million steps per episode",
+            ));
         }
         Ok(self)
     }
@@ -143,7 +155,9 @@ pub struct StepResult {
 #[derive(Debug, thiserror::Error)]
 pub enum EnvError {
     /// No free start/target pair could be found (the world is too dense).
-    #[error("no free start and target found in {world} after {attempts} attempts (density too high?)")]
+    #[error(
+        "no free start and target found in {world} after {attempts} attempts (density too high?)"
+    )]
     NoFreeSpace {
         /// World name.
         world: String,
@@ -180,7 +194,11 @@ pub struct Env {
 
 impl Env {
     /// An environment that draws among `scenarios` (e.g. ENV-I..IV).
-    pub fn new(config: EnvConfig, scenarios: Vec<Scenario>, knobs: Knobs) -> Result<Self, EnvError> {
+    pub fn new(
+        config: EnvConfig,
+        scenarios: Vec<Scenario>,
+        knobs: Knobs,
+    ) -> Result<Self, EnvError> {
         if scenarios.is_empty() {
             return Err(EnvError::NoScenario);
         }
@@ -194,7 +212,10 @@ impl Env {
         };
         let world = Arc::new(World::empty([10.0, 10.0], 100.0));
         let state = VehicleState::at_rest(spec.start, 0.0);
-        let last_scan = RangeScan::from_simulation([config.sensor.range_m; crate::observation::NUM_BEAMS], config.sensor.range_m);
+        let last_scan = RangeScan::from_simulation(
+            [config.sensor.range_m; crate::observation::NUM_BEAMS],
+            config.sensor.range_m,
+        );
         Ok(Env {
             config,
             scenarios: Arc::new(scenarios),
@@ -270,13 +291,22 @@ impl Env {
         self.load_world(scenario, world_seed);
         let mission = &self.scenarios[scenario].mission;
         let side = self.knobs.scale.sqrt();
-        let (dlo, dhi) = (mission.distance_m.lo() * side, mission.distance_m.hi() * side);
+        let (dlo, dhi) = (
+            mission.distance_m.lo() * side,
+            mission.distance_m.hi() * side,
+        );
         let (alo, ahi) = (mission.altitude_m.lo(), mission.altitude_m.hi());
         let clearance = mission.clearance_m.max(self.config.vehicle.radius_m);
         let margin = clearance + 5.0;
         let half = self.world.half_extent;
         let inside = |p: &Point3<f32>| p.x.abs() < half[0] - margin && p.y.abs() < half[1] - margin;
-        let uniform = |rng: &mut rand_chacha::ChaCha8Rng, lo: f32, hi: f32| if hi > lo { rng.random_range(lo..hi) } else { lo };
+        let uniform = |rng: &mut rand_chacha::ChaCha8Rng, lo: f32, hi: f32| {
+            if hi > lo {
+                rng.random_range(lo..hi)
+            } else {
+                lo
+            }
+        };
         const ATTEMPTS: usize = 2000;
         for _ in 0..ATTEMPTS {
             let start = Point3::new(
@@ -289,10 +319,18 @@ impl Env {
             let galt = uniform(&mut rng, alo, ahi);
             let dz = galt - start.z;
             let horizontal = (dist * dist - dz * dz).max(0.0).sqrt();
-            let goal = Point3::new(start.x + horizontal * bearing.cos(), start.y + horizontal * bearing.sin(), galt);
+            let goal = Point3::new(
+                start.x + horizontal * bearing.cos(),
+                start.y + horizontal * bearing.sin(),
+                galt,
+            );
             if !inside(&goal)
-                || !self.world.sphere_is_free(&start, clearance, &mut self.scratch)
-                || !self.world.sphere_is_free(&goal, clearance, &mut self.scratch)
+                || !self
+                    .world
+                    .sphere_is_free(&start, clearance, &mut self.scratch)
+                || !self
+                    .world
+                    .sphere_is_free(&goal, clearance, &mut self.scratch)
             {
                 continue;
             }
@@ -350,10 +388,12 @@ impl Env {
 
     /// Scans and builds the observation at the current state.
     fn observe(&mut self) -> Observation {
-        self.last_scan = self
-            .config
-            .sensor
-            .scan(&self.world, &self.state.position, self.state.heading, &mut self.scratch);
+        self.last_scan = self.config.sensor.scan(
+            &self.world,
+            &self.state.position,
+            self.state.heading,
+            &mut self.scratch,
+        );
         let goal = GoalVector::new(&self.state.position, self.state.heading, &self.spec.goal)
             .expect("simulated state is finite");
         self.config.normalisation.observe(&self.last_scan, &goal)
@@ -369,9 +409,12 @@ impl Env {
         let from = self.state.position;
         let mut next = cfg.vehicle.step(&self.state, action, cfg.dt_s);
         let delta = next.position - from;
-        let contact = self
-            .world
-            .sweep_sphere(&from, &next.position, cfg.vehicle.radius_m, &mut self.scratch);
+        let contact = self.world.sweep_sphere(
+            &from,
+            &next.position,
+            cfg.vehicle.radius_m,
+            &mut self.scratch,
+        );
         let reach = first_within(&from, &delta, &self.spec.goal, cfg.goal_radius_m);
         let mut outcome = Outcome::Running;
         match (contact, reach) {
@@ -431,7 +474,12 @@ impl Env {
 
 /// The first fraction `t` in [0, 1] at which `from + t * delta` is within
 /// `radius` of `goal`, if any.
-fn first_within(from: &Point3<f32>, delta: &nalgebra::Vector3<f32>, goal: &Point3<f32>, radius: f32) -> Option<f32> {
+fn first_within(
+    from: &Point3<f32>,
+    delta: &nalgebra::Vector3<f32>,
+    goal: &Point3<f32>,
+    radius: f32,
+) -> Option<f32> {
     let f = from - goal;
     let c = f.norm_squared() - radius * radius;
     if c <= 0.0 {

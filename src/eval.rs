@@ -18,7 +18,10 @@ use crate::world::Scenario;
 /// Evaluation seeds are odd and training seeds ([`training_episode_seed`])
 /// are even, so the two sets are disjoint by construction.
 pub fn eval_episode_seed(eval_seed: u64, env_index: usize, index: usize) -> u64 {
-    seed::derive(eval_seed, seed::stream::EVAL + ((env_index as u64) << 24) + index as u64) | 1
+    seed::derive(
+        eval_seed,
+        seed::stream::EVAL + ((env_index as u64) << 24) + index as u64,
+    ) | 1
 }
 
 /// The seed of training episode `index` (even; see [`eval_episode_seed`]).
@@ -134,7 +137,12 @@ pub fn row_name(s: &Scenario) -> String {
 }
 
 /// Flies one episode to its end.
-pub fn run_episode(env: &mut Env, controller: &mut dyn Controller, spec: EpisodeSpec, keep: bool) -> Result<EpisodeRecord, EnvError> {
+pub fn run_episode(
+    env: &mut Env,
+    controller: &mut dyn Controller,
+    spec: EpisodeSpec,
+    keep: bool,
+) -> Result<EpisodeRecord, EnvError> {
     controller.reset();
     let mut obs = env.reset_to(spec.clone());
     let mut trajectory = keep.then(|| vec![env.state().position]);
@@ -166,7 +174,11 @@ pub fn run_episode(env: &mut Env, controller: &mut dyn Controller, spec: Episode
 
 /// Runs the evaluation. `make_controller` builds one controller per worker;
 /// `on_episode` is called after each episode (for a progress bar).
-pub fn evaluate<F>(cfg: &EvalConfig, make_controller: F, on_episode: &(dyn Fn() + Sync)) -> Result<Vec<EpisodeRecord>, EnvError>
+pub fn evaluate<F>(
+    cfg: &EvalConfig,
+    make_controller: F,
+    on_episode: &(dyn Fn() + Sync),
+) -> Result<Vec<EpisodeRecord>, EnvError>
 where
     F: Fn() -> Box<dyn Controller> + Sync,
 {
@@ -180,7 +192,9 @@ where
                 let envs: Vec<Env> = cfg
                     .scenarios
                     .iter()
-                    .map(|s| Env::new(cfg.env.clone(), vec![s.clone()], cfg.knobs).expect("one scenario"))
+                    .map(|s| {
+                        Env::new(cfg.env.clone(), vec![s.clone()], cfg.knobs).expect("one scenario")
+                    })
                     .collect();
                 (envs, make_controller())
             },

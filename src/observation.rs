@@ -55,9 +55,14 @@ impl RangeScan {
     /// Checks measured ranges: NaN, infinite or negative values are refused
     /// (never silently replaced); values beyond `max_range_m` read as "no
     /// obstacle in range".
-    pub fn from_measurements(ranges_m: [f32; NUM_BEAMS], max_range_m: f32) -> Result<Self, ObservationError> {
+    pub fn from_measurements(
+        ranges_m: [f32; NUM_BEAMS],
+        max_range_m: f32,
+    ) -> Result<Self, ObservationError> {
         if !(max_range_m.is_finite() && max_range_m > 0.0) {
-            return Err(ObservationError::NotFinite { what: "maximum range" });
+            return Err(ObservationError::NotFinite {
+                what: "maximum range",
+            });
         }
         for (beam, &value) in ranges_m.iter().enumerate() {
             if !value.is_finite() || value < 0.0 {
@@ -91,7 +96,10 @@ impl RangeScan {
 
     /// The nearest reading, m.
     pub fn min_range_m(&self) -> f32 {
-        self.ranges_m.iter().copied().fold(self.max_range_m, f32::min)
+        self.ranges_m
+            .iter()
+            .copied()
+            .fold(self.max_range_m, f32::min)
     }
 }
 
@@ -110,7 +118,11 @@ pub struct GoalVector {
 impl GoalVector {
     /// The goal vector from `position` at `heading` to `goal` (world frame:
     /// x north, y east, z up).
-    pub fn new(position: &Point3<f32>, heading: f32, goal: &Point3<f32>) -> Result<Self, ObservationError> {
+    pub fn new(
+        position: &Point3<f32>,
+        heading: f32,
+        goal: &Point3<f32>,
+    ) -> Result<Self, ObservationError> {
         if !position.iter().all(|v| v.is_finite()) {
             return Err(ObservationError::NotFinite { what: "position" });
         }
@@ -197,7 +209,10 @@ mod tests {
         let mut r = [5.0; NUM_BEAMS];
         r[12] = f32::NAN;
         let e = RangeScan::from_measurements(r, 10.0).unwrap_err();
-        assert!(matches!(e, ObservationError::BadRange { beam: 12, value } if value.is_nan()), "{e}");
+        assert!(
+            matches!(e, ObservationError::BadRange { beam: 12, value } if value.is_nan()),
+            "{e}"
+        );
         r[12] = -1.0;
         assert!(RangeScan::from_measurements(r, 10.0).is_err());
         r[12] = 1e9;
@@ -219,7 +234,11 @@ mod tests {
     fn decode_inverts_encode() {
         let n = Normalisation::default();
         let scan = RangeScan::from_measurements([4.0; NUM_BEAMS], 10.0).unwrap();
-        let g = GoalVector { distance_m: 250.0, vertical_rad: 0.3, horizontal_rad: -2.0 };
+        let g = GoalVector {
+            distance_m: 250.0,
+            vertical_rad: 0.3,
+            horizontal_rad: -2.0,
+        };
         let o = n.observe(&scan, &g);
         let back = n.goal(&o);
         assert!((back.distance_m - 250.0).abs() < 0.01);

@@ -69,7 +69,12 @@ fn height_color(top: f32, ceiling: f32) -> RGBColor {
 
 /// The region around an episode: start, goal and tracks with a margin.
 pub fn view_around(points: impl IntoIterator<Item = Point3<f32>>, margin_m: f32) -> [f32; 4] {
-    let mut v = [f32::INFINITY, f32::NEG_INFINITY, f32::INFINITY, f32::NEG_INFINITY];
+    let mut v = [
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+    ];
     for p in points {
         v[0] = v[0].min(p.x);
         v[1] = v[1].max(p.x);
@@ -92,7 +97,10 @@ impl MapPlot<'_> {
         };
         if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
             if !parent.is_dir() {
-                return Err(fail(format!("directory {} does not exist", parent.display())));
+                return Err(fail(format!(
+                    "directory {} does not exist",
+                    parent.display()
+                )));
             }
         }
         // plotters panics on some I/O errors inside its encoder; make sure
@@ -102,9 +110,12 @@ impl MapPlot<'_> {
             source,
         })?;
         let w = self.world;
-        let [n0, n1, e0, e1] = self
-            .view
-            .unwrap_or([-w.half_extent[0], w.half_extent[0], -w.half_extent[1], w.half_extent[1]]);
+        let [n0, n1, e0, e1] = self.view.unwrap_or([
+            -w.half_extent[0],
+            w.half_extent[0],
+            -w.half_extent[1],
+            w.half_extent[1],
+        ]);
         let root = BitMapBackend::new(path, self.size_px).into_drawing_area();
         root.fill(&WHITE).map_err(|e| fail(e.to_string()))?;
         let mut chart = ChartBuilder::on(&root)

@@ -45,7 +45,12 @@ pub struct Reactive {
 impl Reactive {
     /// A controller for observations normalised by `normalisation`, flying a
     /// vehicle with limits `vehicle` at time step `dt_s`.
-    pub fn new(tuning: ReactiveConfig, normalisation: Normalisation, vehicle: VehicleConfig, dt_s: f32) -> Self {
+    pub fn new(
+        tuning: ReactiveConfig,
+        normalisation: Normalisation,
+        vehicle: VehicleConfig,
+        dt_s: f32,
+    ) -> Self {
         Reactive {
             tuning,
             normalisation,
@@ -61,7 +66,13 @@ impl Reactive {
         let level = r(2);
         // A ±30° beam that hits at range d is d/2 above or below us; it only
         // matters while that is within the vertical margin.
-        let band = |d: f32| if 0.5 * d < self.tuning.vertical_margin_m { d * 0.866 } else { f32::INFINITY };
+        let band = |d: f32| {
+            if 0.5 * d < self.tuning.vertical_margin_m {
+                d * 0.866
+            } else {
+                f32::INFINITY
+            }
+        };
         level.min(band(r(1))).min(band(r(3)))
     }
 }
@@ -72,7 +83,9 @@ impl Controller for Reactive {
     fn act(&mut self, obs: &Observation) -> Action {
         let goal = self.normalisation.goal(obs);
         let turn_per_step = self.vehicle.max_turn_rate_rps * self.dt_s;
-        let clear: Vec<f32> = (0..AZIMUTHS_DEG.len()).map(|a| self.clearance(obs, a)).collect();
+        let clear: Vec<f32> = (0..AZIMUTHS_DEG.len())
+            .map(|a| self.clearance(obs, a))
+            .collect();
         let az: Vec<f32> = AZIMUTHS_DEG.iter().map(|d| d.to_radians()).collect();
         // Free sector closest to the goal bearing; the goal bearing itself if
         // the sectors on both sides of it are free.
@@ -105,22 +118,26 @@ impl Controller for Reactive {
                 // Boxed in: turn hard towards the more open side and stop.
                 let left: f32 = clear[..3].iter().sum();
                 let right: f32 = clear[4..].iter().sum();
-                (if right >= left { 1.0 } else { -1.0 } * std::f32::consts::FRAC_PI_2, 0.0)
+                (
+                    if right >= left { 1.0 } else { -1.0 } * std::f32::consts::FRAC_PI_2,
+                    0.0,
+                )
             }
         };
         let steer = (steer_to / turn_per_step).clamp(-1.0, 1.0);
         // Throttle without memory: accelerate when the way ahead is clear and
         // we are not turning hard, brake when it is not.
         let forward = clear[3];
-        let throttle = if forward < self.tuning.brake_range_m || ahead_clear < self.tuning.brake_range_m {
-            -1.0
-        } else if steer.abs() > 0.99 && forward < self.tuning.free_range_m {
-            -0.5
-        } else if forward >= self.tuning.free_range_m {
-            1.0
-        } else {
-            0.0
-        };
+        let throttle =
+            if forward < self.tuning.brake_range_m || ahead_clear < self.tuning.brake_range_m {
+                -1.0
+            } else if steer.abs() > 0.99 && forward < self.tuning.free_range_m {
+                -0.5
+            } else if forward >= self.tuning.free_range_m {
+                1.0
+            } else {
+                0.0
+            };
         // Climb towards the goal's altitude, away from the ground and ceiling.
         let dz = goal.distance_m * goal.vertical_rad.sin();
         let mut climb = (dz / (self.vehicle.max_climb_mps * self.dt_s)).clamp(-1.0, 1.0);

@@ -102,8 +102,14 @@ impl RewardConfig {
         RewardTerms {
             transfer: self.transfer_gain * (f.prev_goal_distance_m - f.goal_distance_m),
             obstacle: -self.obstacle_gain * (-self.obstacle_decay_per_m * f.min_range_m).exp(),
-            speed: -self.speed_gain * (self.speed_decay_s_per_m * (f.speed_mps - f.max_speed_mps)).exp() * proximity,
-            safe: if f.forward_range_m >= self.safe_range_m.min(f.max_range_m) { self.safe_reward } else { 0.0 },
+            speed: -self.speed_gain
+                * (self.speed_decay_s_per_m * (f.speed_mps - f.max_speed_mps)).exp()
+                * proximity,
+            safe: if f.forward_range_m >= self.safe_range_m.min(f.max_range_m) {
+                self.safe_reward
+            } else {
+                0.0
+            },
             step: self.step_reward,
             terminal: if f.collision {
                 self.collision_reward
@@ -147,12 +153,25 @@ mod tests {
     #[test]
     fn speeding_next_to_an_obstacle_costs() {
         let c = RewardConfig::default();
-        let near_fast = c.terms(&StepFacts { min_range_m: 1.0, forward_range_m: 1.0, ..facts() });
-        let near_slow = c.terms(&StepFacts { min_range_m: 1.0, forward_range_m: 1.0, speed_mps: 0.5, ..facts() });
+        let near_fast = c.terms(&StepFacts {
+            min_range_m: 1.0,
+            forward_range_m: 1.0,
+            ..facts()
+        });
+        let near_slow = c.terms(&StepFacts {
+            min_range_m: 1.0,
+            forward_range_m: 1.0,
+            speed_mps: 0.5,
+            ..facts()
+        });
         assert!(near_fast.speed < near_slow.speed);
         assert!(near_fast.obstacle < c.terms(&facts()).obstacle);
         assert_eq!(near_fast.safe, 0.0);
-        let crash = c.terms(&StepFacts { collision: true, success: true, ..facts() });
+        let crash = c.terms(&StepFacts {
+            collision: true,
+            success: true,
+            ..facts()
+        });
         assert_eq!(crash.terminal, -100.0);
     }
 }

@@ -74,7 +74,13 @@ impl SensorConfig {
     }
 
     /// Casts the 35 beams in `world` from `position` at `heading`.
-    pub fn scan(&self, world: &World, position: &Point3<f32>, heading: f32, scratch: &mut Scratch) -> RangeScan {
+    pub fn scan(
+        &self,
+        world: &World,
+        position: &Point3<f32>,
+        heading: f32,
+        scratch: &mut Scratch,
+    ) -> RangeScan {
         let dirs = Self::beam_directions(heading);
         let mut ranges = [self.range_m; NUM_BEAMS];
         world.scan(position, &dirs, self.range_m, &mut ranges, scratch);
@@ -90,7 +96,10 @@ mod tests {
     #[test]
     fn layout_matches_design() {
         assert_eq!(FORWARD_BEAM, 17);
-        assert_eq!(beam_angles(0), ((-90f32).to_radians(), (-60f32).to_radians()));
+        assert_eq!(
+            beam_angles(0),
+            ((-90f32).to_radians(), (-60f32).to_radians())
+        );
         assert_eq!(beam_angles(34), (90f32.to_radians(), 60f32.to_radians()));
         assert_eq!(beam_index(3, 2), 17);
         let f = beam_body_frd(FORWARD_BEAM);

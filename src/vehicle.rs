@@ -70,7 +70,11 @@ impl VehicleState {
 
     /// World-frame velocity (north, east, up), m/s.
     pub fn velocity(&self) -> nalgebra::Vector3<f32> {
-        nalgebra::Vector3::new(self.speed * self.heading.cos(), self.speed * self.heading.sin(), self.climb)
+        nalgebra::Vector3::new(
+            self.speed * self.heading.cos(),
+            self.speed * self.heading.sin(),
+            self.climb,
+        )
     }
 }
 
@@ -116,7 +120,12 @@ impl VehicleConfig {
     /// The velocity command that realises `action` from `s` over one step,
     /// as a world-frame velocity (north, east, up) and the new heading: what
     /// the bridge sends to an autopilot.
-    pub fn setpoint(&self, s: &VehicleState, action: Action, dt: f32) -> (nalgebra::Vector3<f32>, f32) {
+    pub fn setpoint(
+        &self,
+        s: &VehicleState,
+        action: Action,
+        dt: f32,
+    ) -> (nalgebra::Vector3<f32>, f32) {
         let next = self.step(s, action, dt);
         (next.velocity(), next.heading)
     }

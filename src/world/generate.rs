@@ -22,7 +22,10 @@ pub struct Knobs {
 
 impl Default for Knobs {
     fn default() -> Self {
-        Knobs { density: 1.0, scale: 1.0 }
+        Knobs {
+            density: 1.0,
+            scale: 1.0,
+        }
     }
 }
 
@@ -75,8 +78,17 @@ impl Placement {
         }
     }
 
-    fn range(&self, x: f32, y: f32, r: f32) -> (std::ops::RangeInclusive<usize>, std::ops::RangeInclusive<usize>) {
-        let f = |v: f32, h: f32, n: usize| (((v + h) / self.cell).floor().max(0.0) as usize).min(n - 1);
+    fn range(
+        &self,
+        x: f32,
+        y: f32,
+        r: f32,
+    ) -> (
+        std::ops::RangeInclusive<usize>,
+        std::ops::RangeInclusive<usize>,
+    ) {
+        let f =
+            |v: f32, h: f32, n: usize| (((v + h) / self.cell).floor().max(0.0) as usize).min(n - 1);
         (
             f(x - r, self.half[0], self.dims[0])..=f(x + r, self.half[0], self.dims[0]),
             f(y - r, self.half[1], self.dims[1])..=f(y + r, self.half[1], self.dims[1]),
@@ -157,7 +169,12 @@ type Builder = Box<dyn Fn(f32, f32) -> Vec<Obstacle>>;
 fn structure(spec: &FamilySpec, rng: &mut ChaCha8Rng, structure: u32) -> (f32, Builder) {
     let kind = spec.kind;
     let yaw = if spec.aligned {
-        [0.0, std::f32::consts::FRAC_PI_2, std::f32::consts::PI, -std::f32::consts::FRAC_PI_2][rng.random_range(0..4)]
+        [
+            0.0,
+            std::f32::consts::FRAC_PI_2,
+            std::f32::consts::PI,
+            -std::f32::consts::FRAC_PI_2,
+        ][rng.random_range(0..4)]
     } else {
         rng.random_range(-std::f32::consts::PI..std::f32::consts::PI)
     };
@@ -169,8 +186,18 @@ fn structure(spec: &FamilySpec, rng: &mut ChaCha8Rng, structure: u32) -> (f32, B
     let gate = draw(rng, spec.gate_m.unwrap_or(Interval([5.0, 8.0])));
     let id = structure;
     match kind {
-        FamilyKind::Cylinder => (size, Box::new(move |x, y| vec![Obstacle::vertical_cylinder(x, y, 0.0, size, height, kind, id)])),
-        FamilyKind::Cone => (size, Box::new(move |x, y| vec![Obstacle::vertical_cone(x, y, 0.0, size, height, kind, id)])),
+        FamilyKind::Cylinder => (
+            size,
+            Box::new(move |x, y| {
+                vec![Obstacle::vertical_cylinder(
+                    x, y, 0.0, size, height, kind, id,
+                )]
+            }),
+        ),
+        FamilyKind::Cone => (
+            size,
+            Box::new(move |x, y| vec![Obstacle::vertical_cone(x, y, 0.0, size, height, kind, id)]),
+        ),
         FamilyKind::Tree => (
             size.max(canopy),
             Box::new(move |x, y| {
@@ -182,15 +209,39 @@ fn structure(spec: &FamilySpec, rng: &mut ChaCha8Rng, structure: u32) -> (f32, B
         ),
         FamilyKind::Ball => {
             let z = height.max(size);
-            (size, Box::new(move |x, y| vec![Obstacle::ball(x, y, z, size, kind, id)]))
+            (
+                size,
+                Box::new(move |x, y| vec![Obstacle::ball(x, y, z, size, kind, id)]),
+            )
         }
         FamilyKind::Cuboid => (
             0.5 * (size * size + length * length).sqrt(),
-            Box::new(move |x, y| vec![Obstacle::cuboid_on_ground(x, y, yaw, [0.5 * size, 0.5 * length, 0.5 * height], kind, id)]),
+            Box::new(move |x, y| {
+                vec![Obstacle::cuboid_on_ground(
+                    x,
+                    y,
+                    yaw,
+                    [0.5 * size, 0.5 * length, 0.5 * height],
+                    kind,
+                    id,
+                )]
+            }),
         ),
         FamilyKind::Wall => (
             0.5 * (size + thick),
-            Box::new(move |x, y| vec![wall_part(x, y, yaw, [-0.5 * size, 0.0], [0.5 * size, 0.0], thick, height, kind, id)]),
+            Box::new(move |x, y| {
+                vec![wall_part(
+                    x,
+                    y,
+                    yaw,
+                    [-0.5 * size, 0.0],
+                    [0.5 * size, 0.0],
+                    thick,
+                    height,
+                    kind,
+                    id,
+                )]
+            }),
         ),
         FamilyKind::LWall => {
             // Corner at local (-a/2, -b/2); arms along +x and +y.
@@ -243,7 +294,10 @@ fn structure(spec: &FamilySpec, rng: &mut ChaCha8Rng, structure: u32) -> (f32, B
 /// Generates the world of `scenario` for `seed` under `knobs`.
 pub fn generate(scenario: &Scenario, seed: u64, knobs: Knobs) -> World {
     let side = knobs.scale.sqrt();
-    let half = [0.5 * scenario.size_m[0] * side, 0.5 * scenario.size_m[1] * side];
+    let half = [
+        0.5 * scenario.size_m[0] * side,
+        0.5 * scenario.size_m[1] * side,
+    ];
     let area_km2 = 4.0 * half[0] * half[1] / 1e6;
     let mut placement = Placement::new(half);
     let mut obstacles = Vec::new();
@@ -287,7 +341,10 @@ mod tests {
             assert_eq!(p.aabb, q.aabb);
         }
         let differs = a.obstacles().len() != c.obstacles().len()
-            || a.obstacles().iter().zip(c.obstacles()).any(|(p, q)| p.pose != q.pose);
+            || a.obstacles()
+                .iter()
+                .zip(c.obstacles())
+                .any(|(p, q)| p.pose != q.pose);
         assert!(differs);
     }
 
@@ -310,13 +367,44 @@ mod tests {
     fn density_and_scale_change_counts() {
         let s = EnvKind::I.scenario();
         let base = generate(&s, 3, Knobs::default()).obstacles().len() as f32;
-        let dense = generate(&s, 3, Knobs { density: 2.0, scale: 1.0 }).obstacles().len() as f32;
-        let big = generate(&s, 3, Knobs { density: 1.0, scale: 2.0 });
+        let dense = generate(
+            &s,
+            3,
+            Knobs {
+                density: 2.0,
+                scale: 1.0,
+            },
+        )
+        .obstacles()
+        .len() as f32;
+        let big = generate(
+            &s,
+            3,
+            Knobs {
+                density: 1.0,
+                scale: 2.0,
+            },
+        );
         assert!(dense > 1.7 * base, "{dense} vs {base}");
         assert!(big.obstacles().len() as f32 > 1.7 * base);
         assert!((big.area_m2() - 2.0e6).abs() < 1.0);
-        assert!(Knobs { density: -1.0, scale: 1.0 }.validated().is_err());
-        assert!(Knobs { density: 1.0, scale: f32::NAN }.validated().is_err());
-        assert!(Knobs { density: 1.0, scale: 1000.0 }.validated().is_err());
+        assert!(Knobs {
+            density: -1.0,
+            scale: 1.0
+        }
+        .validated()
+        .is_err());
+        assert!(Knobs {
+            density: 1.0,
+            scale: f32::NAN
+        }
+        .validated()
+        .is_err());
+        assert!(Knobs {
+            density: 1.0,
+            scale: 1000.0
+        }
+        .validated()
+        .is_err());
     }
 }

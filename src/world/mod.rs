@@ -53,7 +53,12 @@ impl std::fmt::Debug for Obstacle {
 
 impl Obstacle {
     /// An obstacle of `shape` at `pose`.
-    pub fn new(shape: SharedShape, pose: Isometry3<f32>, family: FamilyKind, structure: u32) -> Self {
+    pub fn new(
+        shape: SharedShape,
+        pose: Isometry3<f32>,
+        family: FamilyKind,
+        structure: u32,
+    ) -> Self {
         let aabb = shape.compute_aabb(&pose);
         Obstacle {
             shape,
@@ -66,21 +71,65 @@ impl Obstacle {
 
     /// A box of half extents `half` (x, y, z) standing on the ground at
     /// `(x, y)`, turned by `yaw` about the vertical.
-    pub fn cuboid_on_ground(x: f32, y: f32, yaw: f32, half: [f32; 3], family: FamilyKind, structure: u32) -> Self {
+    pub fn cuboid_on_ground(
+        x: f32,
+        y: f32,
+        yaw: f32,
+        half: [f32; 3],
+        family: FamilyKind,
+        structure: u32,
+    ) -> Self {
         let pose = Isometry3::new(Vector3::new(x, y, half[2]), Vector3::z() * yaw);
-        Obstacle::new(SharedShape::cuboid(half[0], half[1], half[2]), pose, family, structure)
+        Obstacle::new(
+            SharedShape::cuboid(half[0], half[1], half[2]),
+            pose,
+            family,
+            structure,
+        )
     }
 
     /// A vertical cylinder of `radius` from `z0` to `z0 + height` at `(x, y)`.
-    pub fn vertical_cylinder(x: f32, y: f32, z0: f32, radius: f32, height: f32, family: FamilyKind, structure: u32) -> Self {
-        let pose = Isometry3::new(Vector3::new(x, y, z0 + height / 2.0), Vector3::x() * std::f32::consts::FRAC_PI_2);
-        Obstacle::new(SharedShape::cylinder(height / 2.0, radius), pose, family, structure)
+    pub fn vertical_cylinder(
+        x: f32,
+        y: f32,
+        z0: f32,
+        radius: f32,
+        height: f32,
+        family: FamilyKind,
+        structure: u32,
+    ) -> Self {
+        let pose = Isometry3::new(
+            Vector3::new(x, y, z0 + height / 2.0),
+            Vector3::x() * std::f32::consts::FRAC_PI_2,
+        );
+        Obstacle::new(
+            SharedShape::cylinder(height / 2.0, radius),
+            pose,
+            family,
+            structure,
+        )
     }
 
     /// A vertical cone (apex up) of base `radius` from `z0` to `z0 + height`.
-    pub fn vertical_cone(x: f32, y: f32, z0: f32, radius: f32, height: f32, family: FamilyKind, structure: u32) -> Self {
-        let pose = Isometry3::new(Vector3::new(x, y, z0 + height / 2.0), Vector3::x() * std::f32::consts::FRAC_PI_2);
-        Obstacle::new(SharedShape::cone(height / 2.0, radius), pose, family, structure)
+    pub fn vertical_cone(
+        x: f32,
+        y: f32,
+        z0: f32,
+        radius: f32,
+        height: f32,
+        family: FamilyKind,
+        structure: u32,
+    ) -> Self {
+        let pose = Isometry3::new(
+            Vector3::new(x, y, z0 + height / 2.0),
+            Vector3::x() * std::f32::consts::FRAC_PI_2,
+        );
+        Obstacle::new(
+            SharedShape::cone(height / 2.0, radius),
+            pose,
+            family,
+            structure,
+        )
     }
 
     /// A ball of `radius` centred at `(x, y, z)`.
@@ -182,7 +231,12 @@ fn ray_aabb(o: &Point3<f32>, inv_d: &Vector3<f32>, aabb: &Aabb, max: f32) -> Opt
 
 impl World {
     /// Builds a world from its obstacles. Bounds are centred on the origin.
-    pub fn new(name: impl Into<String>, half_extent: [f32; 2], ceiling: f32, obstacles: Vec<Obstacle>) -> Self {
+    pub fn new(
+        name: impl Into<String>,
+        half_extent: [f32; 2],
+        ceiling: f32,
+        obstacles: Vec<Obstacle>,
+    ) -> Self {
         let aabbs: Vec<Aabb> = obstacles.iter().map(|o| o.aabb).collect();
         let grid = Grid::build(
             [-half_extent[0], -half_extent[1]],
@@ -219,18 +273,27 @@ impl World {
     /// Fraction of the ground area covered by obstacle footprints (overlaps
     /// counted twice, so an upper bound).
     pub fn coverage(&self) -> f32 {
-        self.obstacles.iter().map(Obstacle::footprint_m2).sum::<f32>() / self.area_m2()
+        self.obstacles
+            .iter()
+            .map(Obstacle::footprint_m2)
+            .sum::<f32>()
+            / self.area_m2()
     }
 
     /// Approximate heap bytes of the obstacle store and both indices.
     pub fn heap_bytes(&self) -> usize {
-        self.obstacles.capacity() * std::mem::size_of::<Obstacle>() + self.grid.heap_bytes() + self.bvh.heap_memory_size()
+        self.obstacles.capacity() * std::mem::size_of::<Obstacle>()
+            + self.grid.heap_bytes()
+            + self.bvh.heap_memory_size()
     }
 
     /// Whether `p` lies inside the boundary, above the ground and under the
     /// ceiling.
     pub fn in_bounds(&self, p: &Point3<f32>) -> bool {
-        p.x.abs() <= self.half_extent[0] && p.y.abs() <= self.half_extent[1] && p.z >= 0.0 && p.z <= self.ceiling
+        p.x.abs() <= self.half_extent[0]
+            && p.y.abs() <= self.half_extent[1]
+            && p.z >= 0.0
+            && p.z <= self.ceiling
     }
 
     /// Distance along a unit `dir` from `origin` to the ground, ceiling or
@@ -258,7 +321,13 @@ impl World {
     }
 
     #[inline]
-    fn cast_ray_candidates(&self, origin: &Point3<f32>, dir: &Vector3<f32>, max: f32, candidates: &[u32]) -> f32 {
+    fn cast_ray_candidates(
+        &self,
+        origin: &Point3<f32>,
+        dir: &Vector3<f32>,
+        max: f32,
+        candidates: &[u32],
+    ) -> f32 {
         let inv_d = Vector3::new(inv(dir.x), inv(dir.y), inv(dir.z));
         let ray = Ray::new(*origin, *dir);
         let mut best = self.cast_ray_frame(origin, dir, max).unwrap_or(max);
@@ -278,7 +347,13 @@ impl World {
     /// Range along the unit vector `dir` from `origin` to the first surface
     /// (obstacle, ground, ceiling or boundary), or `max` when nothing is
     /// within `max`. Uses the grid.
-    pub fn cast_ray(&self, origin: &Point3<f32>, dir: &Vector3<f32>, max: f32, scratch: &mut Scratch) -> f32 {
+    pub fn cast_ray(
+        &self,
+        origin: &Point3<f32>,
+        dir: &Vector3<f32>,
+        max: f32,
+        scratch: &mut Scratch,
+    ) -> f32 {
         scratch.candidates.clear();
         let end = origin + dir * max;
         self.grid.query_rect(
@@ -294,7 +369,14 @@ impl World {
     /// Ranges along every unit vector of `dirs` from one `origin`, written to
     /// `out` (same length); `max` where nothing is within `max`. The grid is
     /// queried once for the whole scan.
-    pub fn scan(&self, origin: &Point3<f32>, dirs: &[Vector3<f32>], max: f32, out: &mut [f32], scratch: &mut Scratch) {
+    pub fn scan(
+        &self,
+        origin: &Point3<f32>,
+        dirs: &[Vector3<f32>],
+        max: f32,
+        out: &mut [f32],
+        scratch: &mut Scratch,
+    ) {
         assert_eq!(dirs.len(), out.len(), "one output per beam");
         scratch.candidates.clear();
         self.grid.query_rect(
@@ -344,7 +426,13 @@ impl World {
     /// it touched, or `None` if the whole sweep is clear. Exact: parry's
     /// time-of-impact against each candidate shape, analytic against the
     /// ground, ceiling and boundary. A sphere that starts touching reports 0.
-    pub fn sweep_sphere(&self, from: &Point3<f32>, to: &Point3<f32>, radius: f32, scratch: &mut Scratch) -> Option<(f32, Contact)> {
+    pub fn sweep_sphere(
+        &self,
+        from: &Point3<f32>,
+        to: &Point3<f32>,
+        radius: f32,
+        scratch: &mut Scratch,
+    ) -> Option<(f32, Contact)> {
         let delta = to - from;
         let mut best: Option<(f32, Contact)> = None;
         let consider = |t: f32, c: Contact, best: &mut Option<(f32, Contact)>| {
@@ -354,9 +442,30 @@ impl World {
         };
         // Frame: the sphere must stay within [r, limit - r] on each axis.
         let frame_axes = [
-            (from.z, delta.z, radius, self.ceiling - radius, Contact::Ground, Contact::Ceiling),
-            (from.x, delta.x, -self.half_extent[0] + radius, self.half_extent[0] - radius, Contact::Boundary, Contact::Boundary),
-            (from.y, delta.y, -self.half_extent[1] + radius, self.half_extent[1] - radius, Contact::Boundary, Contact::Boundary),
+            (
+                from.z,
+                delta.z,
+                radius,
+                self.ceiling - radius,
+                Contact::Ground,
+                Contact::Ceiling,
+            ),
+            (
+                from.x,
+                delta.x,
+                -self.half_extent[0] + radius,
+                self.half_extent[0] - radius,
+                Contact::Boundary,
+                Contact::Boundary,
+            ),
+            (
+                from.y,
+                delta.y,
+                -self.half_extent[1] + radius,
+                self.half_extent[1] - radius,
+                Contact::Boundary,
+                Contact::Boundary,
+            ),
         ];
         for (p, d, lo, hi, c_lo, c_hi) in frame_axes {
             if p < lo {
@@ -371,7 +480,13 @@ impl World {
         }
         let swept = Aabb::new(from.inf(to), from.sup(to)).loosened(radius);
         scratch.candidates.clear();
-        self.grid.query_rect(swept.mins.x, swept.mins.y, swept.maxs.x, swept.maxs.y, &mut scratch.candidates);
+        self.grid.query_rect(
+            swept.mins.x,
+            swept.mins.y,
+            swept.maxs.x,
+            swept.maxs.y,
+            &mut scratch.candidates,
+        );
         let ball = Ball::new(radius);
         let ball_pose = Isometry3::translation(from.x, from.y, from.z);
         let options = ShapeCastOptions {
@@ -385,7 +500,15 @@ impl World {
             if !o.aabb.intersects(&swept) {
                 continue;
             }
-            let hit = query::cast_shapes(&ball_pose, &delta, &ball, &o.pose, &Vector3::zeros(), &*o.shape, options);
+            let hit = query::cast_shapes(
+                &ball_pose,
+                &delta,
+                &ball,
+                &o.pose,
+                &Vector3::zeros(),
+                &*o.shape,
+                options,
+            );
             match hit {
                 Ok(Some(h)) => consider(h.time_of_impact, Contact::Obstacle(i as usize), &mut best),
                 Ok(None) => {}
@@ -419,10 +542,14 @@ impl World {
         );
         let ball = Ball::new(radius);
         let pose = Isometry3::translation(center.x, center.y, center.z);
-        let probe = Aabb::new(center - Vector3::repeat(radius), center + Vector3::repeat(radius));
+        let probe = Aabb::new(
+            center - Vector3::repeat(radius),
+            center + Vector3::repeat(radius),
+        );
         !scratch.candidates.iter().any(|&i| {
             let o = &self.obstacles[i as usize];
-            o.aabb.intersects(&probe) && query::intersection_test(&pose, &ball, &o.pose, &*o.shape).unwrap_or(true)
+            o.aabb.intersects(&probe)
+                && query::intersection_test(&pose, &ball, &o.pose, &*o.shape).unwrap_or(true)
         })
     }
 }
@@ -433,7 +560,8 @@ mod tests {
 
     fn wall_world() -> World {
         // A wall 1 m thick whose near face is at x = 5, spanning y in [-20, 20].
-        let wall = Obstacle::cuboid_on_ground(5.5, 0.0, 0.0, [0.5, 20.0, 15.0], FamilyKind::Wall, 0);
+        let wall =
+            Obstacle::cuboid_on_ground(5.5, 0.0, 0.0, [0.5, 20.0, 15.0], FamilyKind::Wall, 0);
         World::new("wall", [100.0, 100.0], 100.0, vec![wall])
     }
 
@@ -485,12 +613,22 @@ mod tests {
         let w = World::empty([50.0, 50.0], 100.0);
         let mut s = Scratch::default();
         let (t, c) = w
-            .sweep_sphere(&Point3::new(0.0, 0.0, 2.0), &Point3::new(0.0, 0.0, -2.0), 0.5, &mut s)
+            .sweep_sphere(
+                &Point3::new(0.0, 0.0, 2.0),
+                &Point3::new(0.0, 0.0, -2.0),
+                0.5,
+                &mut s,
+            )
             .unwrap();
         assert_eq!(c, Contact::Ground);
         assert!((t - 0.375).abs() < 1e-5);
         let (_, c) = w
-            .sweep_sphere(&Point3::new(48.0, 0.0, 5.0), &Point3::new(51.0, 0.0, 5.0), 0.5, &mut s)
+            .sweep_sphere(
+                &Point3::new(48.0, 0.0, 5.0),
+                &Point3::new(51.0, 0.0, 5.0),
+                0.5,
+                &mut s,
+            )
             .unwrap();
         assert_eq!(c, Contact::Boundary);
     }

@@ -39,7 +39,8 @@ impl EnvKind {
             EnvKind::III => include_str!("../../sitl/env-iii.toml"),
             EnvKind::IV => include_str!("../../sitl/env-iv.toml"),
         };
-        Scenario::from_toml_str(text, Path::new(self.file_name())).expect("built-in scenario parses")
+        Scenario::from_toml_str(text, Path::new(self.file_name()))
+            .expect("built-in scenario parses")
     }
 
     /// The file under `sitl/` that holds this environment.
@@ -62,7 +63,10 @@ impl EnvKind {
             }
         }
         if out.is_empty() {
-            return Err(InputError::invalid("--envs", "no environment named (use e.g. I,II,III,IV)"));
+            return Err(InputError::invalid(
+                "--envs",
+                "no environment named (use e.g. I,II,III,IV)",
+            ));
         }
         Ok(out)
     }
@@ -84,7 +88,10 @@ impl FromStr for EnvKind {
     type Err = InputError;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         let t = s.trim().to_ascii_uppercase();
-        let t = t.strip_prefix("ENV-").or_else(|| t.strip_prefix("ENV")).unwrap_or(&t);
+        let t = t
+            .strip_prefix("ENV-")
+            .or_else(|| t.strip_prefix("ENV"))
+            .unwrap_or(&t);
         match t {
             "I" | "1" => Ok(EnvKind::I),
             "II" | "2" => Ok(EnvKind::II),
@@ -145,7 +152,9 @@ impl<'de> Deserialize<'de> for Interval {
     fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
         let v = <[f32; 2]>::deserialize(d)?;
         if !v.iter().all(|x| x.is_finite()) {
-            return Err(serde::de::Error::custom("interval bounds must be finite numbers"));
+            return Err(serde::de::Error::custom(
+                "interval bounds must be finite numbers",
+            ));
         }
         if v[0] < 0.0 || v[1] < v[0] {
             return Err(serde::de::Error::custom(format!(
@@ -162,7 +171,9 @@ fn positive<'de, D: Deserializer<'de>>(d: D) -> Result<f32, D::Error> {
     if v.is_finite() && v > 0.0 {
         Ok(v)
     } else {
-        Err(serde::de::Error::custom(format!("must be a positive finite number, got {v}")))
+        Err(serde::de::Error::custom(format!(
+            "must be a positive finite number, got {v}"
+        )))
     }
 }
 
@@ -171,13 +182,17 @@ fn non_negative<'de, D: Deserializer<'de>>(d: D) -> Result<f32, D::Error> {
     if v.is_finite() && v >= 0.0 {
         Ok(v)
     } else {
-        Err(serde::de::Error::custom(format!("must be a non-negative finite number, got {v}")))
+        Err(serde::de::Error::custom(format!(
+            "must be a non-negative finite number, got {v}"
+        )))
     }
 }
 
 fn size_pair<'de, D: Deserializer<'de>>(d: D) -> Result<[f32; 2], D::Error> {
     let v = <[f32; 2]>::deserialize(d)?;
-    if v.iter().all(|x| x.is_finite() && *x >= 10.0 && *x <= 50_000.0) {
+    if v.iter()
+        .all(|x| x.is_finite() && *x >= 10.0 && *x <= 50_000.0)
+    {
         Ok(v)
     } else {
         Err(serde::de::Error::custom(format!(
@@ -300,11 +315,21 @@ impl Scenario {
         if m.altitude_m.hi() + m.clearance_m > self.ceiling_m {
             return Err(bad(
                 "mission.altitude_m".into(),
-                format!("altitudes up to {} m plus clearance do not fit under the ceiling at {} m", m.altitude_m.hi(), self.ceiling_m),
+                format!(
+                    "altitudes up to {} m plus clearance do not fit under the ceiling at {} m",
+                    m.altitude_m.hi(),
+                    self.ceiling_m
+                ),
             ));
         }
         if m.altitude_m.lo() < m.clearance_m {
-            return Err(bad("mission.altitude_m".into(), format!("lowest altitude must be at least clearance_m = {}", m.clearance_m)));
+            return Err(bad(
+                "mission.altitude_m".into(),
+                format!(
+                    "lowest altitude must be at least clearance_m = {}",
+                    m.clearance_m
+                ),
+            ));
         }
         let diag = (self.size_m[0].powi(2) + self.size_m[1].powi(2)).sqrt();
         if m.distance_m.lo() <= 0.0 || m.distance_m.hi() > 0.9 * diag {
@@ -319,13 +344,22 @@ impl Scenario {
                 return Err(bad(at("size_m"), "sizes must be positive".into()));
             }
             if f.height_m.lo() <= 0.0 || f.height_m.hi() > self.ceiling_m {
-                return Err(bad(at("height_m"), format!("heights must be in (0, ceiling_m = {}]", self.ceiling_m)));
+                return Err(bad(
+                    at("height_m"),
+                    format!("heights must be in (0, ceiling_m = {}]", self.ceiling_m),
+                ));
             }
             if f.per_km2 > 100_000.0 {
-                return Err(bad(at("per_km2"), format!("{} per km² is absurd (at most 100000)", f.per_km2)));
+                return Err(bad(
+                    at("per_km2"),
+                    format!("{} per km² is absurd (at most 100000)", f.per_km2),
+                ));
             }
             if f.size_m.hi() > 0.5 * self.size_m[0].min(self.size_m[1]) {
-                return Err(bad(at("size_m"), "an obstacle may not be larger than half the world".into()));
+                return Err(bad(
+                    at("size_m"),
+                    "an obstacle may not be larger than half the world".into(),
+                ));
             }
         }
         Ok(())
@@ -342,7 +376,10 @@ mod tests {
         assert_eq!("ENV-II".parse::<EnvKind>().unwrap(), EnvKind::II);
         assert_eq!("3".parse::<EnvKind>().unwrap(), EnvKind::III);
         assert!("V".parse::<EnvKind>().is_err());
-        assert_eq!(EnvKind::parse_list("I, IV,I").unwrap(), vec![EnvKind::I, EnvKind::IV]);
+        assert_eq!(
+            EnvKind::parse_list("I, IV,I").unwrap(),
+            vec![EnvKind::I, EnvKind::IV]
+        );
         assert!(EnvKind::parse_list(",").is_err());
     }
 
@@ -358,7 +395,9 @@ mod tests {
     #[test]
     fn bad_field_reports_line_and_field() {
         let text = "name = \"x\"\nsize_m = [1000.0, 1000.0]\nceiling_m = 100.0\n\n[[family]]\nkind = \"cone\"\nper_km2 = -3.0\nsize_m = [1.0, 2.0]\nheight_m = [5.0, 9.0]\ngap_m = 1.0\n";
-        let err = Scenario::from_toml_str(text, Path::new("my.toml")).unwrap_err().to_string();
+        let err = Scenario::from_toml_str(text, Path::new("my.toml"))
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("my.toml"), "{err}");
         assert!(err.contains("line 7"), "{err}");
         assert!(err.contains("per_km2"), "{err}");

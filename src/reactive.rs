@@ -80,6 +80,7 @@ impl Reactive {
 impl Controller for Reactive {
     fn reset(&mut self) {}
 
+    #[allow(clippy::needless_range_loop)] // indexes az, clear and free together
     fn act(&mut self, obs: &Observation) -> Action {
         let goal = self.normalisation.goal(obs);
         let turn_per_step = self.vehicle.max_turn_rate_rps * self.dt_s;

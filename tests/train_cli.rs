@@ -14,7 +14,7 @@ envs = "I"
 workers = 4
 threads = 2
 preset = "small"
-warmup_steps = 300
+warmup_steps = 64
 checkpoint_every_episodes = 4
 curriculum = [{ until_episode = 1000000, density = 0.0, scale = 0.05, max_time_s = 60.0 }]
 [frsvg0]
@@ -155,6 +155,8 @@ fn same_seed_same_curve_and_a_killed_run_resumes() {
     }
     let ca = curve(&a);
     assert_eq!(ca.len(), 13);
+    let updates: u64 = ca[12].split(',').nth(2).unwrap().parse().unwrap();
+    assert!(updates > 20, "the curve must include updates: {}", ca[12]);
     assert_eq!(ca, curve(&b), "same seed, different curves");
     assert_eq!(
         std::fs::read(a.join("frsvg0.safetensors")).unwrap(),

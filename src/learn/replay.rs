@@ -367,8 +367,8 @@ mod tests {
                 let tag = tags[0];
                 let valid = mask[i].iter().filter(|m| **m > 0.0).count();
                 assert!((1..=6).contains(&valid));
-                for k in 0..mask[i].len() {
-                    if term[i][k] > 0.0 {
+                for t in &term[i] {
+                    if *t > 0.0 {
                         // Terminal flag only on the last step of a terminal episode.
                         assert!(tag == 1.0 || tag == 3.0, "trapped episode marked terminal");
                     }

@@ -125,8 +125,8 @@ impl ReferenceActor {
                 self.h[k] = o * self.c[k].tanh();
             }
         } else {
-            for k in 0..hsz {
-                self.h[k] = b3[k].max(0.0);
+            for (h, z) in self.h.iter_mut().zip(b3.iter()) {
+                *h = z.max(0.0);
             }
         }
         let mut m = [0.0f32; 3];

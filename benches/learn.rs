@@ -94,9 +94,10 @@ fn update(c: &mut Criterion) {
     let r = replay(120);
     let d = TrainConfig::default();
     for (preset, window, burn, batch) in [
-        ("small", 8, 4, 32),
-        ("small", 16, 8, 32),
+        ("small", 8, 8, 32),
+        ("default", 8, 8, 32),
         ("default", 16, 8, 32),
+        ("paper", 16, 8, 32),
     ] {
         let net = NetConfig::preset(preset, true).unwrap();
         let mut ac = ActorCritic::new(&net, true, d.update.clone(), 0).unwrap();
@@ -123,8 +124,10 @@ fn update(c: &mut Criterion) {
     g.finish();
 }
 
-/// Environment steps per second of the whole training loop (acting,
-/// stepping, storing, updating) on a short FRSVG(0) run of ENV-I..IV.
+/// Time per 1000 environment steps of the whole training loop (acting,
+/// stepping, world generation, storing, updating) on a short FRSVG(0) run
+/// of ENV-I..IV with configs/frsvg0.toml's sizes (small preset, B 32,
+/// T 8 + burn-in 8, an update every 4 steps).
 fn train_throughput(c: &mut Criterion) {
     let mut g = c.benchmark_group("train_loop");
     g.sample_size(10);
@@ -134,14 +137,18 @@ fn train_throughput(c: &mut Criterion) {
             b.iter_custom(|iters| {
                 let mut total = std::time::Duration::ZERO;
                 for _ in 0..iters {
-                    let cfg = TrainConfig {
+                    let mut cfg = TrainConfig {
                         episodes: 8,
                         workers: 8,
                         threads: 2,
+                        preset: "small".into(),
                         warmup_steps: warmup,
                         checkpoint_every_episodes: 1_000,
                         ..TrainConfig::default()
                     };
+                    cfg.frsvg0.window = 8;
+                    cfg.frsvg0.burn_in = 8;
+                    cfg.frsvg0.update_every = 4;
                     let t = std::time::Instant::now();
                     let s = navbridge::learn::train(cfg, dir.path(), false, &mut |_| {}).unwrap();
                     let el = t.elapsed();

@@ -9,6 +9,25 @@ use candle_core::Tensor;
 use crate::policy::net::NetConfig;
 use crate::policy::PolicyError;
 
+/// A dot product with eight independent accumulators, so that the compiler
+/// can vectorise it (a plain `zip().sum()` must keep the sequential order).
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let tail: f32 = ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    for (x, y) in ca.zip(cb) {
+        for ((s, x), y) in acc.iter_mut().zip(x).zip(y) {
+            *s += x * y;
+        }
+    }
+    acc.iter().sum::<f32>() + tail
+}
+
 struct Dense {
     w: Vec<f32>,
     b: Vec<f32>,
@@ -20,7 +39,7 @@ impl Dense {
     fn apply(&self, x: &[f32], y: &mut [f32]) {
         for (o, yo) in y.iter_mut().enumerate().take(self.out) {
             let row = &self.w[o * self.inp..(o + 1) * self.inp];
-            *yo = self.b[o] + row.iter().zip(x).map(|(a, b)| a * b).sum::<f32>();
+            *yo = self.b[o] + dot(row, &x[..self.inp]);
         }
     }
 }
@@ -114,7 +133,7 @@ impl ReferenceActor {
         if self.cfg.recurrent {
             for (g, gate) in b3.iter_mut().take(4 * hsz).enumerate() {
                 let row = &self.w_hh[g * hsz..(g + 1) * hsz];
-                *gate += row.iter().zip(&self.h).map(|(a, b)| a * b).sum::<f32>();
+                *gate += dot(row, &self.h);
             }
             for k in 0..hsz {
                 let i = sigmoid(b3[k]);

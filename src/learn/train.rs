@@ -407,7 +407,7 @@ pub fn train(
             draws += 1;
             seed::rng(seed::derive(cfg.seed, draws), UPDATE_STREAM)
         };
-        if replay.steps() >= cfg.warmup_steps {
+        if replay.steps() >= cfg.warmup_steps.max(1) {
             let l = algo.after_steps(&mut ac, &replay, slots.len(), &mut rng)?;
             if let Some(last) = l.last() {
                 losses = *last;
@@ -426,7 +426,7 @@ pub fn train(
             if c.recent.len() > 100 {
                 c.recent.remove(0);
             }
-            if replay.steps() >= cfg.warmup_steps {
+            if replay.steps() >= cfg.warmup_steps.max(1) {
                 let l = algo.after_episode(&mut ac, &replay, &mut rng)?;
                 if let Some(last) = l.last() {
                     losses = *last;

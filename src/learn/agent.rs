@@ -326,7 +326,7 @@ impl ActorCritic {
         snapshot(&self.actor_vars)
     }
 
-    /// Every variable, by group (for tests that check gradients reach them).
+    /// The critic's variable names, sorted.
     pub fn critic_var_names(&self) -> Vec<String> {
         named_vars(&self.critic_vars)
             .into_iter()
@@ -467,8 +467,6 @@ impl ActorCritic {
     pub fn update(&mut self, batch: &Batch, rng: &mut impl Rng) -> candle_core::Result<Losses> {
         let (closs, z) = self.critic_loss_tensor(batch, rng)?;
         let q_mean = {
-            let s = batch.actions.dim(1)?;
-            let _ = s;
             let q = self.critic.q(&z.detach(), &batch.actions)?;
             Self::masked_mean(&q, &batch.mask)?.to_scalar::<f32>()?
         };

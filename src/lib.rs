@@ -6,7 +6,8 @@
 //! ([`sensing`]), the one observation builder ([`observation`]), the reward
 //! ([`reward`]), episodes ([`env`]), controllers ([`controller`],
 //! [`reactive`]), and the evaluation harness ([`eval`]) with its pictures
-//! ([`plot`]); the MAVLink edge ([`link`]), the SITL emulator ([`sitl`]),
+//! ([`plot`]); learning ([`learn`]: FRSVG(0), RSVG(0), DDPG) and the frozen
+//! policies it makes ([`policy`]); the MAVLink edge ([`link`]), the SITL emulator ([`sitl`]),
 //! the companion-computer bridge ([`bridge`]) and the loopback [`demo`].
 //! docs/architecture.md shows how data flows between them.
 #![deny(unused_must_use)]
@@ -18,9 +19,11 @@ pub mod demo;
 pub mod env;
 pub mod error;
 pub mod eval;
+pub mod learn;
 pub mod link;
 pub mod observation;
 pub mod plot;
+pub mod policy;
 pub mod reactive;
 pub mod reward;
 pub mod seed;

@@ -11,7 +11,10 @@ use navbridge::world::EnvKind;
 fn main() -> anyhow::Result<()> {
     std::env::set_var("RAYON_NUM_THREADS", "1");
     let args: Vec<String> = std::env::args().collect();
-    let path = args.get(1).map(String::as_str).unwrap_or("policies/frsvg0.safetensors");
+    let path = args
+        .get(1)
+        .map(String::as_str)
+        .unwrap_or("policies/frsvg0.safetensors");
     let env: EnvKind = args.get(2).map(String::as_str).unwrap_or("I").parse()?;
     let seed: u64 = args.get(3).map(|s| s.parse()).transpose()?.unwrap_or(7);
     let index: usize = args.get(4).map(|s| s.parse()).transpose()?.unwrap_or(0);

@@ -70,15 +70,20 @@ fn fly_refuses_bad_input() {
         &["fly", "--goal", "1,2,3", "--controller", "magic"],
         &["--controller", "magic"],
     );
+    // A corrupt policy is refused before any connection is made.
+    let dir = tempfile::tempdir().unwrap();
+    let weights = dir.path().join("bad.safetensors");
+    std::fs::write(&weights, b"not weights").unwrap();
+    std::fs::write(dir.path().join("bad.json"), b"{ not json").unwrap();
     expect_usage_error(
         &[
             "fly",
             "--goal",
             "1,2,3",
             "--policy",
-            "policies/frsvg0.safetensors",
+            weights.to_str().unwrap(),
         ],
-        &["--policy", "policy loading not available yet"],
+        &["bad.json", "not a policy card"],
     );
     expect_usage_error(
         &[
@@ -111,7 +116,7 @@ fn sitl_and_demo_refuse_bad_input() {
     expect_usage_error(&["demo", "--env", "V"], &["V"]);
     expect_usage_error(
         &["demo", "--policy", "nope.safetensors"],
-        &["policy loading not available yet"],
+        &["nope.json", "No such file"],
     );
 }
 
@@ -230,4 +235,22 @@ fn the_demo_succeeds_with_the_reactive_controller() {
         "{out}"
     );
     assert!(std::fs::metadata(&png).unwrap().len() > 10_000);
+}
+
+#[test]
+fn the_default_demo_flies_the_bundled_policy() {
+    // README's main job: no flags but the picture's path.
+    let dir = tempfile::tempdir().unwrap();
+    let png = dir.path().join("demo.png");
+    let o = navbridge(&["demo", "--png", png.to_str().unwrap()]);
+    let out = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{out}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(out.contains("controller: frsvg0"), "{out}");
+    assert!(out.contains("demo: SUCCESS"), "{out}");
+    assert!(png.exists());
 }

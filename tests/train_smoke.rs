@@ -29,9 +29,9 @@ fn a_short_run_on_an_easy_world_beats_a_random_policy() {
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {
         std::env::set_var("RAYON_NUM_THREADS", "1");
     }
-    // An empty 224 m x 224 m world (scale 0.05), missions of 22-67 m, a
-    // 4 m goal radius and 45 s to get there.
-    let (density, scale, max_time_s, goal_radius_m) = (0.0, 0.05, 45.0, 4.0);
+    // An empty 224 m x 224 m world (scale 0.05), missions of 34-89 m, a
+    // 4 m goal radius and 60 s to get there (1.5 m/s on average at most).
+    let (density, scale, max_time_s, goal_radius_m) = (0.0, 0.05, 60.0, 4.0);
     let env = EnvConfig {
         goal_radius_m,
         ..EnvConfig::default()
@@ -97,8 +97,8 @@ fn a_short_run_on_an_easy_world_beats_a_random_policy() {
         random.average.success_rate,
         random.average.mean_return
     );
-    // Measured on the reference machine: learned 0.28 success, return 27;
-    // random 0.00, return -55. The margins leave room for other CPUs'
+    // Measured on the development machine (after the core's missions grew
+    // to 150-400 m): learned 1.00 success, return 144; random 0.00, return -74. The margins leave room for other CPUs'
     // floating-point paths.
     assert!(
         learned.average.success_rate >= random.average.success_rate + 0.1,

@@ -98,8 +98,8 @@ fn a_short_run_on_an_easy_world_beats_a_random_policy() {
         random.average.mean_return
     );
     // Measured on the development machine (after the core's missions grew
-    // to 150-400 m): learned 1.00 success, return 144; random 0.00, return -74. The margins leave room for other CPUs'
-    // floating-point paths.
+    // to 150-400 m): learned 1.00 success, return 144; random 0.00, return
+    // -74. The margins leave room for other CPUs' floating-point paths.
     assert!(
         learned.average.success_rate >= random.average.success_rate + 0.1,
         "learned {:?} vs random {:?}",

@@ -89,6 +89,15 @@ impl Obstacle {
         )
     }
 
+    /// The pose that stands a parry shape whose axis is y (cylinders, cones)
+    /// upright at `(x, y)`, from `z0` to `z0 + height`.
+    fn upright(x: f32, y: f32, z0: f32, height: f32) -> Isometry3<f32> {
+        Isometry3::new(
+            Vector3::new(x, y, z0 + height / 2.0),
+            Vector3::x() * std::f32::consts::FRAC_PI_2,
+        )
+    }
+
     /// A vertical cylinder of `radius` from `z0` to `z0 + height` at `(x, y)`.
     pub fn vertical_cylinder(
         x: f32,
@@ -99,16 +108,8 @@ impl Obstacle {
         family: FamilyKind,
         structure: u32,
     ) -> Self {
-        let pose = Isometry3::new(
-            Vector3::new(x, y, z0 + height / 2.0),
-            Vector3::x() * std::f32::consts::FRAC_PI_2,
-        );
-        Obstacle::new(
-            SharedShape::cylinder(height / 2.0, radius),
-            pose,
-            family,
-            structure,
-        )
+        let shape = SharedShape::cylinder(height / 2.0, radius);
+        Obstacle::new(shape, Self::upright(x, y, z0, height), family, structure)
     }
 
     /// A vertical cone (apex up) of base `radius` from `z0` to `z0 + height`.
@@ -121,16 +122,8 @@ impl Obstacle {
         family: FamilyKind,
         structure: u32,
     ) -> Self {
-        let pose = Isometry3::new(
-            Vector3::new(x, y, z0 + height / 2.0),
-            Vector3::x() * std::f32::consts::FRAC_PI_2,
-        );
-        Obstacle::new(
-            SharedShape::cone(height / 2.0, radius),
-            pose,
-            family,
-            structure,
-        )
+        let shape = SharedShape::cone(height / 2.0, radius);
+        Obstacle::new(shape, Self::upright(x, y, z0, height), family, structure)
     }
 
     /// A ball of `radius` centred at `(x, y, z)`.

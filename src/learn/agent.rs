@@ -390,22 +390,7 @@ impl ActorCritic {
     ) -> candle_core::Result<HashMap<String, Option<f32>>> {
         let (loss, _) = self.critic_loss_tensor(batch, rng)?;
         let g = loss.backward()?;
-        Ok(named_vars(&self.critic_vars)
-            .into_iter()
-            .map(|(k, v)| {
-                (
-                    k,
-                    g.get(v.as_tensor()).map(|t| {
-                        t.abs()
-                            .unwrap()
-                            .sum_all()
-                            .unwrap()
-                            .to_scalar::<f32>()
-                            .unwrap()
-                    }),
-                )
-            })
-            .collect())
+        grad_sums(&self.critic_vars, &g)
     }
 
     /// Gradients of the actor loss (tests).
@@ -417,22 +402,7 @@ impl ActorCritic {
         let (_, z) = self.critic_loss_tensor(batch, rng)?;
         let (loss, _) = self.actor_loss(batch, &z.detach(), rng)?;
         let g = loss.backward()?;
-        Ok(named_vars(&self.actor_vars)
-            .into_iter()
-            .map(|(k, v)| {
-                (
-                    k,
-                    g.get(v.as_tensor()).map(|t| {
-                        t.abs()
-                            .unwrap()
-                            .sum_all()
-                            .unwrap()
-                            .to_scalar::<f32>()
-                            .unwrap()
-                    }),
-                )
-            })
-            .collect())
+        grad_sums(&self.actor_vars, &g)
     }
 
     fn actor_loss(
@@ -519,4 +489,22 @@ impl ActorCritic {
         self.updates = updates;
         Ok(())
     }
+}
+
+/// The sum of absolute gradients of each named variable of `vars`, `None`
+/// where the loss does not reach it (tests).
+fn grad_sums(
+    vars: &VarMap,
+    grads: &candle_core::backprop::GradStore,
+) -> candle_core::Result<HashMap<String, Option<f32>>> {
+    named_vars(vars)
+        .into_iter()
+        .map(|(k, v)| {
+            let sum = match grads.get(v.as_tensor()) {
+                Some(t) => Some(t.abs()?.sum_all()?.to_scalar::<f32>()?),
+                None => None,
+            };
+            Ok((k, sum))
+        })
+        .collect()
 }

@@ -146,6 +146,7 @@ pub fn run_episode(
     keep: bool,
 ) -> Result<EpisodeRecord, EnvError> {
     controller.reset();
+    controller.seed_episode(spec.seed);
     let mut obs = env.reset_to(spec.clone());
     let mut trajectory = keep.then(|| vec![env.state().position]);
     let mut ret = 0.0;

@@ -21,7 +21,7 @@ use navbridge::learn::{Algo, TrainConfig};
 use navbridge::link::{Address, Flavour};
 use navbridge::plot::{view_around, MapPlot, Track};
 use navbridge::policy::file::{self as policy_file, EvaluationCard};
-use navbridge::policy::{Policy, PolicyError};
+use navbridge::policy::{Execution, Policy, PolicyError};
 use navbridge::reactive::{Reactive, ReactiveConfig};
 use navbridge::sitl::autopilot::Response;
 use navbridge::sitl::{LinkFaults, SensorFaults, Sitl, SitlConfig};
@@ -72,50 +72,7 @@ enum Command {
         size: u32,
     },
     /// Evaluate a controller over many episodes (the paper's Table I).
-    Eval {
-        /// Which controller flies: `reactive` (ignored with --policy).
-        #[arg(long, default_value = "reactive")]
-        controller: String,
-        /// A policy file (NAME.safetensors with NAME.json next to it).
-        #[arg(long)]
-        policy: Option<PathBuf>,
-        /// Record the result in the policy's card (with --policy).
-        #[arg(long)]
-        record_in_card: bool,
-        /// Environments, comma separated.
-        #[arg(long, default_value = "I,II,III,IV")]
-        envs: String,
-        /// Scenario files to evaluate on instead of --envs (repeatable).
-        #[arg(long)]
-        scenario: Vec<PathBuf>,
-        /// Episodes per environment.
-        #[arg(long, default_value_t = 100)]
-        episodes: usize,
-        /// Evaluation seed.
-        #[arg(long, default_value_t = 0, allow_negative_numbers = true)]
-        seed: u64,
-        /// Obstacle density multiplier.
-        #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
-        density: f32,
-        /// Area multiplier.
-        #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
-        scale: f32,
-        /// Environment constants (TOML with the fields of `EnvConfig`).
-        #[arg(long)]
-        config: Option<PathBuf>,
-        /// Where to write the JSON report.
-        #[arg(long)]
-        json: PathBuf,
-        /// Draw the trajectories of the first few episodes per environment here.
-        #[arg(long)]
-        plot_dir: Option<PathBuf>,
-        /// How many episodes per environment to draw with --plot-dir.
-        #[arg(long, default_value_t = 3)]
-        plots: usize,
-        /// Worker threads (default: all cores). Results do not depend on it.
-        #[arg(long)]
-        threads: Option<usize>,
-    },
+    Eval(EvalArgs),
     /// The SITL emulator: a MAVLink vehicle (PX4 or ArduPilot flavour) flying in a generated world.
     Sitl(SitlArgs),
     /// The bridge: fly a vehicle to a goal over MAVLink with a controller.
@@ -288,6 +245,57 @@ struct DemoArgs {
 /// The demo's default mission (the reactive controller reaches it).
 const DEMO_ENV: &str = "I";
 const DEMO_SEED: u64 = 0;
+/// `navbridge eval`: what flies, on what, how many times, and where the report goes.
+#[derive(clap::Args, Debug)]
+struct EvalArgs {
+    /// Which controller flies: `reactive` (ignored with --policy).
+    #[arg(long, default_value = "reactive")]
+    pub controller: String,
+    /// A policy file (NAME.safetensors with NAME.json next to it).
+    #[arg(long)]
+    policy: Option<PathBuf>,
+    /// Record the result in the policy's card (with --policy).
+    #[arg(long)]
+    record_in_card: bool,
+    /// Environments, comma separated.
+    #[arg(long, default_value = "I,II,III,IV")]
+    envs: String,
+    /// Scenario files to evaluate on instead of --envs (repeatable).
+    #[arg(long)]
+    scenario: Vec<PathBuf>,
+    /// Episodes per environment.
+    #[arg(long, default_value_t = 100)]
+    episodes: usize,
+    /// Evaluation seed.
+    #[arg(long, default_value_t = 0, allow_negative_numbers = true)]
+    seed: u64,
+    /// Obstacle density multiplier.
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
+    density: f32,
+    /// Area multiplier.
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
+    scale: f32,
+    /// Environment constants (TOML with the fields of `EnvConfig`).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Where to write the JSON report.
+    #[arg(long)]
+    json: PathBuf,
+    /// Draw the trajectories of the first few episodes per environment here.
+    #[arg(long)]
+    plot_dir: Option<PathBuf>,
+    /// How many episodes per environment to draw with --plot-dir.
+    #[arg(long, default_value_t = 3)]
+    plots: usize,
+    /// Worker threads (default: all cores). Results do not depend on it.
+    #[arg(long)]
+    threads: Option<usize>,
+    /// How a policy acts: `mean` (tanh(mu), the default) or `sample`
+    /// (tanh(mu + sigma * nu), noise seeded per episode).
+    #[arg(long, default_value_t = Execution::Mean)]
+    execution: Execution,
+}
+
 /// The bundled policy the demo flies when present.
 const BUNDLED_POLICY: &str = "policies/frsvg0.safetensors";
 
@@ -382,23 +390,24 @@ fn cmd_world(args: WorldArgs, seed: u64, png: PathBuf, size: u32) -> Result<()> 
     Ok(())
 }
 
-#[allow(clippy::too_many_arguments)]
-fn cmd_eval(
-    controller: String,
-    policy: Option<PathBuf>,
-    record_in_card: bool,
-    envs: String,
-    scenario_files: Vec<PathBuf>,
-    episodes: usize,
-    seed: u64,
-    density: f32,
-    scale: f32,
-    config: Option<PathBuf>,
-    json: PathBuf,
-    plot_dir: Option<PathBuf>,
-    plots: usize,
-    threads: Option<usize>,
-) -> Result<()> {
+fn cmd_eval(args: EvalArgs) -> Result<()> {
+    let EvalArgs {
+        controller,
+        policy,
+        record_in_card,
+        envs,
+        scenario: scenario_files,
+        episodes,
+        seed,
+        density,
+        scale,
+        config,
+        json,
+        plot_dir,
+        plots,
+        threads,
+        execution,
+    } = args;
     let knobs = knobs(density, scale)?;
     if episodes == 0 || episodes > 1_000_000 {
         return Err(InputError::invalid(
@@ -421,7 +430,7 @@ fn cmd_eval(
     let env_cfg = load_env_config(config.as_deref())?;
     let policy_path = policy.clone();
     let policy = match &policy {
-        Some(p) => Some(load_policy_checked(p, &env_cfg)?),
+        Some(p) => Some(load_policy_checked(p, &env_cfg)?.with_execution(execution)),
         None if controller != "reactive" => {
             return Err(InputError::invalid("--controller", format!("unknown controller {controller:?}: expected `reactive` (or give --policy FILE)")).into());
         }
@@ -429,6 +438,13 @@ fn cmd_eval(
     };
     if record_in_card && policy.is_none() {
         return Err(InputError::invalid("--record-in-card", "needs --policy").into());
+    }
+    if execution != Execution::Mean && policy.is_none() {
+        return Err(InputError::invalid(
+            "--execution",
+            format!("`{execution}` needs --policy (the reactive controller has no distribution)"),
+        )
+        .into());
     }
     check_writable(&json)?;
     if let Some(dir) = &plot_dir {
@@ -1043,38 +1059,7 @@ fn main() -> ExitCode {
             png,
             size,
         } => cmd_world(world, seed, png, size).map(|()| ExitCode::SUCCESS),
-        Command::Eval {
-            controller,
-            policy,
-            record_in_card,
-            envs,
-            scenario,
-            episodes,
-            seed,
-            density,
-            scale,
-            config,
-            json,
-            plot_dir,
-            plots,
-            threads,
-        } => cmd_eval(
-            controller,
-            policy,
-            record_in_card,
-            envs,
-            scenario,
-            episodes,
-            seed,
-            density,
-            scale,
-            config,
-            json,
-            plot_dir,
-            plots,
-            threads,
-        )
-        .map(|()| ExitCode::SUCCESS),
+        Command::Eval(args) => cmd_eval(args).map(|()| ExitCode::SUCCESS),
         Command::Train {
             algo,
             out,

@@ -356,6 +356,14 @@ fn bad_eval_arguments_exit_2() {
         &["eval", "--config", &typo, "--episodes", "1", "--json", json],
         &["typo.toml", "step_penalty"],
     );
+    expect_usage_error(
+        &["eval", "--execution", "median", "--json", json],
+        &["median"],
+    );
+    expect_usage_error(
+        &["eval", "--execution", "sample", "--json", json],
+        &["--execution", "--policy"],
+    );
     expect_usage_error(&["eval", "--json"], &["--json"]);
 }
 

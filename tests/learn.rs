@@ -265,3 +265,39 @@ fn policy_file_round_trip_gives_bit_identical_actions() {
         assert_eq!(first, a.act(&o));
     }
 }
+
+#[test]
+fn sampled_execution_is_seeded_per_episode_and_differs_from_the_mean() {
+    use navbridge::controller::Controller;
+    use navbridge::policy::Execution;
+    let net = tiny(true);
+    let ac = ActorCritic::new(&net, true, UpdateConfig::default(), 5).unwrap();
+    let t = ac.actor_tensors().unwrap();
+    let base = Policy::from_tensors(card(&net), t).unwrap();
+    let fly = |p: &mut Policy, seed: u64| -> Vec<[u32; 3]> {
+        p.reset();
+        p.seed_episode(seed);
+        (0..20)
+            .map(|i| {
+                let o = Observation([0.1 * (i % 7) as f32; OBS_DIM]);
+                p.try_act(&o).unwrap().map(f32::to_bits)
+            })
+            .collect()
+    };
+    let mut mean = base.clone();
+    let mut sampled = base.with_execution(Execution::Sample);
+    assert_eq!(sampled.name(), "frsvg0 (sampled)");
+    let a = fly(&mut sampled, 11);
+    let b = fly(&mut sampled, 11);
+    let c = fly(&mut sampled, 12);
+    assert_eq!(a, b, "the same episode seed must give the same actions");
+    assert_ne!(a, c, "another episode seed must give other actions");
+    assert_ne!(a, fly(&mut mean, 11), "sampling must move the actions");
+    assert_eq!(
+        fly(&mut mean, 11),
+        fly(&mut mean, 12),
+        "the mean ignores the seed"
+    );
+    assert_eq!("sample".parse::<Execution>().unwrap(), Execution::Sample);
+    assert!("median".parse::<Execution>().is_err());
+}

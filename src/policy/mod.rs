@@ -16,6 +16,8 @@ use std::path::Path;
 
 use candle_core::{DType, Device, Tensor};
 use candle_nn::VarBuilder;
+use rand::Rng;
+use rand_distr::StandardNormal;
 
 use crate::controller::Controller;
 use crate::observation::Observation;
@@ -23,8 +25,47 @@ use crate::vehicle::Action;
 pub use file::{PolicyCard, PolicyError};
 use net::{Actor, LstmState, NetConfig, ACT_DIM};
 
+/// How a policy turns its output distribution into an action.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Execution {
+    /// The mean action tanh(mu): the same history always gives the same action.
+    #[default]
+    Mean,
+    /// A sample tanh(mu + sigma * nu), nu ~ N(0, I), as in training (the
+    /// paper's pi(h, nu)). The noise is seeded per episode
+    /// ([`Controller::seed_episode`]), so evaluations stay reproducible.
+    Sample,
+}
+
+impl std::fmt::Display for Execution {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Execution::Mean => "mean",
+            Execution::Sample => "sample",
+        })
+    }
+}
+
+impl std::str::FromStr for Execution {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "mean" => Ok(Execution::Mean),
+            "sample" => Ok(Execution::Sample),
+            other => Err(format!(
+                "unknown execution {other:?}: expected `mean` or `sample`"
+            )),
+        }
+    }
+}
+
+/// Stream of the execution noise (disjoint from every other use of a seed).
+const EXECUTION_STREAM: u64 = crate::seed::stream::NOISE + (1 << 28);
+
 /// A frozen actor that flies: carries its LSTM state and its previous
-/// action from step to step and acts with the mean action tanh(mu).
+/// action from step to step and acts with the mean action tanh(mu), or
+/// with a seeded sample of its distribution ([`Execution::Sample`]).
 #[derive(Debug, Clone)]
 pub struct Policy {
     actor: Actor,
@@ -32,6 +73,8 @@ pub struct Policy {
     state: Option<LstmState>,
     prev: Action,
     name: String,
+    execution: Execution,
+    noise: rand_chacha::ChaCha8Rng,
 }
 
 impl Policy {
@@ -59,7 +102,20 @@ impl Policy {
             state: None,
             prev: [0.0; ACT_DIM],
             name,
+            execution: Execution::Mean,
+            noise: crate::seed::rng(0, EXECUTION_STREAM),
         })
+    }
+
+    /// The same policy acting per `execution`.
+    pub fn with_execution(mut self, execution: Execution) -> Self {
+        self.execution = execution;
+        self
+    }
+
+    /// How this policy acts.
+    pub fn execution(&self) -> Execution {
+        self.execution
     }
 
     /// The card.
@@ -72,7 +128,7 @@ impl Policy {
         &self.card.network
     }
 
-    /// One step: the mean action for `obs` given the carried history.
+    /// One step: the action for `obs` given the carried history.
     pub fn try_act(&mut self, obs: &Observation) -> Result<Action, PolicyError> {
         let cfg = self.actor.config();
         let mut x: Vec<f32> = obs.0.to_vec();
@@ -83,7 +139,17 @@ impl Policy {
         let x = Tensor::from_vec(x, (1, n), &Device::Cpu)?;
         let out = self.actor.step(&x, self.state.take())?;
         self.state = out.state.as_ref().map(LstmState::detach);
-        let a: Vec<f32> = out.mean_action()?.flatten_all()?.to_vec1()?;
+        let a = match self.execution {
+            Execution::Mean => out.mean_action()?,
+            Execution::Sample => {
+                let nu: Vec<f32> = (0..ACT_DIM)
+                    .map(|_| self.noise.sample::<f32, _>(StandardNormal))
+                    .collect();
+                let nu = Tensor::from_vec(nu, out.mu.shape(), &Device::Cpu)?;
+                out.sample(&nu, false)?.0
+            }
+        };
+        let a: Vec<f32> = a.flatten_all()?.to_vec1()?;
         let action = [a[0], a[1], a[2]];
         self.prev = action;
         Ok(action)
@@ -94,6 +160,10 @@ impl Controller for Policy {
     fn reset(&mut self) {
         self.state = None;
         self.prev = [0.0; ACT_DIM];
+    }
+
+    fn seed_episode(&mut self, seed: u64) {
+        self.noise = crate::seed::rng(seed, EXECUTION_STREAM);
     }
 
     fn act(&mut self, obs: &Observation) -> Action {
@@ -109,6 +179,9 @@ impl Controller for Policy {
     }
 
     fn name(&self) -> String {
-        self.name.clone()
+        match self.execution {
+            Execution::Mean => self.name.clone(),
+            Execution::Sample => format!("{} (sampled)", self.name),
+        }
     }
 }

@@ -149,60 +149,79 @@ pub fn moving(curve: &[(u64, f32, bool)], w: usize) -> Vec<(u64, f32, f32)> {
 /// Draws the learning curve: moving-average return (left) and success
 /// rate (right) against episodes.
 pub fn plot_curve(csv: &Path, png: &Path, title: &str) -> Result<(), InputError> {
+    plot_curves(&[(title, csv)], png, title)
+}
+
+/// Colours of the runs in [`plot_curves`], in order.
+const RUN_COLORS: [RGBColor; 4] = [BLUE, RED, GREEN, MAGENTA];
+
+/// Draws several runs' learning curves on shared axes (the paper's Fig. 9):
+/// moving-average return (left) and success rate (right), one colour per
+/// `(label, metrics.csv)`, with a legend when there is more than one.
+pub fn plot_curves(runs: &[(&str, &Path)], png: &Path, title: &str) -> Result<(), InputError> {
     crate::plot::register_font();
-    let curve = read_curve(csv);
     let fail = |e: String| InputError::Write {
         path: png.to_path_buf(),
         source: std::io::Error::other(e),
     };
+    let curves: Vec<(&str, Vec<(u64, f32, f32)>)> = runs
+        .iter()
+        .map(|(label, csv)| (*label, moving(&read_curve(csv), 100)))
+        .collect();
     std::fs::File::create(png).map_err(werr(png))?;
-    let m = moving(&curve, 100);
     let root = BitMapBackend::new(png, (1000, 500)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| fail(e.to_string()))?;
     let (left, right) = root.split_horizontally(500);
-    let n = m.last().map(|p| p.0).unwrap_or(1).max(1);
-    let (lo, hi) = m
-        .iter()
-        .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), p| {
-            (a.min(p.1), b.max(p.1))
-        });
+    let all = || curves.iter().flat_map(|c| c.1.iter());
+    let n = all().map(|p| p.0).max().unwrap_or(1).max(1);
+    let (lo, hi) = all().fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), p| {
+        (a.min(p.1), b.max(p.1))
+    });
     let (lo, hi) = if lo.is_finite() {
         (lo.min(hi - 1.0), hi)
     } else {
         (0.0, 1.0)
     };
-    let mut c = ChartBuilder::on(&left)
-        .caption(format!("{title}: return (mean of 100)"), ("sans-serif", 16))
-        .margin(10)
-        .x_label_area_size(30)
-        .y_label_area_size(50)
-        .build_cartesian_2d(0u64..n, lo..hi)
-        .map_err(|e| fail(e.to_string()))?;
-    c.configure_mesh()
-        .x_desc("episode")
-        .draw()
-        .map_err(|e| fail(e.to_string()))?;
-    c.draw_series(LineSeries::new(
-        m.iter().map(|p| (p.0, p.1)),
-        BLUE.stroke_width(2),
-    ))
-    .map_err(|e| fail(e.to_string()))?;
-    let mut c = ChartBuilder::on(&right)
-        .caption("success rate (mean of 100)", ("sans-serif", 16))
-        .margin(10)
-        .x_label_area_size(30)
-        .y_label_area_size(50)
-        .build_cartesian_2d(0u64..n, 0f32..1f32)
-        .map_err(|e| fail(e.to_string()))?;
-    c.configure_mesh()
-        .x_desc("episode")
-        .draw()
-        .map_err(|e| fail(e.to_string()))?;
-    c.draw_series(LineSeries::new(
-        m.iter().map(|p| (p.0, p.2)),
-        GREEN.stroke_width(2),
-    ))
-    .map_err(|e| fail(e.to_string()))?;
+    let legend = curves.len() > 1;
+    for (area, caption, return_side) in [
+        (&left, format!("{title}: return (mean of 100)"), true),
+        (&right, "success rate (mean of 100)".to_string(), false),
+    ] {
+        let (ylo, yhi) = if return_side { (lo, hi) } else { (0.0, 1.0) };
+        let mut c = ChartBuilder::on(area)
+            .caption(caption, ("sans-serif", 16))
+            .margin(10)
+            .x_label_area_size(30)
+            .y_label_area_size(50)
+            .build_cartesian_2d(0u64..n, ylo..yhi)
+            .map_err(|e| fail(e.to_string()))?;
+        c.configure_mesh()
+            .x_desc("episode")
+            .draw()
+            .map_err(|e| fail(e.to_string()))?;
+        for (i, (label, m)) in curves.iter().enumerate() {
+            let color = RUN_COLORS[i % RUN_COLORS.len()];
+            let series = c
+                .draw_series(LineSeries::new(
+                    m.iter().map(|p| (p.0, if return_side { p.1 } else { p.2 })),
+                    color.stroke_width(2),
+                ))
+                .map_err(|e| fail(e.to_string()))?;
+            if legend {
+                series.label(*label).legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+                });
+            }
+        }
+        if legend {
+            c.configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .position(SeriesLabelPosition::LowerRight)
+                .draw()
+                .map_err(|e| fail(e.to_string()))?;
+        }
+    }
     root.present().map_err(|e| fail(e.to_string()))?;
     Ok(())
 }

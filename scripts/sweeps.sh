@@ -6,6 +6,7 @@
 #
 #   bash scripts/sweeps.sh            # 250 episodes per point
 #   EPISODES=50 bash scripts/sweeps.sh
+#   CONTROLLERS="reactive frsvg0" bash scripts/sweeps.sh   # run only these (the table reads all)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 episodes=${EPISODES:-250}
@@ -18,17 +19,18 @@ controllers=(reactive)
 for p in frsvg0 rsvg0 ddpg; do
     [ -f "policies/$p.safetensors" ] && controllers+=("$p")
 done
+run_only=(${CONTROLLERS:-${controllers[@]}})
 
 run() { # controller kind value extra-args...
     local c=$1 kind=$2 x=$3
     shift 3
     local who=(--controller reactive)
     [ "$c" != reactive ] && who=(--policy "policies/$c.safetensors")
-    "$bin" eval "${who[@]}" --episodes "$episodes" --seed 0 "$@" \
+    "$bin" eval "${who[@]}" --episodes "$episodes" --seed 0 --threads "${THREADS:-2}" "$@" \
         --json "$out/$c-$kind-$x.json" >/dev/null
 }
 
-for c in "${controllers[@]}"; do
+for c in "${run_only[@]}"; do
     for d in 0.5 1 1.5 2; do run "$c" density "$d" --envs IV --density "$d"; done
     for s in 1 2 4; do run "$c" scale "$s" --scale "$s"; done
 done
@@ -37,7 +39,10 @@ python3 - "$out" "$episodes" "${controllers[@]}" <<'EOF'
 import json, sys
 out, episodes, controllers = sys.argv[1], sys.argv[2], sys.argv[3:]
 def cell(c, kind, x):
-    a = json.load(open(f"{out}/{c}-{kind}-{x}.json"))["average"]
+    try:
+        a = json.load(open(f"{out}/{c}-{kind}-{x}.json"))["average"]
+    except FileNotFoundError:
+        return "not run"
     return (f"{100*a['success_rate']:.1f} / {100*a['collision_rate']:.1f} / "
             f"{100*a['trapped_rate']:.1f} · {a['mean_path_length_m']:.0f} m")
 for kind, xs, where in [("density", ["0.5", "1", "1.5", "2"], "ENV-IV"),

@@ -128,8 +128,11 @@ pub fn read_curve(path: &Path) -> Vec<(u64, f32, bool)> {
         .collect()
 }
 
+/// (episode, moving-average return, moving success rate).
+pub type MovingPoint = (u64, f32, f32);
+
 /// Moving averages over `w` episodes.
-pub fn moving(curve: &[(u64, f32, bool)], w: usize) -> Vec<(u64, f32, f32)> {
+pub fn moving(curve: &[(u64, f32, bool)], w: usize) -> Vec<MovingPoint> {
     let w = w.max(1);
     let mut out = Vec::with_capacity(curve.len());
     let (mut sr, mut ss) = (0.0f64, 0.0f64);
@@ -164,7 +167,7 @@ pub fn plot_curves(runs: &[(&str, &Path)], png: &Path, title: &str) -> Result<()
         path: png.to_path_buf(),
         source: std::io::Error::other(e),
     };
-    let curves: Vec<(&str, Vec<(u64, f32, f32)>)> = runs
+    let curves: Vec<(&str, Vec<MovingPoint>)> = runs
         .iter()
         .map(|(label, csv)| (*label, moving(&read_curve(csv), 100)))
         .collect();

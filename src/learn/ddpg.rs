@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::learn::agent::{ActorCritic, Losses};
 use crate::learn::replay::Replay;
-use crate::learn::Algorithm;
+use crate::learn::{Algorithm, WindowSchedule};
 
 /// DDPG's own knobs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -35,14 +35,17 @@ impl Default for Config {
 /// The algorithm's state.
 #[derive(Debug, Clone)]
 pub struct Ddpg {
-    cfg: Config,
-    pending: usize,
+    noise_std: f32,
+    schedule: WindowSchedule,
 }
 
 impl Ddpg {
-    /// From its config.
+    /// From its config: windows of one step, no burn-in.
     pub fn new(cfg: Config) -> Self {
-        Ddpg { cfg, pending: 0 }
+        Ddpg {
+            noise_std: cfg.noise_std,
+            schedule: WindowSchedule::new(cfg.update_every, cfg.batch, 1, 0),
+        }
     }
 }
 
@@ -60,7 +63,7 @@ impl Algorithm for Ddpg {
     }
 
     fn exploration_noise(&self) -> f32 {
-        self.cfg.noise_std
+        self.noise_std
     }
 
     fn after_steps(
@@ -70,23 +73,6 @@ impl Algorithm for Ddpg {
         steps: usize,
         rng: &mut dyn FnMut() -> ChaCha8Rng,
     ) -> candle_core::Result<Vec<Losses>> {
-        self.pending += steps;
-        let mut out = Vec::new();
-        while self.pending >= self.cfg.update_every.max(1) {
-            self.pending -= self.cfg.update_every.max(1);
-            let mut r = rng();
-            let batch = replay.sample_windows(self.cfg.batch, 1, 0, &mut r)?;
-            out.push(ac.update(&batch, &mut r)?);
-        }
-        Ok(out)
-    }
-
-    fn after_episode(
-        &mut self,
-        _ac: &mut ActorCritic,
-        _replay: &Replay,
-        _rng: &mut dyn FnMut() -> ChaCha8Rng,
-    ) -> candle_core::Result<Vec<Losses>> {
-        Ok(vec![])
+        self.schedule.after_steps(ac, replay, steps, rng)
     }
 }

@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::learn::agent::{ActorCritic, Losses};
 use crate::learn::replay::Replay;
-use crate::learn::Algorithm;
+use crate::learn::{Algorithm, WindowSchedule};
 
 /// FRSVG(0)'s own knobs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -46,14 +46,15 @@ impl Default for Config {
 /// The algorithm's state between calls.
 #[derive(Debug, Clone)]
 pub struct Frsvg0 {
-    cfg: Config,
-    pending: usize,
+    schedule: WindowSchedule,
 }
 
 impl Frsvg0 {
     /// From its config.
     pub fn new(cfg: Config) -> Self {
-        Frsvg0 { cfg, pending: 0 }
+        Frsvg0 {
+            schedule: WindowSchedule::new(cfg.update_every, cfg.batch, cfg.window, cfg.burn_in),
+        }
     }
 }
 
@@ -77,24 +78,6 @@ impl Algorithm for Frsvg0 {
         steps: usize,
         rng: &mut dyn FnMut() -> ChaCha8Rng,
     ) -> candle_core::Result<Vec<Losses>> {
-        self.pending += steps;
-        let mut out = Vec::new();
-        while self.pending >= self.cfg.update_every.max(1) {
-            self.pending -= self.cfg.update_every.max(1);
-            let mut r = rng();
-            let batch =
-                replay.sample_windows(self.cfg.batch, self.cfg.window, self.cfg.burn_in, &mut r)?;
-            out.push(ac.update(&batch, &mut r)?);
-        }
-        Ok(out)
-    }
-
-    fn after_episode(
-        &mut self,
-        _ac: &mut ActorCritic,
-        _replay: &Replay,
-        _rng: &mut dyn FnMut() -> ChaCha8Rng,
-    ) -> candle_core::Result<Vec<Losses>> {
-        Ok(vec![])
+        self.schedule.after_steps(ac, replay, steps, rng)
     }
 }

@@ -37,21 +37,69 @@ pub trait Algorithm: Send {
     fn exploration_noise(&self) -> f32 {
         0.0
     }
-    /// Called after `steps` more environment steps.
+    /// Called after `steps` more environment steps (default: no update).
     fn after_steps(
+        &mut self,
+        _ac: &mut ActorCritic,
+        _replay: &Replay,
+        _steps: usize,
+        _rng: &mut dyn FnMut() -> ChaCha8Rng,
+    ) -> candle_core::Result<Vec<Losses>> {
+        Ok(vec![])
+    }
+    /// Called after an episode was stored (default: no update).
+    fn after_episode(
+        &mut self,
+        _ac: &mut ActorCritic,
+        _replay: &Replay,
+        _rng: &mut dyn FnMut() -> ChaCha8Rng,
+    ) -> candle_core::Result<Vec<Losses>> {
+        Ok(vec![])
+    }
+}
+
+/// Online updates from replayed windows, the schedule FRSVG(0) and DDPG
+/// share: every `every` environment steps, one update from `batch`
+/// windows of `window` steps, each after up to `burn_in` steps.
+#[derive(Debug, Clone)]
+pub struct WindowSchedule {
+    every: usize,
+    batch: usize,
+    window: usize,
+    burn_in: usize,
+    pending: usize,
+}
+
+impl WindowSchedule {
+    /// A schedule with no steps pending (`every` 0 counts as 1).
+    pub fn new(every: usize, batch: usize, window: usize, burn_in: usize) -> Self {
+        WindowSchedule {
+            every: every.max(1),
+            batch,
+            window,
+            burn_in,
+            pending: 0,
+        }
+    }
+
+    /// Counts `steps` more environment steps and makes the updates now due.
+    pub fn after_steps(
         &mut self,
         ac: &mut ActorCritic,
         replay: &Replay,
         steps: usize,
         rng: &mut dyn FnMut() -> ChaCha8Rng,
-    ) -> candle_core::Result<Vec<Losses>>;
-    /// Called after an episode was stored.
-    fn after_episode(
-        &mut self,
-        ac: &mut ActorCritic,
-        replay: &Replay,
-        rng: &mut dyn FnMut() -> ChaCha8Rng,
-    ) -> candle_core::Result<Vec<Losses>>;
+    ) -> candle_core::Result<Vec<Losses>> {
+        self.pending += steps;
+        let mut out = Vec::new();
+        while self.pending >= self.every {
+            self.pending -= self.every;
+            let mut r = rng();
+            let batch = replay.sample_windows(self.batch, self.window, self.burn_in, &mut r)?;
+            out.push(ac.update(&batch, &mut r)?);
+        }
+        Ok(out)
+    }
 }
 
 /// The algorithms `train --algo` knows.

@@ -55,16 +55,6 @@ impl Algorithm for Rsvg0 {
         true
     }
 
-    fn after_steps(
-        &mut self,
-        _ac: &mut ActorCritic,
-        _replay: &Replay,
-        _steps: usize,
-        _rng: &mut dyn FnMut() -> ChaCha8Rng,
-    ) -> candle_core::Result<Vec<Losses>> {
-        Ok(vec![])
-    }
-
     fn after_episode(
         &mut self,
         ac: &mut ActorCritic,

@@ -8,7 +8,7 @@ use navbridge::env::Outcome;
 use navbridge::learn::agent::{ActorCritic, UpdateConfig};
 use navbridge::learn::replay::{Episode, Replay};
 use navbridge::observation::{Observation, OBS_DIM};
-use navbridge::policy::file::{self, ActionScales, ObservationCard, PolicyCard, TrainingCard};
+use navbridge::policy::file::{self, PolicyCard, TrainingCard};
 use navbridge::policy::net::NetConfig;
 use navbridge::policy::reference::ReferenceActor;
 use navbridge::policy::Policy;
@@ -181,31 +181,13 @@ fn terminal_stops_bootstrapping_and_truncation_does_not() {
 }
 
 fn card(net: &NetConfig) -> PolicyCard {
-    PolicyCard {
-        format: file::CARD_FORMAT.into(),
-        format_version: file::CARD_VERSION,
-        algorithm: "frsvg0".into(),
-        network: net.clone(),
-        parameters: net.actor_parameters(),
-        observation: ObservationCard {
-            layout_version: navbridge::observation::LAYOUT_VERSION,
-            obs_dim: OBS_DIM,
-            normalisation: Default::default(),
-        },
-        dt_s: 1.0,
-        action_scales: ActionScales::from(&navbridge::vehicle::VehicleConfig::default()),
-        training: TrainingCard {
-            config: serde_json::Value::Null,
-            seed: 0,
-            episodes: 0,
-            env_steps: 0,
-            updates: 0,
-            wall_time_s: 0.0,
-        },
-        commit: "test".into(),
-        weights_fnv1a64: String::new(),
-        evaluation: None,
-    }
+    PolicyCard::new(
+        "frsvg0",
+        net,
+        &navbridge::env::EnvConfig::default(),
+        TrainingCard::default(),
+        "test".into(),
+    )
 }
 
 #[test]

@@ -31,9 +31,7 @@ use crate::learn::metrics::{self, EpisodeRow};
 use crate::learn::replay::{Episode, Replay};
 use crate::learn::{Stage, TrainConfig};
 use crate::observation::Observation;
-use crate::policy::file::{
-    self, ActionScales, EvaluationCard, ObservationCard, PolicyCard, PolicyError, TrainingCard,
-};
+use crate::policy::file::{self, EvaluationCard, PolicyCard, PolicyError, TrainingCard};
 use crate::policy::net::{LstmState, ACT_DIM};
 use crate::policy::Policy;
 use crate::seed;
@@ -519,20 +517,11 @@ pub fn train(
 
     // The final policy file and its card.
     let tensors = ac.actor_tensors()?;
-    let card = PolicyCard {
-        format: file::CARD_FORMAT.into(),
-        format_version: file::CARD_VERSION,
-        algorithm: algo.name().into(),
-        network: net.clone(),
-        parameters: net.actor_parameters(),
-        observation: ObservationCard {
-            layout_version: crate::observation::LAYOUT_VERSION,
-            obs_dim: crate::observation::OBS_DIM,
-            normalisation: cfg.env.normalisation.clone(),
-        },
-        dt_s: cfg.env.dt_s,
-        action_scales: ActionScales::from(&cfg.env.vehicle),
-        training: TrainingCard {
+    let card = PolicyCard::new(
+        algo.name(),
+        &net,
+        &cfg.env,
+        TrainingCard {
             config: serde_json::to_value(&cfg)
                 .map_err(|e| InputError::invalid("config", e.to_string()))?,
             seed: cfg.seed,
@@ -541,10 +530,8 @@ pub fn train(
             updates: ac.updates,
             wall_time_s: c.wall_s,
         },
-        commit: git_commit(),
-        weights_fnv1a64: String::new(),
-        evaluation: None,
-    };
+        git_commit(),
+    );
     let path = out.join(format!("{}.safetensors", algo.name()));
     let mut card = file::save(&path, &tensors, &card)?;
     if cfg.eval_episodes > 0 {

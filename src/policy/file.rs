@@ -104,8 +104,8 @@ impl From<&VehicleConfig> for ActionScales {
     }
 }
 
-/// How the policy was trained.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// How the policy was trained (`Default`: not trained, no config).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrainingCard {
     /// The resolved training configuration.
@@ -151,6 +151,38 @@ pub struct PolicyCard {
     /// Evaluation summary (average over environments), if evaluated.
     #[serde(default)]
     pub evaluation: Option<EvaluationCard>,
+}
+
+impl PolicyCard {
+    /// The card of a `network` made for `env` (observation contract, dt,
+    /// action scales taken from it), not yet evaluated; the weights hash is
+    /// filled in by [`save`].
+    pub fn new(
+        algorithm: &str,
+        network: &NetConfig,
+        env: &crate::env::EnvConfig,
+        training: TrainingCard,
+        commit: String,
+    ) -> Self {
+        PolicyCard {
+            format: CARD_FORMAT.into(),
+            format_version: CARD_VERSION,
+            algorithm: algorithm.into(),
+            network: network.clone(),
+            parameters: network.actor_parameters(),
+            observation: ObservationCard {
+                layout_version: LAYOUT_VERSION,
+                obs_dim: OBS_DIM,
+                normalisation: env.normalisation.clone(),
+            },
+            dt_s: env.dt_s,
+            action_scales: ActionScales::from(&env.vehicle),
+            training,
+            commit,
+            weights_fnv1a64: String::new(),
+            evaluation: None,
+        }
+    }
 }
 
 /// An evaluation recorded in the card.

@@ -4,7 +4,9 @@
 # installed here; a missing peer fails the run, it is never skipped.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# One build, one feature set: `cargo test` builds the binary the
+# integration tests and the Python peers run (target/debug/navbridge).
 cargo test --all-targets
 # Real MAVLink peers (pymavlink ground station and scripted PX4, MAVSDK):
 # installs them into .venv; a missing peer fails.
-bash tests/peers/run.sh
+NAVBRIDGE_BIN=target/debug/navbridge bash tests/peers/run.sh

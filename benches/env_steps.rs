@@ -10,10 +10,13 @@
 //!   the same world, through the grid (`World::scan`; `World::scan_footprint`
 //!   with the sensor's default 0.5 m footprint, which is what `Env::step`
 //!   uses; `World::cast_ray` one beam at a time), parry's `Bvh`
-//!   (`World::cast_ray_bvh`) and brute force (`World::cast_ray_brute_force`),
-//!   all thin rays except the footprint row. Throughput is rays, so criterion prints
-//!   rays/s; ns per ray is the time per iteration divided by 35.
-//! - `generate/ENV-*`: world generation time.
+//!   (`BvhIndex::cast_ray`, the tree built once outside the timing) and brute
+//!   force (`World::cast_ray_brute_force`), all thin rays except the footprint
+//!   row. Throughput is rays, so criterion prints rays/s; ns per ray is the
+//!   time per iteration divided by 35.
+//! - `generate/ENV-*`: world generation time; `generate/ENV-IV+bvh` adds
+//!   building the `BvhIndex`, which every `World::new` did before the tree
+//!   moved out of `World`.
 //!
 //! Run: `cargo bench --bench env_steps` (docs/benchmarks.md has the numbers).
 
@@ -31,7 +34,7 @@ use navbridge::observation::NUM_BEAMS;
 use navbridge::sensing::SensorConfig;
 use navbridge::vehicle::Action;
 use navbridge::world::generate::Knobs;
-use navbridge::world::{generate, EnvKind, Scratch, World};
+use navbridge::world::{generate, BvhIndex, EnvKind, Scratch, World};
 
 const WORLD_SEED: u64 = 1;
 const RANGE_M: f32 = 10.0;
@@ -236,12 +239,13 @@ fn bench_rays(c: &mut Criterion) {
                     .sum::<f32>()
             })
         });
+        let bvh = BvhIndex::new(&world);
         group.bench_function("bvh", |b| {
             b.iter(|| {
                 let (o, dirs) = &scans[k % scans.len()];
                 k += 1;
                 dirs.iter()
-                    .map(|d| world.cast_ray_bvh(o, d, RANGE_M))
+                    .map(|d| bvh.cast_ray(o, d, RANGE_M))
                     .sum::<f32>()
             })
         });
@@ -270,6 +274,13 @@ fn bench_generate(c: &mut Criterion) {
             b.iter(|| black_box(generate(&scenario, WORLD_SEED, Knobs::default())))
         });
     }
+    let scenario = EnvKind::IV.scenario();
+    group.bench_function("ENV-IV+bvh", |b| {
+        b.iter(|| {
+            let world = generate(&scenario, WORLD_SEED, Knobs::default());
+            black_box(BvhIndex::new(&world).cast_ray(&Point3::origin(), &Vector3::x(), RANGE_M))
+        })
+    });
     group.finish();
 }
 

@@ -17,6 +17,7 @@ use parry3d::bounding_volume::BoundingVolume;
 use parry3d::query::{Ray, RayCast};
 use parry3d::shape::{Ball, RoundShape, ShapeType};
 
+use super::cull::{inv, ray_aabb};
 use super::{Obstacle, Scratch, World};
 
 /// Ray cast from `ray` (world frame) against `o` grown by `radius`.
@@ -89,10 +90,10 @@ impl World {
             // Obstacles: the ball travels `t`, its front is at `t + radius`.
             let mut best_t = (frame - radius).max(0.0);
             let mut hit = false;
-            let inv_d = Vector3::new(super::inv(dir.x), super::inv(dir.y), super::inv(dir.z));
+            let inv_d = Vector3::new(inv(dir.x), inv(dir.y), inv(dir.z));
             for c in &scratch.beams {
                 let o = &self.obstacles[c.index as usize];
-                if super::ray_aabb(origin, &inv_d, &c.aabb, best_t).is_some()
+                if ray_aabb(origin, &inv_d, &c.aabb, best_t).is_some()
                     && c.may_touch(o, &ray, best_t, radius, false)
                 {
                     if let Some(t) = cast_grown(o, &ray, best_t, radius) {
@@ -173,11 +174,7 @@ mod same_answers {
             .candidates
             .retain(|&i| obstacles[i as usize].aabb.intersects(&reach));
         for (dir, r) in dirs.iter().zip(out.iter_mut()) {
-            let inv_d = Vector3::new(
-                super::super::inv(dir.x),
-                super::super::inv(dir.y),
-                super::super::inv(dir.z),
-            );
+            let inv_d = Vector3::new(super::inv(dir.x), super::inv(dir.y), super::inv(dir.z));
             let ray = Ray::new(*origin, *dir);
             let frame = w.cast_ray_frame(origin, dir, max).unwrap_or(max);
             let mut best_t = (frame - radius).max(0.0);
@@ -185,7 +182,7 @@ mod same_answers {
             for &i in &scratch.candidates {
                 let o = &w.obstacles[i as usize];
                 let grown = o.aabb.loosened(radius);
-                if super::super::ray_aabb(origin, &inv_d, &grown, best_t).is_some() {
+                if super::ray_aabb(origin, &inv_d, &grown, best_t).is_some() {
                     if let Some(t) = cast_grown(o, &ray, best_t, radius) {
                         if t < best_t || !hit {
                             best_t = best_t.min(t);

@@ -96,11 +96,6 @@ impl Grid {
         }
         out.truncate(w);
     }
-
-    /// Heap bytes held by the grid.
-    pub fn heap_bytes(&self) -> usize {
-        (self.starts.capacity() + self.items.capacity()) * 4
-    }
 }
 
 #[cfg(test)]

@@ -3,8 +3,8 @@
 
 use navbridge::controller::Controller;
 use navbridge::env::{Env, EnvConfig};
-use navbridge::eval::eval_episode_seed;
 use navbridge::policy::Policy;
+use navbridge::seed::eval_episode_seed;
 use navbridge::world::generate::Knobs;
 use navbridge::world::EnvKind;
 

@@ -14,21 +14,6 @@ use crate::seed;
 use crate::world::generate::Knobs;
 use crate::world::Scenario;
 
-/// The seed of evaluation episode `index` of environment `env_index`.
-/// Evaluation seeds are odd and training seeds ([`training_episode_seed`])
-/// are even, so the two sets are disjoint by construction.
-pub fn eval_episode_seed(eval_seed: u64, env_index: usize, index: usize) -> u64 {
-    seed::derive(
-        eval_seed,
-        seed::stream::EVAL + ((env_index as u64) << 24) + index as u64,
-    ) | 1
-}
-
-/// The seed of training episode `index` (even; see [`eval_episode_seed`]).
-pub fn training_episode_seed(train_seed: u64, index: u64) -> u64 {
-    seed::derive(train_seed, seed::stream::TRAIN.wrapping_add(index)) & !1
-}
-
 /// What to evaluate on.
 #[derive(Debug, Clone)]
 pub struct EvalConfig {
@@ -204,7 +189,7 @@ where
             },
             |(envs, controller), &(e, i)| {
                 let env = &mut envs[e];
-                let spec = env.draw(eval_episode_seed(cfg.seed, e, i))?;
+                let spec = env.draw(seed::eval_episode_seed(cfg.seed, e, i))?;
                 let mut r = run_episode(env, controller.as_mut(), spec, i < cfg.keep_trajectories);
                 if let Ok(rec) = r.as_mut() {
                     rec.row = e;

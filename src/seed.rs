@@ -1,7 +1,10 @@
 //! Seeding: every random thing in navbridge derives its generator from a `u64`
 //! seed and a stream label, so that the same seed always gives the same world,
 //! the same episode and the same evaluation numbers, whatever the thread count.
+//! Every derivation lives here, so that two uses of one seed can be checked
+//! for overlap in one place.
 
+use rand::Rng;
 use rand_chacha::rand_core::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -35,4 +38,118 @@ pub mod stream {
     pub const TRAIN: u64 = 4 << 32;
     /// Sensor noise and fault injection.
     pub const NOISE: u64 = 5 << 32;
+    /// Training: one episode's exploration noise, from the episode's seed.
+    pub const TRAIN_ACTION: u64 = TRAIN + (1 << 28);
+    /// Training: the generators of the updates, and the networks' seed.
+    pub const TRAIN_UPDATE: u64 = TRAIN + (2 << 28);
+    /// Network initialisation, from the networks' seed.
+    pub const NET_INIT: u64 = TRAIN + 0xA11;
+    /// A flying policy's execution noise, from the episode's seed.
+    pub const EXECUTION: u64 = NOISE + (1 << 28);
+}
+
+/// The generator of obstacle family `family` (its index in the scenario),
+/// so that adding a family at the end does not move the ones before it.
+pub fn world_family(world_seed: u64, family: usize) -> ChaCha8Rng {
+    rng(world_seed, stream::WORLD + family as u64)
+}
+
+/// The seed of evaluation episode `index` of environment `env_index`.
+/// Evaluation seeds are odd and training seeds ([`training_episode_seed`])
+/// are even, so the two sets are disjoint by construction.
+pub fn eval_episode_seed(eval_seed: u64, env_index: usize, index: usize) -> u64 {
+    derive(
+        eval_seed,
+        stream::EVAL + ((env_index as u64) << 24) + index as u64,
+    ) | 1
+}
+
+/// The seed of training episode `index` (even; see [`eval_episode_seed`]).
+pub fn training_episode_seed(train_seed: u64, index: u64) -> u64 {
+    derive(train_seed, stream::TRAIN.wrapping_add(index)) & !1
+}
+
+/// A training episode's exploration noise.
+pub fn training_action_noise(episode_seed: u64) -> ChaCha8Rng {
+    rng(episode_seed, stream::TRAIN_ACTION)
+}
+
+/// The seed the networks of a training run are initialised from.
+pub fn network_seed(train_seed: u64) -> u64 {
+    derive(train_seed, stream::TRAIN_UPDATE)
+}
+
+/// The generator that initialises the networks from [`network_seed`].
+pub fn network_init(network_seed: u64) -> ChaCha8Rng {
+    rng(network_seed, stream::NET_INIT)
+}
+
+/// The generator of a training run's `draw`-th update (numbered from 1 and
+/// checkpointed, so a resumed run draws what an uninterrupted one would).
+pub fn update(train_seed: u64, draw: u64) -> ChaCha8Rng {
+    rng(derive(train_seed, draw), stream::TRAIN_UPDATE)
+}
+
+/// A flying policy's execution noise for one episode.
+pub fn execution_noise(episode_seed: u64) -> ChaCha8Rng {
+    rng(episode_seed, stream::EXECUTION)
+}
+
+/// The SITL's `attempt`-th episode seed from its configured one: when the
+/// take-off column of an episode is blocked, it flies the next seed.
+pub fn sitl_attempt(seed: u64, attempt: u64) -> u64 {
+    seed.wrapping_add(attempt)
+}
+
+/// The SITL's link-fault generator (loss, delay, duplication of frames).
+pub fn sitl_link_faults(seed: u64) -> ChaCha8Rng {
+    rng(seed, stream::NOISE)
+}
+
+/// The SITL's sensor faults (range dropouts and noise).
+pub fn sitl_sensor_faults(seed: u64) -> ChaCha8Rng {
+    rng(seed ^ 0x5eed, stream::NOISE)
+}
+
+/// A second generator split off `parent` (from a copy, so `parent` itself
+/// does not advance): the link's receive side beside its send side.
+pub fn split(parent: &ChaCha8Rng) -> ChaCha8Rng {
+    ChaCha8Rng::seed_from_u64(parent.clone().random::<u64>())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Evaluation seeds are odd, training seeds even, for any run seed.
+    #[test]
+    fn evaluation_and_training_seeds_are_disjoint() {
+        for s in [0, 1, 7, u64::MAX] {
+            for i in 0..100 {
+                assert_eq!(eval_episode_seed(s, i % 4, i) & 1, 1);
+                assert_eq!(training_episode_seed(s, i as u64) & 1, 0);
+            }
+        }
+    }
+
+    /// The sub-streams stay inside their parent's label range and apart from
+    /// every other label.
+    #[test]
+    fn labels_are_distinct() {
+        use stream::*;
+        let labels = [
+            WORLD,
+            EPISODE,
+            EVAL,
+            TRAIN,
+            NOISE,
+            TRAIN_ACTION,
+            TRAIN_UPDATE,
+            NET_INIT,
+            EXECUTION,
+        ];
+        for (i, a) in labels.iter().enumerate() {
+            assert!(labels[i + 1..].iter().all(|b| a != b), "{a:#x} twice");
+        }
+    }
 }

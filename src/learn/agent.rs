@@ -289,7 +289,7 @@ impl ActorCritic {
         seed: u64,
     ) -> candle_core::Result<Self> {
         let dev = Device::Cpu;
-        let mut rng = crate::seed::rng(seed, crate::seed::stream::TRAIN + 0xA11);
+        let mut rng = crate::seed::network_init(seed);
         let build_a = |m: &VarMap| Actor::new(VarBuilder::from_varmap(m, DType::F32, &dev), net);
         let build_c = |m: &VarMap| Critic::new(VarBuilder::from_varmap(m, DType::F32, &dev), net);
         let (av, cv, tav, tcv) = (VarMap::new(), VarMap::new(), VarMap::new(), VarMap::new());

@@ -25,7 +25,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::env::{Env, EnvError, Outcome};
 use crate::error::InputError;
-use crate::eval::{self, training_episode_seed, EvalConfig};
+use crate::eval::{self, EvalConfig};
 use crate::learn::agent::{normal, ActorCritic, Losses};
 use crate::learn::metrics::{self, EpisodeRow};
 use crate::learn::replay::{Episode, Replay};
@@ -38,11 +38,6 @@ use crate::seed;
 use crate::vehicle::Action;
 use crate::world::generate::Knobs;
 use crate::world::{EnvKind, Scenario};
-
-/// Stream of the per-episode action noise.
-const ACT_STREAM: u64 = seed::stream::TRAIN + (1 << 28);
-/// Stream of the per-update generators.
-const UPDATE_STREAM: u64 = seed::stream::TRAIN + (2 << 28);
 
 /// Why training stopped.
 #[derive(Debug, thiserror::Error)]
@@ -152,13 +147,13 @@ fn make_env(cfg: &TrainConfig, scenarios: &[Scenario], stage: usize) -> Result<E
 
 impl Slot {
     fn start(&mut self, index: u64, train_seed: u64) -> Result<(), EnvError> {
-        let s = training_episode_seed(train_seed, index);
+        let s = seed::training_episode_seed(train_seed, index);
         self.obs = self.env.reset(s)?;
         self.index = index;
         self.episode = Episode::start(self.obs.0);
         self.prev = [0.0; ACT_DIM];
         self.ret = 0.0;
-        self.noise = seed::rng(s, ACT_STREAM);
+        self.noise = seed::training_action_noise(s);
         self.fresh = true;
         Ok(())
     }
@@ -319,7 +314,7 @@ pub fn train(
         &net,
         algo.stochastic(),
         cfg.update.clone(),
-        seed::derive(cfg.seed, UPDATE_STREAM),
+        seed::network_seed(cfg.seed),
     )?;
     let (mut replay, mut c) = if resume {
         let (r, c) = load_checkpoint(out, &mut ac)?;
@@ -357,7 +352,7 @@ pub fn train(
                 obs: Observation([0.0; crate::observation::OBS_DIM]),
                 prev: [0.0; ACT_DIM],
                 ret: 0.0,
-                noise: seed::rng(0, ACT_STREAM),
+                noise: seed::training_action_noise(0),
                 fresh: true,
             })
         })
@@ -403,7 +398,7 @@ pub fn train(
         let mut draws = c.rng_draws;
         let mut rng = || {
             draws += 1;
-            seed::rng(seed::derive(cfg.seed, draws), UPDATE_STREAM)
+            seed::update(cfg.seed, draws)
         };
         if replay.steps() >= cfg.warmup_steps.max(1) {
             let l = algo.after_steps(&mut ac, &replay, slots.len(), &mut rng)?;

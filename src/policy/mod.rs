@@ -60,9 +60,6 @@ impl std::str::FromStr for Execution {
     }
 }
 
-/// Stream of the execution noise (disjoint from every other use of a seed).
-const EXECUTION_STREAM: u64 = crate::seed::stream::NOISE + (1 << 28);
-
 /// A frozen actor that flies: carries its LSTM state and its previous
 /// action from step to step and acts with the mean action tanh(mu), or
 /// with a seeded sample of its distribution ([`Execution::Sample`]).
@@ -103,7 +100,7 @@ impl Policy {
             prev: [0.0; ACT_DIM],
             name,
             execution: Execution::Mean,
-            noise: crate::seed::rng(0, EXECUTION_STREAM),
+            noise: crate::seed::execution_noise(0),
         })
     }
 
@@ -163,7 +160,7 @@ impl Controller for Policy {
     }
 
     fn seed_episode(&mut self, seed: u64) {
-        self.noise = crate::seed::rng(seed, EXECUTION_STREAM);
+        self.noise = crate::seed::execution_noise(seed);
     }
 
     fn act(&mut self, obs: &Observation) -> Action {

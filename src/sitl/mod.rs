@@ -185,7 +185,7 @@ impl Mission {
         let mut scratch = Scratch::default();
         let r = cfg.env.vehicle.radius_m;
         for skipped in 0..1000u64 {
-            let spec = env.draw(cfg.seed.wrapping_add(skipped))?;
+            let spec = env.draw(crate::seed::sitl_attempt(cfg.seed, skipped))?;
             let world = Arc::clone(env.world());
             let ground = Point3::new(spec.start.x, spec.start.y, r + 0.05);
             let clear = spec.start.z > ground.z
@@ -304,7 +304,7 @@ impl Sitl {
     pub async fn bind(cfg: SitlConfig) -> Result<Sitl, SitlError> {
         let mission = Mission::draw(&cfg)?;
         let (tx, incoming) = mpsc::channel(4096);
-        let rng = crate::seed::rng(cfg.seed, crate::seed::stream::NOISE);
+        let rng = crate::seed::sitl_link_faults(cfg.seed);
         let transport =
             transport::Transport::bind(&cfg.endpoints, cfg.link_faults.clone(), rng, tx).await?;
         let (state_tx, _) = watch::channel(SitlState {
@@ -398,7 +398,7 @@ impl Runner {
             cfg.home_global,
             cfg.env.sensor.range_m,
         );
-        let rng = crate::seed::rng(cfg.seed ^ 0x5eed, crate::seed::stream::NOISE);
+        let rng = crate::seed::sitl_sensor_faults(cfg.seed);
         Runner {
             cfg,
             mission,

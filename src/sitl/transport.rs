@@ -62,9 +62,7 @@ impl Transport {
     ) -> Result<Transport, LinkError> {
         let mut endpoints = Vec::new();
         let mut local = Vec::new();
-        let rng_rx = Arc::new(Mutex::new(
-            rand_chacha::rand_core::SeedableRng::seed_from_u64(rng.clone().random::<u64>()),
-        ));
+        let rng_rx = Arc::new(Mutex::new(crate::seed::split(&rng)));
         for (index, a) in addresses.iter().enumerate() {
             let open = |source| LinkError::Open {
                 address: a.to_string(),

@@ -303,7 +303,7 @@ pub fn generate(scenario: &Scenario, seed: u64, knobs: Knobs) -> World {
     let mut obstacles = Vec::new();
     let mut next_structure = 0u32;
     for (fi, spec) in scenario.families.iter().enumerate() {
-        let mut rng = seed::rng(seed, seed::stream::WORLD + fi as u64);
+        let mut rng = seed::world_family(seed, fi);
         let count = (spec.per_km2 * area_km2 * knobs.density).round() as usize;
         for _ in 0..count {
             let (radius, build) = structure(spec, &mut rng, next_structure);

@@ -28,13 +28,13 @@ pub struct EnvConfig {
     pub max_time_s: f32,
     /// The step's segment must pass this close to the target, m.
     pub goal_radius_m: f32,
-    /// Vehicle limits.
+    /// Speed, acceleration and turn limits, and the collision radius.
     pub vehicle: VehicleConfig,
-    /// Range sensor.
+    /// Beam layout, range and footprint of the rangefinders.
     pub sensor: SensorConfig,
-    /// Observation normalisation.
+    /// How ranges and the goal vector are scaled into the policy's input.
     pub normalisation: Normalisation,
-    /// Reward constants.
+    /// Weights of the reward's terms (paper, eq. 8-11; docs/reward.md).
     pub reward: RewardConfig,
 }
 
@@ -53,7 +53,7 @@ impl Default for EnvConfig {
 }
 
 impl EnvConfig {
-    /// Steps before the time limit.
+    /// Steps an episode may take: the time limit over the step, at least 1.
     pub fn max_steps(&self) -> usize {
         (self.max_time_s / self.dt_s).round().max(1.0) as usize
     }
@@ -145,7 +145,7 @@ pub struct StepResult {
     pub observation: Observation,
     /// The total reward of the step.
     pub reward: f32,
-    /// Its terms.
+    /// The reward split into its terms, for metrics.
     pub terms: RewardTerms,
     /// How the episode stands.
     pub outcome: Outcome,
@@ -250,17 +250,18 @@ impl Env {
         &self.scenarios
     }
 
-    /// The current world.
+    /// The world of the current episode (shared, reloaded only when an
+    /// episode needs another).
     pub fn world(&self) -> &Arc<World> {
         &self.world
     }
 
-    /// The current episode.
+    /// What the current episode was drawn as.
     pub fn spec(&self) -> &EpisodeSpec {
         &self.spec
     }
 
-    /// The vehicle now.
+    /// The vehicle's state after the latest step.
     pub fn state(&self) -> &VehicleState {
         &self.state
     }
@@ -275,7 +276,7 @@ impl Env {
         self.path_length
     }
 
-    /// The latest range scan.
+    /// The ranges the latest observation was built from.
     pub fn last_scan(&self) -> &RangeScan {
         &self.last_scan
     }
@@ -402,7 +403,8 @@ impl Env {
         self.config.normalisation.observe(&self.last_scan, &goal)
     }
 
-    /// Flies one action.
+    /// Flies one action for one time step: moves the vehicle, checks the swept
+    /// step for collisions and the goal, scans, and scores the step.
     pub fn step(&mut self, action: Action) -> Result<StepResult, EnvError> {
         if self.outcome.is_done() {
             return Err(EnvError::Finished(self.outcome));

@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::vehicle::wrap_angle;
 
-/// Number of range beams.
+/// Range beams per scan: 7 azimuths x 5 elevations (see `sensing`).
 pub const NUM_BEAMS: usize = 35;
 /// Width of the observation vector.
 pub const OBS_DIM: usize = NUM_BEAMS + 3;

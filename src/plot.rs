@@ -38,13 +38,13 @@ pub struct Track<'a> {
 /// A top-view picture of a world.
 #[derive(Debug, Clone)]
 pub struct MapPlot<'a> {
-    /// The world.
+    /// The world whose obstacles are drawn.
     pub world: &'a World,
-    /// Caption.
+    /// Caption above the picture.
     pub title: String,
     /// Start and target markers.
     pub start_goal: Option<(Point3<f32>, Point3<f32>)>,
-    /// Trajectories.
+    /// Trajectories, drawn in order over the obstacles.
     pub tracks: Vec<Track<'a>>,
     /// Region to show `[north_min, north_max, east_min, east_max]`, or the whole world.
     pub view: Option<[f32; 4]>,

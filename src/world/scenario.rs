@@ -134,15 +134,15 @@ pub enum FamilyKind {
 pub struct Interval(pub [f32; 2]);
 
 impl Interval {
-    /// Lower end.
+    /// The smallest value a draw may take.
     pub fn lo(&self) -> f32 {
         self.0[0]
     }
-    /// Upper end.
+    /// The largest value a draw may take.
     pub fn hi(&self) -> f32 {
         self.0[1]
     }
-    /// Middle.
+    /// The midpoint, for sizes that are not drawn.
     pub fn mid(&self) -> f32 {
         0.5 * (self.0[0] + self.0[1])
     }
@@ -301,11 +301,6 @@ impl Scenario {
         Scenario::from_toml_str(&text, path)
     }
 
-    /// Writes the scenario as TOML.
-    pub fn to_toml_string(&self) -> String {
-        toml::to_string_pretty(self).expect("scenario serialises")
-    }
-
     fn check(&self, path: &Path) -> Result<(), InputError> {
         let bad = |field: String, why: String| InputError::Parse {
             path: path.to_path_buf(),
@@ -387,7 +382,8 @@ mod tests {
     fn builtins_round_trip() {
         for e in EnvKind::ALL {
             let s = e.scenario();
-            let again = Scenario::from_toml_str(&s.to_toml_string(), Path::new("x")).unwrap();
+            let text = toml::to_string_pretty(&s).expect("scenario serialises");
+            let again = Scenario::from_toml_str(&text, Path::new("x")).unwrap();
             assert_eq!(s, again);
         }
     }

@@ -10,12 +10,12 @@
 use std::time::Instant;
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use navbridge::bridge::telemetry::Telemetry;
+use navbridge::bridge::telemetry::TelemetryCache;
 use navbridge::bridge::{offboard, Pilot};
 use navbridge::env::EnvConfig;
 use navbridge::link::dialect::{self, MavAutopilot, MavModeFlag, MavState, MavType};
 use navbridge::link::ranges::distance_sensor;
-use navbridge::link::{decode_all, encode_v2, Msg};
+use navbridge::link::{decode_all, encode_v2, Msg, SysComp};
 use navbridge::reactive::{Reactive, ReactiveConfig};
 
 fn burst(seq: &mut u8, t_ms: u32) -> Vec<u8> {
@@ -69,13 +69,13 @@ fn burst(seq: &mut u8, t_ms: u32) -> Vec<u8> {
 
 fn pipeline(
     bytes: &[u8],
-    tel: &mut Telemetry,
+    tel: &mut TelemetryCache,
     pilot: &mut Pilot,
     goal: &nalgebra::Point3<f32>,
 ) -> Vec<u8> {
     let now = tokio::time::Instant::now();
     for (h, m) in decode_all(bytes) {
-        tel.update((h.system_id, h.component_id), &m, now);
+        tel.update(SysComp::sender(&h), &m, now);
     }
     let sp = pilot.decide(tel, goal).expect("fresh telemetry");
     encode_v2(1, 191, 0, &offboard::message(&sp, (1, 1), 0))
@@ -92,7 +92,7 @@ fn sensor_to_setpoint(c: &mut Criterion) {
         )),
         &env,
     );
-    let mut tel = Telemetry::default();
+    let mut tel = TelemetryCache::default();
     let mut seq = 0u8;
     let bursts: Vec<Vec<u8>> = (0..64).map(|k| burst(&mut seq, k * 100)).collect();
     let goal = nalgebra::Point3::new(150.0, 40.0, 10.0);

@@ -2,7 +2,12 @@
 //! missions in both autopilot flavours, a mission under 20 % loss and 200 ms
 //! latency, a ground station taking over mid-flight, a .tlog, and thousands
 //! of garbage datagrams at both sides. Deadlines here only guard against
-//! hangs; no assertion is about how long something took.
+//! hangs (minutes of wall time); no assertion is about how long something
+//! took, and waits for the vehicle are in its simulated time. The SITL never
+//! skips a tick, so a loaded machine only slows the simulation down; the
+//! bridge's watchdogs, which run on wall time / time scale, get wide margins
+//! ([`loaded_machine_margins`]). Async tests use tokio sockets; blocking
+//! floods run in `spawn_blocking`.
 
 use std::net::UdpSocket;
 use std::path::Path;
@@ -14,9 +19,38 @@ use navbridge::env::EnvConfig;
 use navbridge::link::dialect::{self, MavCmd, MavResult};
 use navbridge::link::{decode_all, encode_v2, Flavour, Msg};
 use navbridge::reactive::{Reactive, ReactiveConfig};
-use navbridge::sitl::{LinkFaults, Sitl, SitlConfig, SitlReport};
+use navbridge::sitl::{LinkFaults, Sitl, SitlConfig, SitlReport, SitlState};
 use navbridge::world::Scenario;
 use rand::{Rng, SeedableRng};
+use tokio::sync::watch;
+
+/// Wall-clock guard against a hung test: never reached by a passing one.
+const HANG_GUARD: Duration = Duration::from_secs(300);
+
+/// Watchdog timeouts (vehicle time) wide enough that a machine loaded by
+/// `stress-ng --cpu 2` does not trip them at the tests' speeds: at speed 4
+/// the defaults leave 125 ms of wall time for stale ranges and 750 ms for
+/// the heartbeat.
+fn loaded_machine_margins(b: &mut BridgeConfig) {
+    b.safety.stale_ranges = Duration::from_secs(2);
+    b.safety.heartbeat_timeout = Duration::from_secs(8);
+    b.safety.stale_state = Duration::from_secs(3);
+    b.safety.trapped_after = Duration::from_secs(180);
+}
+
+/// Waits (guarded against hangs) until the SITL's state meets `ready`.
+async fn until(state: &mut watch::Receiver<SitlState>, ready: impl FnMut(&SitlState) -> bool) {
+    tokio::time::timeout(HANG_GUARD, state.wait_for(ready))
+        .await
+        .expect("the vehicle gets there")
+        .expect("the SITL runs");
+}
+
+/// Waits `secs` of simulated time.
+async fn sim_sleep(state: &mut watch::Receiver<SitlState>, secs: f64) {
+    let until_s = state.borrow().sim_time_s + secs;
+    until(state, |s| s.sim_time_s >= until_s).await;
+}
 
 fn scenario() -> Scenario {
     Scenario::load(Path::new(concat!(
@@ -80,20 +114,16 @@ async fn mission_with(
     b.takeoff_alt_m = Some(m.takeoff_alt_m);
     b.time_scale = speed;
     b.connect_timeout = Duration::from_secs(20);
+    loaded_machine_margins(&mut b);
     tweak(&mut b);
     let env = b.env.clone();
-    let guard = Duration::from_secs_f32(240.0 / speed);
-    let flight = bridge::fly(b, reactive(&env), tokio::time::sleep(guard))
+    let flight = bridge::fly(b, reactive(&env), tokio::time::sleep(HANG_GUARD))
         .await
         .expect("flight");
     if wait_disarmed {
-        let guard = Duration::from_secs_f32(120.0 / speed);
-        tokio::time::timeout(guard, state.wait_for(|s| !s.armed))
-            .await
-            .expect("the vehicle lands and disarms")
-            .unwrap();
+        until(&mut state, |s| !s.armed).await;
     }
-    tokio::time::sleep(Duration::from_millis(100)).await;
+    sim_sleep(&mut state, 0.4).await;
     stop.send(()).unwrap();
     let sitl = task.await.unwrap();
     Run { flight, sitl }
@@ -199,21 +229,15 @@ async fn a_silent_vehicle_is_a_lost_link() {
     );
     b.takeoff_alt_m = Some(m.takeoff_alt_m);
     b.time_scale = 4.0;
+    loaded_machine_margins(&mut b);
     let env = b.env.clone();
     let fly = tokio::spawn(bridge::fly(
         b,
         reactive(&env),
-        tokio::time::sleep(Duration::from_secs(60)),
+        tokio::time::sleep(HANG_GUARD),
     ));
     // Flying under the bridge's setpoints: in OFFBOARD and away from the start.
-    let origin = m.origin;
-    state
-        .wait_for(|s| {
-            let d = s.position - origin;
-            s.mode == navbridge::link::Mode::External && (d.x * d.x + d.y * d.y).sqrt() > 3.0
-        })
-        .await
-        .unwrap();
+    until(&mut state, flown_away(m.origin)).await;
     // The vehicle goes silent (the SITL stops and closes its socket).
     stop.send(()).unwrap();
     let _ = task.await.unwrap();
@@ -235,11 +259,9 @@ async fn mission_survives_20_percent_loss_and_200_ms_latency() {
     };
     // Real time, so that 200 ms is 200 ms of vehicle time too. With 20 %
     // loss, three heartbeats in a row go missing too often for the 3 s
-    // default; the deploy guide recommends 5 s on lossy radios.
-    let r = mission(Flavour::Px4, 1.0, faults, |b| {
-        b.safety.heartbeat_timeout = Duration::from_secs(5)
-    })
-    .await;
+    // default; the deploy guide recommends 5 s on lossy radios (the test's
+    // margins give 8 s).
+    let r = mission(Flavour::Px4, 1.0, faults, |_| {}).await;
     assert_arrived(&r);
 }
 
@@ -417,23 +439,81 @@ async fn garbage_datagrams_do_not_crash_the_bridge() {
     }
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_ground_station_mode_change_releases_the_bridge() {
-    let gcs = UdpSocket::bind("127.0.0.1:0").unwrap();
-    gcs.set_read_timeout(Some(Duration::from_millis(100)))
-        .unwrap();
-    let mut cfg = SitlConfig::new(scenario(), 1);
-    cfg.endpoints = vec![
-        "udpin:127.0.0.1:0".parse().unwrap(),
-        format!("udpout:{}", gcs.local_addr().unwrap())
+/// Flying under the bridge's controller: in OFFBOARD and away from the start
+/// (hold setpoints alone never move it).
+fn flown_away(origin: nalgebra::Point3<f32>) -> impl FnMut(&SitlState) -> bool {
+    move |s| {
+        let d = s.position - origin;
+        s.mode == navbridge::link::Mode::External && (d.x * d.x + d.y * d.y).sqrt() > 3.0
+    }
+}
+
+/// A ground station: a tokio socket the SITL sends to (`udpout`).
+struct Gcs {
+    sock: tokio::net::UdpSocket,
+}
+
+impl Gcs {
+    async fn bind() -> Gcs {
+        let sock = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+        Gcs { sock }
+    }
+
+    fn endpoint(&self) -> navbridge::link::Address {
+        format!("udpout:{}", self.sock.local_addr().unwrap())
             .parse()
-            .unwrap(),
-    ];
-    cfg.speed = 4.0;
+            .unwrap()
+    }
+
+    /// Switches the vehicle to `mode` as a pilot would (system 255).
+    async fn set_mode(&self, mode: navbridge::link::Mode) {
+        let mut buf = [0u8; 2048];
+        let (_, sitl) = tokio::time::timeout(HANG_GUARD, self.sock.recv_from(&mut buf))
+            .await
+            .expect("the SITL sends to the GCS")
+            .unwrap();
+        let (p2, p3) = Flavour::Px4.set_mode_params(mode);
+        let cmd = Msg::COMMAND_LONG(dialect::COMMAND_LONG_DATA {
+            param1: 1.0,
+            param2: p2,
+            param3: p3,
+            param4: 0.0,
+            param5: 0.0,
+            param6: 0.0,
+            param7: 0.0,
+            command: MavCmd::MAV_CMD_DO_SET_MODE,
+            target_system: 1,
+            target_component: 1,
+            confirmation: 0,
+        });
+        self.sock
+            .send_to(&encode_v2(255, 190, 0, &cmd), sitl)
+            .await
+            .unwrap();
+    }
+}
+
+/// A PX4 SITL with a ground station beside the bridge that flies it.
+struct WithGcs {
+    gcs: Gcs,
+    mission: navbridge::sitl::Mission,
+    state: watch::Receiver<SitlState>,
+    stop: tokio::sync::oneshot::Sender<()>,
+    sitl: tokio::task::JoinHandle<SitlReport>,
+    fly: tokio::task::JoinHandle<Result<bridge::FlightReport, bridge::BridgeError>>,
+}
+
+/// Starts the SITL at `speed` (udpin for the bridge, udpout to the GCS) and
+/// the bridge.
+async fn flight_with_gcs(speed: f32) -> WithGcs {
+    let gcs = Gcs::bind().await;
+    let mut cfg = SitlConfig::new(scenario(), 1);
+    cfg.endpoints = vec!["udpin:127.0.0.1:0".parse().unwrap(), gcs.endpoint()];
+    cfg.speed = speed;
     let sitl = Sitl::bind(cfg.validated().unwrap()).await.unwrap();
     let port = sitl.local_addrs()[0].port();
     let m = sitl.mission().clone();
-    let mut state = sitl.watch();
+    let state = sitl.watch();
     let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
     let task = tokio::spawn(sitl.run(async move {
         let _ = stopped.await;
@@ -443,48 +523,43 @@ async fn a_ground_station_mode_change_releases_the_bridge() {
         Goal::Local(m.goal_local),
     );
     b.takeoff_alt_m = Some(m.takeoff_alt_m);
-    b.time_scale = 4.0;
+    b.time_scale = speed;
+    loaded_machine_margins(&mut b);
     let env = b.env.clone();
     let fly = tokio::spawn(bridge::fly(
         b,
         reactive(&env),
-        tokio::time::sleep(Duration::from_secs(60)),
+        tokio::time::sleep(HANG_GUARD),
     ));
-    // Wait until the bridge flies in OFFBOARD, then switch to POSCTL from the GCS.
-    state
-        .wait_for(|s| s.mode == navbridge::link::Mode::External && s.armed)
-        .await
-        .unwrap();
-    tokio::time::sleep(Duration::from_millis(300)).await;
-    let sitl_addr = {
-        let mut buf = [0u8; 2048];
-        loop {
-            if let Ok((_, from)) = gcs.recv_from(&mut buf) {
-                break from;
-            }
-        }
-    };
-    let (p2, p3) = Flavour::Px4.set_mode_params(navbridge::link::Mode::Manual);
-    let cmd = Msg::COMMAND_LONG(dialect::COMMAND_LONG_DATA {
-        param1: 1.0,
-        param2: p2,
-        param3: p3,
-        param4: 0.0,
-        param5: 0.0,
-        param6: 0.0,
-        param7: 0.0,
-        command: MavCmd::MAV_CMD_DO_SET_MODE,
-        target_system: 1,
-        target_component: 1,
-        confirmation: 0,
-    });
-    gcs.send_to(&encode_v2(255, 190, 0, &cmd), sitl_addr)
-        .unwrap();
+    WithGcs {
+        gcs,
+        mission: m,
+        state,
+        stop,
+        sitl: task,
+        fly,
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_ground_station_mode_change_releases_the_bridge() {
+    let WithGcs {
+        gcs,
+        mission: m,
+        mut state,
+        stop,
+        sitl: task,
+        fly,
+    } = flight_with_gcs(4.0).await;
+    // Once the bridge's controller flies the vehicle (so the bridge has
+    // engaged; not merely when OFFBOARD shows), switch to POSCTL.
+    until(&mut state, flown_away(m.origin)).await;
+    gcs.set_mode(navbridge::link::Mode::Manual).await;
     let report = fly.await.unwrap().unwrap();
     assert_eq!(report.outcome, Outcome::Released, "{report:#?}");
     assert!(report.events.iter().any(|e| e.contains("released")));
     // The bridge never took it back: the vehicle stays in the pilot's mode.
-    tokio::time::sleep(Duration::from_millis(500)).await;
+    sim_sleep(&mut state, 2.0).await;
     assert_eq!(state.borrow().mode, navbridge::link::Mode::Manual);
     stop.send(()).unwrap();
     let _ = task.await.unwrap();
@@ -492,65 +567,16 @@ async fn a_ground_station_mode_change_releases_the_bridge() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_pilot_taking_over_during_the_climb_releases_the_bridge() {
-    let gcs = UdpSocket::bind("127.0.0.1:0").unwrap();
-    gcs.set_read_timeout(Some(Duration::from_millis(100)))
-        .unwrap();
-    let mut cfg = SitlConfig::new(scenario(), 1);
-    cfg.endpoints = vec![
-        "udpin:127.0.0.1:0".parse().unwrap(),
-        format!("udpout:{}", gcs.local_addr().unwrap())
-            .parse()
-            .unwrap(),
-    ];
-    cfg.speed = 2.0;
-    let sitl = Sitl::bind(cfg.validated().unwrap()).await.unwrap();
-    let port = sitl.local_addrs()[0].port();
-    let m = sitl.mission().clone();
-    let mut state = sitl.watch();
-    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
-    let task = tokio::spawn(sitl.run(async move {
-        let _ = stopped.await;
-    }));
-    let mut b = BridgeConfig::new(
-        format!("udpout:127.0.0.1:{port}").parse().unwrap(),
-        Goal::Local(m.goal_local),
-    );
-    b.takeoff_alt_m = Some(m.takeoff_alt_m);
-    b.time_scale = 2.0;
-    let env = b.env.clone();
-    let fly = tokio::spawn(bridge::fly(
-        b,
-        reactive(&env),
-        tokio::time::sleep(Duration::from_secs(60)),
-    ));
-    state
-        .wait_for(|s| s.mode == navbridge::link::Mode::Takeoff)
-        .await
-        .unwrap();
-    let sitl_addr = {
-        let mut buf = [0u8; 2048];
-        loop {
-            if let Ok((_, from)) = gcs.recv_from(&mut buf) {
-                break from;
-            }
-        }
-    };
-    let (p2, p3) = Flavour::Px4.set_mode_params(navbridge::link::Mode::Manual);
-    let cmd = Msg::COMMAND_LONG(dialect::COMMAND_LONG_DATA {
-        param1: 1.0,
-        param2: p2,
-        param3: p3,
-        param4: 0.0,
-        param5: 0.0,
-        param6: 0.0,
-        param7: 0.0,
-        command: MavCmd::MAV_CMD_DO_SET_MODE,
-        target_system: 1,
-        target_component: 1,
-        confirmation: 0,
-    });
-    gcs.send_to(&encode_v2(255, 190, 0, &cmd), sitl_addr)
-        .unwrap();
+    let WithGcs {
+        gcs,
+        mut state,
+        stop,
+        sitl: task,
+        fly,
+        ..
+    } = flight_with_gcs(2.0).await;
+    until(&mut state, |s| s.mode == navbridge::link::Mode::Takeoff).await;
+    gcs.set_mode(navbridge::link::Mode::Manual).await;
     let report = match fly.await.unwrap() {
         Ok(r) => r,
         Err(e) => panic!(

@@ -10,9 +10,10 @@ use nalgebra::Vector3;
 use tokio::sync::watch;
 use tokio::time::Instant;
 
-use super::link::Link;
+use super::connection::Connection;
+use super::shutdown::Shutdown;
 use crate::link::dialect::{self, MavFrame, PositionTargetTypemask as T};
-use crate::link::Msg;
+use crate::link::{Msg, SysComp};
 
 /// A velocity + yaw command in the local frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -46,11 +47,11 @@ pub fn velocity_yaw_mask() -> T {
 }
 
 /// SET_POSITION_TARGET_LOCAL_NED for `sp`, every field set.
-pub fn message(sp: &Setpoint, target: (u8, u8), time_boot_ms: u32) -> Msg {
+pub fn message(sp: &Setpoint, target: SysComp, time_boot_ms: u32) -> Msg {
     Msg::SET_POSITION_TARGET_LOCAL_NED(dialect::SET_POSITION_TARGET_LOCAL_NED_DATA {
         time_boot_ms,
-        target_system: target.0,
-        target_component: target.1,
+        target_system: target.system,
+        target_component: target.component,
         coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
         type_mask: velocity_yaw_mask(),
         x: 0.0,
@@ -68,12 +69,12 @@ pub fn message(sp: &Setpoint, target: (u8, u8), time_boot_ms: u32) -> Msg {
 }
 
 /// Sends the current setpoint every `period` and whenever it changes, until
-/// `stop` turns true. Counts what it sent in `sent`.
+/// `shutdown`. Counts what it sent in `sent`.
 pub async fn sender(
-    link: Arc<Link>,
+    link: Arc<Connection>,
     mut setpoint: watch::Receiver<Option<Setpoint>>,
     period: Duration,
-    mut stop: watch::Receiver<bool>,
+    mut shutdown: Shutdown,
     sent: Arc<AtomicU64>,
 ) {
     let started = Instant::now();
@@ -81,7 +82,7 @@ pub async fn sender(
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     loop {
         tokio::select! {
-            _ = stop.wait_for(|s| *s) => return,
+            _ = shutdown.wait() => return,
             r = setpoint.changed() => {
                 if r.is_err() {
                     return;
@@ -92,17 +93,7 @@ pub async fn sender(
         }
         let current = *setpoint.borrow_and_update();
         if let Some(sp) = current {
-            let target = link
-                .telemetry
-                .lock()
-                .expect("telemetry lock")
-                .vehicle
-                .unwrap_or((1, 1));
-            let msg = message(
-                &sp,
-                (target.0.min(255) as u8, target.1),
-                crate::link::boot_ms(started),
-            );
+            let msg = message(&sp, link.vehicle(), crate::link::boot_ms(started));
             link.send(&msg).await;
             sent.fetch_add(1, Ordering::Relaxed);
         }
@@ -122,7 +113,7 @@ mod tests {
                 velocity: Vector3::new(1.0, 2.0, 3.0),
                 yaw: 0.5,
             },
-            (1, 1),
+            SysComp::new(1, 1),
             0,
         ) else {
             unreachable!()

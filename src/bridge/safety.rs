@@ -9,8 +9,7 @@ use nalgebra::Point3;
 use serde::{Deserialize, Serialize};
 use tokio::time::Instant;
 
-use super::telemetry::Telemetry;
-use crate::link::Mode;
+use super::telemetry::TelemetryCache;
 
 /// A box the vehicle must stay in (local frame, around home).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -47,7 +46,7 @@ pub struct SafetyConfig {
     pub trapped_after: Duration,
     /// What counts as progress, m closer than the best so far.
     pub progress_m: f32,
-    /// The fence.
+    /// The box the vehicle must stay in.
     pub geofence: Geofence,
     /// Arrival radius, m.
     pub goal_radius_m: f32,
@@ -151,7 +150,7 @@ impl Monitor {
         }
     }
 
-    /// The rules.
+    /// The timeouts and limits it applies.
     pub fn config(&self) -> &SafetyConfig {
         &self.cfg
     }
@@ -168,7 +167,7 @@ impl Monitor {
     }
 
     /// Decides for `now`, flying to `goal` (local frame).
-    pub fn check(&mut self, now: Instant, t: &Telemetry, goal: &Point3<f32>) -> Verdict {
+    pub fn check(&mut self, now: Instant, t: &TelemetryCache, goal: &Point3<f32>) -> Verdict {
         let c = &self.cfg;
         let Some(hb) = t.heartbeat else {
             return Verdict::End(Outcome::LinkLost, "no heartbeat from the vehicle".into());
@@ -259,20 +258,15 @@ impl Monitor {
     }
 }
 
-/// Whether `mode` is the one the bridge flies in.
-pub fn is_external(mode: Mode) -> bool {
-    mode == Mode::External
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::bridge::telemetry::{Heartbeat, Kinematics, Stamped};
-    use crate::link::Flavour;
+    use crate::link::{Flavour, Mode};
     use nalgebra::Vector3;
 
-    fn fresh(now: Instant) -> Telemetry {
-        let mut t = Telemetry::default();
+    fn fresh(now: Instant) -> TelemetryCache {
+        let mut t = TelemetryCache::default();
         let mode = Flavour::Px4.encode(Mode::External);
         t.heartbeat = Some(Stamped {
             value: Heartbeat {
@@ -380,7 +374,7 @@ mod tests {
     async fn no_progress_is_trapped_and_progress_resets_the_clock() {
         let mut m = engaged();
         let mut t = fresh(Instant::now());
-        let tick = |t: &mut Telemetry| {
+        let tick = |t: &mut TelemetryCache| {
             let now = Instant::now();
             t.heartbeat.as_mut().unwrap().at = now;
             t.kinematics.as_mut().unwrap().at = now;

@@ -1,23 +1,26 @@
 //! The telemetry cache: every message from the autopilot decoded once into a
 //! typed latest value with the time it arrived (tokio's clock, so tests can
 //! drive it), and the range fusion that turns DISTANCE_SENSOR and
-//! OBSTACLE_DISTANCE into the 35 beams.
+//! OBSTACLE_DISTANCE into the 35 beams. The receive task publishes the cache
+//! in a `watch` channel: readers borrow the latest, waiters `wait_for` it.
 
 use nalgebra::{Point3, Vector3};
+use tokio::sync::watch;
 use tokio::time::Instant;
 
+use super::shutdown::Shutdown;
 use crate::link::dialect::{self, MavAutopilot, MavType};
 use crate::link::flavour::is_armed;
 use crate::link::ranges::{decode_distance_sensor, decode_obstacle_distance, BeamReading};
-use crate::link::{Flavour, Mode, Msg};
+use crate::link::{Flavour, Mode, Msg, SysComp};
 use crate::observation::NUM_BEAMS;
 
 /// A value and when it arrived.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Stamped<T> {
-    /// The value.
+    /// The decoded content.
     pub value: T,
-    /// When it arrived.
+    /// When it arrived (tokio's clock).
     pub at: Instant,
 }
 
@@ -30,7 +33,7 @@ pub struct Heartbeat {
     pub custom_mode: u32,
     /// Decoded mode.
     pub mode: Mode,
-    /// Armed flag.
+    /// Whether the motors are armed.
     pub armed: bool,
 }
 
@@ -97,9 +100,9 @@ impl RangeFusion {
 
 /// The latest of everything, from the one vehicle we follow.
 #[derive(Debug, Clone, Default)]
-pub struct Telemetry {
-    /// (system, component) of the autopilot, once heard.
-    pub vehicle: Option<(u32, u8)>,
+pub struct TelemetryCache {
+    /// The autopilot, once heard.
+    pub vehicle: Option<SysComp>,
     /// Its latest heartbeat.
     pub heartbeat: Option<Stamped<Heartbeat>>,
     /// LOCAL_POSITION_NED.
@@ -110,7 +113,7 @@ pub struct Telemetry {
     pub home: Option<[f64; 3]>,
     /// Landed state from EXTENDED_SYS_STATE.
     pub landed_state: Option<dialect::MavLandedState>,
-    /// Range beams.
+    /// The 35 beams fused from the range messages.
     pub ranges: RangeFusion,
     /// Frames from the vehicle decoded.
     pub frames: u64,
@@ -125,10 +128,10 @@ pub fn is_autopilot(h: &dialect::HEARTBEAT_DATA) -> bool {
         )
 }
 
-impl Telemetry {
-    /// Folds in one message from `(system, component)` received at `now`.
-    /// Messages from other systems than the followed vehicle are ignored.
-    pub fn update(&mut self, from: (u32, u8), msg: &Msg, now: Instant) {
+impl TelemetryCache {
+    /// Folds in one message from `from` received at `now`. Messages from
+    /// other systems than the followed vehicle are ignored.
+    pub fn update(&mut self, from: SysComp, msg: &Msg, now: Instant) {
         if let Msg::HEARTBEAT(h) = msg {
             if self.vehicle.is_none()
                 && is_autopilot(h)
@@ -138,7 +141,7 @@ impl Telemetry {
             }
         }
         let Some(vehicle) = self.vehicle else { return };
-        if from.0 != vehicle.0 {
+        if from.system != vehicle.system {
             return;
         }
         self.frames += 1;
@@ -182,6 +185,32 @@ impl Telemetry {
             Msg::DISTANCE_SENSOR(d) => self.ranges.distance_sensor(d, now),
             Msg::OBSTACLE_DISTANCE(d) => self.ranges.obstacle_distance(d, now),
             _ => {}
+        }
+    }
+}
+
+/// Publishes the vehicle's custom mode in `tx` the moment a heartbeat in
+/// `cache` shows a new one, until `shutdown`.
+pub async fn watch_mode(
+    mut cache: watch::Receiver<TelemetryCache>,
+    tx: watch::Sender<u32>,
+    mut shutdown: Shutdown,
+) {
+    loop {
+        tokio::select! {
+            _ = shutdown.wait() => return,
+            r = cache.changed() => if r.is_err() { return },
+        }
+        let mode = cache
+            .borrow_and_update()
+            .heartbeat
+            .map(|h| h.value.custom_mode);
+        if let Some(m) = mode {
+            tx.send_if_modified(|old| {
+                let changed = *old != m;
+                *old = m;
+                changed
+            });
         }
     }
 }

@@ -1,15 +1,17 @@
 //! The MAVLink edge shared by the bridge and the SITL: typed connection
 //! addresses, the two autopilot flavours and their mode encodings, the beam
-//! layout on the wire (DISTANCE_SENSOR / OBSTACLE_DISTANCE), frame encoding
-//! and .tlog recording. Generated message code stays in the `mavlink` crate;
-//! everything hand-written about it lives here.
+//! layout on the wire (DISTANCE_SENSOR / OBSTACLE_DISTANCE), commands and
+//! their acks, frame encoding and .tlog recording. Generated message code
+//! stays in the `mavlink` crate; everything hand-written about it lives here.
 
 pub mod address;
+pub mod command;
 pub mod flavour;
 pub mod ranges;
 pub mod tlog;
 
 pub use address::{Address, AddressKind};
+pub use command::{CommandArgs, SysComp};
 pub use flavour::{Flavour, Mode};
 
 /// The dialect: ardupilotmega contains every common message, so one message
@@ -29,14 +31,6 @@ pub enum LinkError {
         address: String,
         /// The I/O error.
         source: std::io::Error,
-    },
-    /// Sending failed in a way that will not heal (the link is gone).
-    #[error("link {address} failed: {message}")]
-    Io {
-        /// The address as given.
-        address: String,
-        /// What failed.
-        message: String,
     },
 }
 

@@ -4,6 +4,7 @@
 
 use nalgebra::{Point3, Vector3};
 
+use crate::link::dialect::MavResult;
 use crate::link::{Flavour, Mode};
 use crate::vehicle::{wrap_angle, VehicleConfig};
 use crate::world::{Contact, Scratch, World};
@@ -114,21 +115,6 @@ pub struct Autopilot {
     scratch: Scratch,
 }
 
-/// Result of a command, as COMMAND_ACK will say.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum CommandResult {
-    /// Done or started.
-    Accepted,
-    /// Not now (e.g. OFFBOARD without a setpoint stream).
-    TemporarilyRejected,
-    /// Not allowed in this state.
-    Denied,
-    /// Unknown command.
-    Unsupported,
-    /// A parameter is out of range.
-    Failed,
-}
-
 impl Autopilot {
     /// A disarmed vehicle on the ground at `home`, facing `heading`.
     pub fn new(
@@ -169,27 +155,27 @@ impl Autopilot {
     }
 
     /// Arm (`true`) or disarm; `force` disarms in the air.
-    pub fn arm(&mut self, arm: bool, force: bool) -> CommandResult {
+    pub fn arm(&mut self, arm: bool, force: bool) -> MavResult {
         if arm {
             if self.crashed.is_some() {
-                return CommandResult::Denied;
+                return MavResult::MAV_RESULT_DENIED;
             }
             self.armed = true;
-            CommandResult::Accepted
+            MavResult::MAV_RESULT_ACCEPTED
         } else if self.landed == Landed::OnGround || force {
             self.armed = false;
             self.takeoff_target = None;
-            CommandResult::Accepted
+            MavResult::MAV_RESULT_ACCEPTED
         } else {
-            CommandResult::Denied
+            MavResult::MAV_RESULT_DENIED
         }
     }
 
     /// MAV_CMD_NAV_TAKEOFF: `param7` is AMSL on PX4 (`home_amsl` given),
     /// relative on ArduPilot; NaN means the default altitude.
-    pub fn takeoff(&mut self, param7: f32, home_amsl: f32) -> CommandResult {
+    pub fn takeoff(&mut self, param7: f32, home_amsl: f32) -> MavResult {
         if !self.armed || self.crashed.is_some() {
-            return CommandResult::Denied;
+            return MavResult::MAV_RESULT_DENIED;
         }
         let alt = if param7.is_nan() {
             self.default_takeoff_alt
@@ -200,41 +186,41 @@ impl Autopilot {
             }
         };
         if !(alt.is_finite() && alt > 0.5 && alt < 1000.0) {
-            return CommandResult::Failed;
+            return MavResult::MAV_RESULT_FAILED;
         }
         match self.flavour {
             Flavour::Px4 => self.mode = Mode::Takeoff,
             Flavour::ArduPilot => {
                 if self.mode != Mode::External {
-                    return CommandResult::Denied;
+                    return MavResult::MAV_RESULT_DENIED;
                 }
             }
         }
         self.takeoff_target = Some(alt);
         self.landed = Landed::Takeoff;
-        CommandResult::Accepted
+        MavResult::MAV_RESULT_ACCEPTED
     }
 
     /// MAV_CMD_NAV_LAND.
-    pub fn land(&mut self) -> CommandResult {
+    pub fn land(&mut self) -> MavResult {
         if self.crashed.is_some() {
-            return CommandResult::Denied;
+            return MavResult::MAV_RESULT_DENIED;
         }
         self.mode = Mode::Land;
         self.takeoff_target = None;
-        CommandResult::Accepted
+        MavResult::MAV_RESULT_ACCEPTED
     }
 
     /// A mode change requested at sim time `now`.
-    pub fn set_mode(&mut self, mode: Mode, now: f64) -> CommandResult {
+    pub fn set_mode(&mut self, mode: Mode, now: f64) -> MavResult {
         match (self.flavour, mode) {
-            (_, Mode::Other(_)) => return CommandResult::Unsupported,
+            (_, Mode::Other(_)) => return MavResult::MAV_RESULT_UNSUPPORTED,
             (Flavour::Px4, Mode::External) => {
                 let fresh = self
                     .setpoint
                     .is_some_and(|(t, _)| now - t <= PX4_OFFBOARD_ENTRY_S);
                 if !fresh {
-                    return CommandResult::TemporarilyRejected;
+                    return MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
                 }
             }
             (Flavour::Px4, Mode::Takeoff) => return self.takeoff(f32::NAN, 0.0),
@@ -247,7 +233,7 @@ impl Autopilot {
         if mode != Mode::External && self.flavour == Flavour::ArduPilot {
             self.takeoff_target = None;
         }
-        CommandResult::Accepted
+        MavResult::MAV_RESULT_ACCEPTED
     }
 
     /// A velocity setpoint arrived at sim time `now`.
@@ -503,16 +489,16 @@ mod tests {
         let w = World::empty([100.0, 100.0], 50.0);
         let mut a = ap(Flavour::Px4);
         let mut t = 0.0;
-        assert_eq!(a.takeoff(f32::NAN, 0.0), CommandResult::Denied);
-        assert_eq!(a.arm(true, false), CommandResult::Accepted);
-        assert_eq!(a.takeoff(f32::NAN, 0.0), CommandResult::Accepted);
+        assert_eq!(a.takeoff(f32::NAN, 0.0), MavResult::MAV_RESULT_DENIED);
+        assert_eq!(a.arm(true, false), MavResult::MAV_RESULT_ACCEPTED);
+        assert_eq!(a.takeoff(f32::NAN, 0.0), MavResult::MAV_RESULT_ACCEPTED);
         fly(&mut a, &w, &mut t, 6.0);
         assert!((a.altitude() - 5.0).abs() < 0.2, "{}", a.altitude());
         assert_eq!(a.mode, Mode::Hold);
         // OFFBOARD needs a live stream first.
         assert_eq!(
             a.set_mode(Mode::External, t),
-            CommandResult::TemporarilyRejected
+            MavResult::MAV_RESULT_TEMPORARILY_REJECTED
         );
         let sp = VelocityTarget {
             velocity: Vector3::new(2.0, 0.0, 0.0),
@@ -520,7 +506,10 @@ mod tests {
             yaw_rate: None,
         };
         a.on_setpoint(sp, t);
-        assert_eq!(a.set_mode(Mode::External, t), CommandResult::Accepted);
+        assert_eq!(
+            a.set_mode(Mode::External, t),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
         for _ in 0..10 {
             a.on_setpoint(sp, t);
             fly(&mut a, &w, &mut t, 0.1);
@@ -539,9 +528,13 @@ mod tests {
         let mut a = ap(Flavour::ArduPilot);
         let mut t = 0.0;
         a.arm(true, false);
-        assert_eq!(a.takeoff(4.0, 0.0), CommandResult::Denied, "needs GUIDED");
+        assert_eq!(
+            a.takeoff(4.0, 0.0),
+            MavResult::MAV_RESULT_DENIED,
+            "needs GUIDED"
+        );
         a.set_mode(Mode::External, t);
-        assert_eq!(a.takeoff(4.0, 0.0), CommandResult::Accepted);
+        assert_eq!(a.takeoff(4.0, 0.0), MavResult::MAV_RESULT_ACCEPTED);
         fly(&mut a, &w, &mut t, 5.0);
         assert!((a.altitude() - 4.0).abs() < 0.2);
         a.on_setpoint(
@@ -603,7 +596,7 @@ mod tests {
         a.takeoff(f32::NAN, 0.0);
         fly(&mut a, &w, &mut t, 0.04);
         assert!(a.altitude() > 0.0 && a.altitude() < 0.2);
-        assert_eq!(a.set_mode(Mode::Manual, t), CommandResult::Accepted);
+        assert_eq!(a.set_mode(Mode::Manual, t), MavResult::MAV_RESULT_ACCEPTED);
         fly(&mut a, &w, &mut t, 2.0);
         assert!(a.crashed.is_none());
         assert_eq!(a.mode, Mode::Manual);
@@ -617,7 +610,7 @@ mod tests {
         a.arm(true, false);
         a.takeoff(f32::NAN, 0.0);
         fly(&mut a, &w, &mut t, 6.0);
-        assert_eq!(a.arm(false, false), CommandResult::Denied);
+        assert_eq!(a.arm(false, false), MavResult::MAV_RESULT_DENIED);
         a.land();
         fly(&mut a, &w, &mut t, 8.0);
         assert_eq!(a.landed, Landed::OnGround);

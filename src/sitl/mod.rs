@@ -1,10 +1,13 @@
 //! `navbridge sitl`: a MAVLink vehicle endpoint (system 1, component 1) that
 //! steps the same world, vehicle and beams as the env, and answers like PX4
-//! or ArduPilot copter would. Time is simulated: each physics tick advances
-//! `speed` times the wall-clock tick, so tests can fly faster than real time.
+//! or ArduPilot copter would. Time is simulated and advances in fixed ticks
+//! of `physics_dt_s` (20 ms by default), one every `physics_dt_s / speed` of
+//! wall time, so tests can fly faster than real time. A tick is never
+//! skipped: when the machine falls behind, the simulation runs slower than
+//! `speed`, it never jumps.
 //!
 //! Pieces: [`autopilot`] (modes, setpoint rules, response, collisions; pure),
-//! [`telemetry`] (what goes on the wire), [`transport`] (UDP endpoints and
+//! [`telemetry`] (what goes on the wire, the [`Emitter`]), [`transport`] (UDP endpoints and
 //! fault injection), and the loop here that ties them together.
 
 pub mod autopilot;
@@ -16,27 +19,30 @@ use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::Duration;
 
-use nalgebra::{Point3, Vector3};
+use nalgebra::Point3;
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
 use tokio::sync::{mpsc, watch};
 
 use crate::env::{Env, EnvConfig, EnvError, EpisodeSpec};
 use crate::error::InputError;
-use crate::link::dialect::{self, MavCmd, MavResult, MavSeverity};
-use crate::link::{encode_v2, Address, Flavour, LinkError, Mode, Msg};
+use crate::link::command::ack;
+use crate::link::dialect::{MavCmd, MavResult, MavSeverity};
+use crate::link::{encode_v2, Address, CommandArgs, Flavour, LinkError, Mode, Msg, SysComp};
 use crate::observation::NUM_BEAMS;
-use crate::sensing::SensorConfig;
 use crate::world::generate::Knobs;
 use crate::world::{Scenario, Scratch, World};
-use autopilot::{Autopilot, CommandResult, Event, Response};
-use telemetry::{Streams, Telemetry};
+use autopilot::{Autopilot, Event, Response};
+pub use telemetry::Emitter;
+use telemetry::Streams;
 pub use transport::LinkFaults;
 
-/// Our system and component id.
+/// Our system id.
 pub const SYSTEM_ID: u8 = 1;
 /// The autopilot component.
 pub const COMPONENT_ID: u8 = 1;
+/// Who the SITL is on the wire.
+pub const VEHICLE: SysComp = SysComp::new(SYSTEM_ID, COMPONENT_ID);
 
 /// Faults of the sensors, all off by default.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -291,11 +297,11 @@ pub struct SitlState {
     pub sim_time_s: f64,
     /// Position, world frame.
     pub position: Point3<f32>,
-    /// Armed.
+    /// Whether the motors are armed.
     pub armed: bool,
-    /// Mode.
+    /// The flight mode.
     pub mode: Mode,
-    /// Crashed.
+    /// Whether it has hit something.
     pub crashed: bool,
 }
 
@@ -350,7 +356,9 @@ impl Sitl {
         let mut sim = Runner::new(cfg, mission, transport);
         let wall_tick = Duration::from_secs_f32(sim.cfg.physics_dt_s / sim.cfg.speed);
         let mut tick = tokio::time::interval(wall_tick);
-        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+        // Behind schedule, every tick still runs (each one `physics_dt_s` of
+        // vehicle time) and the next waits a full period: slower, never a jump.
+        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         tokio::pin!(shutdown);
         loop {
             tokio::select! {
@@ -371,7 +379,7 @@ struct Runner {
     mission: Mission,
     transport: transport::Transport,
     ap: Autopilot,
-    tel: Telemetry,
+    emitter: Emitter,
     streams: Streams,
     now: f64,
     seq: u8,
@@ -392,7 +400,7 @@ impl Runner {
             cfg.response,
             mission.takeoff_alt_m,
         );
-        let tel = Telemetry::new(
+        let emitter = Emitter::new(
             cfg.flavour,
             mission.origin,
             cfg.home_global,
@@ -404,7 +412,7 @@ impl Runner {
             mission,
             transport,
             ap,
-            tel,
+            emitter,
             streams: Streams::default(),
             now: 0.0,
             seq: 0,
@@ -515,7 +523,7 @@ impl Runner {
                 self.send(&msg);
             }
             other => {
-                if let Some(msg) = self.tel.message(other, &self.ap, now) {
+                if let Some(msg) = self.emitter.message(other, &self.ap, now) {
                     self.send(&msg);
                 }
             }
@@ -539,36 +547,22 @@ impl Runner {
                 }
             }
         }
-        let _ = SensorConfig::beam_directions;
         r
     }
 
     fn handle(&mut self, inc: transport::Incoming) {
         self.report.received += 1;
-        let from = (inc.header.system_id, inc.header.component_id);
+        let from = SysComp::sender(&inc.header);
         match inc.msg {
-            Msg::COMMAND_LONG(c) => {
-                if !targets_us(c.target_system, c.target_component) {
-                    return;
-                }
-                let p = [
-                    c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
-                ];
-                self.command(c.command, p, from);
+            Msg::COMMAND_LONG(c) if VEHICLE.is_targeted_by(c.target_system, c.target_component) => {
+                self.command(CommandArgs::from_long(&c), from);
             }
-            Msg::COMMAND_INT(c) => {
-                if !targets_us(c.target_system, c.target_component) {
-                    return;
-                }
-                let p = [
-                    c.param1, c.param2, c.param3, c.param4, c.x as f32, c.y as f32, c.z,
-                ];
-                self.command(c.command, p, from);
+            Msg::COMMAND_INT(c) if VEHICLE.is_targeted_by(c.target_system, c.target_component) => {
+                self.command(CommandArgs::from_int(&c), from);
             }
-            Msg::SET_POSITION_TARGET_LOCAL_NED(sp) => {
-                if !targets_us(sp.target_system, sp.target_component) {
-                    return;
-                }
+            Msg::SET_POSITION_TARGET_LOCAL_NED(sp)
+                if VEHICLE.is_targeted_by(sp.target_system, sp.target_component) =>
+            {
                 if let Some(t) = telemetry::velocity_target(&sp, self.ap.heading) {
                     self.report.setpoints += 1;
                     self.ap.on_setpoint(t, self.now);
@@ -580,11 +574,12 @@ impl Runner {
 
     // REQUEST_AUTOPILOT_CAPABILITIES is deprecated but still sent by MAVSDK.
     #[allow(deprecated)]
-    fn command(&mut self, cmd: MavCmd, p: [f32; 7], from: (u32, u8)) {
+    fn command(&mut self, args: CommandArgs, from: SysComp) {
+        let (cmd, p) = (args.command, args.params_f32());
         let result = match cmd {
             MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
                 let r = self.ap.arm(p[0] > 0.5, (p[1] - 21196.0).abs() < 0.5);
-                if r == CommandResult::Accepted {
+                if r == MavResult::MAV_RESULT_ACCEPTED {
                     self.text(false, if p[0] > 0.5 { "Armed" } else { "Disarmed" });
                 }
                 r
@@ -594,14 +589,14 @@ impl Runner {
             MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH => self.ap.set_mode(Mode::Rtl, self.now),
             MavCmd::MAV_CMD_DO_SET_MODE => {
                 if (p[0] as u32) & 1 == 0 {
-                    CommandResult::Denied
+                    MavResult::MAV_RESULT_DENIED
                 } else {
                     let mode = self
                         .cfg
                         .flavour
                         .decode(self.cfg.flavour.custom_mode_from_params(p[1], p[2]));
                     let r = self.ap.set_mode(mode, self.now);
-                    if r == CommandResult::Accepted {
+                    if r == MavResult::MAV_RESULT_ACCEPTED {
                         let name = self.cfg.flavour.mode_name(mode);
                         self.text(false, &format!("Mode {name}"));
                     }
@@ -610,9 +605,9 @@ impl Runner {
             }
             MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => {
                 if self.streams.set_interval(p[0] as u32, p[1], self.now) {
-                    CommandResult::Accepted
+                    MavResult::MAV_RESULT_ACCEPTED
                 } else {
-                    CommandResult::Denied
+                    MavResult::MAV_RESULT_DENIED
                 }
             }
             MavCmd::MAV_CMD_REQUEST_MESSAGE => {
@@ -622,41 +617,19 @@ impl Runner {
                     self.emit(id);
                     return;
                 }
-                CommandResult::Denied
+                MavResult::MAV_RESULT_DENIED
             }
             MavCmd::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES => {
                 self.ack(cmd, MavResult::MAV_RESULT_ACCEPTED, from);
                 self.emit(telemetry::ids::AUTOPILOT_VERSION);
                 return;
             }
-            _ => CommandResult::Unsupported,
+            _ => MavResult::MAV_RESULT_UNSUPPORTED,
         };
-        let r = match result {
-            CommandResult::Accepted => MavResult::MAV_RESULT_ACCEPTED,
-            CommandResult::TemporarilyRejected => MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
-            CommandResult::Denied => MavResult::MAV_RESULT_DENIED,
-            CommandResult::Unsupported => MavResult::MAV_RESULT_UNSUPPORTED,
-            CommandResult::Failed => MavResult::MAV_RESULT_FAILED,
-        };
-        self.ack(cmd, r, from);
+        self.ack(cmd, result, from);
     }
 
-    fn ack(&mut self, command: MavCmd, result: MavResult, to: (u32, u8)) {
-        let msg = Msg::COMMAND_ACK(dialect::COMMAND_ACK_DATA {
-            command,
-            result,
-            progress: 0,
-            result_param2: 0,
-            target_system: to.0.min(255) as u8,
-            target_component: to.1,
-        });
-        self.send(&msg);
+    fn ack(&mut self, command: MavCmd, result: MavResult, to: SysComp) {
+        self.send(&ack(to, command, result));
     }
 }
-
-fn targets_us(system: u8, component: u8) -> bool {
-    (system == 0 || system == SYSTEM_ID) && (component == 0 || component == COMPONENT_ID)
-}
-
-#[allow(dead_code)]
-fn _unused(_: Vector3<f32>) {}

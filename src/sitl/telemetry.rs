@@ -8,30 +8,26 @@ use super::autopilot::{Autopilot, Landed, VelocityTarget};
 use crate::link::dialect::{self, *};
 use crate::link::{Flavour, Mode, Msg};
 
-/// Message ids the SITL can send.
+/// Message ids the SITL can send: the dialect's `MessageData::ID`s, the
+/// same ones the bridge asks for (bridge/streams.rs). Each is named after
+/// its message, which documents it.
+#[allow(missing_docs)]
 pub mod ids {
-    /// HEARTBEAT
-    pub const HEARTBEAT: u32 = 0;
-    /// SYS_STATUS
-    pub const SYS_STATUS: u32 = 1;
-    /// ATTITUDE
-    pub const ATTITUDE: u32 = 30;
-    /// LOCAL_POSITION_NED
-    pub const LOCAL_POSITION_NED: u32 = 32;
-    /// GLOBAL_POSITION_INT
-    pub const GLOBAL_POSITION_INT: u32 = 33;
-    /// DISTANCE_SENSOR (all 35 beams)
-    pub const DISTANCE_SENSOR: u32 = 132;
-    /// BATTERY_STATUS
-    pub const BATTERY_STATUS: u32 = 147;
-    /// AUTOPILOT_VERSION
-    pub const AUTOPILOT_VERSION: u32 = 148;
-    /// EXTENDED_SYS_STATE
-    pub const EXTENDED_SYS_STATE: u32 = 245;
-    /// HOME_POSITION
-    pub const HOME_POSITION: u32 = 242;
-    /// OBSTACLE_DISTANCE
-    pub const OBSTACLE_DISTANCE: u32 = 330;
+    use crate::link::dialect::*;
+    use mavlink::MessageData;
+
+    pub const HEARTBEAT: u32 = HEARTBEAT_DATA::ID;
+    pub const SYS_STATUS: u32 = SYS_STATUS_DATA::ID;
+    pub const ATTITUDE: u32 = ATTITUDE_DATA::ID;
+    pub const LOCAL_POSITION_NED: u32 = LOCAL_POSITION_NED_DATA::ID;
+    pub const GLOBAL_POSITION_INT: u32 = GLOBAL_POSITION_INT_DATA::ID;
+    /// Stands for all 35 beams, one DISTANCE_SENSOR each.
+    pub const DISTANCE_SENSOR: u32 = DISTANCE_SENSOR_DATA::ID;
+    pub const BATTERY_STATUS: u32 = BATTERY_STATUS_DATA::ID;
+    pub const AUTOPILOT_VERSION: u32 = AUTOPILOT_VERSION_DATA::ID;
+    pub const EXTENDED_SYS_STATE: u32 = EXTENDED_SYS_STATE_DATA::ID;
+    pub const HOME_POSITION: u32 = HOME_POSITION_DATA::ID;
+    pub const OBSTACLE_DISTANCE: u32 = OBSTACLE_DISTANCE_DATA::ID;
 
     /// Every message the SITL can produce on request.
     pub const ALL: [u32; 11] = [
@@ -131,7 +127,7 @@ impl Streams {
 
 /// Builds telemetry messages from the autopilot's state.
 #[derive(Debug, Clone)]
-pub struct Telemetry {
+pub struct Emitter {
     flavour: Flavour,
     origin: Point3<f32>,
     home_global: [f64; 3],
@@ -140,11 +136,11 @@ pub struct Telemetry {
 
 use crate::link::local_to_global;
 
-impl Telemetry {
+impl Emitter {
     /// For a vehicle whose local origin is `origin` (world frame) at
     /// `home_global` = [lat, lon, alt AMSL].
     pub fn new(flavour: Flavour, origin: Point3<f32>, home_global: [f64; 3], range_m: f32) -> Self {
-        Telemetry {
+        Emitter {
             flavour,
             origin,
             home_global,

@@ -1,0 +1,44 @@
+//! Why `fly` stops before or outside a flight (a flight that ends is an
+//! [`Outcome`](super::Outcome) in the report, not an error).
+
+use crate::error::InputError;
+use crate::link::LinkError;
+
+/// Errors that stop `fly` before or outside a flight.
+#[derive(Debug, thiserror::Error)]
+pub enum BridgeError {
+    /// The link could not be opened.
+    #[error(transparent)]
+    Link(#[from] LinkError),
+    /// Bad input.
+    #[error(transparent)]
+    Input(#[from] InputError),
+    /// Nothing heard.
+    #[error("no autopilot heartbeat on {address} within {secs:.0} s")]
+    NoHeartbeat {
+        /// The address.
+        address: String,
+        /// Seconds waited.
+        secs: f32,
+    },
+    /// Position, attitude or home never came.
+    #[error("the vehicle sends no {what}; the bridge needs it")]
+    NoTelemetry {
+        /// What is missing.
+        what: &'static str,
+    },
+    /// The vehicle refused a step of the flow.
+    #[error("the vehicle refused to {what}: {result}")]
+    Refused {
+        /// What was asked.
+        what: String,
+        /// The result, or "no answer".
+        result: String,
+    },
+    /// Someone else changed the mode before the flight began.
+    #[error("{0}")]
+    TakenOver(String),
+    /// Disarmed and no take-off asked for.
+    #[error("the vehicle is disarmed; pass --takeoff-alt M to arm and take off")]
+    Disarmed,
+}

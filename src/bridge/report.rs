@@ -1,0 +1,77 @@
+//! How a flight went: what the flight logic records while it flies
+//! ([`FlightLog`]) and the report made from it in one place.
+
+use nalgebra::Point3;
+use tokio::time::Instant;
+
+use super::safety::Outcome;
+use crate::link::Flavour;
+
+/// How a flight went.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct FlightReport {
+    /// How it ended.
+    pub outcome: Outcome,
+    /// Why, in words.
+    pub message: String,
+    /// The autopilot ("px4" / "ardupilot").
+    pub autopilot: String,
+    /// Distance flown while the bridge was in control, m.
+    pub path_length_m: f32,
+    /// Local positions while in control, every control step.
+    #[serde(skip)]
+    pub trajectory: Vec<Point3<f32>>,
+    /// Seconds in control (vehicle time).
+    pub duration_s: f32,
+    /// Setpoints sent.
+    pub setpoints_sent: u64,
+    /// Controller steps.
+    pub controller_steps: u64,
+    /// Safety and flow events, in order.
+    pub events: Vec<String>,
+}
+
+/// What the flight logic records as it goes.
+#[derive(Debug, Default)]
+pub struct FlightLog {
+    /// The autopilot, once its heartbeat came.
+    pub flavour: Option<Flavour>,
+    /// Events in order (each also sent as STATUSTEXT).
+    pub events: Vec<String>,
+    /// Local positions at each controller step.
+    pub trajectory: Vec<Point3<f32>>,
+    /// Distance flown while in control, m.
+    pub path_length_m: f32,
+    /// Controller steps that produced a setpoint.
+    pub steps: u64,
+    /// When the bridge took control.
+    pub engaged_at: Option<Instant>,
+}
+
+impl FlightReport {
+    /// The report of a flight that ended with `outcome` because of `message`,
+    /// with `setpoints_sent` setpoints; durations are wall time × `time_scale`.
+    pub fn new(
+        outcome: Outcome,
+        message: String,
+        log: FlightLog,
+        setpoints_sent: u64,
+        time_scale: f32,
+    ) -> Self {
+        FlightReport {
+            outcome,
+            message,
+            autopilot: log
+                .flavour
+                .map_or("unknown".into(), |f| format!("{f:?}").to_lowercase()),
+            path_length_m: log.path_length_m,
+            trajectory: log.trajectory,
+            duration_s: log
+                .engaged_at
+                .map_or(0.0, |t| t.elapsed().as_secs_f32() * time_scale),
+            setpoints_sent,
+            controller_steps: log.steps,
+            events: log.events,
+        }
+    }
+}

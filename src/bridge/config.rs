@@ -29,9 +29,9 @@ pub enum Goal {
 /// Everything `fly` needs.
 #[derive(Debug, Clone)]
 pub struct BridgeConfig {
-    /// The autopilot link.
+    /// Where the autopilot is (udpin/udpout/tcp/serial address).
     pub connect: Address,
-    /// The goal.
+    /// Where to fly, local or global.
     pub goal: Goal,
     /// Arm and take off to this altitude first.
     pub takeoff_alt_m: Option<f32>,

@@ -10,13 +10,13 @@ pub enum BridgeError {
     /// The link could not be opened.
     #[error(transparent)]
     Link(#[from] LinkError),
-    /// Bad input.
+    /// A value the user gave is out of range.
     #[error(transparent)]
     Input(#[from] InputError),
-    /// Nothing heard.
+    /// No autopilot answered on the link.
     #[error("no autopilot heartbeat on {address} within {secs:.0} s")]
     NoHeartbeat {
-        /// The address.
+        /// The link it listened on.
         address: String,
         /// Seconds waited.
         secs: f32,

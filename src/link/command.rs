@@ -38,7 +38,7 @@ impl SysComp {
 /// A command as the receiver sees it, whichever message carried it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CommandArgs {
-    /// The command.
+    /// What is asked for.
     pub command: MavCmd,
     /// Params 1..7. For COMMAND_INT, x and y (params 5 and 6) are decoded
     /// as MAVLink defines them: degrees × 1e7 in a global frame, metres ×
@@ -166,7 +166,7 @@ mod tests {
             command: MavCmd::MAV_CMD_DO_REPOSITION,
             target_system: 1,
             target_component: 191,
-            frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+            frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT,
             current: 0,
             autocontinue: 0,
         });

@@ -54,7 +54,7 @@ pub enum Landed {
     OnGround,
     /// Climbing out.
     Takeoff,
-    /// Flying.
+    /// Airborne, after the take-off climb.
     InAir,
     /// Descending to land.
     Landing,

@@ -70,9 +70,9 @@ pub struct SitlConfig {
     pub endpoints: Vec<Address>,
     /// Vehicle response model.
     pub response: Response,
-    /// Link faults.
+    /// Loss, latency and duplication on every endpoint.
     pub link_faults: LinkFaults,
-    /// Sensor faults.
+    /// Range noise and beam dropout.
     pub sensor_faults: SensorFaults,
     /// Simulated seconds per wall-clock second.
     pub speed: f32,
@@ -171,7 +171,7 @@ impl SitlConfig {
 pub struct Mission {
     /// The env episode it came from.
     pub spec: EpisodeSpec,
-    /// The world.
+    /// The obstacles, shared with the env that drew them.
     pub world: Arc<World>,
     /// The local origin in world coordinates (ground below the start).
     pub origin: Point3<f32>,
@@ -334,7 +334,7 @@ impl Sitl {
         self.transport.local_addrs().to_vec()
     }
 
-    /// The mission.
+    /// The episode drawn from the seed.
     pub fn mission(&self) -> &Mission {
         &self.mission
     }

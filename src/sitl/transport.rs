@@ -34,7 +34,7 @@ pub struct Incoming {
     pub endpoint: usize,
     /// Its header.
     pub header: mavlink::MavHeader,
-    /// The message.
+    /// The decoded frame.
     pub msg: Msg,
 }
 

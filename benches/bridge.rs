@@ -78,7 +78,7 @@ fn pipeline(
         tel.update(SysComp::sender(&h), &m, now);
     }
     let sp = pilot.decide(tel, goal).expect("fresh telemetry");
-    encode_v2(1, 191, 0, &offboard::message(&sp, (1, 1), 0))
+    encode_v2(1, 191, 0, &offboard::message(&sp, SysComp::new(1, 1), 0))
 }
 
 fn sensor_to_setpoint(c: &mut Criterion) {

@@ -134,7 +134,8 @@ impl World {
         }
     }
 
-    /// The same answer by testing every obstacle (for benchmarks and tests).
+    /// The same answer as [`World::cast_ray`] from every obstacle, no index:
+    /// the reference that tests and benchmarks compare the grid against.
     pub fn cast_ray_brute_force(&self, origin: &Point3<f32>, dir: &Vector3<f32>, max: f32) -> f32 {
         let ray = Ray::new(*origin, *dir);
         let mut best = self.cast_ray_frame(origin, dir, max).unwrap_or(max);

@@ -16,7 +16,7 @@ use navbridge::env::EnvConfig;
 use navbridge::link::dialect::{self, MavAutopilot, MavModeFlag, MavState, MavType};
 use navbridge::link::ranges::distance_sensor;
 use navbridge::link::{decode_all, encode_v2, Msg};
-use navbridge::reactive::{Reactive, ReactiveConfig};
+use navbridge::reactive::Reactive;
 
 fn burst(seq: &mut u8, t_ms: u32) -> Vec<u8> {
     let mut out = Vec::new();
@@ -83,15 +83,7 @@ fn pipeline(
 
 fn sensor_to_setpoint(c: &mut Criterion) {
     let env = EnvConfig::default();
-    let mut pilot = Pilot::new(
-        Box::new(Reactive::new(
-            ReactiveConfig::default(),
-            env.normalisation.clone(),
-            env.vehicle.clone(),
-            env.dt_s,
-        )),
-        &env,
-    );
+    let mut pilot = Pilot::new(Box::new(Reactive::for_env(&env)), &env);
     let mut tel = Telemetry::default();
     let mut seq = 0u8;
     let bursts: Vec<Vec<u8>> = (0..64).map(|k| burst(&mut seq, k * 100)).collect();

@@ -1,9 +1,15 @@
 //! The one interface every way of flying shares: the reactive baseline, the
 //! learned policies, and whatever the bridge runs on a real vehicle. A
 //! controller sees only observations (never the world), and carries whatever
-//! memory it has itself.
+//! memory it has itself. [`Choice`] is how a command picks one.
 
+use std::path::{Path, PathBuf};
+
+use crate::env::EnvConfig;
+use crate::error::InputError;
 use crate::observation::Observation;
+use crate::policy::{Policy, PolicyError};
+use crate::reactive::Reactive;
 use crate::vehicle::Action;
 
 /// Maps observations to actions, one step at a time.
@@ -18,4 +24,139 @@ pub trait Controller: Send {
     fn act(&mut self, observation: &Observation) -> Action;
     /// A short name for reports ("reactive", "frsvg0", ...).
     fn name(&self) -> String;
+}
+
+/// The policy that flies when no controller is named: FRSVG(0) as shipped,
+/// looked up relative to the working directory (the repository root).
+pub const BUNDLED_POLICY: &str = "policies/frsvg0.safetensors";
+
+/// The `--controller` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Kind {
+    /// The reactive baseline ([`Reactive`]).
+    Reactive,
+    /// A learned policy from `--policy FILE`.
+    Policy,
+}
+
+/// Which controller flies: what `--controller` and `--policy` asked for.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Choice {
+    /// The reactive baseline.
+    Reactive,
+    /// A policy file the user named.
+    Policy(PathBuf),
+    /// [`BUNDLED_POLICY`], or the reactive baseline where it is missing.
+    Bundled,
+}
+
+/// A loaded controller that can be copied, one per worker.
+#[derive(Debug, Clone)]
+pub enum Flier {
+    /// The reactive baseline.
+    Reactive(Reactive),
+    /// A policy and the file it came from.
+    Policy {
+        /// Its weights file.
+        path: PathBuf,
+        /// The policy, ready to fly (boxed: it is large beside the reactive controller).
+        policy: Box<Policy>,
+    },
+}
+
+impl Choice {
+    /// The choice that `--controller` and `--policy` make together; a
+    /// policy file alone means `policy`, neither means [`Choice::Bundled`].
+    pub fn from_flags(kind: Option<Kind>, policy: Option<PathBuf>) -> Result<Choice, InputError> {
+        match (kind, policy) {
+            (None, None) => Ok(Choice::Bundled),
+            (Some(Kind::Reactive), None) => Ok(Choice::Reactive),
+            (Some(Kind::Policy) | None, Some(p)) => Ok(Choice::Policy(p)),
+            (Some(Kind::Policy), None) => Err(InputError::invalid(
+                "--controller",
+                "`policy` needs --policy FILE",
+            )),
+            (Some(Kind::Reactive), Some(_)) => Err(InputError::invalid(
+                "--policy",
+                "given with --controller reactive",
+            )),
+        }
+    }
+
+    /// Loads the controller for the episodes of `env`; a policy must have
+    /// been made for them ([`crate::policy::PolicyCard::check_env`]).
+    pub fn load(&self, env: &EnvConfig) -> Result<Flier, PolicyError> {
+        let path = match self {
+            Choice::Reactive => return Ok(Flier::Reactive(Reactive::for_env(env))),
+            Choice::Policy(p) => p.as_path(),
+            Choice::Bundled if Path::new(BUNDLED_POLICY).exists() => Path::new(BUNDLED_POLICY),
+            Choice::Bundled => {
+                tracing::warn!("{BUNDLED_POLICY} not found: flying the reactive controller");
+                return Ok(Flier::Reactive(Reactive::for_env(env)));
+            }
+        };
+        let policy = Policy::load(path)?;
+        policy.card().check_env(path, env)?;
+        Ok(Flier::Policy {
+            path: path.to_path_buf(),
+            policy: Box::new(policy),
+        })
+    }
+
+    /// [`Choice::load`], boxed for a single flight.
+    pub fn build(&self, env: &EnvConfig) -> Result<Box<dyn Controller>, PolicyError> {
+        Ok(self.load(env)?.boxed())
+    }
+}
+
+impl Flier {
+    /// A fresh copy to fly.
+    pub fn boxed(&self) -> Box<dyn Controller> {
+        match self {
+            Flier::Reactive(r) => Box::new(r.clone()),
+            Flier::Policy { policy, .. } => Box::new(Policy::clone(policy)),
+        }
+    }
+
+    /// The policy, if this is one.
+    pub fn policy(&self) -> Option<&Policy> {
+        match self {
+            Flier::Reactive(_) => None,
+            Flier::Policy { policy, .. } => Some(&**policy),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn flags_combine_into_one_choice() {
+        let p = || Some(PathBuf::from("p.safetensors"));
+        assert_eq!(Choice::from_flags(None, None).unwrap(), Choice::Bundled);
+        assert_eq!(
+            Choice::from_flags(Some(Kind::Reactive), None).unwrap(),
+            Choice::Reactive
+        );
+        assert_eq!(
+            Choice::from_flags(None, p()).unwrap(),
+            Choice::Policy("p.safetensors".into())
+        );
+        assert_eq!(
+            Choice::from_flags(Some(Kind::Policy), p()).unwrap(),
+            Choice::Policy("p.safetensors".into())
+        );
+        let e = Choice::from_flags(Some(Kind::Policy), None).unwrap_err();
+        assert!(e.to_string().contains("--controller"), "{e}");
+        let e = Choice::from_flags(Some(Kind::Reactive), p()).unwrap_err();
+        assert!(e.to_string().contains("--policy"), "{e}");
+    }
+
+    #[test]
+    fn reactive_needs_no_file() {
+        let env = EnvConfig::default();
+        let c = Choice::Reactive.build(&env).unwrap();
+        assert_eq!(c.name(), "reactive");
+    }
 }

@@ -1,5 +1,7 @@
 //! Error types of the library. Bad input from the outside world (a file, a
 //! flag, a sensor value) is an [`InputError`]: the binary maps it to exit code 2.
+//! Other library errors say whether they are bad input through [`Blame`];
+//! [`crate::is_input_error`] asks any of them.
 
 use std::path::PathBuf;
 
@@ -48,5 +50,17 @@ impl InputError {
             what: what.into(),
             why: why.into(),
         }
+    }
+}
+
+/// Whose fault an error is: the user's (bad input, exit code 2) or not.
+pub trait Blame {
+    /// True when the user can fix it by changing a flag or a file.
+    fn is_input(&self) -> bool;
+}
+
+impl Blame for InputError {
+    fn is_input(&self) -> bool {
+        true
     }
 }

@@ -9,6 +9,7 @@
 //! ([`plot`]); learning ([`learn`]: FRSVG(0), RSVG(0), DDPG) and the frozen
 //! policies it makes ([`policy`]); the MAVLink edge ([`link`]), the SITL emulator ([`sitl`]),
 //! the companion-computer bridge ([`bridge`]) and the loopback [`demo`].
+//! Shared file helpers are in [`fsutil`], error types in [`error`].
 //! docs/architecture.md shows how data flows between them.
 #![deny(unused_must_use)]
 #![warn(missing_docs)]
@@ -19,6 +20,7 @@ pub mod demo;
 pub mod env;
 pub mod error;
 pub mod eval;
+pub mod fsutil;
 pub mod learn;
 pub mod link;
 pub mod observation;
@@ -31,3 +33,22 @@ pub mod sensing;
 pub mod sitl;
 pub mod vehicle;
 pub mod world;
+
+/// Whether `err` (one link of an error chain) is the user's fault: bad
+/// input that deserves exit code 2 rather than a runtime failure. The one
+/// place that knows which library error types carry that verdict.
+pub fn is_input_error(err: &(dyn std::error::Error + 'static)) -> bool {
+    use error::Blame;
+    use learn::train::LearnError;
+    if let Some(e) = err.downcast_ref::<error::InputError>() {
+        return e.is_input();
+    }
+    if let Some(e) = err.downcast_ref::<policy::PolicyError>() {
+        return Blame::is_input(e);
+    }
+    err.downcast_ref::<LearnError>().is_some_and(|l| match l {
+        LearnError::Input(_) => true,
+        LearnError::Policy(p) => Blame::is_input(p),
+        _ => false,
+    })
+}

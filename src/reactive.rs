@@ -7,6 +7,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::controller::Controller;
+use crate::env::EnvConfig;
 use crate::observation::{Normalisation, Observation};
 use crate::sensing::{beam_index, AZIMUTHS_DEG};
 use crate::vehicle::{wrap_angle, Action, VehicleConfig};
@@ -67,6 +68,17 @@ impl Reactive {
             dt_s,
             speed_mps: 0.0,
         }
+    }
+
+    /// The default tuning for the episodes of `env`: its normalisation,
+    /// vehicle limits and time step.
+    pub fn for_env(env: &EnvConfig) -> Self {
+        Reactive::new(
+            ReactiveConfig::default(),
+            env.normalisation.clone(),
+            env.vehicle.clone(),
+            env.dt_s,
+        )
     }
 
     /// Clearance of azimuth plane `az`: the level beam and the ±30° beams

@@ -13,7 +13,7 @@ use navbridge::controller::Controller;
 use navbridge::env::EnvConfig;
 use navbridge::link::dialect::{self, MavCmd, MavResult};
 use navbridge::link::{decode_all, encode_v2, Flavour, Msg};
-use navbridge::reactive::{Reactive, ReactiveConfig};
+use navbridge::reactive::Reactive;
 use navbridge::sitl::{LinkFaults, Sitl, SitlConfig, SitlReport};
 use navbridge::world::Scenario;
 use rand::{Rng, SeedableRng};
@@ -27,12 +27,7 @@ fn scenario() -> Scenario {
 }
 
 fn reactive(env: &EnvConfig) -> Box<dyn Controller> {
-    Box::new(Reactive::new(
-        ReactiveConfig::default(),
-        env.normalisation.clone(),
-        env.vehicle.clone(),
-        env.dt_s,
-    ))
+    Box::new(Reactive::for_env(env))
 }
 
 struct Run {

@@ -7,7 +7,7 @@ use nalgebra::Point3;
 use navbridge::controller::Controller;
 use navbridge::env::{Env, EnvConfig, EpisodeSpec, Outcome};
 use navbridge::eval::{self, EvalConfig};
-use navbridge::reactive::{Reactive, ReactiveConfig};
+use navbridge::reactive::Reactive;
 use navbridge::sensing::{beam_angles, beam_index, SensorConfig, FORWARD_BEAM};
 use navbridge::world::generate::Knobs;
 use navbridge::world::{generate, EnvKind, FamilyKind, Obstacle, Scratch, World};
@@ -28,12 +28,7 @@ fn env() -> Env {
 }
 
 fn reactive(cfg: &EnvConfig) -> Reactive {
-    Reactive::new(
-        ReactiveConfig::default(),
-        cfg.normalisation.clone(),
-        cfg.vehicle.clone(),
-        cfg.dt_s,
-    )
+    Reactive::for_env(cfg)
 }
 
 #[test]

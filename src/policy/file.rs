@@ -55,6 +55,18 @@ pub enum PolicyError {
         /// Details.
         message: String,
     },
+    /// The card was made for other episode rules than this run's.
+    #[error("invalid --policy: {path}: trained with {what} = {card}, but this run uses {run}")]
+    NotForEnv {
+        /// The weights file.
+        path: PathBuf,
+        /// Which constant differs.
+        what: &'static str,
+        /// Its value in the card.
+        card: String,
+        /// Its value in this run.
+        run: String,
+    },
     /// A tensor operation failed (not the user's fault).
     #[error("tensor error: {0}")]
     Tensor(#[from] candle_core::Error),
@@ -64,6 +76,12 @@ impl PolicyError {
     /// Whether the error is about the input files (exit code 2).
     pub fn is_input(&self) -> bool {
         !matches!(self, PolicyError::Tensor(_))
+    }
+}
+
+impl crate::error::Blame for PolicyError {
+    fn is_input(&self) -> bool {
+        PolicyError::is_input(self)
     }
 }
 
@@ -182,6 +200,37 @@ impl PolicyCard {
             weights_fnv1a64: String::new(),
             evaluation: None,
         }
+    }
+
+    /// Checks that the policy in `path` with this card was made for the
+    /// episodes of `env` (time step, normalisation, action scales): flying
+    /// it elsewhere is bad input, not a silent misfit.
+    pub fn check_env(&self, path: &Path, env: &crate::env::EnvConfig) -> Result<(), PolicyError> {
+        let unfit = |what, card: String, run: String| PolicyError::NotForEnv {
+            path: path.to_path_buf(),
+            what,
+            card,
+            run,
+        };
+        if (self.dt_s - env.dt_s).abs() > 1e-6 {
+            return Err(unfit("dt_s", self.dt_s.to_string(), env.dt_s.to_string()));
+        }
+        if self.observation.normalisation != env.normalisation {
+            return Err(unfit(
+                "observation normalisation",
+                format!("{:?}", self.observation.normalisation),
+                format!("{:?}", env.normalisation),
+            ));
+        }
+        let scales = ActionScales::from(&env.vehicle);
+        if self.action_scales != scales {
+            return Err(unfit(
+                "action scales",
+                format!("{:?}", self.action_scales),
+                format!("{scales:?}"),
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -407,4 +456,42 @@ pub fn load(path: &Path) -> Result<(PolicyCard, HashMap<String, Tensor>), Policy
         )));
     }
     Ok((card, tensors))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::EnvConfig;
+
+    fn card(env: &EnvConfig) -> PolicyCard {
+        let net = NetConfig::preset("small", true).unwrap();
+        PolicyCard::new("frsvg0", &net, env, TrainingCard::default(), "test".into())
+    }
+
+    #[test]
+    fn a_card_fits_its_own_env_and_names_what_differs_elsewhere() {
+        let env = EnvConfig::default();
+        let card = card(&env);
+        card.check_env(Path::new("p.safetensors"), &env).unwrap();
+        let other = EnvConfig {
+            dt_s: 2.0 * env.dt_s,
+            ..env.clone()
+        };
+        let e = card
+            .check_env(Path::new("p.safetensors"), &other)
+            .unwrap_err();
+        assert!(e.is_input());
+        let msg = e.to_string();
+        assert!(
+            msg.contains("--policy") && msg.contains("p.safetensors") && msg.contains("dt_s"),
+            "{msg}"
+        );
+        let mut other = env.clone();
+        other.vehicle.max_speed_mps += 1.0;
+        let msg = card
+            .check_env(Path::new("p"), &other)
+            .unwrap_err()
+            .to_string();
+        assert!(msg.contains("action scales"), "{msg}");
+    }
 }

@@ -361,8 +361,31 @@ fn bad_eval_arguments_exit_2() {
         &["median"],
     );
     expect_usage_error(
-        &["eval", "--execution", "sample", "--json", json],
+        &[
+            "eval",
+            "--controller",
+            "reactive",
+            "--execution",
+            "sample",
+            "--json",
+            json,
+        ],
         &["--execution", "--policy"],
+    );
+    expect_usage_error(
+        &["eval", "--controller", "policy", "--json", json],
+        &["--controller", "--policy"],
+    );
+    expect_usage_error(
+        &[
+            "eval",
+            "--controller",
+            "reactive",
+            "--record-in-card",
+            "--json",
+            json,
+        ],
+        &["--record-in-card", "--policy"],
     );
     expect_usage_error(&["eval", "--json"], &["--json"]);
 }
@@ -374,7 +397,9 @@ fn an_env_config_file_changes_the_episodes() {
     let short = write(dir.path(), "short.toml", "max_time_s = 5.0\n");
     let o = navbridge(&[
         "eval",
-        "--config",
+        "--controller",
+        "reactive",
+        "--env-config",
         &short,
         "--envs",
         "I",
@@ -389,4 +414,93 @@ fn an_env_config_file_changes_the_episodes() {
     // Five seconds are too short for any mission of 150 m or more.
     assert_eq!(v["envs"][0]["trapped_rate"], 1.0);
     assert_eq!(v["envs"][0]["mean_steps"], 5.0);
+}
+
+#[test]
+fn eval_flies_the_bundled_policy_by_default() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("r.json");
+    let o = navbridge(&[
+        "eval",
+        "--envs",
+        "I",
+        "--episodes",
+        "1",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        String::from_utf8_lossy(&o.stdout).contains("controller: frsvg0"),
+        "{}",
+        String::from_utf8_lossy(&o.stdout)
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(v["algo"], "frsvg0");
+    assert_eq!(v["policy"], "policies/frsvg0.safetensors");
+}
+
+#[test]
+fn a_policy_refuses_an_env_it_was_not_made_for() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("r.json");
+    let json = json.to_str().unwrap();
+    let slow = write(dir.path(), "slow.toml", "dt_s = 0.5\n");
+    // The bundled default and a named file alike.
+    expect_usage_error(
+        &["eval", "--env-config", &slow, "--json", json],
+        &["--policy", "frsvg0.safetensors", "dt_s"],
+    );
+    expect_usage_error(
+        &[
+            "eval",
+            "--policy",
+            "policies/ddpg.safetensors",
+            "--config",
+            &slow,
+            "--json",
+            json,
+        ],
+        &["--policy", "ddpg.safetensors", "dt_s"],
+    );
+}
+
+#[test]
+fn a_rejected_eval_leaves_no_json_behind() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("r.json");
+    // --threads is checked after the report's path.
+    expect_usage_error(
+        &[
+            "eval",
+            "--controller",
+            "reactive",
+            "--threads",
+            "0",
+            "--json",
+            json.to_str().unwrap(),
+        ],
+        &["--threads"],
+    );
+    assert!(!json.exists(), "an empty report was left behind");
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
+}
+
+#[test]
+fn train_flags_are_typed() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let out = out.to_str().unwrap();
+    expect_usage_error(
+        &["train", "--algo", "sac", "--out", out],
+        &["--algo", "sac"],
+    );
+    let typo = write(dir.path(), "t.toml", "episodez = 3\n");
+    for flag in ["--train-config", "--config"] {
+        expect_usage_error(
+            &["train", "--algo", "frsvg0", flag, &typo, "--out", out],
+            &["t.toml", "episodez"],
+        );
+    }
 }

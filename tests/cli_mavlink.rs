@@ -3,6 +3,7 @@
 //! exits 0. Deadlines only guard against hangs.
 
 use std::io::{BufRead, BufReader};
+use std::path::Path;
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
@@ -98,6 +99,41 @@ fn fly_refuses_bad_input() {
 }
 
 #[test]
+fn fly_checks_its_controller_and_outputs_before_connecting() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("f.json");
+    let json = json.to_str().unwrap();
+    // A rejected flag after --json leaves no empty report behind.
+    expect_usage_error(
+        &[
+            "fly",
+            "--goal",
+            "1,2,3",
+            "--json",
+            json,
+            "--setpoint-hz",
+            "5",
+        ],
+        &["--setpoint-hz"],
+    );
+    assert!(!Path::new(json).exists(), "an empty report was left behind");
+    // The default controller is the bundled policy, which refuses other
+    // episode rules; --config still means --env-config.
+    let slow = dir.path().join("slow.toml");
+    std::fs::write(&slow, "dt_s = 0.5\n").unwrap();
+    for flag in ["--env-config", "--config"] {
+        expect_usage_error(
+            &["fly", "--goal", "1,2,3", flag, slow.to_str().unwrap()],
+            &["--policy", "frsvg0.safetensors", "dt_s"],
+        );
+    }
+    expect_usage_error(
+        &["fly", "--goal", "1,2,3", "--controller", "policy"],
+        &["--controller", "--policy FILE"],
+    );
+}
+
+#[test]
 fn sitl_and_demo_refuse_bad_input() {
     expect_usage_error(&["sitl", "--autopilot", "inav"], &["--autopilot", "inav"]);
     expect_usage_error(
@@ -113,6 +149,12 @@ fn sitl_and_demo_refuse_bad_input() {
     expect_usage_error(&["sitl", "--response", "springy"], &["--response"]);
     expect_usage_error(&["sitl", "--home", "47,8"], &["--home"]);
     expect_usage_error(&["sitl", "--env", "IX"], &["IX"]);
+    // Every accepted spelling parses (the flag after it is what fails).
+    for a in ["px4", "PX4", "ardupilot", "ArduPilot", "apm", "arducopter"] {
+        expect_usage_error(&["sitl", "--autopilot", a, "--speed", "0"], &["--speed"]);
+    }
+    expect_usage_error(&["sitl", "--response", "lag", "--speed", "0"], &["--speed"]);
+    expect_usage_error(&["demo", "--autopilot", "inav"], &["--autopilot", "inav"]);
     expect_usage_error(&["demo", "--env", "V"], &["V"]);
     expect_usage_error(
         &["demo", "--policy", "nope.safetensors"],

@@ -1,0 +1,214 @@
+//! What several subcommands share: argument groups, typed flag values, and
+//! the async runtime with its shutdown signal.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{Context, Result};
+
+use navbridge::bridge::{FlightReport, Outcome};
+use navbridge::controller::{Choice, Kind};
+use navbridge::env::EnvConfig;
+use navbridge::error::InputError;
+use navbridge::fsutil;
+use navbridge::link::Flavour;
+use navbridge::sitl::autopilot::Response;
+use navbridge::world::generate::Knobs;
+use navbridge::world::{EnvKind, Scenario};
+
+/// Which world to fly in.
+#[derive(clap::Args, Debug, Clone)]
+pub struct WorldArgs {
+    /// Environment I, II, III or IV.
+    #[arg(long, default_value = "I")]
+    pub env: String,
+    /// A scenario file (TOML, see sitl/) instead of a built-in environment.
+    #[arg(long)]
+    pub scenario: Option<PathBuf>,
+    /// Obstacle density multiplier (paper Fig. 10).
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
+    pub density: f32,
+    /// Area multiplier (paper Fig. 11).
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
+    pub scale: f32,
+}
+
+impl WorldArgs {
+    /// The scenario file, or the built-in environment's scenario.
+    pub fn scenario(&self) -> Result<Scenario, InputError> {
+        match &self.scenario {
+            Some(path) => Scenario::load(path),
+            None => Ok(self.env.parse::<EnvKind>()?.scenario()),
+        }
+    }
+
+    /// The density and scale multipliers, checked.
+    pub fn knobs(&self) -> Result<Knobs, InputError> {
+        knobs(self.density, self.scale)
+    }
+}
+
+/// Checked density and scale multipliers.
+pub fn knobs(density: f32, scale: f32) -> Result<Knobs, InputError> {
+    Knobs { density, scale }.validated()
+}
+
+/// The environment constants: `--env-config FILE` (once `--config`).
+#[derive(clap::Args, Debug, Clone)]
+pub struct EnvConfigArg {
+    /// Environment constants (TOML with the fields of `EnvConfig`): dt, vehicle limits, normalisation.
+    #[arg(long = "env-config", alias = "config", value_name = "FILE")]
+    pub env_config: Option<PathBuf>,
+}
+
+impl EnvConfigArg {
+    /// The file's configuration (the defaults without one), checked.
+    pub fn load(&self) -> Result<EnvConfig, InputError> {
+        let cfg: EnvConfig = match &self.env_config {
+            None => EnvConfig::default(),
+            Some(p) => fsutil::read_toml(p)?,
+        };
+        cfg.validated()
+    }
+}
+
+/// Which controller flies (default: the bundled FRSVG(0) policy).
+#[derive(clap::Args, Debug, Clone)]
+pub struct ControllerArgs {
+    /// Controller: reactive or policy (default: the bundled policies/frsvg0.safetensors,
+    /// or reactive where it is missing).
+    #[arg(long, value_enum)]
+    pub controller: Option<Kind>,
+    /// Policy file (NAME.safetensors with NAME.json next to it); implies --controller policy.
+    #[arg(long)]
+    pub policy: Option<PathBuf>,
+}
+
+impl ControllerArgs {
+    /// The choice these flags make.
+    pub fn choice(&self) -> Result<Choice, InputError> {
+        Choice::from_flags(self.controller, self.policy.clone())
+    }
+}
+
+/// `--autopilot`: the SITL's MAVLink flavour.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Autopilot {
+    /// PX4 (OFFBOARD mode).
+    Px4,
+    /// ArduPilot (GUIDED mode).
+    #[value(alias = "apm", alias = "arducopter")]
+    Ardupilot,
+}
+
+impl From<Autopilot> for Flavour {
+    fn from(a: Autopilot) -> Self {
+        match a {
+            Autopilot::Px4 => Flavour::Px4,
+            Autopilot::Ardupilot => Flavour::ArduPilot,
+        }
+    }
+}
+
+/// `--response`: how the simulated vehicle follows setpoints.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ResponseArg {
+    /// Exactly as commanded (the paper's eq. 7).
+    Ideal,
+    /// First-order lag with acceleration limits.
+    Lag,
+}
+
+impl From<ResponseArg> for Response {
+    fn from(r: ResponseArg) -> Self {
+        match r {
+            ResponseArg::Ideal => Response::Ideal,
+            ResponseArg::Lag => Response::lag(),
+        }
+    }
+}
+
+/// `N` comma-separated finite numbers given to flag `what`.
+pub fn parse_floats<const N: usize>(what: &str, s: &str) -> Result<[f64; N], InputError> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    if parts.len() != N {
+        return Err(InputError::invalid(
+            what,
+            format!("{s:?}: expected {N} comma-separated numbers"),
+        ));
+    }
+    let mut out = [0.0; N];
+    for (o, p) in out.iter_mut().zip(&parts) {
+        *o = p
+            .parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite())
+            .ok_or_else(|| {
+                InputError::invalid(what, format!("{s:?}: {p:?} is not a finite number"))
+            })?;
+    }
+    Ok(out)
+}
+
+/// Creates `dir` and its parents, as bad input when that fails.
+pub fn create_dir(dir: &Path) -> Result<(), InputError> {
+    std::fs::create_dir_all(dir).map_err(|source| InputError::Write {
+        path: dir.to_path_buf(),
+        source,
+    })
+}
+
+/// The async runtime of the MAVLink commands (two workers suffice).
+pub fn runtime() -> Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .context("starting the async runtime")
+}
+
+/// Completes on SIGINT or SIGTERM.
+pub async fn signals() {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{signal, SignalKind};
+        match signal(SignalKind::terminate()) {
+            Ok(mut term) => {
+                tokio::select! {
+                    _ = tokio::signal::ctrl_c() => {},
+                    _ = term.recv() => {},
+                }
+            }
+            Err(_) => {
+                let _ = tokio::signal::ctrl_c().await;
+            }
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = tokio::signal::ctrl_c().await;
+    }
+}
+
+/// The one-line summary of a flight on stdout.
+pub fn print_flight(r: &FlightReport) {
+    println!(
+        "outcome: {:?} ({}); autopilot {}; {:.1} m flown in {:.1} s; {} controller steps; {} setpoints sent",
+        r.outcome, r.message, r.autopilot, r.path_length_m, r.duration_s, r.controller_steps, r.setpoints_sent
+    );
+}
+
+/// Exit code of a flight: 0 on arrival or an operator's interrupt.
+pub fn flight_exit(o: &Outcome) -> ExitCode {
+    match o {
+        Outcome::Arrived | Outcome::Interrupted => ExitCode::SUCCESS,
+        _ => ExitCode::from(1),
+    }
+}
+
+/// "collision with X" or "no collision", for the simulator's summaries.
+pub fn collision_text(collision: Option<&str>) -> String {
+    collision.map_or("no collision".to_string(), |c| {
+        format!("collision with {c}")
+    })
+}

@@ -1,0 +1,86 @@
+//! `navbridge demo`: SITL and bridge over loopback UDP, one mission, a
+//! picture, exit 0 on success.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Result;
+
+use navbridge::demo::{self, DemoConfig, DemoReport};
+use navbridge::fsutil;
+use navbridge::sitl::SitlConfig;
+use navbridge::world::EnvKind;
+
+use super::common::{self, Autopilot, ControllerArgs, ResponseArg};
+
+/// SITL + bridge over loopback UDP: one mission, a picture, exit 0 on success.
+#[derive(clap::Args, Debug, Clone)]
+pub struct Args {
+    /// Environment I, II, III or IV.
+    #[arg(long, default_value = "I")]
+    env: String,
+    /// Episode seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[command(flatten)]
+    controller: ControllerArgs,
+    /// Autopilot flavour of the SITL: px4 or ardupilot.
+    #[arg(long, value_enum, ignore_case = true, default_value = "px4")]
+    autopilot: Autopilot,
+    /// Vehicle response: ideal or lag.
+    #[arg(long, value_enum, default_value = "ideal")]
+    response: ResponseArg,
+    /// Simulated seconds per wall second.
+    #[arg(long, default_value_t = 5.0, allow_negative_numbers = true)]
+    speed: f32,
+    /// Where to write the trajectory picture.
+    #[arg(long, default_value = "out/demo.png")]
+    png: PathBuf,
+}
+
+/// Flies the mission, prints both sides' summaries; exit 0 on success.
+pub fn run(a: Args) -> Result<ExitCode> {
+    let scenario = a.env.parse::<EnvKind>()?.scenario();
+    let mut sitl = SitlConfig::new(scenario, a.seed);
+    sitl.flavour = a.autopilot.into();
+    sitl.response = a.response.into();
+    sitl.speed = a.speed;
+    let controller = a.controller.choice()?.build(&sitl.env)?;
+    if let Some(dir) = a.png.parent().filter(|d| !d.as_os_str().is_empty()) {
+        common::create_dir(dir)?;
+    }
+    fsutil::check_writable(&a.png)?;
+    println!("controller: {}", controller.name());
+    let cfg = DemoConfig {
+        sitl,
+        png: Some(a.png.clone()),
+        time_limit_s: 400.0,
+    };
+    let r = common::runtime()?.block_on(demo::run(cfg, controller, common::signals()))?;
+    print_report(&r);
+    Ok(if r.success() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
+}
+
+fn print_report(r: &DemoReport) {
+    print!("{}", r.mission.describe());
+    common::print_flight(&r.flight);
+    println!(
+        "simulator: {:.1} m flown in {:.0} s, goal {}, {}",
+        r.sitl.path_length_m,
+        r.sitl.sim_time_s,
+        if r.sitl.reached_goal {
+            "reached"
+        } else {
+            "not reached"
+        },
+        common::collision_text(r.sitl.collision.as_deref()),
+    );
+    if let Some(p) = &r.png {
+        println!("wrote {}", p.display());
+    }
+    println!("demo: {}", if r.success() { "SUCCESS" } else { "FAILED" });
+}

@@ -1,0 +1,260 @@
+//! `navbridge eval`: fly a controller over many episodes per environment
+//! (the paper's Table I) and write the JSON report.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::Arc;
+
+use anyhow::{Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use navbridge::controller::{Choice, Flier};
+use navbridge::env::Env;
+use navbridge::error::InputError;
+use navbridge::eval::{self, EpisodeRecord, EvalConfig, Report};
+use navbridge::fsutil;
+use navbridge::plot::{view_around, MapPlot, Track};
+use navbridge::policy::file::{self as policy_file, EvaluationCard};
+use navbridge::policy::Execution;
+use navbridge::world::{EnvKind, Scenario, World};
+
+use super::common::{self, ControllerArgs, EnvConfigArg};
+
+/// Evaluate a controller over many episodes (the paper's Table I).
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    #[command(flatten)]
+    controller: ControllerArgs,
+    /// Record the result in the policy's card (with --policy).
+    #[arg(long)]
+    record_in_card: bool,
+    /// Environments, comma separated.
+    #[arg(long, default_value = "I,II,III,IV")]
+    envs: String,
+    /// Scenario files to evaluate on instead of --envs (repeatable).
+    #[arg(long)]
+    scenario: Vec<PathBuf>,
+    /// Episodes per environment.
+    #[arg(long, default_value_t = 100)]
+    episodes: usize,
+    /// Evaluation seed.
+    #[arg(long, default_value_t = 0, allow_negative_numbers = true)]
+    seed: u64,
+    /// Obstacle density multiplier.
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
+    density: f32,
+    /// Area multiplier.
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
+    scale: f32,
+    #[command(flatten)]
+    env_config: EnvConfigArg,
+    /// Where to write the JSON report.
+    #[arg(long)]
+    json: PathBuf,
+    /// Draw the trajectories of the first few episodes per environment here.
+    #[arg(long)]
+    plot_dir: Option<PathBuf>,
+    /// How many episodes per environment to draw with --plot-dir.
+    #[arg(long, default_value_t = 3)]
+    plots: usize,
+    /// Worker threads (default: all cores). Results do not depend on it.
+    #[arg(long)]
+    threads: Option<usize>,
+    /// How a policy acts: `mean` (tanh(mu), the default) or `sample`
+    /// (tanh(mu + sigma * nu), noise seeded per episode).
+    #[arg(long, default_value_t = Execution::Mean)]
+    execution: Execution,
+}
+
+/// Everything checked and loaded before the first episode flies.
+struct Plan {
+    cfg: EvalConfig,
+    flier: Flier,
+    choice: Choice,
+    threads: usize,
+}
+
+/// Runs the evaluation, prints the table, writes the report (and pictures).
+pub fn run(a: Args) -> Result<ExitCode> {
+    let plan = plan(&a)?;
+    println!("controller: {}", plan.flier.boxed().name());
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(plan.threads)
+        .build()
+        .context("building the worker pool")?;
+    let bar = progress_bar((plan.cfg.scenarios.len() * a.episodes) as u64);
+    let make = || plan.flier.boxed();
+    let records = pool.install(|| eval::evaluate(&plan.cfg, make, &|| bar.inc(1)))?;
+    bar.finish_and_clear();
+    let (name, algo) = match &plan.flier {
+        Flier::Policy { path, policy } => {
+            (path.display().to_string(), policy.card().algorithm.clone())
+        }
+        Flier::Reactive(_) => ("reactive".to_string(), "reactive".to_string()),
+    };
+    let report = eval::summarize(&plan.cfg, &name, &algo, &records);
+    if a.record_in_card {
+        record_in_card(&plan, &report)?;
+    }
+    print!("{}", report.table());
+    fsutil::write_atomic(&a.json, serde_json::to_string_pretty(&report)?.as_bytes())?;
+    println!("wrote {}", a.json.display());
+    if let Some(dir) = &a.plot_dir {
+        draw_trajectories(&plan.cfg, &records, &algo, dir)?;
+        println!("wrote trajectory pictures to {}", dir.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Checks every flag and file, in the order the user reads them.
+fn plan(a: &Args) -> Result<Plan> {
+    let knobs = common::knobs(a.density, a.scale)?;
+    if a.episodes == 0 || a.episodes > 1_000_000 {
+        return Err(InputError::invalid(
+            "--episodes",
+            format!("{} is outside [1, 1000000]", a.episodes),
+        )
+        .into());
+    }
+    let scenarios = scenarios(&a.envs, &a.scenario)?;
+    let env = a.env_config.load()?;
+    let choice = a.controller.choice()?;
+    let flier = match choice.load(&env)? {
+        Flier::Policy { path, policy } => Flier::Policy {
+            path,
+            policy: Box::new(policy.with_execution(a.execution)),
+        },
+        reactive => reactive,
+    };
+    check_policy_flags(a, &choice, &flier)?;
+    fsutil::check_writable(&a.json)?;
+    if let Some(dir) = &a.plot_dir {
+        common::create_dir(dir)?;
+    }
+    let threads = match a.threads {
+        Some(t) if t == 0 || t > 1024 => {
+            return Err(
+                InputError::invalid("--threads", format!("{t} is outside [1, 1024]")).into(),
+            )
+        }
+        Some(t) => t,
+        None => std::thread::available_parallelism().map_or(1, |n| n.get()),
+    };
+    let cfg = EvalConfig {
+        scenarios,
+        episodes: a.episodes,
+        seed: a.seed,
+        knobs,
+        env,
+        keep_trajectories: if a.plot_dir.is_some() { a.plots } else { 0 },
+    };
+    Ok(Plan {
+        cfg,
+        flier,
+        choice,
+        threads,
+    })
+}
+
+/// The scenario files, or the built-in environments of `--envs`.
+fn scenarios(envs: &str, files: &[PathBuf]) -> Result<Vec<Scenario>, InputError> {
+    if files.is_empty() {
+        Ok(EnvKind::parse_list(envs)?
+            .into_iter()
+            .map(EnvKind::scenario)
+            .collect())
+    } else {
+        files.iter().map(|p| Scenario::load(p)).collect()
+    }
+}
+
+/// `--record-in-card` and `--execution` only make sense for a policy.
+fn check_policy_flags(a: &Args, choice: &Choice, flier: &Flier) -> Result<(), InputError> {
+    if a.record_in_card && !matches!(choice, Choice::Policy(_)) {
+        return Err(InputError::invalid("--record-in-card", "needs --policy"));
+    }
+    if a.execution != Execution::Mean && flier.policy().is_none() {
+        return Err(InputError::invalid(
+            "--execution",
+            format!(
+                "`{}` needs a policy (--policy FILE or the bundled one): the reactive controller has no distribution",
+                a.execution
+            ),
+        ));
+    }
+    Ok(())
+}
+
+fn progress_bar(total: u64) -> ProgressBar {
+    let bar = ProgressBar::new(total);
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} eval [{elapsed_precise}] {bar:40} {pos}/{len} episodes ({per_sec}, eta {eta})")
+            .expect("valid template"),
+    );
+    bar
+}
+
+/// Writes the result into the policy's card.
+fn record_in_card(plan: &Plan, report: &Report) -> Result<()> {
+    let (Choice::Policy(path), Some(policy)) = (&plan.choice, plan.flier.policy()) else {
+        return Ok(());
+    };
+    let mut card = policy.card().clone();
+    card.evaluation = Some(EvaluationCard {
+        seed: plan.cfg.seed,
+        envs: report.envs.clone(),
+        average: report.average.clone(),
+    });
+    policy_file::write_card(
+        &policy_file::card_path(&policy_file::weights_path(path)),
+        &card,
+    )?;
+    Ok(())
+}
+
+/// One picture per kept trajectory, named by environment, index and outcome.
+fn draw_trajectories(
+    cfg: &EvalConfig,
+    records: &[EpisodeRecord],
+    algo: &str,
+    dir: &Path,
+) -> Result<()> {
+    for rec in records.iter().filter(|r| r.trajectory.is_some()) {
+        let points = rec.trajectory.as_deref().unwrap_or_default();
+        let world = episode_world(cfg, rec)?;
+        let view = view_around(points.iter().copied().chain([rec.spec.goal]), 40.0);
+        let path = dir.join(format!(
+            "env-{}-episode-{}-{}.png",
+            rec.env,
+            rec.index,
+            format!("{:?}", rec.outcome).to_lowercase()
+        ));
+        MapPlot {
+            world: &world,
+            title: format!(
+                "ENV-{} episode {} ({}): {:?}, {:.0} m flown",
+                rec.env, rec.index, algo, rec.outcome, rec.path_length_m
+            ),
+            start_goal: Some((rec.spec.start, rec.spec.goal)),
+            tracks: vec![Track {
+                points,
+                outcome: rec.outcome,
+            }],
+            view: Some(view),
+            size_px: (900, 900),
+        }
+        .render_png(&path)?;
+    }
+    Ok(())
+}
+
+/// The world an evaluated episode flew in, rebuilt from its spec.
+fn episode_world(cfg: &EvalConfig, rec: &EpisodeRecord) -> Result<Arc<World>> {
+    let mut env = Env::new(
+        cfg.env.clone(),
+        vec![cfg.scenarios[rec.row].clone()],
+        cfg.knobs,
+    )?;
+    env.reset_to(rec.spec.clone());
+    Ok(Arc::clone(env.world()))
+}

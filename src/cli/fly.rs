@@ -1,0 +1,157 @@
+//! `navbridge fly`: the bridge, flying a vehicle to a goal over MAVLink.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::Result;
+
+use navbridge::bridge::{BridgeConfig, Geofence, Goal};
+use navbridge::error::InputError;
+use navbridge::fsutil;
+use navbridge::link::Address;
+
+use super::common::{self, ControllerArgs, EnvConfigArg};
+
+/// The bridge: fly a vehicle to a goal over MAVLink with a controller.
+#[derive(clap::Args, Debug, Clone)]
+pub struct Args {
+    /// MAVLink connection: udpin:, udpout:, tcpin:, tcpout:HOST:PORT or serial:DEVICE:BAUD.
+    #[arg(long, default_value = "udpin:0.0.0.0:14540")]
+    connect: String,
+    /// Goal N,E,ALT: metres from the vehicle's local origin, altitude above it.
+    #[arg(long, allow_hyphen_values = true)]
+    goal: Option<String>,
+    /// Goal LAT,LON,ALT: degrees, altitude in m above home.
+    #[arg(long, allow_hyphen_values = true)]
+    goal_global: Option<String>,
+    #[command(flatten)]
+    controller: ControllerArgs,
+    /// Arm and take off to this altitude (m) first.
+    #[arg(long, allow_negative_numbers = true)]
+    takeoff_alt: Option<f32>,
+    /// Land on arrival (default: hold).
+    #[arg(long)]
+    land: bool,
+    /// Record everything sent and received to this .tlog.
+    #[arg(long)]
+    record: Option<PathBuf>,
+    /// Hold and report "trapped" after this many seconds without progress.
+    #[arg(long, default_value_t = 60.0, allow_negative_numbers = true)]
+    trapped_after: f32,
+    /// Brake when no range message came for this long, ms.
+    #[arg(long, default_value_t = 500)]
+    stale_ranges_ms: u64,
+    /// Stop commanding after this long without a heartbeat, s.
+    #[arg(long, default_value_t = 3.0, allow_negative_numbers = true)]
+    heartbeat_timeout: f32,
+    /// Geofence: lowest altitude, m above home.
+    #[arg(long, default_value_t = 0.3, allow_negative_numbers = true)]
+    fence_min_alt: f32,
+    /// Geofence: highest altitude, m above home.
+    #[arg(long, default_value_t = 120.0, allow_negative_numbers = true)]
+    fence_max_alt: f32,
+    /// Geofence: largest distance from home, m.
+    #[arg(long, default_value_t = 2000.0, allow_negative_numbers = true)]
+    fence_radius: f32,
+    /// Setpoint stream rate, Hz.
+    #[arg(long, default_value_t = 20.0, allow_negative_numbers = true)]
+    setpoint_hz: f32,
+    /// Simulation only: vehicle seconds per wall second (match the SITL's --speed).
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
+    time_scale: f32,
+    /// Seconds to wait for the autopilot's first heartbeat.
+    #[arg(long, default_value_t = 30.0, allow_negative_numbers = true)]
+    connect_timeout: f32,
+    #[command(flatten)]
+    env_config: EnvConfigArg,
+    /// Write the flight report as JSON here.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+/// `--goal` or `--goal-global`, exactly one of them.
+fn goal(a: &Args) -> Result<Goal, InputError> {
+    match (&a.goal, &a.goal_global) {
+        (Some(g), None) => {
+            let [n, e, alt] = common::parse_floats::<3>("--goal", g)?;
+            Ok(Goal::Local(nalgebra::Point3::new(
+                n as f32, e as f32, alt as f32,
+            )))
+        }
+        (None, Some(g)) => {
+            let [lat, lon, alt] = common::parse_floats::<3>("--goal-global", g)?;
+            Ok(Goal::Global {
+                lat,
+                lon,
+                alt: alt as f32,
+            })
+        }
+        (Some(_), Some(_)) => Err(InputError::invalid(
+            "--goal",
+            "give --goal or --goal-global, not both",
+        )),
+        (None, None) => Err(InputError::invalid(
+            "--goal",
+            "a goal is needed: --goal N,E,ALT or --goal-global LAT,LON,ALT",
+        )),
+    }
+}
+
+/// A positive, finite number of seconds given to flag `what`.
+fn secs(what: &str, v: f32) -> Result<Duration, InputError> {
+    if v.is_finite() && v > 0.0 && v < 1e6 {
+        Ok(Duration::from_secs_f32(v))
+    } else {
+        Err(InputError::invalid(
+            what,
+            format!("{v} is not a positive number of seconds"),
+        ))
+    }
+}
+
+/// The bridge's configuration from the flags, checked (outputs included:
+/// a flight must not end in a report that cannot be written).
+fn config(a: &Args) -> Result<BridgeConfig, InputError> {
+    let connect: Address = a.connect.parse()?;
+    let mut cfg = BridgeConfig::new(connect, goal(a)?);
+    cfg.takeoff_alt_m = a.takeoff_alt;
+    cfg.land = a.land;
+    cfg.record = a.record.clone();
+    cfg.env = a.env_config.load()?;
+    cfg.safety.trapped_after = secs("--trapped-after", a.trapped_after)?;
+    cfg.safety.heartbeat_timeout = secs("--heartbeat-timeout", a.heartbeat_timeout)?;
+    if a.stale_ranges_ms == 0 {
+        return Err(InputError::invalid("--stale-ranges-ms", "must be positive"));
+    }
+    cfg.safety.stale_ranges = Duration::from_millis(a.stale_ranges_ms);
+    cfg.safety.geofence = Geofence {
+        min_alt_m: a.fence_min_alt,
+        max_alt_m: a.fence_max_alt,
+        max_radius_m: a.fence_radius,
+    };
+    cfg.setpoint_hz = a.setpoint_hz;
+    cfg.time_scale = a.time_scale;
+    cfg.connect_timeout = secs("--connect-timeout", a.connect_timeout)?;
+    if let Some(p) = &a.record {
+        fsutil::check_writable(p)?;
+    }
+    if let Some(p) = &a.json {
+        fsutil::check_writable(p)?;
+    }
+    cfg.validated()
+}
+
+/// Flies to the goal; exit 0 on arrival or interrupt, 1 otherwise.
+pub fn run(a: Args) -> Result<ExitCode> {
+    let cfg = config(&a)?;
+    let controller = a.controller.choice()?.build(&cfg.env)?;
+    println!("controller: {}", controller.name());
+    let rt = common::runtime()?;
+    let report = rt.block_on(navbridge::bridge::fly(cfg, controller, common::signals()))?;
+    common::print_flight(&report);
+    if let Some(p) = &a.json {
+        fsutil::write_atomic(p, serde_json::to_string_pretty(&report)?.as_bytes())?;
+    }
+    Ok(common::flight_exit(&report.outcome))
+}

@@ -1,0 +1,134 @@
+//! `navbridge sitl`: the SITL emulator, a MAVLink vehicle (PX4 or ArduPilot
+//! flavour) flying in a generated world until a signal or `--duration`.
+
+use std::io::Write;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::Result;
+
+use navbridge::error::InputError;
+use navbridge::sitl::{LinkFaults, SensorFaults, Sitl, SitlConfig};
+
+use super::common::{self, Autopilot, EnvConfigArg, ResponseArg, WorldArgs};
+
+/// The SITL emulator: a MAVLink vehicle (PX4 or ArduPilot flavour) flying in a generated world.
+#[derive(clap::Args, Debug, Clone)]
+pub struct Args {
+    #[command(flatten)]
+    world: WorldArgs,
+    /// Episode seed (world, start, goal as the env draws them).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Autopilot flavour: px4 or ardupilot.
+    #[arg(long, value_enum, ignore_case = true, default_value = "px4")]
+    autopilot: Autopilot,
+    /// Endpoint (repeatable): udpout:HOST:PORT or udpin:HOST:PORT.
+    #[arg(long = "mavlink", default_values_t = ["udpout:127.0.0.1:14540".to_string(), "udpout:127.0.0.1:14550".to_string()])]
+    mavlink: Vec<String>,
+    /// Vehicle response: ideal (eq. 7) or lag (first order, acceleration limits).
+    #[arg(long, value_enum, default_value = "ideal")]
+    response: ResponseArg,
+    /// Simulated seconds per wall-clock second (tests and demos run faster).
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
+    speed: f32,
+    /// Home position LAT,LON,ALT (deg, deg, m AMSL).
+    #[arg(long, default_value = "47.397742,8.545594,488.0")]
+    home: String,
+    /// Fault: probability of dropping a datagram (each direction).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    loss: f32,
+    /// Fault: added one-way latency, ms (each direction).
+    #[arg(long, default_value_t = 0)]
+    latency_ms: u64,
+    /// Fault: probability of duplicating a datagram.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    duplicate: f32,
+    /// Fault: Gaussian range noise, standard deviation in m.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    range_noise: f32,
+    /// Fault: probability that a beam's DISTANCE_SENSOR is skipped.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    beam_dropout: f32,
+    #[command(flatten)]
+    env_config: EnvConfigArg,
+    /// Stop after this many wall-clock seconds (default: run until SIGINT/SIGTERM).
+    #[arg(long, allow_negative_numbers = true)]
+    duration: Option<f32>,
+}
+
+/// The emulator's configuration from the flags, checked.
+fn config(a: &Args) -> Result<SitlConfig, InputError> {
+    let mut cfg = SitlConfig::new(a.world.scenario()?, a.seed);
+    cfg.knobs = a.world.knobs()?;
+    cfg.env = a.env_config.load()?;
+    cfg.flavour = a.autopilot.into();
+    cfg.endpoints = a
+        .mavlink
+        .iter()
+        .map(|s| s.parse())
+        .collect::<Result<_, _>>()?;
+    cfg.response = a.response.into();
+    cfg.speed = a.speed;
+    cfg.home_global = common::parse_floats::<3>("--home", &a.home)?;
+    cfg.link_faults = LinkFaults {
+        loss: a.loss,
+        latency: Duration::from_millis(a.latency_ms),
+        duplicate: a.duplicate,
+    };
+    cfg.sensor_faults = SensorFaults {
+        range_noise_m: a.range_noise,
+        beam_dropout: a.beam_dropout,
+    };
+    if let Some(d) = a.duration {
+        if !(d.is_finite() && d > 0.0) {
+            return Err(InputError::invalid(
+                "--duration",
+                "must be a positive number of seconds",
+            ));
+        }
+    }
+    cfg.validated()
+}
+
+/// Serves the vehicle until a signal (or `--duration`), then summarises.
+pub fn run(a: Args) -> Result<ExitCode> {
+    let cfg = config(&a)?;
+    let duration = a.duration;
+    common::runtime()?.block_on(async move {
+        let flavour = cfg.flavour;
+        let sitl = Sitl::bind(cfg).await?;
+        print!("{}", sitl.mission().describe());
+        let addrs: Vec<String> = sitl.local_addrs().iter().map(|a| a.to_string()).collect();
+        println!(
+            "{flavour:?} SITL (system 1, component 1) on {}",
+            addrs.join(", ")
+        );
+        let _ = std::io::stdout().flush();
+        let report = sitl
+            .run(async move {
+                match duration {
+                    Some(d) => {
+                        tokio::select! {
+                            _ = common::signals() => {},
+                            _ = tokio::time::sleep(Duration::from_secs_f32(d)) => {},
+                        }
+                    }
+                    None => common::signals().await,
+                }
+            })
+            .await;
+        println!(
+            "stopped after {:.1} s simulated: {:.1} m flown, goal {}, {}",
+            report.sim_time_s,
+            report.path_length_m,
+            if report.reached_goal {
+                "reached"
+            } else {
+                "not reached"
+            },
+            common::collision_text(report.collision.as_deref()),
+        );
+        Ok::<_, anyhow::Error>(ExitCode::SUCCESS)
+    })
+}

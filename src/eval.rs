@@ -223,10 +223,10 @@ pub fn summarize(cfg: &EvalConfig, policy: &str, algo: &str, records: &[EpisodeR
     let rows: Vec<EnvSummary> = cfg
         .scenarios
         .iter()
-        .map(|s| {
-            let name = row_name(s);
-            let rs: Vec<&EpisodeRecord> = records.iter().filter(|r| r.env == name).collect();
-            EnvSummary::of(name, &rs)
+        .enumerate()
+        .map(|(row, s)| {
+            let rs: Vec<&EpisodeRecord> = records.iter().filter(|r| r.row == row).collect();
+            EnvSummary::of(row_name(s), &rs)
         })
         .collect();
     let n = rows.len().max(1) as f64;

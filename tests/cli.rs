@@ -488,6 +488,46 @@ fn a_rejected_eval_leaves_no_json_behind() {
 }
 
 #[test]
+fn scenarios_with_one_name_stay_separate_rows() {
+    let dir = tempfile::tempdir().unwrap();
+    let short = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/data/short.toml"
+    ))
+    .unwrap();
+    let a = write(dir.path(), "a.toml", &short);
+    let b = write(
+        dir.path(),
+        "b.toml",
+        &short.replacen("per_km2 = 400.0", "per_km2 = 800.0", 1),
+    );
+    let json = dir.path().join("r.json");
+    let o = navbridge(&[
+        "eval",
+        "--controller",
+        "reactive",
+        "--scenario",
+        &a,
+        "--scenario",
+        &b,
+        "--episodes",
+        "2",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let envs = v["envs"].as_array().unwrap();
+    assert_eq!(envs.len(), 2);
+    for row in envs {
+        assert_eq!(row["env"], "short");
+        assert_eq!(row["episodes"], 2, "rows merged by name: {row}");
+    }
+    assert_eq!(v["average"]["episodes"], 4);
+}
+
+#[test]
 fn train_flags_are_typed() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");

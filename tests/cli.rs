@@ -528,6 +528,68 @@ fn scenarios_with_one_name_stay_separate_rows() {
 }
 
 #[test]
+fn record_in_card_records_how_it_evaluated() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    for ext in ["safetensors", "json"] {
+        std::fs::copy(
+            root.join(format!("policies/frsvg0.{ext}")),
+            dir.path().join(format!("p.{ext}")),
+        )
+        .unwrap();
+    }
+    let short = write(dir.path(), "short.toml", "max_time_s = 8.0\n");
+    let json = dir.path().join("r.json");
+    let o = navbridge(&[
+        "eval",
+        "--policy",
+        dir.path().join("p.safetensors").to_str().unwrap(),
+        "--record-in-card",
+        "--envs",
+        "II",
+        "--episodes",
+        "2",
+        "--seed",
+        "5",
+        "--density",
+        "0.5",
+        "--scale",
+        "0.75",
+        "--execution",
+        "sample",
+        "--env-config",
+        &short,
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let card: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("p.json")).unwrap()).unwrap();
+    let e = &card["evaluation"];
+    assert_eq!(e["seed"], 5);
+    let setup = &e["setup"];
+    assert_eq!(setup["density"], 0.5, "{e}");
+    assert_eq!(setup["scale"], 0.75);
+    assert_eq!(setup["execution"], "sample");
+    assert_eq!(setup["env"]["max_time_s"], 8.0);
+    // The card still loads.
+    let again = navbridge(&[
+        "eval",
+        "--policy",
+        dir.path().join("p.safetensors").to_str().unwrap(),
+        "--envs",
+        "II",
+        "--episodes",
+        "1",
+        "--env-config",
+        &short,
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(again.status.success(), "{}", stderr(&again));
+}
+
+#[test]
 fn train_flags_are_typed() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");

@@ -14,7 +14,7 @@ use navbridge::error::InputError;
 use navbridge::eval::{self, EpisodeRecord, EvalConfig, Report};
 use navbridge::fsutil;
 use navbridge::plot::{view_around, MapPlot, Track};
-use navbridge::policy::file::{self as policy_file, EvaluationCard};
+use navbridge::policy::file::{self as policy_file, EvaluationCard, EvaluationSetup};
 use navbridge::policy::Execution;
 use navbridge::world::{EnvKind, Scenario, World};
 
@@ -94,7 +94,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     };
     let report = eval::summarize(&plan.cfg, &name, &algo, &records);
     if a.record_in_card {
-        record_in_card(&plan, &report)?;
+        record_in_card(&plan, &report, a.execution)?;
     }
     print!("{}", report.table());
     fsutil::write_atomic(&a.json, serde_json::to_string_pretty(&report)?.as_bytes())?;
@@ -194,8 +194,8 @@ fn progress_bar(total: u64) -> ProgressBar {
     bar
 }
 
-/// Writes the result into the policy's card.
-fn record_in_card(plan: &Plan, report: &Report) -> Result<()> {
+/// Writes the result, with everything that decided it, into the policy's card.
+fn record_in_card(plan: &Plan, report: &Report, execution: Execution) -> Result<()> {
     let (Choice::Policy(path), Some(policy)) = (&plan.choice, plan.flier.policy()) else {
         return Ok(());
     };
@@ -204,6 +204,12 @@ fn record_in_card(plan: &Plan, report: &Report) -> Result<()> {
         seed: plan.cfg.seed,
         envs: report.envs.clone(),
         average: report.average.clone(),
+        setup: Some(EvaluationSetup {
+            density: plan.cfg.knobs.density,
+            scale: plan.cfg.knobs.scale,
+            execution: execution.to_string(),
+            env: serde_json::to_value(&plan.cfg.env)?,
+        }),
     });
     policy_file::write_card(
         &policy_file::card_path(&policy_file::weights_path(path)),

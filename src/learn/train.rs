@@ -551,6 +551,7 @@ pub fn train(
             seed: ecfg.seed,
             envs: report.envs,
             average: report.average,
+            setup: None,
         });
         file::write_card(&file::card_path(&path), &card)?;
     }

@@ -244,6 +244,24 @@ pub struct EvaluationCard {
     pub envs: Vec<EnvSummary>,
     /// Their mean.
     pub average: EnvSummary,
+    /// What else decided the numbers (absent in cards from before it was recorded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub setup: Option<EvaluationSetup>,
+}
+
+/// The conditions of an evaluation besides its seed, so that a recorded
+/// result can be reproduced from the card alone.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvaluationSetup {
+    /// Obstacle density multiplier.
+    pub density: f32,
+    /// Area multiplier.
+    pub scale: f32,
+    /// How the policy acted: "mean" or "sample".
+    pub execution: String,
+    /// The resolved environment configuration the episodes ran under.
+    pub env: serde_json::Value,
 }
 
 /// FNV-1a, 64 bit: a dependency-free checksum that catches damaged files.
@@ -493,5 +511,14 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(msg.contains("action scales"), "{msg}");
+    }
+
+    #[test]
+    fn cards_without_an_evaluation_setup_still_load() {
+        let json = r#"{"seed": 0, "envs": [], "average": {"episodes": 0, "success_rate": 0.0,
+            "collision_rate": 0.0, "trapped_rate": 0.0, "mean_path_length_m": 0.0,
+            "mean_steps": 0.0, "mean_return": 0.0}}"#;
+        let e: EvaluationCard = serde_json::from_str(json).unwrap();
+        assert!(e.setup.is_none());
     }
 }

@@ -33,9 +33,9 @@ pub const BUNDLED_POLICY: &str = "policies/frsvg0.safetensors";
 /// The `--controller` values.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Kind {
-    /// The reactive baseline ([`Reactive`]).
+    /// The reactive baseline (no learning, no memory).
     Reactive,
-    /// A learned policy from `--policy FILE`.
+    /// A learned policy from --policy FILE.
     Policy,
 }
 

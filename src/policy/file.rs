@@ -55,6 +55,18 @@ pub enum PolicyError {
         /// Details.
         message: String,
     },
+    /// The card was made for other episode rules than this run's.
+    #[error("invalid --policy: {path}: trained with {what} = {card}, but this run uses {run}")]
+    NotForEnv {
+        /// The weights file.
+        path: PathBuf,
+        /// Which constant differs.
+        what: &'static str,
+        /// Its value in the card.
+        card: String,
+        /// Its value in this run.
+        run: String,
+    },
     /// A tensor operation failed (not the user's fault).
     #[error("tensor error: {0}")]
     Tensor(#[from] candle_core::Error),
@@ -64,6 +76,12 @@ impl PolicyError {
     /// Whether the error is about the input files (exit code 2).
     pub fn is_input(&self) -> bool {
         !matches!(self, PolicyError::Tensor(_))
+    }
+}
+
+impl crate::error::Blame for PolicyError {
+    fn is_input(&self) -> bool {
+        PolicyError::is_input(self)
     }
 }
 
@@ -183,6 +201,37 @@ impl PolicyCard {
             evaluation: None,
         }
     }
+
+    /// Checks that the policy in `path` with this card was made for the
+    /// episodes of `env` (time step, normalisation, action scales): flying
+    /// it elsewhere is bad input, not a silent misfit.
+    pub fn check_env(&self, path: &Path, env: &crate::env::EnvConfig) -> Result<(), PolicyError> {
+        let unfit = |what, card: String, run: String| PolicyError::NotForEnv {
+            path: path.to_path_buf(),
+            what,
+            card,
+            run,
+        };
+        if (self.dt_s - env.dt_s).abs() > 1e-6 {
+            return Err(unfit("dt_s", self.dt_s.to_string(), env.dt_s.to_string()));
+        }
+        if self.observation.normalisation != env.normalisation {
+            return Err(unfit(
+                "observation normalisation",
+                format!("{:?}", self.observation.normalisation),
+                format!("{:?}", env.normalisation),
+            ));
+        }
+        let scales = ActionScales::from(&env.vehicle);
+        if self.action_scales != scales {
+            return Err(unfit(
+                "action scales",
+                format!("{:?}", self.action_scales),
+                format!("{scales:?}"),
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// An evaluation recorded in the card.
@@ -195,6 +244,24 @@ pub struct EvaluationCard {
     pub envs: Vec<EnvSummary>,
     /// Their mean.
     pub average: EnvSummary,
+    /// What else decided the numbers (absent in cards from before it was recorded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub setup: Option<EvaluationSetup>,
+}
+
+/// The conditions of an evaluation besides its seed, so that a recorded
+/// result can be reproduced from the card alone.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvaluationSetup {
+    /// Obstacle density multiplier.
+    pub density: f32,
+    /// Area multiplier.
+    pub scale: f32,
+    /// How the policy acted: "mean" or "sample".
+    pub execution: String,
+    /// The resolved environment configuration the episodes ran under.
+    pub env: serde_json::Value,
 }
 
 /// FNV-1a, 64 bit: a dependency-free checksum that catches damaged files.
@@ -407,4 +474,51 @@ pub fn load(path: &Path) -> Result<(PolicyCard, HashMap<String, Tensor>), Policy
         )));
     }
     Ok((card, tensors))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::EnvConfig;
+
+    fn card(env: &EnvConfig) -> PolicyCard {
+        let net = NetConfig::preset("small", true).unwrap();
+        PolicyCard::new("frsvg0", &net, env, TrainingCard::default(), "test".into())
+    }
+
+    #[test]
+    fn a_card_fits_its_own_env_and_names_what_differs_elsewhere() {
+        let env = EnvConfig::default();
+        let card = card(&env);
+        card.check_env(Path::new("p.safetensors"), &env).unwrap();
+        let other = EnvConfig {
+            dt_s: 2.0 * env.dt_s,
+            ..env.clone()
+        };
+        let e = card
+            .check_env(Path::new("p.safetensors"), &other)
+            .unwrap_err();
+        assert!(e.is_input());
+        let msg = e.to_string();
+        assert!(
+            msg.contains("--policy") && msg.contains("p.safetensors") && msg.contains("dt_s"),
+            "{msg}"
+        );
+        let mut other = env.clone();
+        other.vehicle.max_speed_mps += 1.0;
+        let msg = card
+            .check_env(Path::new("p"), &other)
+            .unwrap_err()
+            .to_string();
+        assert!(msg.contains("action scales"), "{msg}");
+    }
+
+    #[test]
+    fn cards_without_an_evaluation_setup_still_load() {
+        let json = r#"{"seed": 0, "envs": [], "average": {"episodes": 0, "success_rate": 0.0,
+            "collision_rate": 0.0, "trapped_rate": 0.0, "mean_path_length_m": 0.0,
+            "mean_steps": 0.0, "mean_return": 0.0}}"#;
+        let e: EvaluationCard = serde_json::from_str(json).unwrap();
+        assert!(e.setup.is_none());
+    }
 }

@@ -89,7 +89,7 @@ fn update(c: &mut Criterion) {
             |b| {
                 b.iter(|| {
                     let batch = r.sample_windows(batch, window, burn, &mut rng).unwrap();
-                    ac.update(&batch, &mut rng).unwrap()
+                    navbridge::learn::frsvg0::update(&mut ac, &batch, &mut rng).unwrap()
                 })
             },
         );
@@ -100,7 +100,7 @@ fn update(c: &mut Criterion) {
     g.bench_function("ddpg/default/B64", |b| {
         b.iter(|| {
             let batch = r.sample_windows(64, 1, 0, &mut rng).unwrap();
-            ac.update(&batch, &mut rng).unwrap()
+            navbridge::learn::ddpg::update(&mut ac, &batch, &mut rng).unwrap()
         })
     });
     g.finish();

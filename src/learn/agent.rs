@@ -256,7 +256,19 @@ pub fn normal(rng: &mut impl Rng, shape: &[usize]) -> candle_core::Result<Tensor
     Tensor::from_vec(v, shape, &Device::Cpu)
 }
 
-/// Online and target actor and critic, their optimisers, and the update.
+/// What the critic's half of an update leaves for the actor's half.
+#[derive(Debug)]
+pub struct CriticStep {
+    /// Its loss before the step.
+    pub loss: f32,
+    /// Mean Q of the stored actions before the step.
+    pub q_mean: f32,
+    /// The history features z_t (detached).
+    features: Tensor,
+}
+
+/// Online and target actor and critic, their optimisers, and the halves of
+/// an update (each algorithm's file puts them together).
 pub struct ActorCritic {
     /// Network sizes (the same for all four).
     pub net: NetConfig,
@@ -368,18 +380,28 @@ impl ActorCritic {
         Ok((r + ((q_next * cont)? * self.cfg.gamma as f64)?)?.detach())
     }
 
-    fn critic_loss_tensor(
+    /// The critic's masked mean squared TD error against targets `y`, and
+    /// the history features z_t it computed (the actor's half reuses them).
+    fn critic_loss_against(
         &self,
         batch: &Batch,
-        rng: &mut impl Rng,
+        y: &Tensor,
     ) -> candle_core::Result<(Tensor, Tensor)> {
-        let y = self.td_targets(batch, rng)?;
         let x = inputs(&self.net, &batch.obs, &batch.prev)?;
         let s = batch.actions.dim(1)?;
         let z = self.critic.features(&x.narrow(1, 0, s)?, batch.burn_in)?;
         let q = self.critic.q(&z, &batch.actions)?;
         let loss = Self::masked_mean(&(q - y)?.sqr()?, &batch.mask)?;
         Ok((loss, z))
+    }
+
+    fn critic_loss_tensor(
+        &self,
+        batch: &Batch,
+        rng: &mut impl Rng,
+    ) -> candle_core::Result<(Tensor, Tensor)> {
+        let y = self.td_targets(batch, rng)?;
+        self.critic_loss_against(batch, &y)
     }
 
     /// Gradients of the critic loss (tests).
@@ -433,27 +455,47 @@ impl ActorCritic {
         Ok((loss, log_std))
     }
 
-    /// One update of critic, actor and targets from `batch`.
-    pub fn update(&mut self, batch: &Batch, rng: &mut impl Rng) -> candle_core::Result<Losses> {
-        let (closs, z) = self.critic_loss_tensor(batch, rng)?;
+    /// The critic's half of an update: one Adam step down the masked mean
+    /// of (y_t - Q(h_t, a_t))^2, backpropagated through the window.
+    pub fn critic_step(&mut self, batch: &Batch, y: &Tensor) -> candle_core::Result<CriticStep> {
+        let (loss, z) = self.critic_loss_against(batch, y)?;
+        let z = z.detach();
         let q_mean = {
-            let q = self.critic.q(&z.detach(), &batch.actions)?;
+            let q = self.critic.q(&z, &batch.actions)?;
             Self::masked_mean(&q, &batch.mask)?.to_scalar::<f32>()?
         };
-        let g = closs.backward()?;
+        let g = loss.backward()?;
         self.opt_critic.apply(&g, self.cfg.grad_clip)?;
-        let (aloss, log_std) = self.actor_loss(batch, &z.detach(), rng)?;
-        let g = aloss.backward()?;
+        Ok(CriticStep {
+            loss: loss.to_scalar()?,
+            q_mean,
+            features: z,
+        })
+    }
+
+    /// The actor's half of an update, after the critic's: one Adam step up
+    /// the masked mean of Q(h_t, pi(h_t)) through the (reparameterised)
+    /// action, on the critic's features. Returns the loss and the mean log
+    /// standard deviation.
+    pub fn actor_step(
+        &mut self,
+        batch: &Batch,
+        critic: &CriticStep,
+        rng: &mut impl Rng,
+    ) -> candle_core::Result<(f32, f32)> {
+        let (loss, log_std) = self.actor_loss(batch, &critic.features, rng)?;
+        let g = loss.backward()?;
         self.opt_actor.apply(&g, self.cfg.grad_clip)?;
+        Ok((loss.to_scalar()?, log_std))
+    }
+
+    /// Moves both targets a step tau towards the online nets, which ends
+    /// an update.
+    pub fn track_targets(&mut self) -> candle_core::Result<()> {
         soft_update(&self.actor_vars, &self.target_actor_vars, self.cfg.tau)?;
         soft_update(&self.critic_vars, &self.target_critic_vars, self.cfg.tau)?;
         self.updates += 1;
-        Ok(Losses {
-            critic: closs.to_scalar()?,
-            actor: aloss.to_scalar()?,
-            q_mean,
-            log_std,
-        })
+        Ok(())
     }
 
     /// Everything a checkpoint needs, as named tensors.

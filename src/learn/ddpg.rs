@@ -1,14 +1,16 @@
 //! DDPG (Lillicrap et al. 2016): feed-forward actor and critic that see
 //! only the current observation (no memory), a deterministic actor
-//! a = tanh(mu(o)) explored with Gaussian noise, and the same replay and
-//! update as the recurrent agents with windows of one step.
+//! explored with Gaussian noise, and the same replay as the recurrent
+//! agents with windows of one step. Read top to bottom: its knobs, its
+//! networks, one update, and when updates happen.
 
+use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::learn::agent::{ActorCritic, Losses};
-use crate::learn::replay::Replay;
-use crate::learn::{Algorithm, WindowSchedule};
+use crate::learn::replay::{Batch, Replay};
+use crate::learn::{Algorithm, StepSchedule};
 
 /// DDPG's own knobs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -32,21 +34,45 @@ impl Default for Config {
     }
 }
 
-/// The algorithm's state.
+/// Networks: actor mu(o) = tanh(.) (acting adds N(0, noise_std^2) noise,
+/// clamped to [-1, 1]) and critic Q(o, a), both feed-forward; target
+/// copies mu' and Q' (built by [`ActorCritic::new`]).
 #[derive(Debug, Clone)]
 pub struct Ddpg {
-    noise_std: f32,
-    schedule: WindowSchedule,
+    cfg: Config,
+    schedule: StepSchedule,
 }
 
 impl Ddpg {
-    /// From its config: windows of one step, no burn-in.
+    /// From its config.
     pub fn new(cfg: Config) -> Self {
         Ddpg {
-            noise_std: cfg.noise_std,
-            schedule: WindowSchedule::new(cfg.update_every, cfg.batch, 1, 0),
+            schedule: StepSchedule::new(cfg.update_every),
+            cfg,
         }
     }
+}
+
+/// One update from a batch of N transitions (o_t, a_t, r_t, o_{t+1}).
+pub fn update(
+    ac: &mut ActorCritic,
+    batch: &Batch,
+    rng: &mut impl Rng,
+) -> candle_core::Result<Losses> {
+    // y_t = r_t + gamma (1 - terminal_t) Q'(o_{t+1}, mu'(o_{t+1}))
+    let y = ac.td_targets(batch, rng)?;
+    // critic: minimise 1/N sum (y_t - Q(o_t, a_t))^2
+    let critic = ac.critic_step(batch, &y)?;
+    // actor: ascend 1/N sum dQ(o_t, a)/da|a=mu(o_t) dmu/dtheta
+    let (actor, log_std) = ac.actor_step(batch, &critic, rng)?;
+    // targets: w' <- tau w + (1 - tau) w'
+    ac.track_targets()?;
+    Ok(Losses {
+        critic: critic.loss,
+        actor,
+        q_mean: critic.q_mean,
+        log_std,
+    })
 }
 
 impl Algorithm for Ddpg {
@@ -63,9 +89,12 @@ impl Algorithm for Ddpg {
     }
 
     fn exploration_noise(&self) -> f32 {
-        self.noise_std
+        self.cfg.noise_std
     }
 
+    /// Every `update_every` environment steps (counted over all workers),
+    /// one update from transitions drawn uniformly from the replay
+    /// (windows of one step, no burn-in).
     fn after_steps(
         &mut self,
         ac: &mut ActorCritic,
@@ -73,6 +102,20 @@ impl Algorithm for Ddpg {
         steps: usize,
         rng: &mut dyn FnMut() -> ChaCha8Rng,
     ) -> candle_core::Result<Vec<Losses>> {
-        self.schedule.after_steps(ac, replay, steps, rng)
+        (0..self.schedule.due(steps))
+            .map(|_| {
+                let mut r = rng();
+                let batch = replay.sample_windows(self.cfg.batch, 1, 0, &mut r)?;
+                update(ac, &batch, &mut r)
+            })
+            .collect()
+    }
+
+    fn pending_steps(&self) -> usize {
+        self.schedule.pending()
+    }
+
+    fn set_pending_steps(&mut self, steps: usize) {
+        self.schedule.set_pending(steps);
     }
 }

@@ -1,22 +1,16 @@
 //! FRSVG(0), the paper's Algorithm 1: a recurrent stochastic actor and a
-//! recurrent critic, updated online while episodes run. Every
-//! `update_every` environment steps, `batch` history windows of `window`
-//! steps (each after up to `burn_in` steps that rebuild its LSTM state) are
-//! drawn from the replay and one update is made:
-//!
-//! ```text
-//! y_t   = r_t + gamma (1 - terminal_t) Q'(h_{t+1}, pi'(h_{t+1}, nu))
-//! critic: minimise 1/(N T) sum (y_t - Q(h_t, a_t))^2            (BPTT)
-//! actor:  ascend  1/(N T) sum dQ(h_t, a)/da|a=pi(h_t, nu) dpi/dtheta (BPTT)
-//! targets: w' <- tau w + (1 - tau) w'
-//! ```
+//! recurrent critic, updated online while episodes run. Read top to
+//! bottom: its knobs, its networks, one update, and when updates happen.
+//! The harness around it (workers, replay, checkpoints, metrics) is in
+//! [`train`](super::train) and shared with the other algorithms.
 
+use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::learn::agent::{ActorCritic, Losses};
-use crate::learn::replay::Replay;
-use crate::learn::{Algorithm, WindowSchedule};
+use crate::learn::replay::{Batch, Replay};
+use crate::learn::{Algorithm, StepSchedule};
 
 /// FRSVG(0)'s own knobs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -43,19 +37,46 @@ impl Default for Config {
     }
 }
 
-/// The algorithm's state between calls.
+/// Networks: actor pi(h, nu) = tanh(mu(h) + sigma(h) nu) and critic
+/// Q(h, a), both with an LSTM over the history h_t = (o_0, a_0, .., o_t);
+/// target copies pi' and Q' (built by [`ActorCritic::new`]).
 #[derive(Debug, Clone)]
 pub struct Frsvg0 {
-    schedule: WindowSchedule,
+    cfg: Config,
+    schedule: StepSchedule,
 }
 
 impl Frsvg0 {
     /// From its config.
     pub fn new(cfg: Config) -> Self {
         Frsvg0 {
-            schedule: WindowSchedule::new(cfg.update_every, cfg.batch, cfg.window, cfg.burn_in),
+            schedule: StepSchedule::new(cfg.update_every),
+            cfg,
         }
     }
+}
+
+/// One update from a batch of N history windows of T steps, each after a
+/// burn-in that only rebuilds the LSTM state (noise nu ~ N(0, I)).
+pub fn update(
+    ac: &mut ActorCritic,
+    batch: &Batch,
+    rng: &mut impl Rng,
+) -> candle_core::Result<Losses> {
+    // y_t = r_t + gamma (1 - terminal_t) Q'(h_{t+1}, pi'(h_{t+1}, nu))
+    let y = ac.td_targets(batch, rng)?;
+    // critic: minimise 1/(N T) sum (y_t - Q(h_t, a_t))^2, BPTT over the window
+    let critic = ac.critic_step(batch, &y)?;
+    // actor: ascend 1/(N T) sum dQ(h_t, a)/da|a=pi(h_t, nu) dpi/dtheta, BPTT
+    let (actor, log_std) = ac.actor_step(batch, &critic, rng)?;
+    // targets: w' <- tau w + (1 - tau) w'
+    ac.track_targets()?;
+    Ok(Losses {
+        critic: critic.loss,
+        actor,
+        q_mean: critic.q_mean,
+        log_std,
+    })
 }
 
 impl Algorithm for Frsvg0 {
@@ -71,6 +92,8 @@ impl Algorithm for Frsvg0 {
         true
     }
 
+    /// Every k environment steps (counted over all workers), one update
+    /// from windows drawn uniformly from the replay.
     fn after_steps(
         &mut self,
         ac: &mut ActorCritic,
@@ -78,6 +101,21 @@ impl Algorithm for Frsvg0 {
         steps: usize,
         rng: &mut dyn FnMut() -> ChaCha8Rng,
     ) -> candle_core::Result<Vec<Losses>> {
-        self.schedule.after_steps(ac, replay, steps, rng)
+        let c = &self.cfg;
+        (0..self.schedule.due(steps))
+            .map(|_| {
+                let mut r = rng();
+                let batch = replay.sample_windows(c.batch, c.window, c.burn_in, &mut r)?;
+                update(ac, &batch, &mut r)
+            })
+            .collect()
+    }
+
+    fn pending_steps(&self) -> usize {
+        self.schedule.pending()
+    }
+
+    fn set_pending_steps(&mut self, steps: usize) {
+        self.schedule.set_pending(steps);
     }
 }

@@ -1,8 +1,8 @@
-//! Learning: the history replay ([`replay`]), the shared actor-critic
-//! update ([`agent`]), the three algorithms ([`frsvg0`], [`rsvg0`],
-//! [`ddpg`]: each says only when it updates and from what), and the
-//! training harness ([`train`]: environment workers, metrics, checkpoints,
-//! the final policy file) with its metrics and pictures ([`metrics`]).
+//! Learning. The three algorithms ([`frsvg0`], [`rsvg0`], [`ddpg`]) each
+//! read top to bottom in their own file: knobs, networks, one update, when
+//! it happens. They share the networks and the halves of an update
+//! ([`agent`]), the history replay ([`replay`]), and the training harness
+//! ([`train`]) with its metrics and pictures ([`metrics`]).
 
 pub mod agent;
 pub mod ddpg;
@@ -47,6 +47,13 @@ pub trait Algorithm: Send {
     ) -> candle_core::Result<Vec<Losses>> {
         Ok(vec![])
     }
+    /// Environment steps counted towards the next update (checkpointed, so
+    /// that a resumed run updates when the uninterrupted one would).
+    fn pending_steps(&self) -> usize {
+        0
+    }
+    /// Restores what [`Algorithm::pending_steps`] reported.
+    fn set_pending_steps(&mut self, _steps: usize) {}
     /// Called after an episode was stored (default: no update).
     fn after_episode(
         &mut self,
@@ -58,47 +65,40 @@ pub trait Algorithm: Send {
     }
 }
 
-/// Online updates from replayed windows, the schedule FRSVG(0) and DDPG
-/// share: every `every` environment steps, one update from `batch`
-/// windows of `window` steps, each after up to `burn_in` steps.
+/// When FRSVG(0) and DDPG update: once every `every` environment steps,
+/// counted over all workers; the count carries across calls (and
+/// checkpoints), so steps that do not fill a period wait for the next.
 #[derive(Debug, Clone)]
-pub struct WindowSchedule {
+pub struct StepSchedule {
     every: usize,
-    batch: usize,
-    window: usize,
-    burn_in: usize,
     pending: usize,
 }
 
-impl WindowSchedule {
+impl StepSchedule {
     /// A schedule with no steps pending (`every` 0 counts as 1).
-    pub fn new(every: usize, batch: usize, window: usize, burn_in: usize) -> Self {
-        WindowSchedule {
+    pub fn new(every: usize) -> Self {
+        StepSchedule {
             every: every.max(1),
-            batch,
-            window,
-            burn_in,
             pending: 0,
         }
     }
 
-    /// Counts `steps` more environment steps and makes the updates now due.
-    pub fn after_steps(
-        &mut self,
-        ac: &mut ActorCritic,
-        replay: &Replay,
-        steps: usize,
-        rng: &mut dyn FnMut() -> ChaCha8Rng,
-    ) -> candle_core::Result<Vec<Losses>> {
+    /// Counts `steps` more environment steps; returns the updates now due.
+    pub fn due(&mut self, steps: usize) -> usize {
         self.pending += steps;
-        let mut out = Vec::new();
-        while self.pending >= self.every {
-            self.pending -= self.every;
-            let mut r = rng();
-            let batch = replay.sample_windows(self.batch, self.window, self.burn_in, &mut r)?;
-            out.push(ac.update(&batch, &mut r)?);
-        }
-        Ok(out)
+        let n = self.pending / self.every;
+        self.pending %= self.every;
+        n
+    }
+
+    /// Steps counted since the last update.
+    pub fn pending(&self) -> usize {
+        self.pending
+    }
+
+    /// Restores a checkpointed [`StepSchedule::pending`].
+    pub fn set_pending(&mut self, steps: usize) {
+        self.pending = steps;
     }
 }
 

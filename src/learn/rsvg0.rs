@@ -1,13 +1,15 @@
 //! RSVG(0) (Heess et al. 2015) as the paper describes it: the same
-//! recurrent networks and update as FRSVG(0), but parameters change only
-//! after an episode has ended, and each update backpropagates through
-//! whole episodes drawn from the replay (no windows, no burn-in).
+//! recurrent networks as FRSVG(0), but parameters change only after an
+//! episode has ended, and each update backpropagates through whole
+//! episodes drawn from the replay (no windows, no burn-in). Read top to
+//! bottom: its knobs, its networks, one update, and when updates happen.
 
+use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::learn::agent::{ActorCritic, Losses};
-use crate::learn::replay::Replay;
+use crate::learn::replay::{Batch, Replay};
 use crate::learn::Algorithm;
 
 /// RSVG(0)'s own knobs.
@@ -29,7 +31,9 @@ impl Default for Config {
     }
 }
 
-/// The algorithm's state.
+/// Networks: actor pi(h, nu) = tanh(mu(h) + sigma(h) nu) and critic
+/// Q(h, a), both with an LSTM over the history; target copies pi' and Q'
+/// (built by [`ActorCritic::new`]).
 #[derive(Debug, Clone)]
 pub struct Rsvg0 {
     cfg: Config,
@@ -40,6 +44,30 @@ impl Rsvg0 {
     pub fn new(cfg: Config) -> Self {
         Rsvg0 { cfg }
     }
+}
+
+/// One update from a batch of N whole episodes (shorter ones masked at
+/// the end; noise nu ~ N(0, I)).
+pub fn update(
+    ac: &mut ActorCritic,
+    batch: &Batch,
+    rng: &mut impl Rng,
+) -> candle_core::Result<Losses> {
+    // y_t = r_t + gamma (1 - terminal_t) Q'(h_{t+1}, pi'(h_{t+1}, nu))
+    let y = ac.td_targets(batch, rng)?;
+    // critic: minimise the mean over all steps of (y_t - Q(h_t, a_t))^2, BPTT
+    // through each whole episode
+    let critic = ac.critic_step(batch, &y)?;
+    // actor: ascend the mean of dQ(h_t, a)/da|a=pi(h_t, nu) dpi/dtheta, BPTT
+    let (actor, log_std) = ac.actor_step(batch, &critic, rng)?;
+    // targets: w' <- tau w + (1 - tau) w'
+    ac.track_targets()?;
+    Ok(Losses {
+        critic: critic.loss,
+        actor,
+        q_mean: critic.q_mean,
+        log_std,
+    })
 }
 
 impl Algorithm for Rsvg0 {
@@ -55,18 +83,20 @@ impl Algorithm for Rsvg0 {
         true
     }
 
+    /// After each finished episode, `updates_per_episode` updates, each from
+    /// episodes drawn uniformly from the replay.
     fn after_episode(
         &mut self,
         ac: &mut ActorCritic,
         replay: &Replay,
         rng: &mut dyn FnMut() -> ChaCha8Rng,
     ) -> candle_core::Result<Vec<Losses>> {
-        let mut out = Vec::new();
-        for _ in 0..self.cfg.updates_per_episode {
-            let mut r = rng();
-            let batch = replay.sample_episodes(self.cfg.batch, &mut r)?;
-            out.push(ac.update(&batch, &mut r)?);
-        }
-        Ok(out)
+        (0..self.cfg.updates_per_episode)
+            .map(|_| {
+                let mut r = rng();
+                let batch = replay.sample_episodes(self.cfg.batch, &mut r)?;
+                update(ac, &batch, &mut r)
+            })
+            .collect()
     }
 }

@@ -277,49 +277,107 @@ impl Replay {
         Ok(())
     }
 
-    /// Reads what [`Replay::write_to`] wrote.
-    pub fn read_from(r: &mut impl Read) -> std::io::Result<Self> {
-        fn u(r: &mut dyn Read) -> std::io::Result<u64> {
-            let mut b = [0u8; 8];
-            r.read_exact(&mut b)?;
-            Ok(u64::from_le_bytes(b))
+    /// Reads what [`Replay::write_to`] wrote, `size` bytes in all (the
+    /// file's length). Every count is checked against the bytes left before
+    /// anything is allocated, so a corrupt file is an error, never a huge
+    /// allocation.
+    pub fn read_from(r: &mut impl Read, size: u64) -> std::io::Result<Self> {
+        let mut left = size;
+        let capacity = read_u64(r, &mut left)? as usize;
+        let n = read_u64(r, &mut left)?;
+        if capacity == 0 {
+            return Err(corrupt("a capacity of 0 steps".into()));
         }
-        fn f(r: &mut dyn Read, out: &mut [f32]) -> std::io::Result<()> {
-            let mut b = vec![0u8; 4 * out.len()];
-            r.read_exact(&mut b)?;
-            for (o, c) in out.iter_mut().zip(b.chunks_exact(4)) {
-                *o = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
-            }
-            Ok(())
+        if n > left / episode_bytes(1) {
+            return Err(corrupt(format!("{n} episodes in {left} bytes")));
         }
-        let bad = |m: &str| std::io::Error::new(std::io::ErrorKind::InvalidData, m.to_string());
-        let capacity = u(r)? as usize;
-        let n = u(r)? as usize;
         let mut replay = Replay::new(capacity);
-        for _ in 0..n {
-            let len = u(r)? as usize;
-            if len == 0 || len > 10_000_000 {
-                return Err(bad("episode length out of range"));
+        for i in 0..n {
+            let ep = read_episode(r, &mut left)?;
+            // Only a lone episode can outgrow the capacity (push drops the
+            // older ones, then this one when the next arrives).
+            if ep.len() > capacity && n > 1 {
+                return Err(corrupt(format!(
+                    "episode {i} has {} steps, more than the capacity of {capacity}",
+                    ep.len()
+                )));
             }
-            let mut t = [0u8; 1];
-            r.read_exact(&mut t)?;
-            let mut ep = Episode {
-                obs: vec![[0.0; OBS_DIM]; len + 1],
-                actions: vec![[0.0; ACT_DIM]; len],
-                rewards: vec![0.0; len],
-                terminal: t[0] == 1,
-            };
-            for o in ep.obs.iter_mut() {
-                f(r, o)?;
-            }
-            for a in ep.actions.iter_mut() {
-                f(r, a)?;
-            }
-            f(r, &mut ep.rewards)?;
             replay.push(ep);
+        }
+        if left > 0 {
+            return Err(corrupt(format!("{left} bytes after the last episode")));
         }
         Ok(replay)
     }
+}
+
+/// Bytes one stored episode of `len` steps takes.
+fn episode_bytes(len: u64) -> u64 {
+    let per_step = 4 * (OBS_DIM + ACT_DIM + 1) as u64;
+    len.saturating_mul(per_step)
+        .saturating_add(9 + 4 * OBS_DIM as u64)
+}
+
+fn corrupt(why: String) -> std::io::Error {
+    std::io::Error::new(std::io::ErrorKind::InvalidData, why)
+}
+
+/// Reads exactly `buf.len()` bytes of the `left` that remain.
+fn read_bytes(r: &mut impl Read, left: &mut u64, buf: &mut [u8]) -> std::io::Result<()> {
+    if (buf.len() as u64) > *left {
+        return Err(corrupt(format!(
+            "truncated: {} bytes needed, {left} left",
+            buf.len()
+        )));
+    }
+    r.read_exact(buf)?;
+    *left -= buf.len() as u64;
+    Ok(())
+}
+
+fn read_u64(r: &mut impl Read, left: &mut u64) -> std::io::Result<u64> {
+    let mut b = [0u8; 8];
+    read_bytes(r, left, &mut b)?;
+    Ok(u64::from_le_bytes(b))
+}
+
+fn read_f32s(r: &mut impl Read, left: &mut u64, out: &mut [f32]) -> std::io::Result<()> {
+    let mut b = vec![0u8; 4 * out.len()];
+    read_bytes(r, left, &mut b)?;
+    for (o, c) in out.iter_mut().zip(b.chunks_exact(4)) {
+        *o = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
+    }
+    Ok(())
+}
+
+/// One episode, its length checked against the bytes left.
+fn read_episode(r: &mut impl Read, left: &mut u64) -> std::io::Result<Episode> {
+    let len = read_u64(r, left)?;
+    if len == 0 || episode_bytes(len).saturating_sub(8) > *left {
+        return Err(corrupt(format!(
+            "an episode of {len} steps with {left} bytes left"
+        )));
+    }
+    let len = len as usize;
+    let mut t = [0u8; 1];
+    read_bytes(r, left, &mut t)?;
+    if t[0] > 1 {
+        return Err(corrupt(format!("terminal flag {}", t[0])));
+    }
+    let mut ep = Episode {
+        obs: vec![[0.0; OBS_DIM]; len + 1],
+        actions: vec![[0.0; ACT_DIM]; len],
+        rewards: vec![0.0; len],
+        terminal: t[0] == 1,
+    };
+    for o in ep.obs.iter_mut() {
+        read_f32s(r, left, o)?;
+    }
+    for a in ep.actions.iter_mut() {
+        read_f32s(r, left, a)?;
+    }
+    read_f32s(r, left, &mut ep.rewards)?;
+    Ok(ep)
 }
 
 #[cfg(test)]
@@ -388,7 +446,49 @@ mod tests {
         assert_eq!(r.len(), 2);
         let mut bytes = Vec::new();
         r.write_to(&mut bytes).unwrap();
-        let back = Replay::read_from(&mut bytes.as_slice()).unwrap();
+        let back = Replay::read_from(&mut bytes.as_slice(), bytes.len() as u64).unwrap();
         assert_eq!(back.episodes, r.episodes);
+    }
+
+    /// The bytes of a replay holding two short episodes.
+    fn two_episodes() -> Vec<u8> {
+        let mut r = Replay::new(100);
+        r.push(episode(3, 1.0, Outcome::Collision));
+        r.push(episode(2, 2.0, Outcome::Trapped));
+        let mut bytes = Vec::new();
+        r.write_to(&mut bytes).unwrap();
+        bytes
+    }
+
+    fn read(bytes: &[u8]) -> std::io::Result<Replay> {
+        Replay::read_from(&mut &bytes[..], bytes.len() as u64)
+    }
+
+    #[test]
+    fn a_corrupt_episode_length_is_a_clear_error_not_an_allocation() {
+        let mut bytes = two_episodes();
+        // The first episode claims 9 M steps (under the old 10 M bound, and
+        // 9 M * 172 bytes = 1.5 GB to allocate) in a file of a few hundred bytes.
+        bytes[16..24].copy_from_slice(&9_000_000u64.to_le_bytes());
+        let e = read(&bytes).unwrap_err();
+        assert_eq!(e.kind(), std::io::ErrorKind::InvalidData);
+        assert!(e.to_string().contains("9000000 steps"), "{e}");
+    }
+
+    #[test]
+    fn truncated_padded_or_overfull_replays_are_rejected() {
+        let bytes = two_episodes();
+        assert_eq!(read(&bytes).unwrap().steps(), 5);
+        assert!(read(&bytes[..bytes.len() - 3]).is_err(), "truncated");
+        let mut padded = bytes.clone();
+        padded.push(0);
+        assert!(read(&padded).is_err(), "trailing bytes");
+        let mut many = bytes.clone();
+        many[8..16].copy_from_slice(&u64::MAX.to_le_bytes());
+        assert!(read(&many).is_err(), "episode count");
+        let mut small = bytes;
+        small[0..8].copy_from_slice(&2u64.to_le_bytes());
+        let e = read(&small).unwrap_err();
+        assert!(e.to_string().contains("capacity of 2"), "{e}");
     }
 }

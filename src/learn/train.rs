@@ -239,13 +239,15 @@ fn load_checkpoint(out: &Path, ac: &mut ActorCritic) -> Result<(Replay, Counters
             "checkpoint does not fit the configured networks: {e}"
         ))
     })?;
-    let mut r = std::io::BufReader::new(std::fs::File::open(dir.join("replay.bin")).map_err(
-        |source| InputError::Read {
-            path: dir.join("replay.bin"),
-            source,
-        },
-    )?);
-    let replay = Replay::read_from(&mut r).map_err(|e| bad(format!("replay: {e}")))?;
+    let path = dir.join("replay.bin");
+    let rerr = |source| InputError::Read {
+        path: path.clone(),
+        source,
+    };
+    let f = std::fs::File::open(&path).map_err(rerr)?;
+    let size = f.metadata().map_err(rerr)?.len();
+    let replay = Replay::read_from(&mut std::io::BufReader::new(f), size)
+        .map_err(|e| bad(format!("replay: {e}")))?;
     Ok((replay, c))
 }
 

@@ -1,16 +1,22 @@
 //! Learning. The three algorithms ([`frsvg0`], [`rsvg0`], [`ddpg`]) each
 //! read top to bottom in their own file: knobs, networks, one update, when
 //! it happens. They share the networks and the halves of an update
-//! ([`agent`]), the history replay ([`replay`]), and the training harness
-//! ([`train`]) with its metrics and pictures ([`metrics`]).
+//! ([`agent`]), the history replay ([`replay`]), and the harness: the
+//! training loop ([`train`]), the environment workers (`workers`),
+//! checkpoints (`checkpoint`), progress and metrics ([`progress`],
+//! [`metrics`]), and the errors ([`error`]).
 
 pub mod agent;
+mod checkpoint;
 pub mod ddpg;
+pub mod error;
 pub mod frsvg0;
 pub mod metrics;
+pub mod progress;
 pub mod replay;
 pub mod rsvg0;
 pub mod train;
+mod workers;
 
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -21,6 +27,7 @@ use crate::policy::net::NetConfig;
 use agent::{ActorCritic, Losses, UpdateConfig};
 use replay::Replay;
 
+pub use error::LearnError;
 pub use train::{train, Progress, TrainSummary};
 
 /// What distinguishes one algorithm from another: its nets, its actor, and

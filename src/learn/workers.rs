@@ -1,0 +1,288 @@
+//! The acting side of training: `workers` environment slots stepped in
+//! lockstep on a thread pool, with one batched actor step for all of them.
+//!
+//! Determinism: episode k of a run has seed `training_episode_seed(seed, k)`
+//! (even; evaluation seeds are odd); finished slots take the next episode
+//! numbers in slot order, so the numbering does not depend on threads; the
+//! action noise of an episode comes from a generator seeded by the episode.
+
+use candle_core::{Device, Tensor};
+use rayon::prelude::*;
+
+use crate::env::{Env, EnvError, Outcome, StepResult};
+use crate::eval::{row_name, training_episode_seed};
+use crate::learn::agent::{normal, ActorCritic};
+use crate::learn::error::LearnError;
+use crate::learn::replay::Episode;
+use crate::learn::{Stage, TrainConfig};
+use crate::observation::{Observation, OBS_DIM};
+use crate::policy::net::{LstmState, ACT_DIM};
+use crate::seed;
+use crate::vehicle::Action;
+use crate::world::generate::Knobs;
+use crate::world::Scenario;
+
+/// Stream of the per-episode action noise.
+const ACT_STREAM: u64 = seed::stream::TRAIN + (1 << 28);
+
+/// The curriculum stage while `episodes` episodes have finished
+/// (`stages.len()` is the full task).
+pub(crate) fn stage_of(stages: &[Stage], episodes: u64) -> usize {
+    stages
+        .iter()
+        .position(|s| episodes < s.until_episode)
+        .unwrap_or(stages.len())
+}
+
+/// An environment for a curriculum stage: its density, scale and time limit.
+fn make_env(cfg: &TrainConfig, scenarios: &[Scenario], stage: usize) -> Result<Env, LearnError> {
+    let mut env_cfg = cfg.env.clone();
+    let knobs = match cfg.curriculum.get(stage) {
+        Some(s) => {
+            if let Some(t) = s.max_time_s {
+                env_cfg.max_time_s = t;
+            }
+            Knobs {
+                density: s.density,
+                scale: s.scale,
+            }
+        }
+        None => Knobs::default(),
+    };
+    Ok(Env::new(env_cfg, scenarios.to_vec(), knobs)?)
+}
+
+/// One environment slot and the episode it is flying.
+struct Slot {
+    env: Env,
+    stage: usize,
+    index: u64,
+    episode: Episode,
+    obs: Observation,
+    prev: Action,
+    ret: f32,
+    noise: rand_chacha::ChaCha8Rng,
+    /// No step taken yet: the recurrent state starts from zero.
+    fresh: bool,
+}
+
+impl Slot {
+    fn new(env: Env, stage: usize) -> Self {
+        Slot {
+            env,
+            stage,
+            index: 0,
+            episode: Episode::start([0.0; OBS_DIM]),
+            obs: Observation([0.0; OBS_DIM]),
+            prev: [0.0; ACT_DIM],
+            ret: 0.0,
+            noise: seed::rng(0, ACT_STREAM),
+            fresh: true,
+        }
+    }
+
+    fn start(&mut self, index: u64, train_seed: u64) -> Result<(), EnvError> {
+        let s = training_episode_seed(train_seed, index);
+        self.obs = self.env.reset(s)?;
+        self.index = index;
+        self.episode = Episode::start(self.obs.0);
+        self.prev = [0.0; ACT_DIM];
+        self.ret = 0.0;
+        self.noise = seed::rng(s, ACT_STREAM);
+        self.fresh = true;
+        Ok(())
+    }
+
+    fn record(&mut self, a: Action, r: &StepResult) {
+        self.episode.push(a, r.reward, r.observation.0, r.outcome);
+        self.ret += r.reward;
+        self.obs = r.observation;
+        self.prev = a;
+        self.fresh = false;
+    }
+}
+
+/// A finished episode handed to the learner.
+pub(crate) struct Finished {
+    /// The slot that flew it.
+    pub slot: usize,
+    /// How it ended.
+    pub outcome: Outcome,
+}
+
+/// What the metrics row of a finished episode needs.
+pub(crate) struct Flown {
+    pub steps: usize,
+    pub ret: f32,
+    pub stage: usize,
+    /// Environment row ("I".."IV").
+    pub env: String,
+}
+
+/// The environment slots, their thread pool and the actor's carried state.
+pub(crate) struct Workers<'a> {
+    cfg: &'a TrainConfig,
+    scenarios: &'a [Scenario],
+    pool: &'a rayon::ThreadPool,
+    slots: Vec<Slot>,
+    state: Option<LstmState>,
+}
+
+impl<'a> Workers<'a> {
+    /// `cfg.workers` slots in the stage for `episodes` finished episodes,
+    /// flying new episodes numbered from `*next_episode`.
+    pub fn start(
+        cfg: &'a TrainConfig,
+        scenarios: &'a [Scenario],
+        pool: &'a rayon::ThreadPool,
+        episodes: u64,
+        next_episode: &mut u64,
+    ) -> Result<Self, LearnError> {
+        let stage = stage_of(&cfg.curriculum, episodes);
+        let mut slots = (0..cfg.workers)
+            .map(|_| Ok(Slot::new(make_env(cfg, scenarios, stage)?, stage)))
+            .collect::<Result<Vec<_>, LearnError>>()?;
+        for s in slots.iter_mut() {
+            s.start(*next_episode, cfg.seed)?;
+            *next_episode += 1;
+        }
+        Ok(Workers {
+            cfg,
+            scenarios,
+            pool,
+            slots,
+            state: None,
+        })
+    }
+
+    /// Slots.
+    pub fn len(&self) -> usize {
+        self.slots.len()
+    }
+
+    /// One vector step: the batched actor step with exploration, then every
+    /// environment steps on the pool. Returns the episodes that ended.
+    pub fn step(
+        &mut self,
+        ac: &ActorCritic,
+        stochastic: bool,
+        noise_std: f32,
+    ) -> Result<Vec<Finished>, LearnError> {
+        let actions = act(ac, stochastic, noise_std, &mut self.slots, &mut self.state)?;
+        let results: Vec<Result<StepResult, EnvError>> = self.pool.install(|| {
+            self.slots
+                .par_iter_mut()
+                .zip(actions.par_iter())
+                .map(|(s, a)| s.env.step(*a))
+                .collect()
+        });
+        let mut finished = Vec::new();
+        for (i, (s, r)) in self.slots.iter_mut().zip(results).enumerate() {
+            let r = r?;
+            s.record(actions[i], &r);
+            if r.outcome.is_done() {
+                finished.push(Finished {
+                    slot: i,
+                    outcome: r.outcome,
+                });
+            }
+        }
+        Ok(finished)
+    }
+
+    /// Takes the finished episode out of `slot`.
+    pub fn take(&mut self, slot: usize) -> (Episode, Flown) {
+        let s = &mut self.slots[slot];
+        let episode = std::mem::replace(&mut s.episode, Episode::start(s.obs.0));
+        let flown = Flown {
+            steps: episode.len(),
+            ret: s.ret,
+            stage: s.stage,
+            env: row_name(&s.env.scenarios()[s.env.spec().scenario]),
+        };
+        (episode, flown)
+    }
+
+    /// Starts new episodes in the finished slots, numbered from
+    /// `*next_episode` in slot order; a new curriculum `stage` brings new
+    /// environments.
+    pub fn restart(
+        &mut self,
+        finished: &[Finished],
+        stage: usize,
+        next_episode: &mut u64,
+    ) -> Result<(), LearnError> {
+        for f in finished {
+            let s = &mut self.slots[f.slot];
+            if s.stage != stage {
+                s.env = make_env(self.cfg, self.scenarios, stage)?;
+                s.stage = stage;
+            }
+            s.index = *next_episode;
+            *next_episode += 1;
+        }
+        let train_seed = self.cfg.seed;
+        let restarted: Vec<usize> = finished.iter().map(|f| f.slot).collect();
+        self.pool.install(|| {
+            self.slots
+                .par_iter_mut()
+                .enumerate()
+                .filter(|(i, _)| restarted.contains(i))
+                .try_for_each(|(_, s)| {
+                    let idx = s.index;
+                    s.start(idx, train_seed)
+                })
+        })?;
+        Ok(())
+    }
+}
+
+/// The batched actor step for all slots: actions (with exploration) and
+/// the carried recurrent state, zeroed for slots that start an episode.
+fn act(
+    ac: &ActorCritic,
+    stochastic: bool,
+    noise_std: f32,
+    slots: &mut [Slot],
+    state: &mut Option<LstmState>,
+) -> candle_core::Result<Vec<Action>> {
+    let n = slots.len();
+    let net = &ac.net;
+    let mut x = Vec::with_capacity(n * net.input_dim());
+    let mut keep = Vec::with_capacity(n);
+    for s in slots.iter() {
+        x.extend_from_slice(&s.obs.0);
+        if net.prev_action_input {
+            x.extend_from_slice(&s.prev);
+        }
+        keep.push(if s.fresh { 0.0f32 } else { 1.0 });
+    }
+    let x = Tensor::from_vec(x, (n, net.input_dim()), &Device::Cpu)?;
+    let st = match state.take() {
+        Some(s) => {
+            let k = Tensor::from_vec(keep, (n, 1), &Device::Cpu)?;
+            Some(LstmState {
+                h: s.h.broadcast_mul(&k)?,
+                c: s.c.broadcast_mul(&k)?,
+            })
+        }
+        None => None,
+    };
+    let out = ac.actor.step(&x, st)?;
+    *state = out.state.as_ref().map(LstmState::detach);
+    let mut nu = Vec::with_capacity(n * ACT_DIM);
+    for s in slots.iter_mut() {
+        let t = normal(&mut s.noise, &[ACT_DIM])?.to_vec1::<f32>()?;
+        nu.extend_from_slice(&t);
+    }
+    let nu = Tensor::from_vec(nu, (n, 1, ACT_DIM), &Device::Cpu)?;
+    let a = if stochastic {
+        out.sample(&nu, false)?.0
+    } else {
+        (out.mean_action()? + (nu * noise_std as f64)?)?.clamp(-1.0, 1.0)?
+    };
+    let a: Vec<f32> = a.flatten_all()?.to_vec1()?;
+    Ok(a.chunks_exact(ACT_DIM)
+        .map(|c| [c[0], c[1], c[2]])
+        .collect())
+}

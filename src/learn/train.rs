@@ -9,7 +9,8 @@
 //! candle on one thread the same seed gives the same curve (the episode
 //! seeds are the workers' business).
 //!
-//! Resume: `--resume` reloads the checkpoint; episodes that were in flight
+//! Resume: `--resume` reloads the checkpoint (saved crash-safe, see
+//! [`checkpoint`](super::checkpoint)); episodes that were in flight
 //! are lost (at most `workers` of them), as is everything since the last
 //! checkpoint.
 
@@ -104,14 +105,14 @@ pub fn train(
         let due = c.episodes - last_checkpoint >= cfg.checkpoint_every_episodes;
         if due || c.episodes >= cfg.episodes {
             report.flush()?;
-            checkpoint::save(out, &learner.ac, &learner.replay, &c)?;
+            checkpoint::save(out, &learner.ac, &learner.replay, &mut c)?;
             let _ = report.plot();
             last_checkpoint = c.episodes;
         }
     }
     report.flush()?;
     learner.sync(&mut c, report.wall_s());
-    checkpoint::save(out, &learner.ac, &learner.replay, &c)?;
+    checkpoint::save(out, &learner.ac, &learner.replay, &mut c)?;
     report.plot()?;
     let (policy, card) = write_policy(&cfg, &net, &learner, &c, out, &scenarios, &pool)?;
     Ok(TrainSummary {

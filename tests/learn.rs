@@ -283,3 +283,77 @@ fn sampled_execution_is_seeded_per_episode_and_differs_from_the_mean() {
     assert_eq!("sample".parse::<Execution>().unwrap(), Execution::Sample);
     assert!("median".parse::<Execution>().is_err());
 }
+
+/// metrics.csv without its wall-time column.
+fn curve_without_wall_time(dir: &std::path::Path) -> Vec<String> {
+    std::fs::read_to_string(dir.join("metrics.csv"))
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let mut f: Vec<&str> = l.split(',').collect();
+            f.remove(3);
+            f.join(",")
+        })
+        .collect()
+}
+
+#[test]
+fn a_resumed_run_repeats_the_uninterrupted_one() {
+    use navbridge::learn::{Algo, Stage, TrainConfig};
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        std::env::set_var("RAYON_NUM_THREADS", "1");
+    }
+    for algo in [Algo::Frsvg0, Algo::Ddpg] {
+        // One worker, so that the checkpoint falls on an episode start;
+        // update periods that leave steps pending at the checkpoint.
+        let mut cfg = TrainConfig {
+            algo,
+            envs: "I".into(),
+            preset: "small".into(),
+            workers: 1,
+            threads: 1,
+            seed: 7,
+            warmup_steps: 16,
+            checkpoint_every_episodes: 1_000,
+            curriculum: vec![Stage {
+                until_episode: u64::MAX,
+                density: 0.0,
+                scale: 0.05,
+                max_time_s: Some(15.0),
+            }],
+            ..TrainConfig::default()
+        };
+        cfg.frsvg0.batch = 4;
+        cfg.frsvg0.window = 4;
+        cfg.frsvg0.burn_in = 2;
+        cfg.frsvg0.update_every = 4;
+        cfg.ddpg.batch = 8;
+        cfg.ddpg.update_every = 7;
+        let tmp = tempfile::tempdir().unwrap();
+        let (straight, split) = (tmp.path().join("straight"), tmp.path().join("split"));
+        let run = |dir: &std::path::Path, episodes: u64, resume: bool| {
+            let cfg = TrainConfig {
+                episodes,
+                ..cfg.clone()
+            };
+            navbridge::learn::train(cfg, dir, resume, &mut |_| {}).unwrap()
+        };
+        let a = run(&straight, 8, false);
+        run(&split, 4, false);
+        let counters: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(split.join("checkpoint/counters.json")).unwrap(),
+        )
+        .unwrap();
+        assert_ne!(
+            counters["pending_steps"], 0,
+            "{algo:?}: the test needs pending steps"
+        );
+        let b = run(&split, 8, true);
+        let curve = curve_without_wall_time(&straight);
+        assert_eq!(curve.len(), 9);
+        assert!(a.card.training.updates > 5, "{algo:?}: too few updates");
+        assert_eq!(curve, curve_without_wall_time(&split), "{algo:?}");
+        assert_eq!(a.card.training.updates, b.card.training.updates);
+        assert_eq!(a.card.training.env_steps, b.card.training.env_steps);
+    }
+}

@@ -1,5 +1,6 @@
 //! Checkpoints (`DIR/checkpoint/`): all four networks with their Adam
-//! moments, the replay, and the counters a resumed run continues from.
+//! moments, the replay, and the counters a resumed run needs to continue
+//! exactly where the saved one was.
 //!
 //! Crash safety: a save writes the generation's tensor and replay files
 //! under fresh names (`state-G.safetensors`, `replay-G.bin`), then commits
@@ -18,7 +19,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::env::Outcome;
 use crate::error::InputError;
-use crate::learn::agent::ActorCritic;
+use crate::learn::agent::{ActorCritic, Losses};
 use crate::learn::error::LearnError;
 use crate::learn::replay::Replay;
 use crate::policy::file;
@@ -37,6 +38,17 @@ pub(crate) struct Counters {
     pub wall_s: f64,
     pub recent: Vec<(Outcome, f32)>,
     pub config_toml: String,
+    /// Environment steps the update schedule has counted towards its next
+    /// update (absent in older checkpoints: 0).
+    #[serde(default)]
+    pub pending_steps: usize,
+    /// The losses the next metrics rows repeat until the next update.
+    #[serde(default)]
+    pub losses: Losses,
+    /// Episode numbers the workers were flying, in slot order; a resumed
+    /// run restarts them (absent in older checkpoints: start afresh).
+    #[serde(default)]
+    pub in_flight: Vec<u64>,
     /// Save count; names this checkpoint's files (0: the older fixed names).
     #[serde(default)]
     pub generation: u64,
@@ -219,7 +231,8 @@ mod tests {
     fn counters(episodes: u64) -> Counters {
         Counters {
             episodes,
-            env_steps: 10 * episodes,
+            pending_steps: 3,
+            in_flight: vec![episodes, episodes + 1],
             ..Counters::default()
         }
     }
@@ -252,7 +265,8 @@ mod tests {
         write_files(&dir, &ac2, &replay(9), c.generation + 1).unwrap();
         std::fs::write(dir.join("counters.json.tmp"), "{\"episo").unwrap();
         let (r, back, w) = resume(out.path());
-        assert_eq!((back.episodes, back.env_steps), (4, 40));
+        assert_eq!((back.episodes, back.pending_steps), (4, 3));
+        assert_eq!(back.in_flight, vec![4, 5]);
         assert_eq!(r.steps(), 5);
         assert_eq!(w, fingerprint(&ac1));
         // The resumed run's next save clears the leftovers.

@@ -10,9 +10,14 @@
 //! seeds are the workers' business).
 //!
 //! Resume: `--resume` reloads the checkpoint (saved crash-safe, see
-//! [`checkpoint`](super::checkpoint)); episodes that were in flight
-//! are lost (at most `workers` of them), as is everything since the last
-//! checkpoint.
+//! [`checkpoint`](super::checkpoint)) with the update schedule's pending
+//! steps, the latest losses and the episodes in flight. Those episodes
+//! restart from their beginning, so a resumed run repeats the
+//! uninterrupted one exactly when every worker was at an episode start at
+//! the checkpoint (always with one worker). Otherwise the in-flight
+//! episodes (at most `workers`) are flown again from their start, where
+//! the uninterrupted run went on with them; and a kill loses everything
+//! since the last checkpoint.
 
 use std::path::{Path, PathBuf};
 
@@ -73,7 +78,15 @@ pub fn train(
             threads: cfg.threads,
             source,
         })?;
-    let mut workers = Workers::start(&cfg, &scenarios, &pool, c.episodes, &mut c.next_episode)?;
+    let in_flight = std::mem::take(&mut c.in_flight);
+    let mut workers = Workers::start(
+        &cfg,
+        &scenarios,
+        &pool,
+        c.episodes,
+        &in_flight,
+        &mut c.next_episode,
+    )?;
     let mut report = Reporter::new(out, learner.algo.name(), &c);
     let (stochastic, noise) = (learner.algo.stochastic(), learner.algo.exploration_noise());
     let mut last_checkpoint = c.episodes;
@@ -99,7 +112,7 @@ pub fn train(
         if finished.is_empty() {
             continue;
         }
-        learner.sync(&mut c, report.wall_s());
+        learner.sync(&mut c, &workers, report.wall_s());
         progress = report.progress(&c, cfg.episodes, learner.losses, stage);
         on_progress(&progress);
         let due = c.episodes - last_checkpoint >= cfg.checkpoint_every_episodes;
@@ -111,7 +124,7 @@ pub fn train(
         }
     }
     report.flush()?;
-    learner.sync(&mut c, report.wall_s());
+    learner.sync(&mut c, &workers, report.wall_s());
     checkpoint::save(out, &learner.ac, &learner.replay, &mut c)?;
     report.plot()?;
     let (policy, card) = write_policy(&cfg, &net, &learner, &c, out, &scenarios, &pool)?;
@@ -148,7 +161,7 @@ impl Learner {
     ) -> Result<(Self, Counters), LearnError> {
         let config_toml =
             toml::to_string(cfg).map_err(|e| InputError::invalid("config", e.to_string()))?;
-        let algo = cfg.algorithm();
+        let mut algo = cfg.algorithm();
         let mut ac = ActorCritic::new(
             net,
             algo.stochastic(),
@@ -158,6 +171,7 @@ impl Learner {
         let (replay, mut c) = if resume {
             let (r, c) = checkpoint::load(out, &mut ac)?;
             metrics::truncate(&out.join("metrics.csv"), c.episodes)?;
+            algo.set_pending_steps(c.pending_steps);
             tracing::info!(
                 episodes = c.episodes,
                 steps = c.env_steps,
@@ -178,7 +192,7 @@ impl Learner {
             warmup: cfg.warmup_steps.max(1),
             seed: cfg.seed,
             draws: c.rng_draws,
-            losses: Losses::default(),
+            losses: c.losses,
         };
         Ok((learner, c))
     }
@@ -233,11 +247,14 @@ impl Learner {
         })
     }
 
-    /// Copies what a checkpoint needs from the learner into `c`.
-    fn sync(&self, c: &mut Counters, wall_s: f64) {
+    /// Copies what a checkpoint needs from the learner and workers into `c`.
+    fn sync(&self, c: &mut Counters, workers: &Workers, wall_s: f64) {
         c.wall_s = wall_s;
         c.updates = self.ac.updates;
         c.rng_draws = self.draws;
+        c.losses = self.losses;
+        c.pending_steps = self.algo.pending_steps();
+        c.in_flight = workers.in_flight();
     }
 }
 

@@ -130,21 +130,26 @@ pub(crate) struct Workers<'a> {
 
 impl<'a> Workers<'a> {
     /// `cfg.workers` slots in the stage for `episodes` finished episodes,
-    /// flying new episodes numbered from `*next_episode`.
+    /// flying the episodes `first` names in slot order (a resumed run's
+    /// in-flight ones), then new ones numbered from `*next_episode`.
     pub fn start(
         cfg: &'a TrainConfig,
         scenarios: &'a [Scenario],
         pool: &'a rayon::ThreadPool,
         episodes: u64,
+        first: &[u64],
         next_episode: &mut u64,
     ) -> Result<Self, LearnError> {
         let stage = stage_of(&cfg.curriculum, episodes);
         let mut slots = (0..cfg.workers)
             .map(|_| Ok(Slot::new(make_env(cfg, scenarios, stage)?, stage)))
             .collect::<Result<Vec<_>, LearnError>>()?;
-        for s in slots.iter_mut() {
-            s.start(*next_episode, cfg.seed)?;
-            *next_episode += 1;
+        for (i, s) in slots.iter_mut().enumerate() {
+            let index = first.get(i).copied().unwrap_or_else(|| {
+                *next_episode += 1;
+                *next_episode - 1
+            });
+            s.start(index, cfg.seed)?;
         }
         Ok(Workers {
             cfg,
@@ -158,6 +163,11 @@ impl<'a> Workers<'a> {
     /// Slots.
     pub fn len(&self) -> usize {
         self.slots.len()
+    }
+
+    /// The episode numbers being flown, in slot order.
+    pub fn in_flight(&self) -> Vec<u64> {
+        self.slots.iter().map(|s| s.index).collect()
     }
 
     /// One vector step: the batched actor step with exploration, then every

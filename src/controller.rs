@@ -27,8 +27,8 @@ pub trait Controller: Send {
 }
 
 /// The policy that flies when no controller is named: FRSVG(0) as shipped,
-/// looked up relative to the working directory (the repository root).
-pub const BUNDLED_POLICY: &str = "policies/frsvg0.safetensors";
+/// built into the binary ([`Policy::bundled`]).
+pub const BUNDLED_POLICY: &str = crate::policy::BUNDLED_PATH;
 
 /// The `--controller` values.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -46,7 +46,7 @@ pub enum Choice {
     Reactive,
     /// A policy file the user named.
     Policy(PathBuf),
-    /// [`BUNDLED_POLICY`], or the reactive baseline where it is missing.
+    /// [`BUNDLED_POLICY`], built into the binary.
     Bundled,
 }
 
@@ -86,16 +86,11 @@ impl Choice {
     /// Loads the controller for the episodes of `env`; a policy must have
     /// been made for them ([`crate::policy::PolicyCard::check_env`]).
     pub fn load(&self, env: &EnvConfig) -> Result<Flier, PolicyError> {
-        let path = match self {
+        let (path, policy) = match self {
             Choice::Reactive => return Ok(Flier::Reactive(Reactive::for_env(env))),
-            Choice::Policy(p) => p.as_path(),
-            Choice::Bundled if Path::new(BUNDLED_POLICY).exists() => Path::new(BUNDLED_POLICY),
-            Choice::Bundled => {
-                tracing::warn!("{BUNDLED_POLICY} not found: flying the reactive controller");
-                return Ok(Flier::Reactive(Reactive::for_env(env)));
-            }
+            Choice::Policy(p) => (p.as_path(), Policy::load(p)?),
+            Choice::Bundled => (Path::new(BUNDLED_POLICY), Policy::bundled()?),
         };
-        let policy = Policy::load(path)?;
         policy.card().check_env(path, env)?;
         Ok(Flier::Policy {
             path: path.to_path_buf(),

@@ -441,6 +441,33 @@ fn eval_flies_the_bundled_policy_by_default() {
     assert_eq!(v["policy"], "policies/frsvg0.safetensors");
 }
 
+/// The bundled policy is built into the binary: `eval` flies it from a
+/// directory without `policies/`, with the same numbers as the file.
+#[test]
+fn the_bundled_policy_flies_from_any_directory() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |cwd: &Path, extra: &[&str]| {
+        let json = dir.path().join(format!("r{}.json", extra.len()));
+        let o = Command::new(env!("CARGO_BIN_EXE_navbridge"))
+            .current_dir(cwd)
+            .args(["eval", "--envs", "IV", "--episodes", "2", "--json"])
+            .arg(&json)
+            .args(extra)
+            .output()
+            .expect("the binary runs");
+        assert!(o.status.success(), "{}", stderr(&o));
+        std::fs::read(&json).unwrap()
+    };
+    let built_in = run(dir.path(), &[]);
+    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("policies/frsvg0.safetensors");
+    let from_file = run(
+        Path::new(env!("CARGO_MANIFEST_DIR")),
+        &["--policy", "policies/frsvg0.safetensors"],
+    );
+    assert!(file.exists());
+    assert_eq!(built_in, from_file);
+}
+
 #[test]
 fn a_policy_refuses_an_env_it_was_not_made_for() {
     let dir = tempfile::tempdir().unwrap();

@@ -75,8 +75,8 @@ impl EnvConfigArg {
 /// Which controller flies (default: the bundled FRSVG(0) policy).
 #[derive(clap::Args, Debug, Clone)]
 pub struct ControllerArgs {
-    /// Controller: reactive or policy (default: the bundled policies/frsvg0.safetensors,
-    /// or reactive where it is missing).
+    /// Controller: reactive or policy (default: the bundled FRSVG(0),
+    /// policies/frsvg0.safetensors as built into this binary).
     #[arg(long, value_enum)]
     pub controller: Option<Kind>,
     /// Policy file (NAME.safetensors with NAME.json next to it); implies --controller policy.

@@ -233,14 +233,6 @@ impl Default for TrainConfig {
 }
 
 impl TrainConfig {
-    /// Parses a TOML document (`path` names it in errors).
-    pub fn from_toml(text: &str, path: &std::path::Path) -> Result<Self, InputError> {
-        toml::from_str(text).map_err(|e| InputError::Parse {
-            path: path.to_path_buf(),
-            message: e.to_string().trim_end().to_string(),
-        })
-    }
-
     /// The network sizes for this algorithm.
     pub fn net(&self) -> Result<NetConfig, InputError> {
         NetConfig::preset(&self.preset, self.algo != Algo::Ddpg).ok_or_else(|| {

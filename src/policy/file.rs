@@ -361,7 +361,12 @@ pub fn write_card(path: &Path, card: &PolicyCard) -> Result<(), PolicyError> {
 /// Reads and checks a card on its own.
 pub fn read_card(path: &Path) -> Result<PolicyCard, PolicyError> {
     let text = std::fs::read_to_string(path).map_err(io(path))?;
-    let card: PolicyCard = serde_json::from_str(&text).map_err(|e| PolicyError::Card {
+    parse_card(&text, path)
+}
+
+/// Checks a card's text (`path` names it in errors).
+pub fn parse_card(text: &str, path: &Path) -> Result<PolicyCard, PolicyError> {
+    let card: PolicyCard = serde_json::from_str(text).map_err(|e| PolicyError::Card {
         path: path.to_path_buf(),
         message: e.to_string(),
     })?;
@@ -412,7 +417,17 @@ pub fn load(path: &Path) -> Result<(PolicyCard, HashMap<String, Tensor>), Policy
     let weights = weights_path(path);
     let card = read_card(&card_path(&weights))?;
     let bytes = std::fs::read(&weights).map_err(io(&weights))?;
-    let sum = format!("{:016x}", fnv1a64(&bytes));
+    from_bytes(card, &bytes, weights)
+}
+
+/// [`load`] for weights already in memory (`weights` names them in errors):
+/// the checksum, every tensor's name, shape, type and finiteness.
+pub fn from_bytes(
+    card: PolicyCard,
+    bytes: &[u8],
+    weights: PathBuf,
+) -> Result<(PolicyCard, HashMap<String, Tensor>), PolicyError> {
+    let sum = format!("{:016x}", fnv1a64(bytes));
     if sum != card.weights_fnv1a64 {
         return Err(PolicyError::Corrupt {
             path: weights,
@@ -422,7 +437,7 @@ pub fn load(path: &Path) -> Result<(PolicyCard, HashMap<String, Tensor>), Policy
             ),
         });
     }
-    let tensors = candle_core::safetensors::load_buffer(&bytes, &Device::Cpu).map_err(|e| {
+    let tensors = candle_core::safetensors::load_buffer(bytes, &Device::Cpu).map_err(|e| {
         PolicyError::Corrupt {
             path: weights.clone(),
             message: e.to_string(),

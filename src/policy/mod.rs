@@ -25,6 +25,13 @@ use crate::vehicle::Action;
 pub use file::{PolicyCard, PolicyError};
 use net::{Actor, LstmState, NetConfig, ACT_DIM};
 
+/// Where the bundled FRSVG(0) lives in the repository; its bytes are built
+/// into the binary, so `fly` on a companion computer flies it from any
+/// working directory, and reports name it by this path.
+pub const BUNDLED_PATH: &str = "policies/frsvg0.safetensors";
+const BUNDLED_WEIGHTS: &[u8] = include_bytes!("../../policies/frsvg0.safetensors");
+const BUNDLED_CARD: &str = include_str!("../../policies/frsvg0.json");
+
 /// How a policy turns its output distribution into an action.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Execution {
@@ -78,6 +85,15 @@ impl Policy {
     /// Loads and checks `NAME.safetensors` + `NAME.json`.
     pub fn load(path: &Path) -> Result<Self, PolicyError> {
         let (card, tensors) = file::load(path)?;
+        Self::from_tensors(card, tensors)
+    }
+
+    /// The bundled FRSVG(0) ([`BUNDLED_PATH`]), as built into this binary,
+    /// with every check [`Policy::load`] makes.
+    pub fn bundled() -> Result<Self, PolicyError> {
+        let weights = Path::new(BUNDLED_PATH);
+        let card = file::parse_card(BUNDLED_CARD, &file::card_path(weights))?;
+        let (card, tensors) = file::from_bytes(card, BUNDLED_WEIGHTS, weights.to_path_buf())?;
         Self::from_tensors(card, tensors)
     }
 

@@ -400,12 +400,7 @@ impl Runner {
             cfg.response,
             mission.takeoff_alt_m,
         );
-        let emitter = Emitter::new(
-            cfg.flavour,
-            mission.origin,
-            cfg.home_global,
-            cfg.env.sensor.range_m,
-        );
+        let emitter = Emitter::new(cfg.flavour, mission.origin, cfg.home_global);
         let rng = crate::seed::sitl_sensor_faults(cfg.seed);
         Runner {
             cfg,

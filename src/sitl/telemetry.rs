@@ -131,7 +131,6 @@ pub struct Emitter {
     flavour: Flavour,
     origin: Point3<f32>,
     home_global: [f64; 3],
-    range_m: f32,
 }
 
 use crate::link::local_to_global;
@@ -139,12 +138,11 @@ use crate::link::local_to_global;
 impl Emitter {
     /// For a vehicle whose local origin is `origin` (world frame) at
     /// `home_global` = [lat, lon, alt AMSL].
-    pub fn new(flavour: Flavour, origin: Point3<f32>, home_global: [f64; 3], range_m: f32) -> Self {
+    pub fn new(flavour: Flavour, origin: Point3<f32>, home_global: [f64; 3]) -> Self {
         Emitter {
             flavour,
             origin,
             home_global,
-            range_m,
         }
     }
 
@@ -311,10 +309,7 @@ impl Emitter {
                 os_custom_version: [0; 8],
                 uid2: [0; 18],
             }),
-            _ => {
-                let _ = self.range_m;
-                return None;
-            }
+            _ => return None,
         })
     }
 }

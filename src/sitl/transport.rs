@@ -39,7 +39,6 @@ pub struct Incoming {
 }
 
 struct Endpoint {
-    socket: Arc<UdpSocket>,
     peer: Arc<Mutex<Option<SocketAddr>>>,
     out: mpsc::UnboundedSender<(Instant, Vec<u8>)>,
 }
@@ -101,7 +100,7 @@ impl Transport {
             ));
             // Sender: frames leave in order once due.
             let (tx, mut rx) = mpsc::unbounded_channel::<(Instant, Vec<u8>)>();
-            let s = Arc::clone(&socket);
+            let s = socket;
             let p = Arc::clone(&peer);
             tokio::spawn(async move {
                 while let Some((due, bytes)) = rx.recv().await {
@@ -113,11 +112,7 @@ impl Transport {
                     }
                 }
             });
-            endpoints.push(Endpoint {
-                socket,
-                peer,
-                out: tx,
-            });
+            endpoints.push(Endpoint { peer, out: tx });
         }
         Ok(Transport {
             endpoints,
@@ -171,11 +166,6 @@ impl Transport {
     /// Whether there are no endpoints.
     pub fn is_empty(&self) -> bool {
         self.endpoints.is_empty()
-    }
-
-    #[allow(dead_code)]
-    fn socket(&self, i: usize) -> &UdpSocket {
-        &self.endpoints[i].socket
     }
 }
 

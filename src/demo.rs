@@ -6,9 +6,9 @@ use std::future::Future;
 use std::path::PathBuf;
 use std::time::Duration;
 
-use crate::bridge::{self, BridgeConfig, BridgeError, FlightReport, Goal, Outcome};
+use crate::bridge::{self, BridgeConfig, BridgeError, FlightEnd, FlightReport, Goal};
 use crate::controller::Controller;
-use crate::env;
+use crate::env::Outcome;
 use crate::error::InputError;
 use crate::link::Address;
 use crate::plot::{view_around, MapPlot, Track};
@@ -39,11 +39,31 @@ pub struct DemoReport {
 }
 
 impl DemoReport {
-    /// Success: the bridge says arrived, and the simulator agrees and saw no collision.
+    /// The simulator's ground truth: collision, success (goal reached) or
+    /// trapped (neither).
+    pub fn truth(&self) -> Outcome {
+        if self.sitl.collision.is_some() {
+            Outcome::Collision
+        } else if self.sitl.reached_goal {
+            Outcome::Success
+        } else {
+            Outcome::Trapped
+        }
+    }
+
+    /// The result both sides stand by: success only when the bridge says so
+    /// and the simulator agrees; otherwise collision if one happened, else
+    /// trapped.
+    pub fn outcome(&self) -> Outcome {
+        match self.truth() {
+            Outcome::Success if self.flight.outcome != FlightEnd::SUCCESS => Outcome::Trapped,
+            truth => truth,
+        }
+    }
+
+    /// Whether the bridge and the simulator both say success.
     pub fn success(&self) -> bool {
-        self.flight.outcome == Outcome::Arrived
-            && self.sitl.reached_goal
-            && self.sitl.collision.is_none()
+        self.outcome() == Outcome::Success
     }
 }
 
@@ -111,20 +131,14 @@ pub async fn run(
 }
 
 fn draw(r: &DemoReport, path: &std::path::Path) -> Result<(), InputError> {
-    let outcome = if r.success() {
-        env::Outcome::Success
-    } else if r.sitl.collision.is_some() {
-        env::Outcome::Collision
-    } else {
-        env::Outcome::Trapped
-    };
+    let outcome = r.outcome();
     let spec = &r.mission.spec;
     let points = &r.sitl.trajectory;
     let view = view_around(points.iter().copied().chain([spec.start, spec.goal]), 30.0);
     MapPlot {
         world: &r.mission.world,
         title: format!(
-            "demo {} seed {}: {:?} via MAVLink, {:.0} m flown",
+            "demo {} seed {}: {} via MAVLink, {:.0} m flown",
             r.mission.world.name, spec.seed, r.flight.outcome, r.sitl.path_length_m
         ),
         start_goal: Some((spec.start, spec.goal)),

@@ -13,7 +13,7 @@ use std::net::UdpSocket;
 use std::path::Path;
 use std::time::Duration;
 
-use navbridge::bridge::{self, BridgeConfig, Goal, Outcome};
+use navbridge::bridge::{self, BridgeConfig, FlightEnd, Goal};
 use navbridge::controller::Controller;
 use navbridge::env::EnvConfig;
 use navbridge::link::dialect::{self, MavCmd, MavResult};
@@ -124,8 +124,8 @@ async fn mission_with(
     Run { flight, sitl }
 }
 
-fn assert_arrived(r: &Run) {
-    assert_eq!(r.flight.outcome, Outcome::Arrived, "{:#?}", r.flight);
+fn assert_success(r: &Run) {
+    assert_eq!(r.flight.outcome, FlightEnd::SUCCESS, "{:#?}", r.flight);
     assert!(
         r.sitl.reached_goal,
         "the simulator agrees the goal was reached: {:?}",
@@ -145,7 +145,7 @@ async fn px4_mission_over_udp() {
         b.record = Some(t)
     })
     .await;
-    assert_arrived(&r);
+    assert_success(&r);
     assert_eq!(r.flight.autopilot, "px4");
     // The .tlog: [u64 big-endian µs][frame]..., every frame decodes.
     let bytes = std::fs::read(&tlog).unwrap();
@@ -186,7 +186,7 @@ async fn ardupilot_mission_over_udp() {
         b.goal = Goal::Global { lat, lon, alt: g.z };
     })
     .await;
-    assert_arrived(&r);
+    assert_success(&r);
     assert_eq!(r.flight.autopilot, "ardupilot");
 }
 
@@ -201,8 +201,8 @@ async fn ardupilot_lag_response_mission_lands_on_arrival() {
         true,
     )
     .await;
-    assert_arrived(&r);
-    assert!(r.flight.events.iter().any(|e| e.contains("arrived")));
+    assert_success(&r);
+    assert!(r.flight.events.iter().any(|e| e.contains("success")));
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -237,9 +237,9 @@ async fn a_silent_vehicle_is_a_lost_link() {
     stop.send(()).unwrap();
     let _ = task.await.unwrap();
     let report = fly.await.unwrap().unwrap();
-    assert_eq!(report.outcome, Outcome::LinkLost, "{report:#?}");
+    assert_eq!(report.outcome, FlightEnd::LinkLost, "{report:#?}");
     assert!(
-        report.message.contains("heartbeat lost"),
+        report.message.contains("link lost: no heartbeat for"),
         "{}",
         report.message
     );
@@ -257,7 +257,7 @@ async fn mission_survives_20_percent_loss_and_200_ms_latency() {
     // default; the deploy guide recommends 5 s on lossy radios (the test's
     // margins give 8 s).
     let r = mission(Flavour::Px4, 1.0, faults, |_| {}).await;
-    assert_arrived(&r);
+    assert_success(&r);
 }
 
 fn reply_port(sock: &UdpSocket) -> Vec<(mavlink::MavHeader, Msg)> {
@@ -430,7 +430,7 @@ async fn garbage_datagrams_do_not_crash_the_bridge() {
     let r = fly.await.expect("no panic");
     // Interrupted before the flight, or an error for missing telemetry: never a panic.
     if let Ok(report) = r {
-        assert_eq!(report.outcome, Outcome::Interrupted);
+        assert_eq!(report.outcome, FlightEnd::Interrupted);
     }
 }
 
@@ -551,7 +551,7 @@ async fn a_ground_station_mode_change_releases_the_bridge() {
     until(&mut state, flown_away(m.origin)).await;
     gcs.set_mode(navbridge::link::Mode::Manual).await;
     let report = fly.await.unwrap().unwrap();
-    assert_eq!(report.outcome, Outcome::Released, "{report:#?}");
+    assert_eq!(report.outcome, FlightEnd::Released, "{report:#?}");
     assert!(report.events.iter().any(|e| e.contains("released")));
     // The bridge never took it back: the vehicle stays in the pilot's mode.
     sim_sleep(&mut state, 2.0).await;
@@ -580,7 +580,7 @@ async fn a_pilot_taking_over_during_the_climb_releases_the_bridge() {
             state.borrow().position
         ),
     };
-    assert_eq!(report.outcome, Outcome::Released, "{report:#?}");
+    assert_eq!(report.outcome, FlightEnd::Released, "{report:#?}");
     assert!(
         report.message.contains("during the climb"),
         "{}",

@@ -244,7 +244,7 @@ fn sigterm_leaves_the_vehicle_holding_and_exits_0() {
     let mut report = String::new();
     std::io::Read::read_to_string(&mut fly.stdout.take().unwrap(), &mut report).unwrap();
     assert_eq!(status.code(), Some(0), "{report}");
-    assert!(report.contains("Interrupted"), "{report}");
+    assert!(report.contains("outcome: interrupted"), "{report}");
     // The SITL switched to HOLD at the bridge's request.
     line_with(&mut err, "Mode HOLD");
     let _ = sitl.kill();

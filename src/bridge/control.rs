@@ -11,9 +11,10 @@ use tokio::sync::watch;
 use tokio::time::{Instant, MissedTickBehavior};
 
 use super::connection::InboundCommand;
+use super::end::FlightEnd;
 use super::flight::Flight;
 use super::offboard::Setpoint;
-use super::safety::{Hazard, Outcome, Verdict};
+use super::safety::{Hazard, Verdict};
 use super::telemetry::TelemetryCache;
 use crate::link::dialect::{MavCmd, MavResult, MavSeverity};
 use crate::link::{global_to_local, Mode};
@@ -23,7 +24,7 @@ impl Flight {
     pub(super) async fn control(
         &mut self,
         mut mode_changes: watch::Receiver<u32>,
-    ) -> (Outcome, String) {
+    ) -> (FlightEnd, String) {
         let mut control =
             tokio::time::interval(self.scaled(Duration::from_secs_f32(self.cfg.env.dt_s)));
         control.set_missed_tick_behavior(MissedTickBehavior::Delay);
@@ -37,7 +38,7 @@ impl Flight {
                 _ = safety.tick() => false,
                 r = mode_changes.changed() => {
                     if r.is_err() {
-                        return (Outcome::LinkLost, "receive task ended".into());
+                        return (FlightEnd::LinkLost, "link lost: receive task ended".into());
                     }
                     false
                 }
@@ -168,10 +169,11 @@ impl Flight {
     }
 
     /// Leaves the vehicle holding (or landing), unless someone else has it.
-    pub(super) async fn finish(&mut self, outcome: &Outcome, why: &str) {
-        let severity = match outcome {
-            Outcome::Arrived | Outcome::Interrupted => MavSeverity::MAV_SEVERITY_INFO,
-            _ => MavSeverity::MAV_SEVERITY_WARNING,
+    pub(super) async fn finish(&mut self, outcome: &FlightEnd, why: &str) {
+        let severity = if outcome.is_ok() {
+            MavSeverity::MAV_SEVERITY_INFO
+        } else {
+            MavSeverity::MAV_SEVERITY_WARNING
         };
         if !outcome.may_command() {
             self.setpoint.send_replace(None);
@@ -186,7 +188,7 @@ impl Flight {
             self.setpoint.send_replace(None);
             return;
         }
-        let left = if *outcome == Outcome::Arrived && self.cfg.land {
+        let left = if *outcome == FlightEnd::SUCCESS && self.cfg.land {
             self.action.land().await
         } else {
             self.action.set_mode(flavour, Mode::Hold).await

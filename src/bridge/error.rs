@@ -1,5 +1,5 @@
 //! Why `fly` stops before or outside a flight (a flight that ends is an
-//! [`Outcome`](super::Outcome) in the report, not an error).
+//! [`FlightEnd`](super::FlightEnd) in the report, not an error).
 
 use crate::error::InputError;
 use crate::link::LinkError;

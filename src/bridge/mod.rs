@@ -9,7 +9,8 @@
 //! it publishes in a `watch`), [`streams`] (which messages at what rates),
 //! [`action`] (a command and its ack), [`offboard`] (the one setpoint and its
 //! sender), [`pilot`] (telemetry → setpoint), [`flight`] (preparing a
-//! flight), [`control`] (the loop), [`report`] (how it went).
+//! flight), [`control`] (the loop), [`end`] (how it ended, in the env's
+//! words), [`report`] (how it went).
 //!
 //! Tasks, as in mini-redis: receive, heartbeat, mode watcher and setpoint
 //! sender run beside the flight logic, which owns the one current setpoint.
@@ -20,6 +21,7 @@ pub mod action;
 pub mod config;
 pub mod connection;
 mod control;
+pub mod end;
 pub mod error;
 mod flight;
 pub mod offboard;
@@ -44,12 +46,13 @@ use crate::link::tlog::Tlog;
 use crate::link::SysComp;
 pub use config::{BridgeConfig, Goal};
 use connection::Connection;
+pub use end::FlightEnd;
 pub use error::BridgeError;
 use flight::Flight;
 pub use pilot::Pilot;
 use report::FlightLog;
 pub use report::FlightReport;
-pub use safety::{Geofence, Outcome, SafetyConfig};
+pub use safety::{Geofence, SafetyConfig};
 pub use shutdown::Shutdown;
 
 /// Flies one mission with `controller` until it ends or `shutdown` completes.
@@ -68,7 +71,7 @@ pub async fn fly(
         c = Connection::open(&cfg.connect, me, tlog) => c?,
         _ = &mut shutdown => {
             let why = format!("interrupted while opening {}", cfg.connect);
-            return Ok(FlightReport::new(Outcome::Interrupted, why, FlightLog::default(), 0, scale));
+            return Ok(FlightReport::new(FlightEnd::Interrupted, why, FlightLog::default(), 0, scale));
         }
     };
     let (trigger, stop) = shutdown::channel();
@@ -125,19 +128,19 @@ async fn run(
     flight: &mut Flight,
     mode_changes: watch::Receiver<u32>,
     mut shutdown: Pin<&mut impl Future<Output = ()>>,
-) -> Result<(Outcome, String), BridgeError> {
+) -> Result<(FlightEnd, String), BridgeError> {
     let prepared = tokio::select! {
         r = flight.prepare() => r,
         _ = shutdown.as_mut() => {
-            return Ok((Outcome::Interrupted, "interrupted before the flight began".into()));
+            return Ok((FlightEnd::Interrupted, "interrupted before the flight began".into()));
         }
     };
     match prepared {
-        Err(BridgeError::TakenOver(why)) => Ok((Outcome::Released, why)),
+        Err(BridgeError::TakenOver(why)) => Ok((FlightEnd::Released, why)),
         Err(e) => Err(e),
         Ok(()) => Ok(tokio::select! {
             r = flight.control(mode_changes) => r,
-            _ = shutdown.as_mut() => (Outcome::Interrupted, "interrupted: holding".to_string()),
+            _ = shutdown.as_mut() => (FlightEnd::Interrupted, "interrupted: holding".to_string()),
         }),
     }
 }

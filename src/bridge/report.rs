@@ -4,14 +4,14 @@
 use nalgebra::Point3;
 use tokio::time::Instant;
 
-use super::safety::Outcome;
+use super::end::FlightEnd;
 use crate::link::Flavour;
 
 /// How a flight went.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct FlightReport {
     /// How it ended.
-    pub outcome: Outcome,
+    pub outcome: FlightEnd,
     /// Why, in words.
     pub message: String,
     /// The autopilot ("px4" / "ardupilot").
@@ -52,7 +52,7 @@ impl FlightReport {
     /// The report of a flight that ended with `outcome` because of `message`,
     /// with `setpoints_sent` setpoints; durations are wall time × `time_scale`.
     pub fn new(
-        outcome: Outcome,
+        outcome: FlightEnd,
         message: String,
         log: FlightLog,
         setpoints_sent: u64,

@@ -9,7 +9,9 @@ use nalgebra::Point3;
 use serde::{Deserialize, Serialize};
 use tokio::time::Instant;
 
+use super::end::FlightEnd;
 use super::telemetry::TelemetryCache;
+use crate::env::Outcome;
 
 /// A box the vehicle must stay in (local frame, around home).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -91,32 +93,6 @@ pub enum Hazard {
     BadTelemetry(String),
 }
 
-/// Why the flight ends.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Outcome {
-    /// Within the goal radius.
-    Arrived,
-    /// No heartbeat: the bridge stopped commanding.
-    LinkLost,
-    /// Someone else changed the mode: the bridge let go at once.
-    Released,
-    /// Outside the fence: holding.
-    Geofence,
-    /// No progress: holding.
-    Trapped,
-    /// SIGINT / SIGTERM / the caller's shutdown: holding.
-    Interrupted,
-}
-
-impl Outcome {
-    /// Whether the bridge may still send commands to leave the vehicle holding
-    /// (not when the link is gone or someone else took over).
-    pub fn may_command(&self) -> bool {
-        !matches!(self, Outcome::LinkLost | Outcome::Released)
-    }
-}
-
 /// The decision for this instant.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Verdict {
@@ -125,7 +101,7 @@ pub enum Verdict {
     /// Command zero velocity until the hazard clears.
     Brake(Hazard),
     /// End the flight.
-    End(Outcome, String),
+    End(FlightEnd, String),
 }
 
 /// The rules' memory: the mode we engaged in and the progress so far.
@@ -170,13 +146,16 @@ impl Monitor {
     pub fn check(&mut self, now: Instant, t: &TelemetryCache, goal: &Point3<f32>) -> Verdict {
         let c = &self.cfg;
         let Some(hb) = t.heartbeat else {
-            return Verdict::End(Outcome::LinkLost, "no heartbeat from the vehicle".into());
+            return Verdict::End(
+                FlightEnd::LinkLost,
+                "link lost: no heartbeat from the vehicle".into(),
+            );
         };
         if now.duration_since(hb.at) > c.heartbeat_timeout {
             return Verdict::End(
-                Outcome::LinkLost,
+                FlightEnd::LinkLost,
                 format!(
-                    "heartbeat lost for {:.1} s: stopped commanding",
+                    "link lost: no heartbeat for {:.1} s: stopped commanding",
                     now.duration_since(hb.at).as_secs_f32()
                 ),
             );
@@ -184,7 +163,7 @@ impl Monitor {
         if let Some(mode) = self.engaged {
             if hb.value.custom_mode != mode {
                 return Verdict::End(
-                    Outcome::Released,
+                    FlightEnd::Released,
                     format!(
                         "mode changed to {} by someone else: released control",
                         hb.value
@@ -195,7 +174,7 @@ impl Monitor {
             }
             if !hb.value.armed {
                 return Verdict::End(
-                    Outcome::Released,
+                    FlightEnd::Released,
                     "vehicle disarmed by someone else: released control".into(),
                 );
             }
@@ -229,19 +208,22 @@ impl Monitor {
         let radius = (p.x * p.x + p.y * p.y).sqrt();
         if p.z < f.min_alt_m || p.z > f.max_alt_m || radius > f.max_radius_m {
             return Verdict::End(
-                Outcome::Geofence,
+                FlightEnd::Geofence,
                 format!("geofence: altitude {:.1} m, {:.0} m from home (allowed {}..{} m, {} m): holding", p.z, radius, f.min_alt_m, f.max_alt_m, f.max_radius_m),
             );
         }
         let d = (goal - p).norm();
         if d <= c.goal_radius_m {
-            return Verdict::End(Outcome::Arrived, format!("arrived: {d:.1} m from the goal"));
+            return Verdict::End(
+                FlightEnd::SUCCESS,
+                format!("success: {d:.1} m from the goal"),
+            );
         }
         match self.best {
             Some((best, at)) if d > best - c.progress_m => {
                 if now.duration_since(at) > c.trapped_after {
                     return Verdict::End(
-                        Outcome::Trapped,
+                        FlightEnd::Mission(Outcome::Trapped),
                         format!(
                             "trapped: no progress for {:.0} s ({d:.0} m from the goal): holding",
                             now.duration_since(at).as_secs_f32()
@@ -331,12 +313,12 @@ mod tests {
         tokio::time::advance(Duration::from_millis(2900)).await;
         assert!(!matches!(
             m.check(Instant::now(), &t, &GOAL),
-            Verdict::End(Outcome::LinkLost, _)
+            Verdict::End(FlightEnd::LinkLost, _)
         ));
         tokio::time::advance(Duration::from_millis(200)).await;
         let v = m.check(Instant::now(), &t, &GOAL);
-        assert!(matches!(v, Verdict::End(Outcome::LinkLost, _)), "{v:?}");
-        assert!(!Outcome::LinkLost.may_command());
+        assert!(matches!(v, Verdict::End(FlightEnd::LinkLost, _)), "{v:?}");
+        assert!(!FlightEnd::LinkLost.may_command());
     }
 
     #[tokio::test(start_paused = true)]
@@ -347,10 +329,10 @@ mod tests {
         t.heartbeat.as_mut().unwrap().value.custom_mode = hold;
         let v = m.check(Instant::now(), &t, &GOAL);
         assert!(
-            matches!(&v, Verdict::End(Outcome::Released, s) if s.contains("HOLD")),
+            matches!(&v, Verdict::End(FlightEnd::Released, s) if s.contains("HOLD")),
             "{v:?}"
         );
-        assert!(!Outcome::Released.may_command());
+        assert!(!FlightEnd::Released.may_command());
     }
 
     #[tokio::test(start_paused = true)]
@@ -360,14 +342,14 @@ mod tests {
         t.kinematics.as_mut().unwrap().value.position = Point3::new(0.0, 0.0, 130.0);
         assert!(matches!(
             m.check(Instant::now(), &t, &GOAL),
-            Verdict::End(Outcome::Geofence, _)
+            Verdict::End(FlightEnd::Geofence, _)
         ));
         t.kinematics.as_mut().unwrap().value.position = Point3::new(1500.0, 1500.0, 10.0);
         assert!(matches!(
             m.check(Instant::now(), &t, &GOAL),
-            Verdict::End(Outcome::Geofence, _)
+            Verdict::End(FlightEnd::Geofence, _)
         ));
-        assert!(Outcome::Geofence.may_command());
+        assert!(FlightEnd::Geofence.may_command());
     }
 
     #[tokio::test(start_paused = true)]
@@ -397,7 +379,7 @@ mod tests {
         tick(&mut t);
         let v = m.check(Instant::now(), &t, &GOAL);
         assert!(
-            matches!(&v, Verdict::End(Outcome::Trapped, s) if s.contains("trapped")),
+            matches!(&v, Verdict::End(FlightEnd::Mission(Outcome::Trapped), s) if s.contains("trapped")),
             "{v:?}"
         );
     }
@@ -441,7 +423,7 @@ mod tests {
         t.kinematics.as_mut().unwrap().value.position = Point3::new(49.0, 0.5, 5.2);
         assert!(matches!(
             m.check(Instant::now(), &t, &GOAL),
-            Verdict::End(Outcome::Arrived, _)
+            Verdict::End(FlightEnd::SUCCESS, _)
         ));
     }
 }

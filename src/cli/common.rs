@@ -6,7 +6,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 
-use navbridge::bridge::{FlightReport, Outcome};
+use navbridge::bridge::{FlightEnd, FlightReport};
 use navbridge::controller::{Choice, Kind};
 use navbridge::env::EnvConfig;
 use navbridge::error::InputError;
@@ -193,16 +193,17 @@ pub async fn signals() {
 /// The one-line summary of a flight on stdout.
 pub fn print_flight(r: &FlightReport) {
     println!(
-        "outcome: {:?} ({}); autopilot {}; {:.1} m flown in {:.1} s; {} controller steps; {} setpoints sent",
+        "outcome: {} ({}); autopilot {}; {:.1} m flown in {:.1} s; {} controller steps; {} setpoints sent",
         r.outcome, r.message, r.autopilot, r.path_length_m, r.duration_s, r.controller_steps, r.setpoints_sent
     );
 }
 
-/// Exit code of a flight: 0 on arrival or an operator's interrupt.
-pub fn flight_exit(o: &Outcome) -> ExitCode {
-    match o {
-        Outcome::Arrived | Outcome::Interrupted => ExitCode::SUCCESS,
-        _ => ExitCode::from(1),
+/// Exit code of a flight: 0 on success or an operator's interrupt.
+pub fn flight_exit(o: &FlightEnd) -> ExitCode {
+    if o.is_ok() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
     }
 }
 

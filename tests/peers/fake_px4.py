@@ -213,7 +213,7 @@ try:
     except Exception:
         fail("the bridge did not exit after releasing control")
     print(out.strip(), flush=True)
-    check("Released" in out, "the bridge reports it released control")
+    check("outcome: released" in out, "the bridge reports it released control")
     check(bridge.returncode == 1, f"exit code {bridge.returncode} (1: mission not completed)")
     # The bridge's .tlog reads back in pymavlink.
     rec = mavutil.mavlink_connection(tlog)

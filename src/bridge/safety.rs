@@ -417,7 +417,7 @@ mod tests {
     }
 
     #[tokio::test(start_paused = true)]
-    async fn arrival() {
+    async fn reaching_the_goal_is_success() {
         let mut m = engaged();
         let mut t = fresh(Instant::now());
         t.kinematics.as_mut().unwrap().value.position = Point3::new(49.0, 0.5, 5.2);

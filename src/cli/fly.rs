@@ -142,7 +142,7 @@ fn config(a: &Args) -> Result<BridgeConfig, InputError> {
     cfg.validated()
 }
 
-/// Flies to the goal; exit 0 on arrival or interrupt, 1 otherwise.
+/// Flies to the goal; exit 0 on success or interrupt, 1 otherwise.
 pub fn run(a: Args) -> Result<ExitCode> {
     let cfg = config(&a)?;
     let controller = a.controller.choice()?.build(&cfg.env)?;

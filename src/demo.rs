@@ -92,6 +92,7 @@ pub async fn run(
     let sitl_cfg = sitl_cfg.validated()?;
     let speed = sitl_cfg.speed;
     let sitl = Sitl::bind(sitl_cfg.clone()).await?;
+    let mut sim = sitl.watch();
     let port = sitl.local_addrs()[0].port();
     let mission = sitl.mission().clone();
     let (stop_sitl, sitl_stopped) = tokio::sync::oneshot::channel::<()>();
@@ -104,11 +105,13 @@ pub async fn run(
     bcfg.env = sitl_cfg.env.clone();
     bcfg.time_scale = speed;
     bcfg.connect_timeout = Duration::from_secs(10);
-    let limit = Duration::from_secs_f32(cfg.time_limit_s / speed);
+    // The limit is simulated time: a loaded machine slows the simulation
+    // (it never skips ticks) and the mission gets the same vehicle seconds.
+    let limit_s = f64::from(cfg.time_limit_s);
     let flight = bridge::fly(bcfg, controller, async move {
         tokio::select! {
             _ = shutdown => {},
-            _ = tokio::time::sleep(limit) => {},
+            _ = sim.wait_for(|s| s.sim_time_s >= limit_s) => {},
         }
     })
     .await;

@@ -199,17 +199,12 @@ impl Learner {
         if self.replay.steps() < self.warmup {
             return Ok(());
         }
-        let (seed, draws) = (self.seed, &mut self.draws);
-        let mut rng = || {
-            *draws += 1;
-            seed::update(seed, *draws)
-        };
+        let mut rng = update_rngs(self.seed, &mut self.draws);
         let l = self
             .algo
             .after_steps(&mut self.ac, &self.replay, steps, &mut rng)?;
-        if let Some(last) = l.last() {
-            self.losses = *last;
-        }
+        drop(rng);
+        self.remember(&l);
         Ok(())
     }
 
@@ -219,18 +214,20 @@ impl Learner {
         if self.replay.steps() < self.warmup {
             return Ok(());
         }
-        let (seed, draws) = (self.seed, &mut self.draws);
-        let mut rng = || {
-            *draws += 1;
-            seed::update(seed, *draws)
-        };
+        let mut rng = update_rngs(self.seed, &mut self.draws);
         let l = self
             .algo
             .after_episode(&mut self.ac, &self.replay, &mut rng)?;
-        if let Some(last) = l.last() {
+        drop(rng);
+        self.remember(&l);
+        Ok(())
+    }
+
+    /// Keeps the latest update's losses for metrics and checkpoints.
+    fn remember(&mut self, losses: &[Losses]) {
+        if let Some(last) = losses.last() {
             self.losses = *last;
         }
-        Ok(())
     }
 
     /// Fails once a loss is NaN or infinite.
@@ -318,5 +315,14 @@ fn werr(path: &Path) -> impl Fn(std::io::Error) -> InputError + '_ {
     move |source| InputError::Write {
         path: path.to_path_buf(),
         source,
+    }
+}
+
+/// The per-update generators: update i (counted over the whole run, so a
+/// resumed run goes on where it stopped) draws from one seeded by (seed, i).
+fn update_rngs(seed: u64, draws: &mut u64) -> impl FnMut() -> rand_chacha::ChaCha8Rng + '_ {
+    move || {
+        *draws += 1;
+        seed::update(seed, *draws)
     }
 }

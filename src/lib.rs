@@ -39,16 +39,16 @@ pub mod world;
 /// place that knows which library error types carry that verdict.
 pub fn is_input_error(err: &(dyn std::error::Error + 'static)) -> bool {
     use error::Blame;
-    use learn::train::LearnError;
-    if let Some(e) = err.downcast_ref::<error::InputError>() {
-        return e.is_input();
-    }
-    if let Some(e) = err.downcast_ref::<policy::PolicyError>() {
-        return Blame::is_input(e);
-    }
-    err.downcast_ref::<LearnError>().is_some_and(|l| match l {
-        LearnError::Input(_) => true,
-        LearnError::Policy(p) => Blame::is_input(p),
-        _ => false,
-    })
+    let blame: Option<&dyn Blame> = err
+        .downcast_ref::<error::InputError>()
+        .map(|e| e as &dyn Blame)
+        .or_else(|| {
+            err.downcast_ref::<policy::PolicyError>()
+                .map(|e| e as &dyn Blame)
+        })
+        .or_else(|| {
+            err.downcast_ref::<learn::train::LearnError>()
+                .map(|e| e as &dyn Blame)
+        });
+    blame.is_some_and(Blame::is_input)
 }

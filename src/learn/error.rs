@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use crate::env::EnvError;
-use crate::error::InputError;
+use crate::error::{Blame, InputError};
 use crate::learn::agent::Losses;
 use crate::policy::file::PolicyError;
 
@@ -50,4 +50,14 @@ pub enum LearnError {
         /// The offending losses.
         losses: Losses,
     },
+}
+
+impl Blame for LearnError {
+    fn is_input(&self) -> bool {
+        match self {
+            LearnError::Input(e) => e.is_input(),
+            LearnError::Policy(p) => p.is_input(),
+            _ => false,
+        }
+    }
 }

@@ -6,6 +6,14 @@
 //! - `decode`: MAVLink decode throughput on a recorded-like stream (the same
 //!   bytes `benches/decode_pymavlink.py` times with pymavlink); the stream is
 //!   written to target/bridge-bench-stream.bin.
+//! - `hostile_ingest`: well-formed frames with hostile values (tests/hostile:
+//!   NaN, ±inf, extremes, zero-norm quaternions, time going backwards) from
+//!   wire bytes through the decoder into the telemetry cache's checks, in
+//!   batches of 100 000 frames; at least 1 M frames are measured, and a
+//!   timed run of exactly 1 M frames is printed as frames/s.
+
+#[path = "../tests/hostile/mod.rs"]
+mod hostile;
 
 use std::time::Instant;
 
@@ -86,7 +94,9 @@ fn sensor_to_setpoint(c: &mut Criterion) {
     let mut pilot = Pilot::new(Box::new(Reactive::for_env(&env)), &env);
     let mut tel = TelemetryCache::default();
     let mut seq = 0u8;
-    let bursts: Vec<Vec<u8>> = (0..64).map(|k| burst(&mut seq, k * 100)).collect();
+    // 200 s apart: when the 64 bursts wrap around, time steps back far
+    // enough to read as an autopilot reboot (accepted), not as a replay.
+    let bursts: Vec<Vec<u8>> = (0..64).map(|k| burst(&mut seq, k * 200_000)).collect();
     let goal = nalgebra::Point3::new(150.0, 40.0, 10.0);
     // Percentiles, measured by hand (criterion reports means).
     let mut samples = Vec::with_capacity(20_000);
@@ -140,5 +150,58 @@ fn decode(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, sensor_to_setpoint, decode);
+/// 100 000 hostile frames (specs drawn by proptest's deterministic runner),
+/// encoded back to back.
+fn hostile_stream() -> Vec<u8> {
+    use proptest::strategy::{Strategy, ValueTree};
+    let mut runner = proptest::test_runner::TestRunner::deterministic();
+    let specs = proptest::collection::vec(hostile::spec(), 100_000)
+        .new_tree(&mut runner)
+        .expect("specs")
+        .current();
+    let mut b = hostile::Builder::default();
+    let mut out = encode_v2(1, 1, 0, &hostile::heartbeat());
+    for (k, s) in specs.iter().enumerate() {
+        let f = b.build(s);
+        out.extend(encode_v2(f.from.system, f.from.component, k as u8, &f.msg));
+    }
+    out
+}
+
+/// Decodes `bytes` and folds every frame into a fresh cache; returns the
+/// frames rejected.
+fn ingest(bytes: &[u8]) -> u64 {
+    let mut tel = TelemetryCache::locked_to(Some(1));
+    let now = tokio::time::Instant::now();
+    for (h, m) in navbridge::link::signing::decode_checked(bytes, None) {
+        tel.update(SysComp::sender(&h), &m, now);
+    }
+    tel.rejected.values().sum()
+}
+
+fn hostile_ingest(c: &mut Criterion) {
+    let stream = hostile_stream();
+    let frames = decode_all(&stream).len() as u64;
+    let t = Instant::now();
+    let mut rejected = 0;
+    let mut total = 0;
+    while total < 1_000_000 {
+        rejected += ingest(&stream);
+        total += frames;
+    }
+    let s = t.elapsed().as_secs_f64();
+    eprintln!(
+        "hostile_ingest: {total} frames ({rejected} rejected) in {s:.2} s = {:.0} frames/s",
+        total as f64 / s
+    );
+    let mut g = c.benchmark_group("hostile_ingest");
+    g.throughput(Throughput::Elements(frames));
+    g.sample_size(10);
+    g.bench_function("decode_check_fold_100k", |b| {
+        b.iter(|| ingest(std::hint::black_box(&stream)))
+    });
+    g.finish();
+}
+
+criterion_group!(benches, sensor_to_setpoint, decode, hostile_ingest);
 criterion_main!(benches);

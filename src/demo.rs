@@ -105,6 +105,8 @@ pub async fn run(
     bcfg.env = sitl_cfg.env.clone();
     bcfg.time_scale = speed;
     bcfg.connect_timeout = Duration::from_secs(10);
+    // One key on both ends (the demo's --signing-key).
+    bcfg.trust.signing = sitl_cfg.signing.clone();
     // The limit is simulated time: a loaded machine slows the simulation
     // (it never skips ticks) and the mission gets the same vehicle seconds.
     let limit_s = f64::from(cfg.time_limit_s);

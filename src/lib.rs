@@ -49,6 +49,10 @@ pub fn is_input_error(err: &(dyn std::error::Error + 'static)) -> bool {
         .or_else(|| {
             err.downcast_ref::<learn::train::LearnError>()
                 .map(|e| e as &dyn Blame)
+        })
+        .or_else(|| {
+            err.downcast_ref::<bridge::BridgeError>()
+                .map(|e| e as &dyn Blame)
         });
     blame.is_some_and(Blame::is_input)
 }

@@ -6,6 +6,7 @@ use std::time::Duration;
 use nalgebra::Point3;
 
 use super::safety::SafetyConfig;
+use super::trust::Trust;
 use crate::env::EnvConfig;
 use crate::error::InputError;
 use crate::link::Address;
@@ -55,6 +56,8 @@ pub struct BridgeConfig {
     pub system_id: u8,
     /// Our component id (MAV_COMP_ID_ONBOARD_COMPUTER).
     pub component_id: u8,
+    /// Signing, the followed autopilot, the obeyed ground stations.
+    pub trust: Trust,
 }
 
 impl BridgeConfig {
@@ -73,6 +76,7 @@ impl BridgeConfig {
             connect_timeout: Duration::from_secs(30),
             system_id: 1,
             component_id: 191,
+            trust: Trust::default(),
         }
     }
 
@@ -119,6 +123,12 @@ impl BridgeConfig {
             return Err(InputError::invalid(
                 "geofence",
                 "needs min < max altitude and a positive radius",
+            ));
+        }
+        if self.trust.setup_signing && self.trust.signing.is_none() {
+            return Err(InputError::invalid(
+                "--setup-signing",
+                "needs --signing-key FILE (the key to hand over)",
             ));
         }
         self.env.clone().validated()?;

@@ -1,25 +1,35 @@
 //! The bridge's side of the connection: one `mavlink` async connection for
-//! any transport, our identity, sequence numbers, the optional .tlog, our
-//! heartbeat, and a receive task that publishes the telemetry cache and
-//! routes acks and the commands addressed to us.
+//! any transport, our identity, sequence numbers, MAVLink 2 signing, the
+//! optional .tlog, our heartbeat, and a receive task that checks every
+//! frame (signature, sender, values), publishes the telemetry cache and
+//! routes acks and the commands addressed to us (from allowed ground
+//! stations only).
 
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::Arc;
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicU8, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use mavlink::{AsyncMavConnection, MavHeader};
+use mavlink::{AsyncMavConnection, MAVLinkMessageRaw, MavHeader};
 use tokio::sync::{broadcast, mpsc, watch};
 use tokio::time::Instant;
 
+use super::error::BridgeError;
+use super::sanity::{Bad, RateLimit};
 use super::shutdown::Shutdown;
 use super::telemetry::TelemetryCache;
+use super::trust::Trust;
 use crate::link::command::ack;
 use crate::link::dialect::{self, MavCmd, MavResult, MavSeverity};
+use crate::link::signing::{self, LinkSigning};
 use crate::link::tlog::Tlog;
 use crate::link::{Address, CommandArgs, LinkError, Msg, SysComp};
 
 /// Where commands go before the vehicle's heartbeat told us its ids.
 const DEFAULT_VEHICLE: SysComp = SysComp::new(1, 1);
+
+/// At most one STATUSTEXT about rejected frames or commands per this long.
+const WARN_EVERY: Duration = Duration::from_secs(1);
 
 /// A command the bridge received for itself (from a ground station).
 #[derive(Debug, Clone)]
@@ -38,16 +48,37 @@ pub struct Connection {
     tlog: Option<Tlog>,
     /// Frames sent, for the .tlog's sequence numbers.
     frames_sent: AtomicU64,
+    /// Our sequence number (signed frames bypass the crate's counter).
+    seq: AtomicU8,
+    /// Held from signing to sending, so that frames leave in the order of
+    /// their signature timestamps (a receiver refuses older ones).
+    send_order: tokio::sync::Mutex<()>,
     telemetry: watch::Sender<TelemetryCache>,
     acks: broadcast::Sender<(MavCmd, MavResult)>,
+    /// Signing state, with a key.
+    signing: Option<LinkSigning>,
+    /// With a key: refuse unsigned frames (false only while handing the
+    /// key to the autopilot with SETUP_SIGNING).
+    strict: AtomicBool,
+    /// A correctly signed frame came from the vehicle.
+    vehicle_signs: AtomicBool,
+    /// Ground stations whose commands we obey.
+    gcs_sysids: Vec<u8>,
+    /// Commands denied (unlisted ground station or bad values).
+    denied: AtomicU64,
+    /// Frames the dialect could not parse (unknown id or enum value).
+    undecodable: AtomicU64,
+    warnings: Mutex<RateLimit>,
 }
 
 impl Connection {
-    /// Opens `address` as `me`; frames are recorded to `tlog` if given.
+    /// Opens `address` as `me`, believing whom `trust` says; frames are
+    /// recorded to `tlog` if given.
     pub async fn open(
         address: &Address,
         me: SysComp,
         tlog: Option<Tlog>,
+        trust: &Trust,
     ) -> Result<Arc<Connection>, LinkError> {
         let s = address.to_mavlink_string();
         let mut conn =
@@ -66,8 +97,17 @@ impl Connection {
             me,
             tlog,
             frames_sent: AtomicU64::new(0),
-            telemetry: watch::Sender::new(TelemetryCache::default()),
+            seq: AtomicU8::new(0),
+            send_order: tokio::sync::Mutex::new(()),
+            telemetry: watch::Sender::new(TelemetryCache::locked_to(trust.target_system)),
             acks,
+            signing: trust.signing.as_ref().map(LinkSigning::new),
+            strict: AtomicBool::new(!trust.setup_signing),
+            vehicle_signs: AtomicBool::new(false),
+            gcs_sysids: trust.gcs_sysids.clone(),
+            denied: AtomicU64::new(0),
+            undecodable: AtomicU64::new(0),
+            warnings: Mutex::new(RateLimit::new(WARN_EVERY)),
         }))
     }
 
@@ -84,25 +124,50 @@ impl Connection {
     /// Sends one message. Errors are logged, not returned: a UDP peer that
     /// is not there yet is normal, and the safety rules notice a dead link.
     pub async fn send(&self, msg: &Msg) {
+        let _order = self.send_order.lock().await;
         let header = MavHeader {
             system_id: u32::from(self.me.system),
             component_id: self.me.component,
-            sequence: 0,
+            sequence: self.seq.fetch_add(1, Ordering::Relaxed),
         };
-        match self.conn.send(&header, msg).await {
+        let (sent, signed) = match &self.signing {
+            Some(s) => {
+                let raw = s.encode(header, msg);
+                let bytes = raw.raw_bytes().to_vec();
+                let r = self.conn.send_raw(&MAVLinkMessageRaw::V2(raw)).await;
+                (r, Some(bytes))
+            }
+            None => (self.conn.send(&header, msg).await, None),
+        };
+        match sent {
             Ok(_) => {
                 let n = self.frames_sent.fetch_add(1, Ordering::Relaxed) + 1;
                 if let Some(t) = &self.tlog {
                     let seq = (n & 0xFF) as u8;
-                    t.record(&crate::link::encode_v2(
-                        self.me.system,
-                        self.me.component,
-                        seq,
-                        msg,
-                    ));
+                    t.record(&signed.unwrap_or_else(|| {
+                        crate::link::encode_v2(self.me.system, self.me.component, seq, msg)
+                    }));
                 }
             }
             Err(e) => tracing::debug!("send on {}: {e}", self.address),
+        }
+    }
+
+    /// Says `text` as a warning, at most once per [`WARN_EVERY`] (the
+    /// rest is counted in the next one).
+    async fn warn_limited(&self, text: String) {
+        let held_back = self
+            .warnings
+            .lock()
+            .map_or(None, |mut w| w.allow(Instant::now()));
+        if let Some(n) = held_back {
+            let more = if n > 0 {
+                format!(" (+{n})")
+            } else {
+                String::new()
+            };
+            self.say(MavSeverity::MAV_SEVERITY_WARNING, &format!("{text}{more}"))
+                .await;
         }
     }
 
@@ -179,9 +244,10 @@ impl Connection {
         }
     }
 
-    /// Receives until `shutdown`: every frame goes to the .tlog and the
-    /// telemetry cache; acks to `command` waiters; commands addressed to
-    /// us to `inbound`.
+    /// Receives until `shutdown`: every frame is checked (signature), goes
+    /// to the .tlog and the telemetry cache (which checks sender and
+    /// values); acks to `command` waiters; commands addressed to us to
+    /// `inbound`.
     pub async fn receive(
         self: Arc<Self>,
         inbound: mpsc::Sender<InboundCommand>,
@@ -189,10 +255,10 @@ impl Connection {
     ) {
         loop {
             let r = tokio::select! {
-                r = self.conn.recv() => r,
+                r = self.conn.recv_raw() => r,
                 _ = shutdown.wait() => return,
             };
-            let (header, msg) = match r {
+            let raw = match r {
                 Ok(x) => x,
                 Err(e) => {
                     tracing::debug!("receive on {}: {e}", self.address);
@@ -202,26 +268,72 @@ impl Connection {
                     }
                 }
             };
-            let from = SysComp::sender(&header);
-            if let Some(t) = &self.tlog {
-                t.record(&crate::link::encode_v2(
-                    from.system,
-                    from.component,
-                    header.sequence,
-                    &msg,
-                ));
+            if let Some((from, msg)) = self.admit(&raw).await {
+                self.take(from, &msg, &inbound).await;
             }
-            let now = Instant::now();
-            self.telemetry.send_modify(|t| t.update(from, &msg, now));
-            self.route(from, &msg, &inbound);
         }
     }
 
-    /// Acks to the waiters, commands for us to `inbound`.
-    fn route(&self, from: SysComp, msg: &Msg, inbound: &mpsc::Sender<InboundCommand>) {
+    /// The sender and message of `raw` if its signature is acceptable and
+    /// the dialect parses it.
+    async fn admit(&self, raw: &MAVLinkMessageRaw) -> Option<(SysComp, Msg)> {
+        let from = SysComp::sender(&signing::raw_header(raw));
+        let signed = signing::is_signed(raw);
+        // While handing the key over, unsigned frames pass uncounted.
+        let lenient = !signed && !self.strict.load(Ordering::Relaxed);
+        if let Some(s) = self.signing.as_ref().filter(|_| !lenient) {
+            match s.check(raw) {
+                Ok(()) => {
+                    if signed && from == self.vehicle() {
+                        self.vehicle_signs.store(true, Ordering::Relaxed);
+                    }
+                }
+                Err(why) => {
+                    let text = format!(
+                        "navbridge: refused {} {}/{}",
+                        why.name(),
+                        from.system,
+                        from.component
+                    );
+                    self.warn_limited(text).await;
+                    return None;
+                }
+            }
+        }
+        if let Some(t) = &self.tlog {
+            t.record(match raw {
+                MAVLinkMessageRaw::V1(v) => v.raw_bytes(),
+                MAVLinkMessageRaw::V2(v) => v.raw_bytes(),
+            });
+        }
+        let Some(msg) = signing::parse_raw(raw) else {
+            self.undecodable.fetch_add(1, Ordering::Relaxed);
+            return None;
+        };
+        Some((from, msg))
+    }
+
+    /// Folds one admitted message in and routes it.
+    async fn take(&self, from: SysComp, msg: &Msg, inbound: &mpsc::Sender<InboundCommand>) {
+        let now = Instant::now();
+        let mut rejected: Option<Bad> = None;
+        self.telemetry
+            .send_modify(|t| rejected = t.update(from, msg, now));
+        if let Some(bad) = rejected {
+            self.warn_limited(format!("navbridge: bad {}", bad.key()))
+                .await;
+        }
+        self.route(from, msg, inbound).await;
+    }
+
+    /// Acks (from the vehicle) to the waiters, commands for us to
+    /// `inbound` when an allowed ground station sent them.
+    async fn route(&self, from: SysComp, msg: &Msg, inbound: &mpsc::Sender<InboundCommand>) {
         let args = match msg {
             Msg::COMMAND_ACK(a) if a.target_system == 0 || a.target_system == self.me.system => {
-                let _ = self.acks.send((a.command, a.result));
+                if from == self.vehicle() {
+                    let _ = self.acks.send((a.command, a.result));
+                }
                 return;
             }
             Msg::COMMAND_LONG(c) if self.is_for_me(c.target_system, c.target_component) => {
@@ -232,7 +344,82 @@ impl Connection {
             }
             _ => return,
         };
+        if !self.gcs_sysids.contains(&from.system) {
+            self.deny(from, args.command, "not an allowed ground station")
+                .await;
+            return;
+        }
         let _ = inbound.try_send(InboundCommand { from, args });
+    }
+
+    /// Acks DENIED to `to` and says why (rate-limited).
+    async fn deny(&self, to: SysComp, command: MavCmd, why: &str) {
+        self.denied.fetch_add(1, Ordering::Relaxed);
+        self.ack(to, command, MavResult::MAV_RESULT_DENIED).await;
+        let text = format!("navbridge: denied {command:?} from {}: {why}", to.system);
+        self.warn_limited(text).await;
+    }
+
+    /// Every counter of refused, ignored, rejected or denied input, by name.
+    pub fn rejections(&self) -> BTreeMap<String, u64> {
+        let mut m = self.telemetry.borrow().rejected.clone();
+        let mut put = |k: &str, v: u64| {
+            if v > 0 {
+                m.insert(k.to_string(), v);
+            }
+        };
+        if let Some(s) = &self.signing {
+            let r = s.refused();
+            put(signing::Refusal::Unsigned.name(), r.unsigned);
+            put(signing::Refusal::BadSignature.name(), r.bad_signature);
+            put(signing::Refusal::Replayed.name(), r.replayed);
+        }
+        put(
+            "ignored: other system or component",
+            self.telemetry.borrow().ignored,
+        );
+        put("commands denied", self.denied.load(Ordering::Relaxed));
+        put("undecodable", self.undecodable.load(Ordering::Relaxed));
+        m
+    }
+
+    /// With `--setup-signing`: hands our key to the vehicle with
+    /// SETUP_SIGNING (up to three times, each followed by `wait`) until a
+    /// correctly signed frame comes back from it, then refuses unsigned
+    /// frames. Without it, nothing.
+    pub async fn hand_over_key(&self, wait: Duration) -> Result<(), BridgeError> {
+        let Some(s) = self
+            .signing
+            .as_ref()
+            .filter(|_| !self.strict.load(Ordering::Relaxed))
+        else {
+            return Ok(());
+        };
+        let target = self.vehicle();
+        for _ in 0..3 {
+            let msg = Msg::SETUP_SIGNING(dialect::SETUP_SIGNING_DATA {
+                initial_timestamp: signing::timestamp_now(),
+                target_system: target.system,
+                target_component: target.component,
+                secret_key: *s.key_bytes(),
+            });
+            self.send(&msg).await;
+            let deadline = Instant::now() + wait;
+            while Instant::now() < deadline {
+                if self.vehicle_signs.load(Ordering::Relaxed) {
+                    self.strict.store(true, Ordering::Relaxed);
+                    tracing::info!(
+                        "the vehicle signs with our key: unsigned frames refused from now on"
+                    );
+                    return Ok(());
+                }
+                tokio::time::sleep(wait / 20).await;
+            }
+        }
+        Err(BridgeError::Refused {
+            what: "start signing (SETUP_SIGNING)".into(),
+            result: "no correctly signed frame came back".into(),
+        })
     }
 
     /// Commands must name our system; our component or all of them.

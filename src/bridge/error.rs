@@ -38,7 +38,28 @@ pub enum BridgeError {
     /// Someone else changed the mode before the flight began.
     #[error("{0}")]
     TakenOver(String),
+    /// `--target-system` named a system no autopilot heartbeat came from.
+    #[error("invalid --target-system: no autopilot heartbeat from system {target} on {address} within {secs:.0} s (autopilots heard: {heard})")]
+    UnknownTarget {
+        /// The system asked for.
+        target: u8,
+        /// The link it listened on.
+        address: String,
+        /// Seconds waited.
+        secs: f32,
+        /// The autopilots that were heard, as SYS/COMP, or "none".
+        heard: String,
+    },
     /// Disarmed and no take-off asked for.
     #[error("the vehicle is disarmed; pass --takeoff-alt M to arm and take off")]
     Disarmed,
+}
+
+impl crate::error::Blame for BridgeError {
+    fn is_input(&self) -> bool {
+        matches!(
+            self,
+            BridgeError::Input(_) | BridgeError::UnknownTarget { .. }
+        )
+    }
 }

@@ -116,6 +116,9 @@ impl Flight {
     /// Everything up to the control loop.
     pub(super) async fn prepare(&mut self) -> Result<(), BridgeError> {
         let flavour = self.meet_autopilot().await?;
+        self.conn
+            .hand_over_key(self.scaled(Duration::from_secs(2)))
+            .await?;
         streams::request(&self.conn, self.cfg.time_scale).await;
         self.wait_for(self.scaled(Duration::from_secs(10)), |t| {
             (t.kinematics.is_some() && t.heading.is_some()).then_some(())
@@ -155,10 +158,7 @@ impl Flight {
                 t.heartbeat.map(|h| h.value)
             })
             .await
-            .ok_or_else(|| BridgeError::NoHeartbeat {
-                address: self.cfg.connect.to_string(),
-                secs: self.cfg.connect_timeout.as_secs_f32(),
-            })?;
+            .ok_or_else(|| self.no_heartbeat())?;
         let flavour = hb.flavour;
         self.log.flavour = Some(flavour);
         let vehicle = self.conn.vehicle();
@@ -174,6 +174,33 @@ impl Flight {
         )
         .await;
         Ok(flavour)
+    }
+
+    /// Why no autopilot was met: none heard, or none of `--target-system`.
+    fn no_heartbeat(&self) -> BridgeError {
+        let address = self.cfg.connect.to_string();
+        let secs = self.cfg.connect_timeout.as_secs_f32();
+        let t = self.telemetry.borrow();
+        match self.cfg.trust.target_system {
+            Some(target) => {
+                let heard: Vec<String> = t
+                    .autopilots_heard
+                    .iter()
+                    .map(|a| format!("{}/{}", a.system, a.component))
+                    .collect();
+                BridgeError::UnknownTarget {
+                    target,
+                    address,
+                    secs,
+                    heard: if heard.is_empty() {
+                        "none".into()
+                    } else {
+                        heard.join(", ")
+                    },
+                }
+            }
+            None => BridgeError::NoHeartbeat { address, secs },
+        }
     }
 
     /// Arms and climbs to the take-off altitude, unless already there.

@@ -28,9 +28,11 @@ pub mod offboard;
 pub mod pilot;
 pub mod report;
 pub mod safety;
+pub mod sanity;
 pub mod shutdown;
 pub mod streams;
 pub mod telemetry;
+pub mod trust;
 
 use std::future::Future;
 use std::pin::Pin;
@@ -54,6 +56,7 @@ use report::FlightLog;
 pub use report::FlightReport;
 pub use safety::{Geofence, SafetyConfig};
 pub use shutdown::Shutdown;
+pub use trust::Trust;
 
 /// Flies one mission with `controller` until it ends or `shutdown` completes.
 pub async fn fly(
@@ -68,7 +71,7 @@ pub async fn fly(
     let me = SysComp::new(cfg.system_id, cfg.component_id);
     // Opening can wait (tcpin waits for its client): interruptible too.
     let conn = tokio::select! {
-        c = Connection::open(&cfg.connect, me, tlog) => c?,
+        c = Connection::open(&cfg.connect, me, tlog, &cfg.trust) => c?,
         _ = &mut shutdown => {
             let why = format!("interrupted while opening {}", cfg.connect);
             return Ok(FlightReport::new(FlightEnd::Interrupted, why, FlightLog::default(), 0, scale));
@@ -111,6 +114,10 @@ pub async fn fly(
             Err(e)
         }
     };
+    let report = report.map(|mut r| {
+        r.rejected = conn.rejections();
+        r
+    });
     // Give the sender a moment to notice `None`, then stop everyone.
     tokio::time::sleep(Duration::from_millis(20)).await;
     trigger.fire();

@@ -29,6 +29,9 @@ pub struct FlightReport {
     pub controller_steps: u64,
     /// Safety and flow events, in order.
     pub events: Vec<String>,
+    /// Input refused, ignored, rejected or denied, per reason
+    /// (docs/security.md).
+    pub rejected: std::collections::BTreeMap<String, u64>,
 }
 
 /// What the flight logic records as it goes.
@@ -72,6 +75,7 @@ impl FlightReport {
             setpoints_sent,
             controller_steps: log.steps,
             events: log.events,
+            rejected: Default::default(),
         }
     }
 }

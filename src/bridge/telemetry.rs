@@ -8,6 +8,7 @@ use nalgebra::{Point3, Vector3};
 use tokio::sync::watch;
 use tokio::time::Instant;
 
+use super::sanity::{self, Bad, Clocks};
 use super::shutdown::Shutdown;
 use crate::link::dialect::{self, MavAutopilot, MavType};
 use crate::link::flavour::is_armed;
@@ -117,7 +118,19 @@ pub struct TelemetryCache {
     pub ranges: RangeFusion,
     /// Frames from the vehicle decoded.
     pub frames: u64,
+    /// Follow only an autopilot of this system id (`--target-system`).
+    pub target_system: Option<u8>,
+    /// Every autopilot heard (for "unknown --target-system" errors).
+    pub autopilots_heard: Vec<SysComp>,
+    /// Frames ignored because another system or component sent them.
+    pub ignored: u64,
+    /// Frames from the vehicle rejected for a bad value, per reason.
+    pub rejected: std::collections::BTreeMap<String, u64>,
+    clocks: Clocks,
 }
+
+/// MAV_COMP_ID_AUTOPILOT1: the component the followed autopilot must be.
+pub const AUTOPILOT_COMPONENT: u8 = 1;
 
 /// Whether a HEARTBEAT comes from an autopilot (not a GCS, not a companion).
 pub fn is_autopilot(h: &dialect::HEARTBEAT_DATA) -> bool {
@@ -129,22 +142,64 @@ pub fn is_autopilot(h: &dialect::HEARTBEAT_DATA) -> bool {
 }
 
 impl TelemetryCache {
-    /// Folds in one message from `from` received at `now`. Messages from
-    /// other systems than the followed vehicle are ignored.
-    pub fn update(&mut self, from: SysComp, msg: &Msg, now: Instant) {
-        if let Msg::HEARTBEAT(h) = msg {
-            if self.vehicle.is_none()
-                && is_autopilot(h)
-                && Flavour::from_autopilot(h.autopilot).is_some()
-            {
-                self.vehicle = Some(from);
-            }
+    /// An empty cache that will follow the first autopilot of system
+    /// `target` (any system when `None`).
+    pub fn locked_to(target: Option<u8>) -> Self {
+        TelemetryCache {
+            target_system: target,
+            ..Default::default()
         }
-        let Some(vehicle) = self.vehicle else { return };
-        if from.system != vehicle.system {
+    }
+
+    /// Locks onto the first autopilot heartbeat (of the target system).
+    fn meet(&mut self, from: SysComp, msg: &Msg) {
+        let Msg::HEARTBEAT(h) = msg else { return };
+        if !(is_autopilot(h) && Flavour::from_autopilot(h.autopilot).is_some()) {
             return;
         }
+        if !self.autopilots_heard.contains(&from) && self.autopilots_heard.len() < 16 {
+            self.autopilots_heard.push(from);
+        }
+        // The autopilot is component 1 (MAV_COMP_ID_AUTOPILOT1) on PX4 and
+        // ArduPilot: another component claiming to be one is not followed.
+        let wanted = self.target_system.is_none_or(|s| s == from.system);
+        if self.vehicle.is_none() && wanted && from.component == AUTOPILOT_COMPONENT {
+            self.vehicle = Some(from);
+        }
+    }
+
+    /// Whether `msg` from `from` is the followed vehicle's to tell: state
+    /// only from the autopilot's own system and component, range messages
+    /// from any component of its system (sensors publish themselves).
+    fn believes(vehicle: SysComp, from: SysComp, msg: &Msg) -> bool {
+        match msg {
+            Msg::DISTANCE_SENSOR(_) | Msg::OBSTACLE_DISTANCE(_) => from.system == vehicle.system,
+            _ => from == vehicle,
+        }
+    }
+
+    /// Folds in one message from `from` received at `now`. Messages from
+    /// other systems or components than the followed vehicle are ignored
+    /// (counted); a message with a bad value is rejected (counted) and
+    /// returned as `Some(reason)`.
+    pub fn update(&mut self, from: SysComp, msg: &Msg, now: Instant) -> Option<Bad> {
+        self.meet(from, msg);
+        let vehicle = self.vehicle?;
+        if !Self::believes(vehicle, from, msg) {
+            self.ignored += 1;
+            return None;
+        }
+        if let Err(bad) = sanity::check(msg, from.component, &mut self.clocks) {
+            *self.rejected.entry(bad.key()).or_default() += 1;
+            return Some(bad);
+        }
         self.frames += 1;
+        self.fold(vehicle, from, msg, now);
+        None
+    }
+
+    /// Folds a checked message of the vehicle in.
+    fn fold(&mut self, vehicle: SysComp, from: SysComp, msg: &Msg, now: Instant) {
         match msg {
             Msg::HEARTBEAT(h) if from == vehicle => {
                 if let Some(flavour) = Flavour::from_autopilot(h.autopilot) {

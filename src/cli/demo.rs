@@ -12,6 +12,7 @@ use navbridge::sitl::SitlConfig;
 use navbridge::world::EnvKind;
 
 use super::common::{self, Autopilot, ControllerArgs, ResponseArg};
+use super::security::SigningArgs;
 
 /// SITL + bridge over loopback UDP: one mission, a picture, exit 0 on success.
 #[derive(clap::Args, Debug, Clone)]
@@ -36,6 +37,9 @@ pub struct Args {
     /// Where to write the trajectory picture.
     #[arg(long, default_value = "out/demo.png")]
     png: PathBuf,
+    /// Both ends sign with this key (see `fly --signing-key`).
+    #[command(flatten)]
+    signing: SigningArgs,
 }
 
 /// Flies the mission, prints both sides' summaries; exit 0 on success.
@@ -45,6 +49,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     sitl.flavour = a.autopilot.into();
     sitl.response = a.response.into();
     sitl.speed = a.speed;
+    sitl.signing = a.signing.setup()?;
     let controller = a.controller.choice()?.build(&sitl.env)?;
     if let Some(dir) = a.png.parent().filter(|d| !d.as_os_str().is_empty()) {
         common::create_dir(dir)?;

@@ -12,6 +12,7 @@ use navbridge::fsutil;
 use navbridge::link::Address;
 
 use super::common::{self, ControllerArgs, EnvConfigArg};
+use super::security::TrustArgs;
 
 /// The bridge: fly a vehicle to a goal over MAVLink with a controller.
 #[derive(clap::Args, Debug, Clone)]
@@ -65,6 +66,8 @@ pub struct Args {
     connect_timeout: f32,
     #[command(flatten)]
     env_config: EnvConfigArg,
+    #[command(flatten)]
+    trust: TrustArgs,
     /// Write the flight report as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -133,6 +136,7 @@ fn config(a: &Args) -> Result<BridgeConfig, InputError> {
     cfg.setpoint_hz = a.setpoint_hz;
     cfg.time_scale = a.time_scale;
     cfg.connect_timeout = secs("--connect-timeout", a.connect_timeout)?;
+    cfg.trust = a.trust.trust()?;
     if let Some(p) = &a.record {
         fsutil::check_writable(p)?;
     }

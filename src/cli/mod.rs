@@ -6,6 +6,7 @@ pub mod common;
 pub mod demo;
 pub mod eval;
 pub mod fly;
+pub mod security;
 pub mod sitl;
 pub mod train;
 pub mod world;

@@ -11,6 +11,7 @@ use navbridge::error::InputError;
 use navbridge::sitl::{LinkFaults, SensorFaults, Sitl, SitlConfig};
 
 use super::common::{self, Autopilot, EnvConfigArg, ResponseArg, WorldArgs};
+use super::security::SigningArgs;
 
 /// The SITL emulator: a MAVLink vehicle (PX4 or ArduPilot flavour) flying in a generated world.
 #[derive(clap::Args, Debug, Clone)]
@@ -52,6 +53,8 @@ pub struct Args {
     beam_dropout: f32,
     #[command(flatten)]
     env_config: EnvConfigArg,
+    #[command(flatten)]
+    signing: SigningArgs,
     /// Stop after this many wall-clock seconds (default: run until SIGINT/SIGTERM).
     #[arg(long, allow_negative_numbers = true)]
     duration: Option<f32>,
@@ -80,6 +83,7 @@ fn config(a: &Args) -> Result<SitlConfig, InputError> {
         range_noise_m: a.range_noise,
         beam_dropout: a.beam_dropout,
     };
+    cfg.signing = a.signing.setup()?;
     if let Some(d) = a.duration {
         if !(d.is_finite() && d > 0.0) {
             return Err(InputError::invalid(
@@ -95,6 +99,7 @@ fn config(a: &Args) -> Result<SitlConfig, InputError> {
 pub fn run(a: Args) -> Result<ExitCode> {
     let cfg = config(&a)?;
     let duration = a.duration;
+    let signed = cfg.signing.is_some();
     common::runtime()?.block_on(async move {
         let flavour = cfg.flavour;
         let sitl = Sitl::bind(cfg).await?;
@@ -129,6 +134,13 @@ pub fn run(a: Args) -> Result<ExitCode> {
             },
             common::collision_text(report.collision.as_deref()),
         );
+        let r = report.signing_refused;
+        if signed || r != Default::default() {
+            println!(
+                "signing: refused {} unsigned, {} bad signature, {} replayed",
+                r.unsigned, r.bad_signature, r.replayed
+            );
+        }
         Ok::<_, anyhow::Error>(ExitCode::SUCCESS)
     })
 }

@@ -8,6 +8,7 @@ pub mod address;
 pub mod command;
 pub mod flavour;
 pub mod ranges;
+pub mod signing;
 pub mod tlog;
 
 pub use address::{Address, AddressKind};

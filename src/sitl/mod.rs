@@ -28,7 +28,7 @@ use crate::env::{Env, EnvConfig, EnvError, EpisodeSpec};
 use crate::error::InputError;
 use crate::link::command::ack;
 use crate::link::dialect::{MavCmd, MavResult, MavSeverity};
-use crate::link::{encode_v2, Address, CommandArgs, Flavour, LinkError, Mode, Msg, SysComp};
+use crate::link::{Address, CommandArgs, Flavour, LinkError, Mode, Msg, SysComp};
 use crate::observation::NUM_BEAMS;
 use crate::world::generate::Knobs;
 use crate::world::{Scenario, Scratch, World};
@@ -80,6 +80,9 @@ pub struct SitlConfig {
     pub physics_dt_s: f32,
     /// Home latitude, longitude (deg) and altitude AMSL (m).
     pub home_global: [f64; 3],
+    /// MAVLink 2 signing from the start (`--signing-key`); without it the
+    /// SITL signs nothing until a SETUP_SIGNING hands it a key.
+    pub signing: Option<crate::link::signing::SigningSetup>,
 }
 
 impl SitlConfig {
@@ -102,6 +105,7 @@ impl SitlConfig {
             speed: 1.0,
             physics_dt_s: 0.02,
             home_global: [47.397_742, 8.545_594, 488.0],
+            signing: None,
         }
     }
 
@@ -268,6 +272,8 @@ pub struct SitlReport {
     pub received: u64,
     /// Setpoints received.
     pub setpoints: u64,
+    /// Frames refused by signing (with the key in force at the end).
+    pub signing_refused: crate::link::signing::RefusedCounts,
 }
 
 /// Errors of a SITL run.
@@ -311,8 +317,10 @@ impl Sitl {
         let mission = Mission::draw(&cfg)?;
         let (tx, incoming) = mpsc::channel(4096);
         let rng = crate::seed::sitl_link_faults(cfg.seed);
+        let signing = crate::link::signing::SigningSlot::new(cfg.signing.as_ref());
+        let faults = cfg.link_faults.clone();
         let transport =
-            transport::Transport::bind(&cfg.endpoints, cfg.link_faults.clone(), rng, tx).await?;
+            transport::Transport::bind(&cfg.endpoints, faults, rng, tx, signing).await?;
         let (state_tx, _) = watch::channel(SitlState {
             sim_time_s: 0.0,
             position: mission.origin,
@@ -369,6 +377,9 @@ impl Sitl {
                 }
                 Some(inc) = incoming.recv() => sim.handle(inc),
             }
+        }
+        if let Some(s) = sim.transport.signing().current() {
+            sim.report.signing_refused = s.refused();
         }
         sim.report
     }
@@ -430,7 +441,13 @@ impl Runner {
     }
 
     fn send(&mut self, msg: &Msg) {
-        let frame = encode_v2(SYSTEM_ID, COMPONENT_ID, self.seq, msg);
+        let header = mavlink::MavHeader {
+            system_id: u32::from(SYSTEM_ID),
+            component_id: COMPONENT_ID,
+            sequence: self.seq,
+        };
+        let signing = self.transport.signing().current();
+        let frame = crate::link::signing::encode(signing.as_deref(), header, msg);
         self.seq = self.seq.wrapping_add(1);
         self.transport.broadcast(&frame);
     }
@@ -555,6 +572,11 @@ impl Runner {
             Msg::COMMAND_INT(c) if VEHICLE.is_targeted_by(c.target_system, c.target_component) => {
                 self.command(CommandArgs::from_int(&c), from);
             }
+            Msg::SETUP_SIGNING(s)
+                if VEHICLE.is_targeted_by(s.target_system, s.target_component) =>
+            {
+                self.setup_signing(&s);
+            }
             Msg::SET_POSITION_TARGET_LOCAL_NED(sp)
                 if VEHICLE.is_targeted_by(sp.target_system, sp.target_component) =>
             {
@@ -622,6 +644,25 @@ impl Runner {
             _ => MavResult::MAV_RESULT_UNSUPPORTED,
         };
         self.ack(cmd, result, from);
+    }
+
+    /// SETUP_SIGNING: sign and verify with the key from now on (the
+    /// all-zero key turns signing off, as on ArduPilot). When a key is in
+    /// force, only a frame signed with it got this far.
+    fn setup_signing(&mut self, s: &crate::link::dialect::SETUP_SIGNING_DATA) {
+        use crate::link::signing::{LinkSigning, SigningKey, SigningSetup};
+        let key = SigningKey::from_bytes(s.secret_key);
+        if key.is_zero() {
+            self.transport.signing().set(None);
+            self.text(false, "Signing off");
+            return;
+        }
+        let mut setup = SigningSetup::new(key);
+        if let Some(allow) = &self.cfg.signing {
+            setup.allow_unsigned = allow.allow_unsigned.clone();
+        }
+        self.transport.signing().set(Some(LinkSigning::new(&setup)));
+        self.text(false, "Signing on");
     }
 
     fn ack(&mut self, command: MavCmd, result: MavResult, to: SysComp) {

@@ -2,7 +2,9 @@
 //! is one socket: `udpout` sends to a fixed peer and hears replies on the
 //! same socket; `udpin` listens and replies to the latest sender (it cannot
 //! send before a datagram arrives). One frame per datagram, so that loss
-//! and duplication act on messages. Faults act in both directions.
+//! and duplication act on messages. Faults act in both directions. With a
+//! signing key (given, or received in SETUP_SIGNING) frames are signed on
+//! the way out and checked on the way in ([`crate::link::signing`]).
 
 use std::net::SocketAddr;
 use std::sync::{Arc, Mutex};
@@ -14,7 +16,8 @@ use tokio::net::UdpSocket;
 use tokio::sync::mpsc;
 use tokio::time::Instant;
 
-use crate::link::{decode_all, Address, AddressKind, LinkError, Msg};
+use crate::link::signing::{decode_checked, SigningSlot};
+use crate::link::{Address, AddressKind, LinkError, Msg};
 
 /// Link faults, all off by default.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -49,15 +52,18 @@ pub struct Transport {
     faults: LinkFaults,
     rng: Mutex<ChaCha8Rng>,
     local: Vec<SocketAddr>,
+    signing: SigningSlot,
 }
 
 impl Transport {
-    /// Binds every address; received messages go to `incoming`.
+    /// Binds every address; received messages that `signing` accepts go
+    /// to `incoming`.
     pub async fn bind(
         addresses: &[Address],
         faults: LinkFaults,
         rng: ChaCha8Rng,
         incoming: mpsc::Sender<Incoming>,
+        signing: SigningSlot,
     ) -> Result<Transport, LinkError> {
         let mut endpoints = Vec::new();
         let mut local = Vec::new();
@@ -97,6 +103,7 @@ impl Transport {
                 faults.clone(),
                 Arc::clone(&rng_rx),
                 incoming.clone(),
+                signing.clone(),
             ));
             // Sender: frames leave in order once due.
             let (tx, mut rx) = mpsc::unbounded_channel::<(Instant, Vec<u8>)>();
@@ -119,7 +126,13 @@ impl Transport {
             faults,
             rng: Mutex::new(rng),
             local,
+            signing,
         })
+    }
+
+    /// The signing in force (shared with the receive tasks).
+    pub fn signing(&self) -> &SigningSlot {
+        &self.signing
     }
 
     /// The local address of each endpoint, in order.
@@ -177,6 +190,7 @@ async fn receive_loop(
     faults: LinkFaults,
     rng: Arc<Mutex<ChaCha8Rng>>,
     incoming: mpsc::Sender<Incoming>,
+    signing: SigningSlot,
 ) {
     let mut buf = vec![0u8; 65536];
     // Delayed delivery keeps order: one queue, constant latency.
@@ -225,7 +239,7 @@ async fn receive_loop(
         if drop {
             continue;
         }
-        let msgs = decode_all(&buf[..n]);
+        let msgs = decode_checked(&buf[..n], signing.current().as_deref());
         if msgs.is_empty() {
             continue;
         }

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Real-peer tests: pymavlink as a ground station against `navbridge sitl`
 # (PX4 and ArduPilot flavours), a scripted PX4-like autopilot that
-# `navbridge fly` must fly, and MAVSDK against `navbridge sitl`.
+# `navbridge fly` must fly, MAVSDK against `navbridge sitl`, and pymavlink's
+# MAVLink 2 signing against `navbridge sitl --signing-key`.
 # Creates .venv, installs pymavlink and mavsdk, and fails if any peer is
 # missing or any check fails. Uses $NAVBRIDGE_BIN (e.g. target/release/navbridge),
 # else builds and uses the debug binary.
@@ -22,7 +23,7 @@ if [[ ! -x .venv/bin/python ]]; then python3 -m venv .venv; fi
 cd tests/peers
 py="$root/.venv/bin/python"
 status=0
-for t in "gcs.py --autopilot px4" "gcs.py --autopilot ardupilot" "fake_px4.py" "mavsdk_peer.py"; do
+for t in "gcs.py --autopilot px4" "gcs.py --autopilot ardupilot" "fake_px4.py" "mavsdk_peer.py" "signing_peer.py"; do
   echo "=== $t"
   # shellcheck disable=SC2086
   if ! timeout 300 "$py" $t --bin "$bin"; then echo "FAILED: $t"; status=1; fi

@@ -191,7 +191,8 @@ fn distance_sensor(d: &dialect::DISTANCE_SENSOR_DATA) -> Result<(), Bad> {
         let n2 = w * w + x * x + y * y + z * z;
         // All zero with a beam id: the documented id fallback.
         let id_fallback = n2 == 0.0 && usize::from(d.id) < crate::observation::NUM_BEAMS;
-        if !id_fallback && !(n2.is_finite() && (n2.sqrt() - 1.0).abs() <= 0.05) {
+        let unit = n2.is_finite() && (n2.sqrt() - 1.0).abs() <= 0.05;
+        if !(id_fallback || unit) {
             return bad(M, "quaternion", "not a unit quaternion");
         }
     }

@@ -95,15 +95,18 @@ impl Transport {
             let peer = Arc::new(Mutex::new(peer));
             let fixed = matches!(a.kind, AddressKind::UdpOut(_));
             // Receiver: datagram -> (loss, latency) -> decoded messages.
+            let inbound = Inbound {
+                faults: faults.clone(),
+                rng: Arc::clone(&rng_rx),
+                incoming: incoming.clone(),
+                signing: signing.clone(),
+            };
             tokio::spawn(receive_loop(
                 index,
                 Arc::clone(&socket),
                 Arc::clone(&peer),
                 fixed,
-                faults.clone(),
-                Arc::clone(&rng_rx),
-                incoming.clone(),
-                signing.clone(),
+                inbound,
             ));
             // Sender: frames leave in order once due.
             let (tx, mut rx) = mpsc::unbounded_channel::<(Instant, Vec<u8>)>();
@@ -182,16 +185,28 @@ impl Transport {
     }
 }
 
+/// What a receive loop does with a datagram: faults, the signing check,
+/// and where the messages go.
+struct Inbound {
+    faults: LinkFaults,
+    rng: Arc<Mutex<ChaCha8Rng>>,
+    incoming: mpsc::Sender<Incoming>,
+    signing: SigningSlot,
+}
+
 async fn receive_loop(
     index: usize,
     socket: Arc<UdpSocket>,
     peer: Arc<Mutex<Option<SocketAddr>>>,
     fixed_peer: bool,
-    faults: LinkFaults,
-    rng: Arc<Mutex<ChaCha8Rng>>,
-    incoming: mpsc::Sender<Incoming>,
-    signing: SigningSlot,
+    inbound: Inbound,
 ) {
+    let Inbound {
+        faults,
+        rng,
+        incoming,
+        signing,
+    } = inbound;
     let mut buf = vec![0u8; 65536];
     // Delayed delivery keeps order: one queue, constant latency.
     let (dtx, mut drx) = mpsc::unbounded_channel::<(Instant, Vec<(mavlink::MavHeader, Msg)>)>();

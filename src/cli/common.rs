@@ -196,6 +196,14 @@ pub fn print_flight(r: &FlightReport) {
         "outcome: {} ({}); autopilot {}; {:.1} m flown in {:.1} s; {} controller steps; {} setpoints sent",
         r.outcome, r.message, r.autopilot, r.path_length_m, r.duration_s, r.controller_steps, r.setpoints_sent
     );
+    if !r.rejected.is_empty() {
+        let all: Vec<String> = r
+            .rejected
+            .iter()
+            .map(|(k, v)| format!("{k}: {v}"))
+            .collect();
+        println!("refused or ignored input: {}", all.join("; "));
+    }
 }
 
 /// Exit code of a flight: 0 on success or an operator's interrupt.

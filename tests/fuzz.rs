@@ -21,6 +21,7 @@ use navbridge::bridge::safety::{Monitor, SafetyConfig, Verdict};
 use navbridge::bridge::telemetry::TelemetryCache;
 use navbridge::bridge::{self, BridgeConfig, Goal, Pilot};
 use navbridge::env::EnvConfig;
+use navbridge::link::dialect::{self, MavResult};
 use navbridge::link::signing::decode_checked;
 use navbridge::link::{encode_v2, statustext_str, Flavour, Mode, Msg, SysComp};
 use navbridge::reactive::Reactive;
@@ -137,9 +138,15 @@ async fn hostile_vehicle_over_udp_is_rejected_with_rate_limited_warnings() {
             let _ = stopped.await;
         },
     ));
-    let (sent, texts, wall) = tokio::task::spawn_blocking(move || hostile_vehicle(vehicle))
+    let heard = tokio::task::spawn_blocking(move || hostile_vehicle(vehicle))
         .await
         .unwrap();
+    let Heard {
+        sent,
+        texts,
+        wall,
+        denied,
+    } = heard;
     stop.send(()).unwrap();
     let report = fly.await.unwrap().expect("interrupted, not failed");
     assert_eq!(
@@ -168,15 +175,55 @@ async fn hostile_vehicle_over_udp_is_rejected_with_rate_limited_warnings() {
         wall.as_secs_f64()
     );
     assert!(
-        texts.iter().all(|t| t.starts_with("navbridge: bad ")),
+        texts
+            .iter()
+            .all(|t| t.starts_with("navbridge: bad ") || t.starts_with("navbridge: denied")),
         "{texts:?}"
     );
+    // The NaN goals: each acked DENIED and counted.
+    assert!(denied >= 4, "{denied} DENIED acks");
+    let counted = report.rejected.get("commands denied").copied();
+    assert_eq!(counted, Some(denied), "{:?}", report.rejected);
+}
+
+/// What the fake vehicle heard back.
+struct Heard {
+    /// Hostile frames sent.
+    sent: u64,
+    /// The bridge's warnings ("bad ..." and "denied ...").
+    texts: Vec<String>,
+    /// How long the stream took (wall).
+    wall: Duration,
+    /// DENIED acks to the NaN goals.
+    denied: u64,
+}
+
+impl Heard {
+    fn read(&mut self, sock: &UdpSocket, buf: &mut [u8]) {
+        while let Ok((n, _)) = sock.recv_from(buf) {
+            for (_, m) in decode_checked(&buf[..n], None) {
+                match m {
+                    Msg::STATUSTEXT(s) => {
+                        let t = statustext_str(&s);
+                        if t.contains("bad ") || t.contains("denied") {
+                            self.texts.push(t);
+                        }
+                    }
+                    Msg::COMMAND_ACK(a) if a.result == MavResult::MAV_RESULT_DENIED => {
+                        self.denied += 1
+                    }
+                    _ => {}
+                }
+            }
+        }
+    }
 }
 
 /// Streams a heartbeat and 2000 hostile LOCAL_POSITION_NED / ATTITUDE /
-/// DISTANCE_SENSOR frames (every one bad) to the bridge, reading its
-/// STATUSTEXTs; returns (frames sent, warnings, wall time of the stream).
-fn hostile_vehicle(sock: UdpSocket) -> (u64, Vec<String>, Duration) {
+/// DISTANCE_SENSOR frames (every one bad) to the bridge, and every 400 a
+/// DO_REPOSITION with a NaN latitude from ground station 255, reading the
+/// bridge's STATUSTEXTs and acks.
+fn hostile_vehicle(sock: UdpSocket) -> Heard {
     sock.set_read_timeout(Some(Duration::from_millis(5)))
         .unwrap();
     let mut buf = [0u8; 2048];
@@ -186,27 +233,32 @@ fn hostile_vehicle(sock: UdpSocket) -> (u64, Vec<String>, Duration) {
         }
     };
     let mut runner = proptest::test_runner::TestRunner::deterministic();
-    let mut texts = Vec::new();
-    let mut read = |sock: &UdpSocket, texts: &mut Vec<String>| {
-        while let Ok((n, _)) = sock.recv_from(&mut buf) {
-            for (_, m) in decode_checked(&buf[..n], None) {
-                if let Msg::STATUSTEXT(s) = m {
-                    let t = statustext_str(&s);
-                    if t.contains("bad ") {
-                        texts.push(t);
-                    }
-                }
-            }
-        }
+    let mut heard = Heard {
+        sent: 0,
+        texts: Vec::new(),
+        wall: Duration::ZERO,
+        denied: 0,
     };
+    let nan_goal = Msg::COMMAND_LONG(dialect::COMMAND_LONG_DATA {
+        command: dialect::MavCmd::MAV_CMD_DO_REPOSITION,
+        param5: f32::NAN,
+        param6: 8.5,
+        param7: 10.0,
+        target_system: 1,
+        target_component: 191,
+        ..Default::default()
+    });
     let start = WallInstant::now();
-    let mut sent = 0;
     let mut seq = 0u8;
     for k in 0..2000u32 {
         if k % 50 == 0 {
             sock.send_to(&encode_v2(1, 1, seq, &hostile::heartbeat()), peer)
                 .unwrap();
             seq = seq.wrapping_add(1);
+        }
+        if k % 400 == 0 {
+            sock.send_to(&encode_v2(255, 190, 0, &nan_goal), peer)
+                .unwrap();
         }
         let v = hostile::bad_f32().new_tree(&mut runner).unwrap().current();
         let spec = hostile::Spec {
@@ -220,16 +272,16 @@ fn hostile_vehicle(sock: UdpSocket) -> (u64, Vec<String>, Duration) {
         assert!(f.bad);
         sock.send_to(&encode_v2(1, 1, seq, &f.msg), peer).unwrap();
         seq = seq.wrapping_add(1);
-        sent += 1;
+        heard.sent += 1;
         // At least 2 s of stream: at least two warnings are due.
         std::thread::sleep(Duration::from_millis(1));
         if k % 20 == 0 {
-            read(&sock, &mut texts);
+            heard.read(&sock, &mut buf);
         }
     }
-    let wall = start.elapsed();
     // What was already on its way.
     std::thread::sleep(Duration::from_millis(200));
-    read(&sock, &mut texts);
-    (sent, texts, wall + Duration::from_millis(200))
+    heard.read(&sock, &mut buf);
+    heard.wall = start.elapsed();
+    heard
 }

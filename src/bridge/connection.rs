@@ -349,6 +349,11 @@ impl Connection {
                 .await;
             return;
         }
+        let goal_change = args.command == MavCmd::MAV_CMD_DO_REPOSITION;
+        if goal_change && !args.params[4..].iter().all(|v| v.is_finite()) {
+            self.deny(from, args.command, "position not finite").await;
+            return;
+        }
         let _ = inbound.try_send(InboundCommand { from, args });
     }
 

@@ -29,9 +29,6 @@ use crate::error::InputError;
 /// a message a system may accept unsigned).
 pub const RADIO_STATUS_ID: u32 = 109;
 
-/// SETUP_SIGNING: how a key is handed to an autopilot.
-pub const SETUP_SIGNING_ID: u32 = 256;
-
 /// A 32-byte MAVLink 2 signing key. Its `Debug` never shows the bytes.
 #[derive(Clone, PartialEq, Eq)]
 pub struct SigningKey([u8; 32]);
@@ -287,11 +284,6 @@ impl LinkSigning {
             bad_signature: self.bad_signature.load(Ordering::Relaxed),
             replayed: self.replayed.load(Ordering::Relaxed),
         }
-    }
-
-    /// Whether `key` is the key in use.
-    pub fn uses(&self, key: &SigningKey) -> bool {
-        &self.key == key
     }
 
     /// The key's bytes (for SETUP_SIGNING only).

@@ -164,7 +164,14 @@ async fn a_spoofer_on_the_link_changes_nothing() {
         clean.sitl.path_length_m,
         spoofed.sitl.path_length_m
     );
-    eprintln!("spoofer: {seen:?}; bridge: {:?}", s.rejected);
+    eprintln!(
+        "spoofer: {seen:?}; bridge: {:?}; path {} m clean, {} m spoofed (SITL {} m, {} m)",
+        s.rejected,
+        c.path_length_m,
+        s.path_length_m,
+        clean.sitl.path_length_m,
+        spoofed.sitl.path_length_m
+    );
     // The lies were heard and ignored, the commands denied.
     let ignored = s
         .rejected

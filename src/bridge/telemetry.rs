@@ -116,7 +116,7 @@ pub struct TelemetryCache {
     pub landed_state: Option<dialect::MavLandedState>,
     /// The 35 beams fused from the range messages.
     pub ranges: RangeFusion,
-    /// Frames from the vehicle decoded.
+    /// Frames from the vehicle accepted.
     pub frames: u64,
     /// Follow only an autopilot of this system id (`--target-system`).
     pub target_system: Option<u8>,
@@ -267,5 +267,53 @@ pub async fn watch_mode(
                 changed
             });
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn heartbeat() -> Msg {
+        Msg::HEARTBEAT(dialect::HEARTBEAT_DATA {
+            autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
+            mavtype: MavType::MAV_TYPE_QUADROTOR,
+            ..Default::default()
+        })
+    }
+
+    fn position(x: f32) -> Msg {
+        Msg::LOCAL_POSITION_NED(dialect::LOCAL_POSITION_NED_DATA {
+            time_boot_ms: 1,
+            x,
+            ..Default::default()
+        })
+    }
+
+    #[test]
+    fn locks_onto_the_target_autopilot_and_believes_no_one_else() {
+        let now = Instant::now();
+        let mut t = TelemetryCache::locked_to(Some(3));
+        t.update(SysComp::new(2, 1), &heartbeat(), now);
+        t.update(SysComp::new(3, 42), &heartbeat(), now);
+        assert_eq!(t.vehicle, None, "another system, a non-autopilot component");
+        t.update(SysComp::new(3, 1), &heartbeat(), now);
+        assert_eq!(t.vehicle, Some(SysComp::new(3, 1)));
+        assert_eq!(t.autopilots_heard.len(), 3);
+        t.update(SysComp::new(3, 42), &position(99.0), now);
+        t.update(SysComp::new(2, 1), &position(99.0), now);
+        assert!(t.kinematics.is_none());
+        assert_eq!(t.ignored, 2);
+        t.update(SysComp::new(3, 1), &position(5.0), now);
+        assert_eq!(t.kinematics.unwrap().value.position.x, 5.0);
+        // A rangefinder of the vehicle's own system is believed.
+        let d = crate::link::ranges::distance_sensor(2, 17, 4.0, 10.0);
+        t.update(SysComp::new(3, 158), &d, now);
+        assert!((t.ranges.ranges_m[17] - 4.0).abs() < 0.01);
+        // A bad value is returned and counted, and does not land.
+        let bad = t.update(SysComp::new(3, 1), &position(f32::NAN), now);
+        assert_eq!(bad.map(|b| b.field), Some("x"));
+        assert_eq!(t.kinematics.unwrap().value.position.x, 5.0);
+        assert_eq!(t.rejected.get("LOCAL_POSITION_NED.x: not finite"), Some(&1));
     }
 }

@@ -38,12 +38,16 @@ async fn a_signed_mission_flies_and_nothing_is_refused() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn setup_signing_hands_the_key_to_the_sitl_which_then_refuses_unsigned() {
+    let dir = tempfile::tempdir().unwrap();
+    let tlog = dir.path().join("flight.tlog");
+    let t = tlog.clone();
     let r = mission(
         None,
         |_| {},
         |b| {
             b.trust.signing = Some(setup("handed over"));
             b.trust.setup_signing = true;
+            b.record = Some(t);
         },
         |sitl| {
             // An unsigned ground station after the flight: refused.
@@ -56,6 +60,14 @@ async fn setup_signing_hands_the_key_to_the_sitl_which_then_refuses_unsigned() {
     )
     .await;
     let f = assert_success(&r);
+    // The .tlog holds the signed flight but never the key.
+    let bytes = std::fs::read(&tlog).unwrap();
+    let key = SigningKey::from_passphrase("handed over");
+    assert!(bytes.len() > 10_000);
+    assert!(
+        !bytes.windows(32).any(|w| w == key.bytes()),
+        "the key is in the .tlog"
+    );
     assert!(r.sitl.signing_refused.unsigned >= 1, "{:?}", r.sitl);
     assert_eq!(r.sitl.signing_refused.bad_signature, 0);
     assert!(

@@ -10,7 +10,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, AtomicU8, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use mavlink::{AsyncMavConnection, MAVLinkMessageRaw, MavHeader};
+use mavlink::{AsyncMavConnection, MAVLinkMessageRaw, MavHeader, Message};
 use tokio::sync::{broadcast, mpsc, watch};
 use tokio::time::Instant;
 
@@ -142,7 +142,8 @@ impl Connection {
         match sent {
             Ok(_) => {
                 let n = self.frames_sent.fetch_add(1, Ordering::Relaxed) + 1;
-                if let Some(t) = &self.tlog {
+                let keyed = msg.message_id() == signing::SETUP_SIGNING_ID;
+                if let Some(t) = self.tlog.as_ref().filter(|_| !keyed) {
                     let seq = (n & 0xFF) as u8;
                     t.record(&signed.unwrap_or_else(|| {
                         crate::link::encode_v2(self.me.system, self.me.component, seq, msg)
@@ -300,7 +301,8 @@ impl Connection {
                 }
             }
         }
-        if let Some(t) = &self.tlog {
+        let keyed = raw.message_id() == signing::SETUP_SIGNING_ID;
+        if let Some(t) = self.tlog.as_ref().filter(|_| !keyed) {
             t.record(match raw {
                 MAVLinkMessageRaw::V1(v) => v.raw_bytes(),
                 MAVLinkMessageRaw::V2(v) => v.raw_bytes(),

@@ -29,6 +29,10 @@ use crate::error::InputError;
 /// a message a system may accept unsigned).
 pub const RADIO_STATUS_ID: u32 = 109;
 
+/// SETUP_SIGNING's message id: frames that carry a key in the clear, never
+/// recorded to a .tlog.
+pub const SETUP_SIGNING_ID: u32 = 256;
+
 /// A 32-byte MAVLink 2 signing key. Its `Debug` never shows the bytes.
 #[derive(Clone, PartialEq, Eq)]
 pub struct SigningKey([u8; 32]);

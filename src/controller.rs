@@ -113,6 +113,17 @@ impl Flier {
         }
     }
 
+    /// What an evaluation report calls it: (`policy`, `algo`), the file
+    /// and the card's algorithm, or "reactive" twice.
+    pub fn report_names(&self) -> (String, String) {
+        match self {
+            Flier::Policy { path, policy } => {
+                (path.display().to_string(), policy.card().algorithm.clone())
+            }
+            Flier::Reactive(_) => ("reactive".to_string(), "reactive".to_string()),
+        }
+    }
+
     /// The policy, if this is one.
     pub fn policy(&self) -> Option<&Policy> {
         match self {
@@ -153,5 +164,9 @@ mod tests {
         let env = EnvConfig::default();
         let c = Choice::Reactive.build(&env).unwrap();
         assert_eq!(c.name(), "reactive");
+        let names = Choice::Reactive.load(&env).unwrap().report_names();
+        assert_eq!(names, ("reactive".into(), "reactive".into()));
+        let names = Choice::Bundled.load(&env).unwrap().report_names();
+        assert_eq!(names, (BUNDLED_POLICY.into(), "frsvg0".into()));
     }
 }

@@ -58,6 +58,16 @@ impl EnvConfig {
         (self.max_time_s / self.dt_s).round().max(1.0) as usize
     }
 
+    /// The constants in a TOML file (the defaults without one), checked:
+    /// what `--env-config FILE` and the Python `config=` argument read.
+    pub fn load(path: Option<&std::path::Path>) -> Result<Self, InputError> {
+        match path {
+            None => EnvConfig::default(),
+            Some(p) => crate::fsutil::read_toml(p)?,
+        }
+        .validated()
+    }
+
     /// Checks the values that would make episodes meaningless.
     pub fn validated(self) -> Result<Self, InputError> {
         let pos = |name: &str, v: f32| {
@@ -138,6 +148,21 @@ pub struct EpisodeSpec {
     pub goal: Point3<f32>,
 }
 
+impl Default for EpisodeSpec {
+    /// A placeholder (before the first reset, and for records read back
+    /// from JSON, which do not carry their spec).
+    fn default() -> Self {
+        EpisodeSpec {
+            seed: 0,
+            scenario: 0,
+            world_seed: 0,
+            start: Point3::new(0.0, 0.0, 10.0),
+            heading: 0.0,
+            goal: Point3::new(0.0, 0.0, 10.0),
+        }
+    }
+}
+
 /// The result of one step.
 #[derive(Debug, Clone, Copy)]
 pub struct StepResult {
@@ -203,14 +228,7 @@ impl Env {
         if scenarios.is_empty() {
             return Err(EnvError::NoScenario);
         }
-        let spec = EpisodeSpec {
-            seed: 0,
-            scenario: 0,
-            world_seed: 0,
-            start: Point3::new(0.0, 0.0, 10.0),
-            heading: 0.0,
-            goal: Point3::new(0.0, 0.0, 10.0),
-        };
+        let spec = EpisodeSpec::default();
         let world = Arc::new(World::empty([10.0, 10.0], 100.0));
         let state = VehicleState::at_rest(spec.start, 0.0);
         let last_scan = RangeScan::from_simulation(
@@ -245,6 +263,11 @@ impl Env {
         &self.config
     }
 
+    /// The density and scale multipliers its worlds are built with.
+    pub fn knobs(&self) -> Knobs {
+        self.knobs
+    }
+
     /// The scenarios this environment draws from.
     pub fn scenarios(&self) -> &[Scenario] {
         &self.scenarios
@@ -274,6 +297,11 @@ impl Env {
     /// Distance flown in this episode, m.
     pub fn path_length_m(&self) -> f32 {
         self.path_length
+    }
+
+    /// Straight-line distance from the vehicle to the target, m.
+    pub fn goal_distance_m(&self) -> f32 {
+        self.goal_distance
     }
 
     /// The ranges the latest observation was built from.
@@ -505,6 +533,34 @@ pub fn first_within(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn config_file_is_read_and_checked() {
+        assert_eq!(EnvConfig::load(None).unwrap(), EnvConfig::default());
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("env.toml");
+        std::fs::write(&p, "dt_s = 0.5\n").unwrap();
+        assert_eq!(EnvConfig::load(Some(&p)).unwrap().dt_s, 0.5);
+        std::fs::write(&p, "dt_s = -1.0\n").unwrap();
+        let e = EnvConfig::load(Some(&p)).unwrap_err().to_string();
+        assert!(e.contains("env.dt_s"), "{e}");
+        let e = EnvConfig::load(Some(&dir.path().join("missing.toml")))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("missing.toml"), "{e}");
+    }
+
+    #[test]
+    fn goal_distance_follows_the_vehicle() {
+        let mut env = Env::paper(EnvConfig::default(), &[EnvKind::I], Knobs::default()).unwrap();
+        env.reset(7).unwrap();
+        let d0 = env.goal_distance_m();
+        assert!((d0 - (env.spec().goal - env.spec().start).norm()).abs() < 1e-4);
+        env.step([0.0, 1.0, 0.0]).unwrap();
+        let d1 = env.goal_distance_m();
+        assert!((d1 - (env.spec().goal - env.state().position).norm()).abs() < 1e-4);
+        assert_ne!(d0, d1);
+    }
 
     #[test]
     fn segment_goal_test() {

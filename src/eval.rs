@@ -10,9 +10,37 @@ use serde::{Deserialize, Serialize};
 
 use crate::controller::Controller;
 use crate::env::{Env, EnvConfig, EnvError, EpisodeSpec, Outcome};
+use crate::error::InputError;
 use crate::seed;
 use crate::world::generate::Knobs;
-use crate::world::Scenario;
+use crate::world::{EnvKind, Scenario};
+
+/// Most episodes per environment one evaluation accepts.
+pub const MAX_EPISODES: usize = 1_000_000;
+
+/// The rows to evaluate on: the scenario files, or the built-in
+/// environments of a list such as `I,II,IV` when no file is given.
+pub fn scenarios(envs: &str, files: &[std::path::PathBuf]) -> Result<Vec<Scenario>, InputError> {
+    if files.is_empty() {
+        Ok(EnvKind::parse_list(envs)?
+            .into_iter()
+            .map(EnvKind::scenario)
+            .collect())
+    } else {
+        files.iter().map(|p| Scenario::load(p)).collect()
+    }
+}
+
+/// Checks an episode count (`--episodes`): 1 to [`MAX_EPISODES`].
+pub fn check_episodes(episodes: usize) -> Result<usize, InputError> {
+    if episodes == 0 || episodes > MAX_EPISODES {
+        return Err(InputError::invalid(
+            "--episodes",
+            format!("{episodes} is outside [1, {MAX_EPISODES}]"),
+        ));
+    }
+    Ok(episodes)
+}
 
 /// What to evaluate on.
 #[derive(Debug, Clone)]
@@ -31,8 +59,9 @@ pub struct EvalConfig {
     pub keep_trajectories: usize,
 }
 
-/// One evaluated episode.
-#[derive(Debug, Clone, Serialize)]
+/// One evaluated episode (read back from JSON without its trajectory and
+/// spec, which is all [`summarize`] needs).
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct EpisodeRecord {
     /// Environment row name.
     pub env: String,
@@ -171,9 +200,29 @@ pub fn evaluate<F>(
 where
     F: Fn() -> Box<dyn Controller> + Sync,
 {
-    let jobs: Vec<(usize, usize)> = (0..cfg.scenarios.len())
+    evaluate_jobs(cfg, &jobs(cfg), make_controller, on_episode)
+}
+
+/// Every (environment row, episode index) of an evaluation, row by row:
+/// the order [`evaluate`] returns its records in.
+pub fn jobs(cfg: &EvalConfig) -> Vec<(usize, usize)> {
+    (0..cfg.scenarios.len())
         .flat_map(|e| (0..cfg.episodes).map(move |i| (e, i)))
-        .collect();
+        .collect()
+}
+
+/// Runs some episodes of an evaluation, given as (row, index) pairs, in
+/// parallel; each is the episode [`evaluate`] flies for that pair, so
+/// batches run anywhere (e.g. Ray tasks) add up to the whole evaluation.
+pub fn evaluate_jobs<F>(
+    cfg: &EvalConfig,
+    jobs: &[(usize, usize)],
+    make_controller: F,
+    on_episode: &(dyn Fn() + Sync),
+) -> Result<Vec<EpisodeRecord>, EnvError>
+where
+    F: Fn() -> Box<dyn Controller> + Sync,
+{
     let results: Vec<Result<EpisodeRecord, EnvError>> = jobs
         .par_iter()
         .map_init(
@@ -261,5 +310,59 @@ impl Report {
         }
         s.push_str(&row("average", &self.average));
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::reactive::Reactive;
+
+    fn config() -> EvalConfig {
+        EvalConfig {
+            scenarios: scenarios("I,II", &[]).unwrap(),
+            episodes: 3,
+            seed: 5,
+            knobs: Knobs::default(),
+            env: EnvConfig::default(),
+            keep_trajectories: 0,
+        }
+    }
+
+    /// Batches of jobs, run apart and summarised from their JSON, give the
+    /// whole evaluation's report.
+    #[test]
+    fn batches_add_up_to_the_evaluation() {
+        let cfg = config();
+        let make = || Box::new(Reactive::for_env(&cfg.env)) as Box<dyn Controller>;
+        let all = evaluate(&cfg, make, &|| {}).unwrap();
+        let jobs = jobs(&cfg);
+        assert_eq!(jobs.len(), 6);
+        let mut parts = Vec::new();
+        for batch in jobs.chunks(4).rev() {
+            let recs = evaluate_jobs(&cfg, batch, make, &|| {}).unwrap();
+            let text = serde_json::to_string(&recs).unwrap();
+            parts.extend(serde_json::from_str::<Vec<EpisodeRecord>>(&text).unwrap());
+        }
+        parts.sort_by_key(|r| (r.row, r.index));
+        let whole = summarize(&cfg, "reactive", "reactive", &all);
+        assert_eq!(summarize(&cfg, "reactive", "reactive", &parts), whole);
+        assert_eq!(whole.envs.len(), 2);
+    }
+
+    #[test]
+    fn bad_rows_and_counts_are_refused() {
+        let e = scenarios("I,V", &[]).unwrap_err().to_string();
+        assert!(e.contains('V'), "{e}");
+        assert!(check_episodes(0)
+            .unwrap_err()
+            .to_string()
+            .contains("--episodes"));
+        assert!(check_episodes(MAX_EPISODES + 1).is_err());
+        assert_eq!(check_episodes(7).unwrap(), 7);
+        let e = scenarios("", &["no/such.toml".into()])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("no/such.toml"), "{e}");
     }
 }

@@ -6,6 +6,7 @@ use std::path::Path;
 use std::sync::Once;
 
 use nalgebra::{Point3, Vector3};
+use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 
@@ -95,20 +96,28 @@ impl MapPlot<'_> {
             path: path.to_path_buf(),
             source: std::io::Error::other(e),
         };
-        if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
-            if !parent.is_dir() {
-                return Err(fail(format!(
-                    "directory {} does not exist",
-                    parent.display()
-                )));
-            }
+        check_png_path(path)?;
+        let root = BitMapBackend::new(path, self.size_px).into_drawing_area();
+        self.draw(&root).map_err(fail)?;
+        root.present().map_err(|e| fail(e.to_string()))
+    }
+
+    /// Draws the picture into memory: `height * width * 3` bytes, RGB, row
+    /// by row from the top (what a Gymnasium `rgb_array` render returns).
+    pub fn render_rgb(&self) -> Result<Vec<u8>, String> {
+        register_font();
+        let (w, h) = self.size_px;
+        let mut buf = vec![0u8; w as usize * h as usize * 3];
+        {
+            let root = BitMapBackend::with_buffer(&mut buf, self.size_px).into_drawing_area();
+            self.draw(&root)?;
+            root.present().map_err(|e| e.to_string())?;
         }
-        // plotters panics on some I/O errors inside its encoder; make sure
-        // the file can be created first.
-        std::fs::File::create(path).map_err(|source| InputError::Write {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        Ok(buf)
+    }
+
+    /// Draws obstacles, tracks and markers on any plotters backend.
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
         let w = self.world;
         let [n0, n1, e0, e1] = self.view.unwrap_or([
             -w.half_extent[0],
@@ -116,22 +125,22 @@ impl MapPlot<'_> {
             -w.half_extent[1],
             w.half_extent[1],
         ]);
-        let root = BitMapBackend::new(path, self.size_px).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| fail(e.to_string()))?;
-        let mut chart = ChartBuilder::on(&root)
+        let fail = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+        root.fill(&WHITE).map_err(fail)?;
+        let mut chart = ChartBuilder::on(root)
             .caption(&self.title, ("sans-serif", 18))
             .margin(12)
             .x_label_area_size(36)
             .y_label_area_size(52)
             .build_cartesian_2d(e0..e1, n0..n1)
-            .map_err(|e| fail(e.to_string()))?;
+            .map_err(fail)?;
         chart
             .configure_mesh()
             .x_desc("east (m)")
             .y_desc("north (m)")
             .disable_mesh()
             .draw()
-            .map_err(|e| fail(e.to_string()))?;
+            .map_err(fail)?;
         let in_view = |o: &&crate::world::Obstacle| {
             o.aabb.maxs.x >= n0 && o.aabb.mins.x <= n1 && o.aabb.maxs.y >= e0 && o.aabb.mins.y <= e1
         };
@@ -143,19 +152,19 @@ impl MapPlot<'_> {
                 let pts: Vec<(f32, f32)> = footprint(o).into_iter().map(|(n, e)| (e, n)).collect();
                 Polygon::new(pts, height_color(o.aabb.maxs.z, w.ceiling).filled())
             }))
-            .map_err(|e| fail(e.to_string()))?;
+            .map_err(fail)?;
         for t in &self.tracks {
             chart
                 .draw_series(LineSeries::new(
                     t.points.iter().map(|p| (p.y, p.x)),
                     outcome_color(t.outcome).stroke_width(2),
                 ))
-                .map_err(|e| fail(e.to_string()))?;
+                .map_err(fail)?;
         }
         if let Some((s, g)) = self.start_goal {
             chart
                 .draw_series(std::iter::once(Circle::new((s.y, s.x), 6, RED.filled())))
-                .map_err(|e| fail(e.to_string()))?;
+                .map_err(fail)?;
             let star: Vec<(i32, i32)> = (0..10)
                 .map(|k| {
                     let r = if k % 2 == 0 { 9.0 } else { 4.0 };
@@ -167,9 +176,108 @@ impl MapPlot<'_> {
                 .draw_series(std::iter::once(
                     EmptyElement::at((g.y, g.x)) + Polygon::new(star, BLUE.filled()),
                 ))
-                .map_err(|e| fail(e.to_string()))?;
+                .map_err(fail)?;
         }
-        root.present().map_err(|e| fail(e.to_string()))?;
+        Ok(())
+    }
+}
+
+/// Refuses a PNG path whose directory is missing or that cannot be
+/// created (plotters panics on some I/O errors inside its encoder).
+fn check_png_path(path: &Path) -> Result<(), InputError> {
+    if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        if !parent.is_dir() {
+            return Err(InputError::Write {
+                path: path.to_path_buf(),
+                source: std::io::Error::other(format!(
+                    "directory {} does not exist",
+                    parent.display()
+                )),
+            });
+        }
+    }
+    std::fs::File::create(path).map_err(|source| InputError::Write {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    Ok(())
+}
+
+/// Rates against a sweep's knob (the paper's Fig. 10: density, Fig. 11:
+/// scale): one line per named series, the x axis the knob, y in [0, 1].
+#[derive(Debug, Clone)]
+pub struct RateChart {
+    /// Caption above the chart.
+    pub title: String,
+    /// What the x axis is ("density multiplier").
+    pub x_label: String,
+    /// (name, points (x, rate)) per line.
+    pub series: Vec<(String, Vec<(f64, f64)>)>,
+    /// Picture size in pixels.
+    pub size_px: (u32, u32),
+}
+
+impl RateChart {
+    /// Draws the chart into a PNG file.
+    pub fn render_png(&self, path: &Path) -> Result<(), InputError> {
+        register_font();
+        check_png_path(path)?;
+        let fail = |e: String| InputError::Write {
+            path: path.to_path_buf(),
+            source: std::io::Error::other(e),
+        };
+        let root = BitMapBackend::new(path, self.size_px).into_drawing_area();
+        self.draw(&root).map_err(fail)?;
+        root.present().map_err(|e| fail(e.to_string()))
+    }
+
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
+        let fail = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+        let xs = self.series.iter().flat_map(|(_, p)| p.iter().map(|q| q.0));
+        let (lo, hi) = xs.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+            (a.min(x), b.max(x))
+        });
+        let (lo, hi) = if lo.is_finite() && hi > lo {
+            (lo, hi)
+        } else {
+            (lo.min(0.0) - 0.5, hi.max(0.0) + 0.5)
+        };
+        root.fill(&WHITE).map_err(fail)?;
+        let mut chart = ChartBuilder::on(root)
+            .caption(&self.title, ("sans-serif", 18))
+            .margin(12)
+            .x_label_area_size(36)
+            .y_label_area_size(52)
+            .build_cartesian_2d(lo..hi, 0.0..1.0)
+            .map_err(fail)?;
+        chart
+            .configure_mesh()
+            .x_desc(self.x_label.as_str())
+            .y_desc("rate")
+            .draw()
+            .map_err(fail)?;
+        for (k, (name, points)) in self.series.iter().enumerate() {
+            let color = Palette99::pick(k).to_rgba();
+            chart
+                .draw_series(LineSeries::new(
+                    points.iter().copied(),
+                    color.stroke_width(2),
+                ))
+                .map_err(fail)?
+                .label(name.as_str())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+                });
+            chart
+                .draw_series(points.iter().map(|&p| Circle::new(p, 4, color.filled())))
+                .map_err(fail)?;
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(fail)?;
         Ok(())
     }
 }
@@ -203,5 +311,52 @@ fn footprint(o: &crate::world::Obstacle) -> Vec<(f32, f32)> {
                 (v.x, v.y)
             })
             .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::world::{generate, generate::Knobs, EnvKind};
+
+    /// The in-memory picture has the asked size, shows obstacles, and a
+    /// track changes it.
+    #[test]
+    fn rgb_render_has_its_size_and_shows_the_track() {
+        let world = generate(&EnvKind::IV.scenario(), 3, Knobs::default());
+        let track = [Point3::new(-50.0, -50.0, 5.0), Point3::new(50.0, 40.0, 5.0)];
+        let mut plot = MapPlot {
+            world: &world,
+            title: "t".into(),
+            start_goal: Some((track[0], track[1])),
+            tracks: vec![],
+            view: Some(view_around(track, 20.0)),
+            size_px: (120, 90),
+        };
+        let bare = plot.render_rgb().unwrap();
+        assert_eq!(bare.len(), 120 * 90 * 3);
+        assert!(bare.iter().any(|&b| b != 255), "not blank");
+        plot.tracks.push(Track {
+            points: &track,
+            outcome: Outcome::Success,
+        });
+        assert_ne!(plot.render_rgb().unwrap(), bare);
+    }
+
+    #[test]
+    fn rate_chart_writes_a_png_and_names_a_bad_path() {
+        let dir = tempfile::tempdir().unwrap();
+        let chart = RateChart {
+            title: "success vs density".into(),
+            x_label: "density".into(),
+            series: vec![("success".into(), vec![(1.0, 0.9), (2.0, 0.7)])],
+            size_px: (300, 200),
+        };
+        let p = dir.path().join("c.png");
+        chart.render_png(&p).unwrap();
+        assert!(std::fs::metadata(&p).unwrap().len() > 100);
+        let bad = dir.path().join("missing/c.png");
+        let e = chart.render_png(&bad).unwrap_err().to_string();
+        assert!(e.contains("missing"), "{e}");
     }
 }

@@ -46,6 +46,8 @@ pub mod stream {
     pub const NET_INIT: u64 = TRAIN + 0xA11;
     /// A flying policy's execution noise, from the episode's seed.
     pub const EXECUTION: u64 = NOISE + (1 << 28);
+    /// Gymnasium-style resets without a seed: the episodes after a seeded one.
+    pub const RESET: u64 = 6 << 32;
 }
 
 /// The generator of obstacle family `family` (its index in the scenario),
@@ -62,6 +64,18 @@ pub fn eval_episode_seed(eval_seed: u64, env_index: usize, index: usize) -> u64 
         eval_seed,
         stream::EVAL + ((env_index as u64) << 24) + index as u64,
     ) | 1
+}
+
+/// The episode seed of the `episode`-th reset since `reset(seed)` in the
+/// Python environments (numbered from 0): episode 0 is `reset_seed` itself,
+/// so `reset(seed=s)` flies the episode `eval` flies with episode seed `s`;
+/// the unseeded resets after it draw from their own stream.
+pub fn reset_episode_seed(reset_seed: u64, episode: u64) -> u64 {
+    if episode == 0 {
+        reset_seed
+    } else {
+        derive(reset_seed, stream::RESET.wrapping_add(episode))
+    }
 }
 
 /// The seed of training episode `index` (even; see [`eval_episode_seed`]).
@@ -132,6 +146,19 @@ mod tests {
         }
     }
 
+    /// A seeded reset flies its seed; the unseeded ones after it differ.
+    #[test]
+    fn reset_seeds_start_at_the_given_seed() {
+        assert_eq!(reset_episode_seed(12345, 0), 12345);
+        let next: Vec<u64> = (1..50).map(|k| reset_episode_seed(12345, k)).collect();
+        assert!(next.iter().all(|&s| s != 12345));
+        let mut unique = next.clone();
+        unique.sort_unstable();
+        unique.dedup();
+        assert_eq!(unique.len(), next.len());
+        assert_ne!(reset_episode_seed(1, 1), reset_episode_seed(2, 1));
+    }
+
     /// The sub-streams stay inside their parent's label range and apart from
     /// every other label.
     #[test]
@@ -147,6 +174,7 @@ mod tests {
             TRAIN_UPDATE,
             NET_INIT,
             EXECUTION,
+            RESET,
         ];
         for (i, a) in labels.iter().enumerate() {
             assert!(labels[i + 1..].iter().all(|b| a != b), "{a:#x} twice");

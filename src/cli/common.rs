@@ -10,7 +10,6 @@ use navbridge::bridge::{FlightEnd, FlightReport};
 use navbridge::controller::{Choice, Kind};
 use navbridge::env::EnvConfig;
 use navbridge::error::InputError;
-use navbridge::fsutil;
 use navbridge::link::Flavour;
 use navbridge::sitl::autopilot::Response;
 use navbridge::world::generate::Knobs;
@@ -64,11 +63,7 @@ pub struct EnvConfigArg {
 impl EnvConfigArg {
     /// The file's configuration (the defaults without one), checked.
     pub fn load(&self) -> Result<EnvConfig, InputError> {
-        let cfg: EnvConfig = match &self.env_config {
-            None => EnvConfig::default(),
-            Some(p) => fsutil::read_toml(p)?,
-        };
-        cfg.validated()
+        EnvConfig::load(self.env_config.as_deref())
     }
 }
 

@@ -16,7 +16,7 @@ use navbridge::fsutil;
 use navbridge::plot::{view_around, MapPlot, Track};
 use navbridge::policy::file::{self as policy_file, EvaluationCard, EvaluationSetup};
 use navbridge::policy::Execution;
-use navbridge::world::{EnvKind, Scenario, World};
+use navbridge::world::World;
 
 use super::common::{self, ControllerArgs, EnvConfigArg};
 
@@ -86,12 +86,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let make = || plan.flier.boxed();
     let records = pool.install(|| eval::evaluate(&plan.cfg, make, &|| bar.inc(1)))?;
     bar.finish_and_clear();
-    let (name, algo) = match &plan.flier {
-        Flier::Policy { path, policy } => {
-            (path.display().to_string(), policy.card().algorithm.clone())
-        }
-        Flier::Reactive(_) => ("reactive".to_string(), "reactive".to_string()),
-    };
+    let (name, algo) = plan.flier.report_names();
     let report = eval::summarize(&plan.cfg, &name, &algo, &records);
     if a.record_in_card {
         record_in_card(&plan, &report, a.execution)?;
@@ -109,14 +104,8 @@ pub fn run(a: Args) -> Result<ExitCode> {
 /// Checks every flag and file, in the order the user reads them.
 fn plan(a: &Args) -> Result<Plan> {
     let knobs = common::knobs(a.density, a.scale)?;
-    if a.episodes == 0 || a.episodes > 1_000_000 {
-        return Err(InputError::invalid(
-            "--episodes",
-            format!("{} is outside [1, 1000000]", a.episodes),
-        )
-        .into());
-    }
-    let scenarios = scenarios(&a.envs, &a.scenario)?;
+    eval::check_episodes(a.episodes)?;
+    let scenarios = eval::scenarios(&a.envs, &a.scenario)?;
     let env = a.env_config.load()?;
     let choice = a.controller.choice()?;
     let flier = match choice.load(&env)? {
@@ -154,18 +143,6 @@ fn plan(a: &Args) -> Result<Plan> {
         choice,
         threads,
     })
-}
-
-/// The scenario files, or the built-in environments of `--envs`.
-fn scenarios(envs: &str, files: &[PathBuf]) -> Result<Vec<Scenario>, InputError> {
-    if files.is_empty() {
-        Ok(EnvKind::parse_list(envs)?
-            .into_iter()
-            .map(EnvKind::scenario)
-            .collect())
-    } else {
-        files.iter().map(|p| Scenario::load(p)).collect()
-    }
 }
 
 /// `--record-in-card` and `--execution` only make sense for a policy.

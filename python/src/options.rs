@@ -1,0 +1,107 @@
+//! The arguments the Python side passes, parsed once into library values:
+//! which world an environment draws from, and an evaluation's setup (a JSON
+//! document, so that Ray tasks and the sweep's files carry the same value).
+
+use std::path::PathBuf;
+
+use navbridge::env::{self, EnvConfig};
+use navbridge::eval::{self, EvalConfig};
+use navbridge::policy::Execution;
+use navbridge::world::generate::Knobs;
+use navbridge::world::{EnvKind, Scenario};
+use pyo3::PyResult;
+use serde::Deserialize;
+
+use crate::errors::{bad_arg, py_err};
+
+/// One environment's world: a built-in ENV-I..IV or a scenario file, its
+/// knobs and its constants.
+pub fn one_env(
+    name: &str,
+    scenario: Option<PathBuf>,
+    density: f32,
+    scale: f32,
+    config: Option<PathBuf>,
+) -> PyResult<env::Env> {
+    let scenario = match scenario {
+        Some(p) => Scenario::load(&p),
+        None => name.parse::<EnvKind>().map(EnvKind::scenario),
+    }
+    .map_err(py_err)?;
+    let knobs = Knobs { density, scale }.validated().map_err(py_err)?;
+    let config = EnvConfig::load(config.as_deref()).map_err(py_err)?;
+    env::Env::new(config, vec![scenario], knobs).map_err(py_err)
+}
+
+/// An evaluation's setup: the fields of `navbridge eval`'s flags.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Setup {
+    /// `--envs`.
+    pub envs: String,
+    /// `--scenario` (repeatable; replaces `envs`).
+    #[serde(default)]
+    pub scenario: Vec<PathBuf>,
+    /// `--episodes`.
+    pub episodes: usize,
+    /// `--seed`.
+    pub seed: u64,
+    /// `--density`.
+    pub density: f32,
+    /// `--scale`.
+    pub scale: f32,
+    /// `--env-config`.
+    #[serde(default)]
+    pub config: Option<PathBuf>,
+    /// `--execution` (`mean` or `sample`).
+    pub execution: String,
+    /// `--threads` (default: all cores).
+    #[serde(default)]
+    pub threads: Option<usize>,
+}
+
+impl Setup {
+    /// Parses the JSON the Python side wrote.
+    pub fn parse(json: &str) -> PyResult<Setup> {
+        serde_json::from_str(json).map_err(|e| bad_arg("evaluation setup", e))
+    }
+
+    /// The evaluation it describes, every value checked as `eval` does.
+    pub fn config(&self) -> PyResult<EvalConfig> {
+        let knobs = Knobs {
+            density: self.density,
+            scale: self.scale,
+        }
+        .validated()
+        .map_err(py_err)?;
+        eval::check_episodes(self.episodes).map_err(py_err)?;
+        Ok(EvalConfig {
+            scenarios: eval::scenarios(&self.envs, &self.scenario).map_err(py_err)?,
+            episodes: self.episodes,
+            seed: self.seed,
+            knobs,
+            env: EnvConfig::load(self.config.as_deref()).map_err(py_err)?,
+            keep_trajectories: 0,
+        })
+    }
+
+    /// `mean` or `sample`.
+    pub fn execution(&self) -> PyResult<Execution> {
+        self.execution.parse().map_err(|e| bad_arg("execution", e))
+    }
+
+    /// A worker pool of `threads` (all cores without).
+    pub fn pool(&self) -> PyResult<rayon::ThreadPool> {
+        let threads = match self.threads {
+            Some(t) if t == 0 || t > 1024 => {
+                return Err(bad_arg("threads", format!("{t} is outside [1, 1024]")))
+            }
+            Some(t) => t,
+            None => std::thread::available_parallelism().map_or(1, |n| n.get()),
+        };
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .map_err(py_err)
+    }
+}

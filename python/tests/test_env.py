@@ -1,0 +1,120 @@
+"""The Gymnasium environment: Gymnasium's own checker on every id, the
+observation and seeding contract, rendering, and bad arguments."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import navbridge
+
+
+@pytest.mark.parametrize("env_id", list(navbridge.ENV_IDS.values()))
+def test_check_env_passes_for_every_id(env_id: str) -> None:
+    env = gym.make(env_id)
+    check_env(env.unwrapped)
+    assert env.observation_space.shape == (38,)
+    assert env.observation_space.dtype == np.float32
+    assert env.action_space == gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
+    env.close()
+
+
+def test_reset_seed_flies_the_eval_episode(cli_eval) -> None:
+    """reset(seed=eval_episode_seed(S, row, i)) + the bundled policy gives
+    exactly the episodes `navbridge eval --seed S` scores."""
+    report = cli_eval("--envs", "III", "--episodes", "3", "--seed", "4")
+    env = navbridge.make_env("III")
+    policy = navbridge.Policy.bundled()
+    outcomes, steps, paths, returns = [], [], [], []
+    for i in range(3):
+        obs, info = env.reset(seed=navbridge.eval_episode_seed(4, 0, i))
+        assert info["episode_seed"] == navbridge.eval_episode_seed(4, 0, i)
+        policy.reset()
+        ret = np.float32(0.0)
+        while True:
+            obs, r, terminated, truncated, info = env.step(policy.act(obs))
+            ret = np.float32(ret + np.float32(r))
+            if terminated or truncated:
+                break
+        assert terminated == (info["outcome"] in ("success", "collision"))
+        assert truncated == (info["outcome"] == "trapped")
+        outcomes.append(info["outcome"])
+        steps.append(info["steps"])
+        paths.append(info["path_length_m"])
+        returns.append(float(ret))
+    row = report["envs"][0]
+    assert row["success_rate"] == outcomes.count("success") / 3
+    assert row["collision_rate"] == outcomes.count("collision") / 3
+    assert row["mean_steps"] == sum(steps) / 3
+    assert row["mean_path_length_m"] == sum(paths) / 3
+    assert row["mean_return"] == sum(returns) / 3
+
+
+def test_info_and_unseeded_resets_are_reproducible() -> None:
+    a, b = navbridge.make_env("I", seed=3), navbridge.make_env("I")
+    o1, i1 = a.reset()
+    o2, i2 = b.reset(seed=3)
+    assert np.array_equal(o1, o2) and i1["episode_seed"] == 3
+    assert np.array_equal(a.reset()[0], b.reset()[0])
+    _, r, _, _, info = a.step(np.zeros(3, np.float32))
+    assert set(info["reward_terms"]) == {"transfer", "obstacle", "speed", "safe", "step", "terminal"}
+    assert r == pytest.approx(sum(info["reward_terms"].values()), abs=1e-4)
+    assert info["distance_to_goal_m"] > 0 and info["outcome"] == "running"
+
+
+def test_render_draws_the_trajectory_as_it_grows() -> None:
+    env = navbridge.make_env("II", render_mode="rgb_array")
+    env.reset(seed=11)
+    first = env.render()
+    assert first is not None and first.shape == (480, 480, 3) and first.dtype == np.uint8
+    for _ in range(6):
+        env.step(np.array([0.0, 1.0, 0.0], np.float32))
+    later = env.render()
+    assert later.shape == first.shape
+    assert np.count_nonzero(np.any(later != first, axis=2)) > 100
+    assert navbridge.make_env("II").render() is None
+
+
+def test_bad_arguments_raise_with_the_rust_message(tmp_path) -> None:
+    with pytest.raises(ValueError, match="unknown environment \"V\""):
+        navbridge.make_env("V")
+    with pytest.raises(gym.error.Error):
+        gym.make("navbridge/ENV-V-v0")
+    with pytest.raises(ValueError, match="--density"):
+        navbridge.make_env("I", density=-1.0)
+    with pytest.raises(ValueError, match="--scale"):
+        navbridge.make_env("I", scale=100.0)
+    with pytest.raises(ValueError, match="realism"):
+        navbridge.make_env("I", realism="noisy")
+    navbridge.make_env("I", realism="ideal")
+    with pytest.raises(FileNotFoundError, match="missing.toml"):
+        navbridge.make_env(scenario=tmp_path / "missing.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("dt_s = 1.0\nno_such_field = 3\n")
+    with pytest.raises(ValueError, match="bad.toml.*line 2"):
+        navbridge.make_env("I", config=bad)
+    with pytest.raises(ValueError, match="render_mode"):
+        navbridge.make_env("I", render_mode="human")
+    env = navbridge.make_env("I")
+    with pytest.raises(ValueError, match="seed"):
+        env.reset(seed=-1)
+    env.reset(seed=1)
+    with pytest.raises(ValueError, match=r"shape \(3,\)"):
+        env.step(np.zeros(2))
+    with pytest.raises(ValueError, match="not finite"):
+        env.step(np.array([np.nan, 0.0, 0.0]))
+    with pytest.raises(TypeError):
+        navbridge.make_env(4)
+
+
+def test_stepping_a_finished_episode_raises(short_config) -> None:
+    env = navbridge.make_env("I", config=short_config)
+    env.reset(seed=2)
+    done = False
+    while not done:
+        _, _, term, trunc, _ = env.step(np.array([0.0, -1.0, 0.0], np.float32))
+        done = term or trunc
+    with pytest.raises(RuntimeError, match="step after the episode ended"):
+        env.step(np.zeros(3, np.float32))

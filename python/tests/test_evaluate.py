@@ -1,0 +1,85 @@
+"""`navbridge.evaluate` against the CLI's JSON on the same seeds, Python
+controllers scored by the same harness, and the policy's recurrent state."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import navbridge
+
+
+def test_evaluate_equals_the_cli_json(cli_eval, root) -> None:
+    args = ("--envs", "I,IV", "--episodes", "4", "--seed", "9", "--density", "1.5")
+    kw = dict(envs="I,IV", episodes=4, seed=9, density=1.5)
+    assert navbridge.evaluate("reactive", **kw) == cli_eval("--controller", "reactive", *args)
+    assert navbridge.evaluate(None, **kw) == cli_eval(*args)
+    policy = str(root / "policies" / "frsvg0.safetensors")
+    cli = cli_eval("--policy", policy, *args)
+    assert navbridge.evaluate(navbridge.Policy.load(policy), **kw) == cli
+    assert navbridge.evaluate(policy, threads=1, **kw) == cli
+    assert cli["policy"] == policy and cli["algo"] == "frsvg0"
+
+
+def test_a_python_controller_is_scored_like_the_same_rust_one() -> None:
+    """The bundled policy driven from Python through a plain callable gives
+    the numbers the Rust harness gives it directly."""
+    inner = navbridge.Policy.bundled()
+    seen = {"resets": 0}
+
+    class Outside:
+        def reset(self) -> None:
+            seen["resets"] += 1
+            inner.reset()
+
+        def act(self, obs: np.ndarray) -> np.ndarray:
+            assert obs.dtype == np.float32 and obs.shape == (38,)
+            return inner.act(obs)
+
+    kw = dict(envs="II", episodes=3, seed=2)
+    ours = navbridge.evaluate(navbridge.Policy.bundled(), **kw)
+    outside = navbridge.evaluate(Outside(), name="outside", **kw)
+    assert outside["policy"] == "outside" and outside["algo"] == "python"
+    assert outside["envs"] == ours["envs"] and outside["average"] == ours["average"]
+    assert seen["resets"] == 3
+
+
+def test_policy_keeps_its_recurrent_state() -> None:
+    p = navbridge.Policy.bundled()
+    env = navbridge.make_env("I")
+    obs, _ = env.reset(seed=5)
+    a1 = p.act(obs)
+    a2 = p.act(obs)
+    p.reset()
+    a3 = p.act(obs)
+    assert a1.shape == (3,) and a1.dtype == np.float32
+    assert np.array_equal(a1, a3)
+    assert not np.array_equal(a1, a2), "the second step sees the carried state"
+    assert p.algorithm == "frsvg0" and p.path == navbridge.BUNDLED_POLICY
+
+
+def test_bad_evaluations_raise(tmp_path) -> None:
+    with pytest.raises(ValueError, match="unknown environment \"V\""):
+        navbridge.evaluate("reactive", envs="I,V", episodes=1)
+    with pytest.raises(ValueError, match="episodes"):
+        navbridge.evaluate("reactive", episodes=0)
+    with pytest.raises(ValueError, match="execution"):
+        navbridge.evaluate("reactive", episodes=1, execution="sample")
+    with pytest.raises(ValueError, match="realism"):
+        navbridge.evaluate("reactive", episodes=1, realism="noisy")
+    with pytest.raises(FileNotFoundError, match="nope.safetensors"):
+        navbridge.Policy.load(tmp_path / "nope.safetensors")
+    with pytest.raises(FileNotFoundError, match="nope.safetensors"):
+        navbridge.evaluate(str(tmp_path / "nope.safetensors"), episodes=1)
+    with pytest.raises(TypeError, match="controller"):
+        navbridge.evaluate(42, episodes=1)
+    with pytest.raises(ValueError, match="3 floats"):
+        navbridge.evaluate(lambda obs: [0.0, 1.0], envs="I", episodes=1)
+
+    def broken(obs):
+        raise KeyError("inside the controller")
+
+    with pytest.raises(KeyError, match="inside the controller"):
+        navbridge.evaluate(broken, envs="I", episodes=2)
+    with pytest.raises(ValueError, match="observation"):
+        navbridge.Policy.bundled().act(np.zeros(5, np.float32))

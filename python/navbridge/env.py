@@ -89,7 +89,7 @@ class NavbridgeEnv(gym.Env[np.ndarray, np.ndarray]):
         seed = check_seed(seed)
         super().reset(seed=seed)
         obs, info = self._core.reset(seed)
-        return np.frombuffer(obs, dtype=np.float32), info
+        return np.frombuffer(obs, dtype=np.float32), _typed(info)
 
     def step(
         self, action: np.ndarray
@@ -100,7 +100,7 @@ class NavbridgeEnv(gym.Env[np.ndarray, np.ndarray]):
                 f"invalid action: expected shape (3,) (steer, throttle, climb), got {a.shape}"
             )
         obs, reward, terminated, truncated, info = self._core.step(a)
-        return np.frombuffer(obs, dtype=np.float32), reward, terminated, truncated, info
+        return np.frombuffer(obs, dtype=np.float32), reward, terminated, truncated, _typed(info)
 
     def render(self) -> np.ndarray | None:
         """The top view with the trajectory so far: (H, W, 3) uint8."""
@@ -110,6 +110,13 @@ class NavbridgeEnv(gym.Env[np.ndarray, np.ndarray]):
         width, height = self.render_size
         rgb = self._core.render(width, height)
         return np.frombuffer(rgb, dtype=np.uint8).reshape(height, width, 3)
+
+
+def _typed(info: dict[str, Any]) -> dict[str, Any]:
+    """The episode seed as numpy's uint64: seeds use all 64 bits, and
+    Gymnasium's vector envs store a Python int in an int64 array."""
+    info["episode_seed"] = np.uint64(info["episode_seed"])
+    return info
 
 
 def make_env(

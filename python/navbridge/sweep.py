@@ -69,7 +69,14 @@ def build_plan(a: argparse.Namespace) -> dict[str, Any]:
             jobs = _navbridge.eval_jobs(json.dumps(point))
             batches = [jobs[i : i + a.batch] for i in range(0, len(jobs), a.batch)]
             points.append({"density": d, "scale": s, "setup": point, "batches": batches})
-    return {"controller": spec, "batch": a.batch, "points": points}
+    # As it reads back from the plan file (tuples become lists).
+    return json.loads(json.dumps({"controller": spec, "batch": a.batch, "points": points}))
+
+
+def evaluate_batch(controller: str, setup_json: str, jobs: list[list[int]]) -> str:
+    """One Ray task: a batch of episodes evaluated by the Rust core, their
+    records as JSON."""
+    return _navbridge.evaluate_batch(controller, setup_json, [(r, i) for r, i in jobs])
 
 
 def batch_path(out: Path, p: int, b: int) -> Path:
@@ -113,7 +120,7 @@ def run_batches(out: Path, plan: dict[str, Any], ray_args: dict[str, Any]) -> di
 
     ray.init(**ray_args)
     threads = plan["points"][0]["setup"]["threads"] or 1
-    task = ray.remote(num_cpus=threads)(_navbridge.evaluate_batch)
+    task = ray.remote(num_cpus=threads)(evaluate_batch)
     spec = json.dumps(plan["controller"])
     t0 = time.perf_counter()
     pending = {}

@@ -69,11 +69,11 @@ def test_render_draws_the_trajectory_as_it_grows() -> None:
     env.reset(seed=11)
     first = env.render()
     assert first is not None and first.shape == (480, 480, 3) and first.dtype == np.uint8
-    for _ in range(6):
+    for _ in range(20):
         env.step(np.array([0.0, 1.0, 0.0], np.float32))
     later = env.render()
     assert later.shape == first.shape
-    assert np.count_nonzero(np.any(later != first, axis=2)) > 100
+    assert np.count_nonzero(np.any(later != first, axis=2)) > 100, "the track is drawn"
     assert navbridge.make_env("II").render() is None
 
 

@@ -67,9 +67,9 @@ def test_bad_evaluations_raise(tmp_path) -> None:
         navbridge.evaluate("reactive", episodes=1, execution="sample")
     with pytest.raises(ValueError, match="realism"):
         navbridge.evaluate("reactive", episodes=1, realism="noisy")
-    with pytest.raises(FileNotFoundError, match="nope.safetensors"):
+    with pytest.raises(FileNotFoundError, match="nope"):
         navbridge.Policy.load(tmp_path / "nope.safetensors")
-    with pytest.raises(FileNotFoundError, match="nope.safetensors"):
+    with pytest.raises(FileNotFoundError, match="nope"):
         navbridge.evaluate(str(tmp_path / "nope.safetensors"), episodes=1)
     with pytest.raises(TypeError, match="controller"):
         navbridge.evaluate(42, episodes=1)

@@ -11,7 +11,7 @@ import sys
 import time
 from pathlib import Path
 
-ARGS = ["--controller", "reactive", "--envs", "I,IV", "--episodes", "6", "--seed", "3",
+ARGS = ["--controller", "reactive", "--envs", "I,IV", "--episodes", "8", "--seed", "3",
         "--density", "1,2", "--batch", "2"]
 
 
@@ -22,7 +22,7 @@ def sweep(out: Path, *extra: str) -> list[str]:
 def test_killed_sweep_resumes_and_matches_eval(tmp_path, cli_eval) -> None:
     out = tmp_path / "sweep"
     batches = out / "batches"
-    total = 2 * (2 * 6) // 2
+    total = 2 * (2 * 8) // 2
     first = subprocess.Popen(sweep(out, "--num-cpus", "1"), start_new_session=True,
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 120
@@ -45,7 +45,7 @@ def test_killed_sweep_resumes_and_matches_eval(tmp_path, cli_eval) -> None:
     doc = json.loads((out / "sweep.json").read_text())
     assert [(p["density"], p["scale"]) for p in doc["points"]] == [(1.0, 1.0), (2.0, 1.0)]
     for p in doc["points"]:
-        cli = cli_eval("--controller", "reactive", "--envs", "I,IV", "--episodes", "6",
+        cli = cli_eval("--controller", "reactive", "--envs", "I,IV", "--episodes", "8",
                        "--seed", "3", "--density", str(p["density"]))
         assert p["report"] == cli
     assert (out / "fig10-density.png").stat().st_size > 1000

@@ -10,3 +10,11 @@ cargo test --all-targets
 # Real MAVLink peers (pymavlink ground station and scripted PX4, MAVSDK):
 # installs them into .venv; a missing peer fails.
 NAVBRIDGE_BIN=target/debug/navbridge bash tests/peers/run.sh
+# The Python package (python/): maturin builds it into the same .venv from
+# the target dir `cargo test` just filled (dev profile, the same features,
+# so no dependency is compiled again), then pytest runs its tests against
+# target/debug/navbridge; gymnasium, ray and pytest are real peers: a
+# missing one fails.
+if [[ ! -x .venv/bin/python ]]; then python3 -m venv .venv; fi
+.venv/bin/python -m pip install --quiet --disable-pip-version-check ./python pytest ray
+NAVBRIDGE_BIN=target/debug/navbridge .venv/bin/python -m pytest -q -p no:cacheprovider python/tests

@@ -123,7 +123,7 @@ impl Env {
         py: Python<'py>,
         action: &Bound<'py, PyAny>,
     ) -> PyResult<(Bound<'py, PyByteArray>, f64, bool, bool, Bound<'py, PyDict>)> {
-        let action = action_of(&action)?;
+        let action = action_of(action)?;
         let r = self.slot.env.step(action).map_err(py_err)?;
         self.trajectory.push(self.slot.env.state().position);
         let info = self.info(py, Some(&r))?;

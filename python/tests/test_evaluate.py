@@ -58,6 +58,18 @@ def test_policy_keeps_its_recurrent_state() -> None:
     assert p.algorithm == "frsvg0" and p.path == navbridge.BUNDLED_POLICY
 
 
+def test_a_damaged_policy_file_is_a_value_error(tmp_path, root) -> None:
+    card = (root / "policies" / "frsvg0.json").read_text()
+    (tmp_path / "p.json").write_text(card)
+    (tmp_path / "p.safetensors").write_bytes(b"not a safetensors file")
+    with pytest.raises(ValueError, match="p.safetensors"):
+        navbridge.Policy.load(tmp_path / "p.safetensors")
+    (tmp_path / "q.json").write_text("{")
+    (tmp_path / "q.safetensors").write_bytes((root / "policies" / "frsvg0.safetensors").read_bytes())
+    with pytest.raises(ValueError, match="q.json"):
+        navbridge.Policy.load(tmp_path / "q.safetensors")
+
+
 def test_bad_evaluations_raise(tmp_path) -> None:
     with pytest.raises(ValueError, match="unknown environment \"V\""):
         navbridge.evaluate("reactive", envs="I,V", episodes=1)

@@ -15,7 +15,7 @@ use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
 use crate::learn::replay::Batch;
-use crate::policy::net::{inputs, Actor, Critic, Lstm, NetConfig};
+use crate::policy::net::{inputs, Actor, Critic, Lstm, LstmKernel, NetConfig};
 
 /// Hyperparameters of the update (paper values as defaults).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -39,6 +39,11 @@ pub struct UpdateConfig {
     pub grad_clip: f64,
     /// Rewards are multiplied by this before the TD target (1 = paper).
     pub reward_scale: f32,
+    /// How the LSTMs run over a window: `candle` (default) or `fused`
+    /// (hand-written recurrence; docs/learning.md). Left out of configs
+    /// and cards when `candle`.
+    #[serde(skip_serializing_if = "LstmKernel::is_candle")]
+    pub lstm: LstmKernel,
 }
 
 impl Default for UpdateConfig {
@@ -52,6 +57,7 @@ impl Default for UpdateConfig {
             entropy_coef: 0.0,
             grad_clip: 10.0,
             reward_scale: 1.0,
+            lstm: LstmKernel::Candle,
         }
     }
 }
@@ -305,10 +311,14 @@ impl ActorCritic {
         let build_a = |m: &VarMap| Actor::new(VarBuilder::from_varmap(m, DType::F32, &dev), net);
         let build_c = |m: &VarMap| Critic::new(VarBuilder::from_varmap(m, DType::F32, &dev), net);
         let (av, cv, tav, tcv) = (VarMap::new(), VarMap::new(), VarMap::new(), VarMap::new());
-        let actor = build_a(&av)?;
-        let critic = build_c(&cv)?;
-        let target_actor = build_a(&tav)?;
-        let target_critic = build_c(&tcv)?;
+        let (mut actor, mut target_actor) = (build_a(&av)?, build_a(&tav)?);
+        let (mut critic, mut target_critic) = (build_c(&cv)?, build_c(&tcv)?);
+        for a in [&mut actor, &mut target_actor] {
+            a.set_lstm_kernel(cfg.lstm);
+        }
+        for c in [&mut critic, &mut target_critic] {
+            c.set_lstm_kernel(cfg.lstm);
+        }
         init_params(&av, net, &mut rng)?;
         init_params(&cv, net, &mut rng)?;
         soft_update(&av, &tav, 1.0)?;

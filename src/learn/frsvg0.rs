@@ -119,3 +119,115 @@ impl Algorithm for Frsvg0 {
         self.schedule.set_pending(steps);
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    use super::*;
+    use crate::env::Outcome;
+    use crate::learn::agent::UpdateConfig;
+    use crate::learn::replay::Episode;
+    use crate::learn::TrainConfig;
+    use crate::observation::OBS_DIM;
+    use crate::policy::net::{LstmKernel, NetConfig};
+
+    fn replay() -> Replay {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let mut r = Replay::new(10_000);
+        for len in [30, 45, 60] {
+            let mut ep = Episode::start([0.5; OBS_DIM]);
+            for t in 0..len {
+                let o = std::array::from_fn(|_| rng.random::<f32>());
+                let end = if t + 1 == len {
+                    Outcome::Collision
+                } else {
+                    Outcome::Running
+                };
+                let a = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
+                ep.push(a, rng.random(), o, end);
+            }
+            r.push(ep);
+        }
+        r
+    }
+
+    fn close(a: f32, b: f32) -> bool {
+        (a - b).abs() <= 1e-5 * a.abs().max(1.0)
+    }
+
+    /// Whole-update check of `[update] lstm = "fused"` against candle on
+    /// configs/frsvg0.toml's sizes: the same critic loss and, for every
+    /// parameter of both nets, the same gradient (sum of magnitudes) to
+    /// 1e-5 relative, burn-in included.
+    #[test]
+    fn fused_update_has_candles_losses_and_gradients() {
+        let net = NetConfig::preset("small", true).unwrap();
+        let ac = |lstm| {
+            let cfg = UpdateConfig {
+                lstm,
+                entropy_coef: 0.2,
+                ..UpdateConfig::default()
+            };
+            ActorCritic::new(&net, true, cfg, 4).unwrap()
+        };
+        let (old, new) = (ac(LstmKernel::Candle), ac(LstmKernel::Fused));
+        let batch = replay()
+            .sample_windows(8, 8, 8, &mut ChaCha8Rng::seed_from_u64(2))
+            .unwrap();
+        let rng = || ChaCha8Rng::seed_from_u64(3);
+        let (lo, ln) = (
+            old.critic_loss(&batch, &mut rng()).unwrap(),
+            new.critic_loss(&batch, &mut rng()).unwrap(),
+        );
+        assert!(close(lo, ln), "critic loss {lo} vs {ln}");
+        let pairs = [
+            (
+                old.critic_grads(&batch, &mut rng()),
+                new.critic_grads(&batch, &mut rng()),
+            ),
+            (
+                old.actor_grads(&batch, &mut rng()),
+                new.actor_grads(&batch, &mut rng()),
+            ),
+        ];
+        for (a, b) in pairs {
+            let (a, b) = (a.unwrap(), b.unwrap());
+            assert_eq!(a.len(), b.len());
+            for (name, ga) in &a {
+                let (ga, gb) = (ga.unwrap_or(0.0), b[name].unwrap_or(0.0));
+                assert!(close(ga, gb), "{name}: |grad| sums {ga} vs {gb}");
+                if name.starts_with("lstm.weight") {
+                    assert!(ga > 0.0, "{name} gets no gradient");
+                }
+            }
+        }
+    }
+
+    /// An unknown kernel name is bad input that names the field and the
+    /// choices.
+    #[test]
+    fn an_unknown_lstm_kernel_is_rejected_with_the_choices() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("c.toml");
+        std::fs::write(&p, "[update]\nlstm = \"cuda\"\n").unwrap();
+        let err = crate::fsutil::read_toml::<TrainConfig>(&p).unwrap_err();
+        let msg = err.to_string();
+        assert!(crate::is_input_error(&err), "{msg}");
+        for w in ["lstm", "cuda", "candle", "fused", "c.toml"] {
+            assert!(msg.contains(w), "{w} missing from: {msg}");
+        }
+    }
+
+    #[test]
+    fn the_default_kernel_stays_out_of_a_written_config() {
+        let text = toml::to_string(&TrainConfig::default()).unwrap();
+        assert!(!text.contains("lstm"), "{text}");
+        let mut cfg = TrainConfig::default();
+        cfg.update.lstm = LstmKernel::Fused;
+        let text = toml::to_string(&cfg).unwrap();
+        let back: TrainConfig = toml::from_str(&text).unwrap();
+        assert_eq!(back.update.lstm, LstmKernel::Fused, "{text}");
+    }
+}

@@ -8,6 +8,8 @@
 //! slower with more.
 
 pub mod file;
+pub mod lstm_kernel;
+pub(crate) mod lstm_op;
 pub mod net;
 pub mod reference;
 

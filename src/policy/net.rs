@@ -34,6 +34,26 @@ pub const LOG_STD_MIN: f64 = -5.0;
 /// See [`LOG_STD_MIN`].
 pub const LOG_STD_MAX: f64 = 1.0;
 
+/// How the LSTM of a window runs in training (`[update] lstm`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LstmKernel {
+    /// candle's ops, one small op at a time (~12 per step): today's path.
+    #[default]
+    Candle,
+    /// The hand-written recurrence ([`lstm_kernel`](super::lstm_kernel))
+    /// as one candle op with its own backward (equal to the candle path
+    /// within float rounding, tested; not bit for bit).
+    Fused,
+}
+
+impl LstmKernel {
+    /// Whether this is the default (configs and cards leave it out).
+    pub fn is_candle(&self) -> bool {
+        *self == LstmKernel::Candle
+    }
+}
+
 /// Sizes of one network; recorded in the policy card.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -144,10 +164,12 @@ fn head(vb: VarBuilder, inp: usize, out: usize, scale: f64, bias: f64) -> Result
 #[derive(Debug, Clone)]
 pub struct Lstm {
     w_ih: Tensor,
+    w_hh: Tensor,
     w_hh_t: Tensor,
     b_ih: Tensor,
     b_hh: Tensor,
     hidden: usize,
+    kernel: LstmKernel,
 }
 
 /// The recurrent state (h, c), each `[batch, hidden]`.
@@ -188,9 +210,11 @@ impl Lstm {
             w_ih,
             // A view of the var: it follows optimiser steps.
             w_hh_t: w_hh.t()?,
+            w_hh,
             b_ih,
             b_hh,
             hidden,
+            kernel: LstmKernel::Candle,
         })
     }
 
@@ -215,13 +239,14 @@ impl Lstm {
         Ok(LstmState { h: hh, c })
     }
 
-    /// Runs a window `x` (`[batch, steps, in]`) from `state`; the state is
-    /// cut from the graph after the first `detach_after` steps (burn-in:
-    /// no gradient flows into them). Returns outputs `[batch, steps, hidden]`.
+    /// Runs a window `x` (`[batch, steps, in]`) from `state` (zero when
+    /// `None`); the state is cut from the graph after the first
+    /// `detach_after` steps (burn-in: no gradient flows into them). Returns
+    /// outputs `[batch, steps, hidden]`.
     fn seq(
         &self,
         x: &Tensor,
-        state: LstmState,
+        state: Option<LstmState>,
         detach_after: usize,
     ) -> Result<(Tensor, LstmState)> {
         let (b, t, inp) = x.dims3()?;
@@ -230,7 +255,13 @@ impl Lstm {
             .matmul(&self.w_ih.t()?)?
             .broadcast_add(&(&self.b_ih + &self.b_hh)?)?
             .reshape((b, t, 4 * self.hidden))?;
-        let mut s = state;
+        let mut s = match state {
+            None if self.kernel == LstmKernel::Fused && t > 0 => {
+                return self.fused_seq(&xw, detach_after)
+            }
+            None => LstmState::zeros(b, self.hidden, x.device())?,
+            Some(s) => s,
+        };
         let mut out = Vec::with_capacity(t);
         for k in 0..t {
             if k == detach_after && k > 0 {
@@ -240,6 +271,19 @@ impl Lstm {
             out.push(s.h.clone());
         }
         Ok((Tensor::stack(&out, 1)?, s))
+    }
+
+    /// [`Lstm::seq`] from a zero state as one hand-written op.
+    fn fused_seq(&self, xw: &Tensor, detach_after: usize) -> Result<(Tensor, LstmState)> {
+        let (h, t) = (self.hidden, xw.dim(1)?);
+        let op = crate::policy::lstm_op::LstmOp::new(h, detach_after);
+        let hc = xw.contiguous()?.apply_op2(&self.w_hh, op)?;
+        let last = hc.narrow(1, t - 1, 1)?.squeeze(1)?;
+        let state = LstmState {
+            h: last.narrow(1, 0, h)?,
+            c: last.narrow(1, h, h)?,
+        };
+        Ok((hc.narrow(2, 0, h)?, state))
     }
 }
 
@@ -270,6 +314,12 @@ impl Trunk {
         Ok(Trunk { fc1, fc2, core })
     }
 
+    fn set_lstm_kernel(&mut self, kernel: LstmKernel) {
+        if let Core::Lstm(l) = &mut self.core {
+            l.kernel = kernel;
+        }
+    }
+
     fn seq(
         &self,
         x: &Tensor,
@@ -279,11 +329,7 @@ impl Trunk {
         let z = self.fc2.forward(&self.fc1.forward(x)?.relu()?)?.relu()?;
         match &self.core {
             Core::Lstm(l) => {
-                let s = match state {
-                    Some(s) => s,
-                    None => LstmState::zeros(x.dim(0)?, l.hidden, x.device())?,
-                };
-                let (out, s) = l.seq(&z, s, detach_after)?;
+                let (out, s) = l.seq(&z, state, detach_after)?;
                 Ok((out, Some(s)))
             }
             Core::Dense(fc3) => Ok((fc3.forward(&z)?.relu()?, None)),
@@ -343,6 +389,11 @@ impl Actor {
         })
     }
 
+    /// Runs its LSTM (if any) with `kernel` from now on.
+    pub fn set_lstm_kernel(&mut self, kernel: LstmKernel) {
+        self.trunk.set_lstm_kernel(kernel);
+    }
+
     /// Sizes.
     pub fn config(&self) -> &NetConfig {
         &self.cfg
@@ -383,6 +434,11 @@ impl Critic {
             q1: candle_nn::linear(cfg.core + cfg.act_dim, cfg.core, vb.pp("q1"))?,
             q2: head(vb.pp("q2"), cfg.core, 1, 3e-3, 0.0)?,
         })
+    }
+
+    /// Runs its LSTM (if any) with `kernel` from now on.
+    pub fn set_lstm_kernel(&mut self, kernel: LstmKernel) {
+        self.trunk.set_lstm_kernel(kernel);
     }
 
     /// The history features z_t of a window `[batch, steps, input_dim]`.

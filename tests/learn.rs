@@ -357,3 +357,56 @@ fn a_resumed_run_repeats_the_uninterrupted_one() {
         assert_eq!(a.card.training.env_steps, b.card.training.env_steps);
     }
 }
+
+/// `[update] lstm = "fused"` keeps a run reproducible from its seed: two
+/// runs give the same metrics (wall time aside), the same update count
+/// and the same policy bytes; and the config written records the kernel.
+#[test]
+fn a_fused_lstm_run_is_reproducible_from_its_seed() {
+    use navbridge::learn::{Stage, TrainConfig};
+    use navbridge::policy::net::LstmKernel;
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        std::env::set_var("RAYON_NUM_THREADS", "1");
+    }
+    let mut cfg = TrainConfig {
+        envs: "I".into(),
+        preset: "small".into(),
+        episodes: 8,
+        workers: 4,
+        threads: 2,
+        seed: 11,
+        warmup_steps: 32,
+        checkpoint_every_episodes: 1_000,
+        curriculum: vec![Stage {
+            until_episode: u64::MAX,
+            density: 0.0,
+            scale: 0.05,
+            max_time_s: Some(15.0),
+        }],
+        ..TrainConfig::default()
+    };
+    cfg.frsvg0.batch = 8;
+    cfg.frsvg0.window = 4;
+    cfg.frsvg0.burn_in = 2;
+    cfg.frsvg0.update_every = 2;
+    cfg.update.lstm = LstmKernel::Fused;
+    let tmp = tempfile::tempdir().unwrap();
+    let runs: Vec<_> = ["a", "b"]
+        .iter()
+        .map(|d| {
+            let dir = tmp.path().join(d);
+            let s = navbridge::learn::train(cfg.clone(), &dir, false, &mut |_| {}).unwrap();
+            (dir, s)
+        })
+        .collect();
+    let ((da, a), (db, b)) = (&runs[0], &runs[1]);
+    assert!(a.card.training.updates > 10, "too few updates");
+    assert_eq!(a.card.training.updates, b.card.training.updates);
+    assert_eq!(curve_without_wall_time(da), curve_without_wall_time(db));
+    assert_eq!(
+        std::fs::read(&a.policy).unwrap(),
+        std::fs::read(&b.policy).unwrap()
+    );
+    let written = std::fs::read_to_string(da.join("config.toml")).unwrap();
+    assert!(written.contains("lstm = \"fused\""), "{written}");
+}

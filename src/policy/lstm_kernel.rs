@@ -61,16 +61,13 @@ impl Mat<'_> {
 }
 
 /// `c = a b + beta c` for `a` `m x k`, `b` `k x n` and a row-major `c`
-/// (`m x n`, row stride `rsc`), bounds checked.
-fn gemm(m: usize, k: usize, n: usize, a: Mat, b: Mat, beta: f32, c: &mut [f32], rsc: usize) {
+/// (`m x n`), bounds checked.
+fn gemm(m: usize, k: usize, n: usize, a: Mat, b: Mat, beta: f32, c: &mut [f32]) {
     assert!(
         a.reaches(m, k) && b.reaches(k, n),
         "gemm operand out of bounds"
     );
-    assert!(
-        m == 0 || n == 0 || (m - 1) * rsc + n <= c.len(),
-        "gemm result out of bounds"
-    );
+    assert!(m * n <= c.len(), "gemm result out of bounds");
     // SAFETY: the asserts above keep every element sgemm reads inside `a`
     // and `b` and every element it writes inside `c`; `c` is borrowed
     // mutably, so it aliases neither operand.
@@ -88,7 +85,7 @@ fn gemm(m: usize, k: usize, n: usize, a: Mat, b: Mat, beta: f32, c: &mut [f32], 
             b.cs as isize,
             beta,
             c.as_mut_ptr(),
-            rsc as isize,
+            n as isize,
             1,
         );
     }
@@ -129,7 +126,7 @@ pub fn forward(d: Dims, xw: &[f32], w_hh: &[f32]) -> Tape {
                 rs: 1,
                 cs: h,
             };
-            gemm(b, h, g, h_prev, w_t, 1.0, gates, g);
+            gemm(b, h, g, h_prev, w_t, 1.0, gates);
         }
         let (c_before, c_rest) = tape.c.split_at_mut(k * b * h);
         let c_prev = (k > 0).then(|| &c_before[(k - 1) * b * h..]);
@@ -231,12 +228,12 @@ impl Tape {
                 rs: 1,
                 cs: g,
             };
-            gemm(g, b, h, da_t, rows(h_prev, h), 1.0, &mut d_w, h);
+            gemm(g, b, h, da_t, rows(h_prev, h), 1.0, &mut d_w);
             if k == detach_after {
                 dh_next.iter_mut().for_each(|v| *v = 0.0);
                 dc_next.iter_mut().for_each(|v| *v = 0.0);
             } else {
-                gemm(b, g, h, rows(&da, g), rows(w_hh, h), 0.0, &mut dh_next, h);
+                gemm(b, g, h, rows(&da, g), rows(w_hh, h), 0.0, &mut dh_next);
             }
         }
         (d_xw, d_w)

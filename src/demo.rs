@@ -23,6 +23,8 @@ pub struct DemoConfig {
     pub png: Option<PathBuf>,
     /// Give up after this much vehicle time, s.
     pub time_limit_s: f32,
+    /// The bridge sends OBSTACLE_DISTANCE to the SITL.
+    pub forward_obstacles: bool,
 }
 
 /// What happened.
@@ -107,6 +109,7 @@ pub async fn run(
     bcfg.connect_timeout = Duration::from_secs(10);
     // One key on both ends (the demo's --signing-key).
     bcfg.trust.signing = sitl_cfg.signing.clone();
+    bcfg.forward_obstacles = cfg.forward_obstacles;
     // The limit is simulated time: a loaded machine slows the simulation
     // (it never skips ticks) and the mission gets the same vehicle seconds.
     let limit_s = f64::from(cfg.time_limit_s);

@@ -58,6 +58,9 @@ pub struct BridgeConfig {
     pub component_id: u8,
     /// Signing, the followed autopilot, the obeyed ground stations.
     pub trust: Trust,
+    /// Send what the beams see to the autopilot as OBSTACLE_DISTANCE
+    /// ([`obstacles`](super::obstacles)).
+    pub forward_obstacles: bool,
 }
 
 impl BridgeConfig {
@@ -77,6 +80,7 @@ impl BridgeConfig {
             system_id: 1,
             component_id: 191,
             trust: Trust::default(),
+            forward_obstacles: false,
         }
     }
 

@@ -158,8 +158,7 @@ impl Flight {
             return Err(MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
         };
         let [_, _, _, _, lat, lon, alt] = c.args.params;
-        // In a global AMSL frame: convert; otherwise the altitude is above home.
-        let alt = if c.args.is_amsl() { alt - home[2] } else { alt };
+        let alt = reposition_altitude(&c.args, alt, home[2], self.goal.z);
         let valid = lat.is_finite() && lon.is_finite() && alt.is_finite();
         if !(valid && lat.abs() <= 90.0 && lon.abs() <= 180.0) {
             return Err(MavResult::MAV_RESULT_DENIED);
@@ -197,5 +196,62 @@ impl Flight {
             tracing::warn!("{e}");
         }
         self.setpoint.send_replace(None);
+    }
+}
+
+/// DO_REPOSITION's altitude above home, m: COMMAND_LONG's param7 is AMSL
+/// (as PX4's navigator reads it, `src/modules/navigator/navigator_main.cpp`),
+/// so is COMMAND_INT's z in MAV_FRAME_GLOBAL(_INT); the relative frames are
+/// above home already. NaN keeps the goal's altitude (common.xml: "NaN to
+/// use the current altitude").
+pub(super) fn reposition_altitude(
+    args: &crate::link::CommandArgs,
+    alt: f64,
+    home_amsl: f64,
+    goal_alt: f32,
+) -> f64 {
+    if alt.is_nan() {
+        f64::from(goal_alt)
+    } else if args.frame.is_none() || args.is_amsl() {
+        alt - home_amsl
+    } else {
+        alt
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reposition_altitude_is_amsl_in_command_long_and_global_frames() {
+        use crate::link::dialect::{self, MavCmd, MavFrame};
+        use crate::link::CommandArgs;
+        let long = CommandArgs::from_long(&dialect::COMMAND_LONG_DATA {
+            command: MavCmd::MAV_CMD_DO_REPOSITION,
+            ..Default::default()
+        });
+        assert_eq!(reposition_altitude(&long, 498.0, 488.0, 5.0), 10.0);
+        assert_eq!(reposition_altitude(&long, f64::NAN, 488.0, 5.0), 5.0);
+        let int = |frame| {
+            CommandArgs::from_int(&dialect::COMMAND_INT_DATA {
+                command: MavCmd::MAV_CMD_DO_REPOSITION,
+                frame,
+                ..Default::default()
+            })
+        };
+        assert_eq!(
+            reposition_altitude(&int(MavFrame::MAV_FRAME_GLOBAL), 498.0, 488.0, 5.0),
+            10.0
+        );
+        assert_eq!(
+            reposition_altitude(
+                &int(MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT),
+                12.0,
+                488.0,
+                5.0
+            ),
+            12.0
+        );
     }
 }

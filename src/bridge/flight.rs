@@ -274,9 +274,12 @@ impl Flight {
     async fn engage(&mut self, flavour: Flavour) -> Result<(), BridgeError> {
         let yaw = self.tel().heading.map_or(0.0, |h| h.value);
         self.last_yaw = yaw;
-        // Setpoints flow before OFFBOARD is asked for.
+        // Setpoints flow before OFFBOARD is asked for (PX4 wants more than
+        // a second of them: `ENGAGE_LEAD`).
         self.setpoint.send_replace(Some(Setpoint::hold(yaw)));
-        tokio::time::sleep(self.scaled(Duration::from_millis(600))).await;
+        let streaming_since = Instant::now();
+        tokio::time::sleep(self.scaled(super::offboard::ENGAGE_LEAD)).await;
+        self.log.engage_lead = Some(streaming_since.elapsed().mul_f32(self.cfg.time_scale));
         if let Err(e) = self.switch_to_external(flavour).await {
             self.setpoint.send_replace(None);
             return Err(e);

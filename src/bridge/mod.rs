@@ -8,7 +8,7 @@
 //! (the socket, our heartbeat, the receive task), [`telemetry`] (the cache
 //! it publishes in a `watch`), [`streams`] (which messages at what rates),
 //! [`action`] (a command and its ack), [`offboard`] (the one setpoint and its
-//! sender), [`pilot`] (telemetry → setpoint), [`flight`] (preparing a
+//! sender), [`obstacles`] (OBSTACLE_DISTANCE out), [`pilot`] (telemetry → setpoint), [`flight`] (preparing a
 //! flight), [`control`] (the loop), [`end`] (how it ended, in the env's
 //! words), [`report`] (how it went).
 //!
@@ -24,6 +24,7 @@ mod control;
 pub mod end;
 pub mod error;
 mod flight;
+pub mod obstacles;
 pub mod offboard;
 pub mod pilot;
 pub mod report;
@@ -95,12 +96,24 @@ pub async fn fly(
     tasks.spawn(sender);
     let beat = Duration::from_secs_f32(1.0 / scale);
     tasks.spawn(Arc::clone(&conn).heartbeat(beat, stop.clone()));
+    let obstacles_sent = Arc::new(AtomicU64::new(0));
+    if cfg.forward_obstacles {
+        tasks.spawn(obstacles::sender(
+            Arc::clone(&conn),
+            Duration::from_secs_f32(1.0 / obstacles::RATE_HZ / scale),
+            cfg.safety.stale_ranges.div_f32(scale),
+            cfg.env.sensor.range_m,
+            stop.clone(),
+            Arc::clone(&obstacles_sent),
+        ));
+    }
     tasks.spawn(telemetry::watch_mode(conn.telemetry(), mode_tx, stop));
     let mut flight = Flight::new(cfg, Arc::clone(&conn), controller, sp_tx, inbound_rx);
     let report = match run(&mut flight, mode_rx, shutdown).await {
         Ok((outcome, why)) => {
             flight.finish(&outcome, &why).await;
-            let log = std::mem::take(&mut flight.log);
+            let mut log = std::mem::take(&mut flight.log);
+            log.obstacle_messages_sent = obstacles_sent.load(Ordering::Relaxed);
             Ok(FlightReport::new(
                 outcome,
                 why,

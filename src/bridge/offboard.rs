@@ -15,6 +15,13 @@ use super::shutdown::Shutdown;
 use crate::link::dialect::{self, MavFrame, PositionTargetTypemask as T};
 use crate::link::{Msg, SysComp};
 
+/// How long (vehicle time) the hold setpoint streams before OFFBOARD /
+/// GUIDED is asked for. PX4 "enables offboard control only after receiving
+/// the signal for more than a second" (PX4-Autopilot
+/// `docs/en/flight_modes/offboard.md`); half a second more covers a link's
+/// jitter. ArduPilot's GUIDED needs none, and gets the same.
+pub const ENGAGE_LEAD: Duration = Duration::from_millis(1500);
+
 /// A velocity + yaw command in the local frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Setpoint {
@@ -103,6 +110,11 @@ pub async fn sender(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn setpoints_lead_the_mode_request_by_more_than_a_second() {
+        assert!(ENGAGE_LEAD > Duration::from_secs(1));
+    }
 
     #[test]
     fn mask_keeps_velocity_and_yaw() {

@@ -32,6 +32,11 @@ pub struct FlightReport {
     /// Input refused, ignored, rejected or denied, per reason
     /// (docs/security.md).
     pub rejected: std::collections::BTreeMap<String, u64>,
+    /// How long the hold setpoint streamed before the mode request, s
+    /// (vehicle time; `None` if it never got that far).
+    pub engage_lead_s: Option<f32>,
+    /// OBSTACLE_DISTANCE messages sent (`--forward-obstacles`).
+    pub obstacle_messages_sent: u64,
 }
 
 /// What the flight logic records as it goes.
@@ -49,6 +54,10 @@ pub struct FlightLog {
     pub steps: u64,
     /// When the bridge took control.
     pub engaged_at: Option<Instant>,
+    /// How long setpoints streamed before the mode request (vehicle time).
+    pub engage_lead: Option<std::time::Duration>,
+    /// OBSTACLE_DISTANCE messages sent.
+    pub obstacle_messages_sent: u64,
 }
 
 impl FlightReport {
@@ -76,6 +85,8 @@ impl FlightReport {
             controller_steps: log.steps,
             events: log.events,
             rejected: Default::default(),
+            engage_lead_s: log.engage_lead.map(|d| d.as_secs_f32()),
+            obstacle_messages_sent: log.obstacle_messages_sent,
         }
     }
 }

@@ -86,9 +86,15 @@ impl RangeFusion {
         self.apply(now);
     }
 
-    /// Folds one OBSTACLE_DISTANCE in.
-    pub fn obstacle_distance(&mut self, d: &dialect::OBSTACLE_DISTANCE_DATA, now: Instant) {
-        decode_obstacle_distance(d, &mut self.scratch);
+    /// Folds one OBSTACLE_DISTANCE in; a north-aligned one is turned by
+    /// `heading_rad`, the vehicle's yaw.
+    pub fn obstacle_distance(
+        &mut self,
+        d: &dialect::OBSTACLE_DISTANCE_DATA,
+        heading_rad: Option<f32>,
+        now: Instant,
+    ) {
+        decode_obstacle_distance(d, heading_rad, &mut self.scratch);
         self.apply(now);
     }
 
@@ -238,7 +244,10 @@ impl TelemetryCache {
             }
             Msg::EXTENDED_SYS_STATE(e) => self.landed_state = Some(e.landed_state),
             Msg::DISTANCE_SENSOR(d) => self.ranges.distance_sensor(d, now),
-            Msg::OBSTACLE_DISTANCE(d) => self.ranges.obstacle_distance(d, now),
+            Msg::OBSTACLE_DISTANCE(d) => {
+                let heading = self.heading.map(|h| h.value);
+                self.ranges.obstacle_distance(d, heading, now)
+            }
             _ => {}
         }
     }

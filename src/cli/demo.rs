@@ -40,6 +40,9 @@ pub struct Args {
     /// Both ends sign with this key (see `fly --signing-key`).
     #[command(flatten)]
     signing: SigningArgs,
+    /// The bridge sends OBSTACLE_DISTANCE to the SITL (as `fly --forward-obstacles`).
+    #[arg(long)]
+    forward_obstacles: bool,
 }
 
 /// Flies the mission, prints both sides' summaries; exit 0 on success.
@@ -60,6 +63,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         sitl,
         png: Some(a.png.clone()),
         time_limit_s: 400.0,
+        forward_obstacles: a.forward_obstacles,
     };
     let r = common::runtime()?.block_on(demo::run(cfg, controller, common::signals()))?;
     print_report(&r);
@@ -84,6 +88,9 @@ fn print_report(r: &DemoReport) {
         },
         common::collision_text(r.sitl.collision.as_deref()),
     );
+    if r.sitl.obstacles.received > 0 {
+        println!("simulator: {}", r.sitl.obstacles.summary());
+    }
     if let Some(p) = &r.png {
         println!("wrote {}", p.display());
     }

@@ -71,6 +71,10 @@ pub struct Args {
     /// Write the flight report as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Send what the level beams see to the autopilot as OBSTACLE_DISTANCE
+    /// (72 sectors of 5°, body FRD, 10 Hz) for its collision prevention.
+    #[arg(long)]
+    forward_obstacles: bool,
 }
 
 /// `--goal` or `--goal-global`, exactly one of them.
@@ -134,6 +138,7 @@ fn config(a: &Args) -> Result<BridgeConfig, InputError> {
         max_radius_m: a.fence_radius,
     };
     cfg.setpoint_hz = a.setpoint_hz;
+    cfg.forward_obstacles = a.forward_obstacles;
     cfg.time_scale = a.time_scale;
     cfg.connect_timeout = secs("--connect-timeout", a.connect_timeout)?;
     cfg.trust = a.trust.trust()?;

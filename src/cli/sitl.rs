@@ -24,7 +24,8 @@ pub struct Args {
     /// Autopilot flavour: px4 or ardupilot.
     #[arg(long, value_enum, ignore_case = true, default_value = "px4")]
     autopilot: Autopilot,
-    /// Endpoint (repeatable): udpout:HOST:PORT or udpin:HOST:PORT.
+    /// Endpoint (repeatable): udpout:HOST:PORT, udpin:HOST:PORT, tcpin:HOST:PORT,
+    /// tcpout:HOST:PORT or serial:DEVICE:BAUD.
     #[arg(long = "mavlink", default_values_t = ["udpout:127.0.0.1:14540".to_string(), "udpout:127.0.0.1:14550".to_string()])]
     mavlink: Vec<String>,
     /// Vehicle response: ideal (eq. 7) or lag (first order, acceleration limits).
@@ -55,6 +56,10 @@ pub struct Args {
     env_config: EnvConfigArg,
     #[command(flatten)]
     signing: SigningArgs,
+    /// Parameter file (TOML, NAME = value): read at start, rewritten after each
+    /// accepted PARAM_SET; created if missing.
+    #[arg(long)]
+    params: Option<std::path::PathBuf>,
     /// Stop after this many wall-clock seconds (default: run until SIGINT/SIGTERM).
     #[arg(long, allow_negative_numbers = true)]
     duration: Option<f32>,
@@ -73,6 +78,10 @@ fn config(a: &Args) -> Result<SitlConfig, InputError> {
         .collect::<Result<_, _>>()?;
     cfg.response = a.response.into();
     cfg.speed = a.speed;
+    if let Some(p) = &a.params {
+        cfg.params = navbridge::sitl::params::read_file(cfg.flavour, p)?;
+        cfg.params_file = Some(p.clone());
+    }
     cfg.home_global = common::parse_floats::<3>("--home", &a.home)?;
     cfg.link_faults = LinkFaults {
         loss: a.loss,
@@ -140,6 +149,9 @@ pub fn run(a: Args) -> Result<ExitCode> {
                 "signing: refused {} unsigned, {} bad signature, {} replayed",
                 r.unsigned, r.bad_signature, r.replayed
             );
+        }
+        if report.obstacles.received > 0 {
+            println!("{}", report.obstacles.summary());
         }
         Ok::<_, anyhow::Error>(ExitCode::SUCCESS)
     })

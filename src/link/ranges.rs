@@ -17,6 +17,9 @@ use crate::sensing::{beam_angles, beam_body_frd, beam_quaternion, ELEVATIONS_DEG
 /// none, degrees (full angle).
 pub const DEFAULT_FOV_DEG: f32 = 30.0;
 
+/// The shortest distance our range messages claim to measure, cm.
+pub const MIN_DISTANCE_CM: u16 = 10;
+
 /// One beam's new reading, m (`f32::INFINITY` = nothing in range).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BeamReading {
@@ -37,7 +40,7 @@ pub fn distance_sensor(time_boot_ms: u32, i: usize, range_m: f32, max_range_m: f
     };
     Msg::DISTANCE_SENSOR(dialect::DISTANCE_SENSOR_DATA {
         time_boot_ms,
-        min_distance: 10,
+        min_distance: MIN_DISTANCE_CM,
         max_distance: max_cm,
         current_distance: cur,
         mavtype: MavDistanceSensor::MAV_DISTANCE_SENSOR_LASER,
@@ -67,7 +70,7 @@ pub fn obstacle_distance(time_usec: u64, ranges_m: &[f32; NUM_BEAMS], max_range_
     Msg::OBSTACLE_DISTANCE(dialect::OBSTACLE_DISTANCE_DATA {
         time_usec,
         distances,
-        min_distance: 10,
+        min_distance: MIN_DISTANCE_CM,
         max_distance: max_cm,
         sensor_type: MavDistanceSensor::MAV_DISTANCE_SENSOR_LASER,
         increment: 30,
@@ -154,9 +157,38 @@ fn push_within(axis: &Vector3<f32>, fov_deg: f32, range_m: f32, out: &mut Vec<Be
     }
 }
 
-/// The level beams an OBSTACLE_DISTANCE (body FRD or forward-aligned
-/// frames) updates, pushed onto `out`.
-pub fn decode_obstacle_distance(d: &dialect::OBSTACLE_DISTANCE_DATA, out: &mut Vec<BeamReading>) {
+/// How an OBSTACLE_DISTANCE's angles are measured (common.xml: `frame`,
+/// "Defaults to MAV_FRAME_GLOBAL, which is north aligned. For body-mounted
+/// sensors use MAV_FRAME_BODY_FRD").
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SectorFrame {
+    /// Angles from the vehicle's front, clockwise.
+    Body,
+    /// Angles from north, clockwise: rotated by the vehicle's heading.
+    North,
+}
+
+/// The frame of an OBSTACLE_DISTANCE, `None` for one we cannot place. PX4
+/// names the same three (PX4-Autopilot `msg/ObstacleDistance.msg`: GLOBAL
+/// and LOCAL_NED north-aligned, BODY_FRD front-aligned).
+pub fn sector_frame(frame: MavFrame) -> Option<SectorFrame> {
+    match frame {
+        MavFrame::MAV_FRAME_BODY_FRD => Some(SectorFrame::Body),
+        MavFrame::MAV_FRAME_GLOBAL | MavFrame::MAV_FRAME_LOCAL_NED => Some(SectorFrame::North),
+        _ => None,
+    }
+}
+
+/// The level beams an OBSTACLE_DISTANCE updates, pushed onto `out`. A
+/// north-aligned message (MAV_FRAME_GLOBAL, the field's default, or
+/// MAV_FRAME_LOCAL_NED) is turned into the body frame by `heading_rad` (the
+/// vehicle's yaw, clockwise from north); without a heading it updates
+/// nothing, nor does a message in any other frame.
+pub fn decode_obstacle_distance(
+    d: &dialect::OBSTACLE_DISTANCE_DATA,
+    heading_rad: Option<f32>,
+    out: &mut Vec<BeamReading>,
+) {
     let inc = if d.increment_f > 0.0 {
         d.increment_f
     } else {
@@ -165,17 +197,26 @@ pub fn decode_obstacle_distance(d: &dialect::OBSTACLE_DISTANCE_DATA, out: &mut V
     if !(inc.is_finite() && inc > 0.0) || d.max_distance == 0 || !d.angle_offset.is_finite() {
         return;
     }
+    // Body azimuth + `rotate_deg` = the message's angle.
+    let rotate_deg = match sector_frame(d.frame) {
+        Some(SectorFrame::Body) => 0.0,
+        Some(SectorFrame::North) => match heading_rad.filter(|h| h.is_finite()) {
+            Some(h) => h.to_degrees(),
+            None => return,
+        },
+        None => return,
+    };
     let level = ELEVATIONS_DEG.iter().position(|&e| e == 0.0).unwrap_or(2);
     for i in (0..NUM_BEAMS).filter(|i| i % ELEVATIONS_DEG.len() == level) {
-        let az = beam_angles(i).0.to_degrees();
-        let k = ((az - d.angle_offset) / inc).round();
+        let angle = (beam_angles(i).0.to_degrees() + rotate_deg).rem_euclid(360.0);
+        let k = ((angle - d.angle_offset) / inc).round();
         let k = k.rem_euclid(360.0 / inc).round() as usize;
-        if k >= d.distances.len() || (f32::from(d.distances[k].min(0xFFFE)) * 0.0 != 0.0) {
+        if k >= d.distances.len() {
             continue;
         }
         // Only sectors whose centre is within half an increment of the beam.
         let centre = d.angle_offset + k as f32 * inc;
-        let off = ((centre - az + 540.0).rem_euclid(360.0) - 180.0).abs();
+        let off = ((centre - angle + 540.0).rem_euclid(360.0) - 180.0).abs();
         if off > 0.5 * inc + 0.01 {
             continue;
         }
@@ -253,11 +294,78 @@ mod tests {
             unreachable!()
         };
         let mut out = Vec::new();
-        decode_obstacle_distance(&d, &mut out);
+        decode_obstacle_distance(&d, None, &mut out);
         assert_eq!(out.len(), 7);
         for b in &out[..6] {
             assert!((b.range_m - r[b.beam]).abs() < 0.01, "{b:?}");
         }
         assert!(out[6].range_m.is_infinite());
+    }
+
+    /// A message whose sector `k` (of 72, 5 degrees each, offset 0) reads
+    /// `cm`, every other sector unknown, in `frame`.
+    fn one_sector(k: usize, cm: u16, frame: MavFrame) -> dialect::OBSTACLE_DISTANCE_DATA {
+        let mut distances = [u16::MAX; 72];
+        distances[k] = cm;
+        dialect::OBSTACLE_DISTANCE_DATA {
+            time_usec: 0,
+            distances,
+            min_distance: 10,
+            max_distance: 1000,
+            sensor_type: MavDistanceSensor::MAV_DISTANCE_SENSOR_LASER,
+            increment: 5,
+            increment_f: 5.0,
+            angle_offset: 0.0,
+            frame,
+        }
+    }
+
+    fn beams(d: &dialect::OBSTACLE_DISTANCE_DATA, heading: Option<f32>) -> Vec<BeamReading> {
+        let mut out = Vec::new();
+        decode_obstacle_distance(d, heading, &mut out);
+        out
+    }
+
+    #[test]
+    fn a_north_aligned_sector_is_rotated_by_the_heading() {
+        // Something due east (90 deg from north) at 4 m.
+        for frame in [MavFrame::MAV_FRAME_GLOBAL, MavFrame::MAV_FRAME_LOCAL_NED] {
+            let d = one_sector(18, 400, frame);
+            // Facing north: it is on the right (azimuth +90).
+            let b = beams(&d, Some(0.0));
+            assert_eq!(b.len(), 1, "{frame:?}: {b:?}");
+            assert_eq!(b[0].beam, crate::sensing::beam_index(6, 2));
+            assert!((b[0].range_m - 4.0).abs() < 1e-6);
+            // Facing east: straight ahead.
+            let b = beams(&d, Some(90f32.to_radians()));
+            assert_eq!(b[0].beam, crate::sensing::FORWARD_BEAM, "{frame:?}");
+            // Facing 120 deg: 30 deg to the left.
+            let b = beams(&d, Some(120f32.to_radians()));
+            assert_eq!(b[0].beam, crate::sensing::beam_index(2, 2), "{frame:?}");
+            // Facing south: on the left (azimuth -90).
+            let b = beams(&d, Some(180f32.to_radians()));
+            assert_eq!(b[0].beam, crate::sensing::beam_index(0, 2), "{frame:?}");
+            // Facing west: behind, no beam sees it.
+            assert!(beams(&d, Some(270f32.to_radians())).is_empty());
+            // No heading yet: it cannot be placed.
+            assert!(beams(&d, None).is_empty());
+        }
+    }
+
+    #[test]
+    fn a_body_frd_sector_ignores_the_heading() {
+        let d = one_sector(18, 400, MavFrame::MAV_FRAME_BODY_FRD);
+        for heading in [None, Some(0.0), Some(2.0), Some(-1.0)] {
+            let b = beams(&d, heading);
+            assert_eq!(b.len(), 1);
+            assert_eq!(b[0].beam, crate::sensing::beam_index(6, 2), "{heading:?}");
+        }
+    }
+
+    #[test]
+    fn other_frames_update_nothing() {
+        for frame in [MavFrame::MAV_FRAME_LOCAL_ENU, MavFrame::MAV_FRAME_MISSION] {
+            assert!(beams(&one_sector(0, 400, frame), Some(0.0)).is_empty());
+        }
     }
 }

@@ -16,12 +16,19 @@ pub struct Tlog {
 }
 
 impl Tlog {
-    /// Creates (truncates) `path`.
+    /// Opens `path` for appending (created if missing; its directory must
+    /// exist): a second flight recorded to the same file follows the first
+    /// (a .tlog is a plain sequence of stamped frames, so the two read as
+    /// one) instead of overwriting it.
     pub fn create(path: &Path) -> Result<Self, InputError> {
-        let file = std::fs::File::create(path).map_err(|source| InputError::Write {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+            .map_err(|source| InputError::Write {
+                path: path.to_path_buf(),
+                source,
+            })?;
         Ok(Tlog {
             path: path.to_path_buf(),
             file: Mutex::new(std::io::BufWriter::new(file)),
@@ -58,5 +65,25 @@ impl Tlog {
 impl Drop for Tlog {
     fn drop(&mut self) {
         self.flush();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_second_recording_follows_the_first() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("f.tlog");
+        for frame in [&[1u8, 2, 3][..], &[4, 5]] {
+            let t = Tlog::create(&p).unwrap();
+            t.record(frame);
+            t.flush();
+        }
+        let b = std::fs::read(&p).unwrap();
+        assert_eq!(b.len(), 8 + 3 + 8 + 2);
+        assert_eq!(&b[8..11], &[1, 2, 3]);
+        assert_eq!(&b[19..], &[4, 5]);
     }
 }

@@ -112,6 +112,11 @@ pub struct Autopilot {
     pub response: Response,
     /// Default takeoff altitude (NaN in the command), m above home.
     pub default_takeoff_alt: f32,
+    /// PX4's lowest takeoff altitude (MIS_TAKEOFF_ALT), m above home;
+    /// `default_takeoff_alt` until the SITL sets it from its parameters.
+    pub min_takeoff_alt: f32,
+    /// What the last takeoff has to say (PX4's minimum-altitude notice).
+    pub takeoff_note: Option<Event>,
     scratch: Scratch,
 }
 
@@ -145,6 +150,8 @@ impl Autopilot {
             vehicle,
             response,
             default_takeoff_alt,
+            min_takeoff_alt: default_takeoff_alt,
+            takeoff_note: None,
             scratch: Scratch::default(),
         }
     }
@@ -172,26 +179,50 @@ impl Autopilot {
     }
 
     /// MAV_CMD_NAV_TAKEOFF: `param7` is AMSL on PX4 (`home_amsl` given),
-    /// relative on ArduPilot; NaN means the default altitude.
+    /// relative on ArduPilot; NaN means the default altitude. PX4 never
+    /// takes off lower than `min_takeoff_alt` (MIS_TAKEOFF_ALT): a lower or
+    /// missing altitude climbs to it and says so, as PX4-Autopilot
+    /// `src/modules/navigator/takeoff.cpp` does.
     pub fn takeoff(&mut self, param7: f32, home_amsl: f32) -> MavResult {
         if !self.armed || self.crashed.is_some() {
             return MavResult::MAV_RESULT_DENIED;
         }
-        let alt = if param7.is_nan() {
-            self.default_takeoff_alt
-        } else {
-            match self.flavour {
-                Flavour::Px4 => param7 - home_amsl,
-                Flavour::ArduPilot => param7,
+        let alt = match self.flavour {
+            Flavour::Px4 => {
+                let min = self.min_takeoff_alt;
+                let note = |critical| {
+                    Some(Event::Text(
+                        critical,
+                        format!("Using minimum takeoff altitude: {min:.2} m"),
+                    ))
+                };
+                if param7.is_nan() {
+                    self.takeoff_note = note(false);
+                    min
+                } else {
+                    let alt = param7 - home_amsl;
+                    if alt < min {
+                        if alt < min - 0.1 {
+                            self.takeoff_note = note(true);
+                        }
+                        min
+                    } else {
+                        alt
+                    }
+                }
             }
+            Flavour::ArduPilot if param7.is_nan() => self.default_takeoff_alt,
+            Flavour::ArduPilot => param7,
         };
         if !(alt.is_finite() && alt > 0.5 && alt < 1000.0) {
+            self.takeoff_note = None;
             return MavResult::MAV_RESULT_FAILED;
         }
         match self.flavour {
             Flavour::Px4 => self.mode = Mode::Takeoff,
             Flavour::ArduPilot => {
                 if self.mode != Mode::External {
+                    self.takeoff_note = None;
                     return MavResult::MAV_RESULT_DENIED;
                 }
             }
@@ -616,5 +647,36 @@ mod tests {
         assert_eq!(a.landed, Landed::OnGround);
         assert!(!a.armed);
         assert!(a.crashed.is_none());
+    }
+
+    #[test]
+    fn px4_takeoff_below_home_climbs_to_mis_takeoff_alt() {
+        let w = World::empty([100.0, 100.0], 50.0);
+        let mut a = ap(Flavour::Px4);
+        a.min_takeoff_alt = 3.0;
+        a.arm(true, false);
+        // Home at 488 m AMSL: 480 m is below it, 489 m is under the minimum.
+        for (param7, critical) in [
+            (480.0, Some(true)),
+            (489.0, Some(true)),
+            (f32::NAN, Some(false)),
+        ] {
+            a.takeoff_note = None;
+            assert_eq!(a.takeoff(param7, 488.0), MavResult::MAV_RESULT_ACCEPTED);
+            let note = a.takeoff_note.clone();
+            assert!(
+                matches!(&note, Some(Event::Text(c, s)) if Some(*c) == critical && s.contains("3.00 m")),
+                "{param7}: {note:?}"
+            );
+            assert_eq!(a.takeoff_target, Some(3.0));
+        }
+        let mut t = 0.0;
+        fly(&mut a, &w, &mut t, 12.0);
+        assert!((a.altitude() - 3.0).abs() < 0.2, "{}", a.altitude());
+        // Above the minimum: the requested altitude, no notice.
+        a.takeoff_note = None;
+        assert_eq!(a.takeoff(494.0, 488.0), MavResult::MAV_RESULT_ACCEPTED);
+        assert_eq!(a.takeoff_target, Some(6.0));
+        assert!(a.takeoff_note.is_none());
     }
 }

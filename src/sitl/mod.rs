@@ -7,10 +7,14 @@
 //! `speed`, it never jumps.
 //!
 //! Pieces: [`autopilot`] (modes, setpoint rules, response, collisions; pure),
-//! [`telemetry`] (what goes on the wire, the [`Emitter`]), [`transport`] (UDP endpoints and
-//! fault injection), and the loop here that ties them together.
+//! [`telemetry`] (what goes on the wire, the [`Emitter`]), [`transport`] (UDP, TCP and serial
+//! endpoints and fault injection), [`params`] (the parameter protocol),
+//! [`obstacle_log`] (OBSTACLE_DISTANCE heard from a companion), and the
+//! loop here that ties them together.
 
 pub mod autopilot;
+pub mod obstacle_log;
+pub mod params;
 pub mod telemetry;
 pub mod transport;
 
@@ -66,7 +70,7 @@ pub struct SitlConfig {
     pub env: EnvConfig,
     /// Which autopilot to emulate.
     pub flavour: Flavour,
-    /// Endpoints (udpin / udpout).
+    /// Endpoints (udpin, udpout, tcpin, tcpout, serial).
     pub endpoints: Vec<Address>,
     /// Vehicle response model.
     pub response: Response,
@@ -83,6 +87,10 @@ pub struct SitlConfig {
     /// MAVLink 2 signing from the start (`--signing-key`); without it the
     /// SITL signs nothing until a SETUP_SIGNING hands it a key.
     pub signing: Option<crate::link::signing::SigningSetup>,
+    /// Parameter values over the flavour's defaults (see [`params`]).
+    pub params: std::collections::BTreeMap<String, f64>,
+    /// Where accepted PARAM_SETs are saved (`--params`).
+    pub params_file: Option<std::path::PathBuf>,
 }
 
 impl SitlConfig {
@@ -106,6 +114,8 @@ impl SitlConfig {
             physics_dt_s: 0.02,
             home_global: [47.397_742, 8.545_594, 488.0],
             signing: None,
+            params: Default::default(),
+            params_file: None,
         }
     }
 
@@ -153,17 +163,6 @@ impl SitlConfig {
                 "--mavlink",
                 "at least one endpoint is needed",
             ));
-        }
-        for a in &self.endpoints {
-            if !matches!(
-                a.kind,
-                crate::link::AddressKind::UdpIn(_) | crate::link::AddressKind::UdpOut(_)
-            ) {
-                return Err(InputError::invalid(
-                    "--mavlink",
-                    format!("{a}: the SITL speaks udpin and udpout only"),
-                ));
-            }
         }
         Ok(self)
     }
@@ -274,6 +273,8 @@ pub struct SitlReport {
     pub setpoints: u64,
     /// Frames refused by signing (with the key in force at the end).
     pub signing_refused: crate::link::signing::RefusedCounts,
+    /// OBSTACLE_DISTANCE received from a companion, with the truth.
+    pub obstacles: obstacle_log::ObstacleLog,
 }
 
 /// Errors of a SITL run.
@@ -399,6 +400,7 @@ struct Runner {
     report: SitlReport,
     last_track: f64,
     events: Vec<Event>,
+    params: params::Params,
 }
 
 impl Runner {
@@ -412,6 +414,7 @@ impl Runner {
             mission.takeoff_alt_m,
         );
         let emitter = Emitter::new(cfg.flavour, mission.origin, cfg.home_global);
+        let params = params::Params::new(cfg.flavour, &cfg.params, cfg.params_file.clone());
         let rng = crate::seed::sitl_sensor_faults(cfg.seed);
         Runner {
             cfg,
@@ -427,6 +430,20 @@ impl Runner {
             report: SitlReport::default(),
             last_track: -1.0,
             events: Vec::new(),
+            params,
+        }
+        .with_params_applied()
+    }
+
+    /// Hands the parameters the vehicle model reads to it.
+    fn with_params_applied(mut self) -> Self {
+        self.apply_params();
+        self
+    }
+
+    fn apply_params(&mut self) {
+        if let Some(alt) = self.params.get("MIS_TAKEOFF_ALT") {
+            self.ap.min_takeoff_alt = alt as f32;
         }
     }
 
@@ -585,6 +602,24 @@ impl Runner {
                     self.ap.on_setpoint(t, self.now);
                 }
             }
+            ref m if params::Params::is_request_for(m, VEHICLE) => {
+                for reply in self.params.handle(m) {
+                    self.send(&reply);
+                }
+                self.apply_params();
+            }
+            Msg::OBSTACLE_DISTANCE(d) => {
+                let truth = self.cfg.env.sensor.scan(
+                    &self.mission.world,
+                    &self.ap.position,
+                    self.ap.heading,
+                    &mut self.scratch,
+                );
+                let max = self.cfg.env.sensor.range_m;
+                self.report
+                    .obstacles
+                    .record(self.now, &d, truth.ranges_m(), max);
+            }
             _ => {}
         }
     }
@@ -601,7 +636,13 @@ impl Runner {
                 }
                 r
             }
-            MavCmd::MAV_CMD_NAV_TAKEOFF => self.ap.takeoff(p[6], self.cfg.home_global[2] as f32),
+            MavCmd::MAV_CMD_NAV_TAKEOFF => {
+                let r = self.ap.takeoff(p[6], self.cfg.home_global[2] as f32);
+                if let Some(Event::Text(critical, text)) = self.ap.takeoff_note.take() {
+                    self.text(critical, &text);
+                }
+                r
+            }
             MavCmd::MAV_CMD_NAV_LAND => self.ap.land(),
             MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH => self.ap.set_mode(Mode::Rtl, self.now),
             MavCmd::MAV_CMD_DO_SET_MODE => {

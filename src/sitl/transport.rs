@@ -1,10 +1,15 @@
-//! The SITL's UDP endpoints with fault injection. Each `--mavlink` address
-//! is one socket: `udpout` sends to a fixed peer and hears replies on the
-//! same socket; `udpin` listens and replies to the latest sender (it cannot
-//! send before a datagram arrives). One frame per datagram, so that loss
-//! and duplication act on messages. Faults act in both directions. With a
-//! signing key (given, or received in SETUP_SIGNING) frames are signed on
-//! the way out and checked on the way in ([`crate::link::signing`]).
+//! The SITL's endpoints with fault injection. Each `--mavlink` address is
+//! one socket, listener or port: `udpout` sends to a fixed peer and hears
+//! replies on the same socket; `udpin` listens and replies to the latest
+//! sender (it cannot send before a datagram arrives). One frame per
+//! datagram, so that loss and duplication act on messages. The byte
+//! streams ([`stream`]): `tcpin` serves one client at a time (a new one
+//! replaces the old, as a flight controller's TCP port does), `tcpout`
+//! connects and reconnects, `serial:DEVICE:BAUD` opens a serial port or
+//! pseudo-terminal; on them too faults act per frame. Faults act in both
+//! directions. With a signing key (given, or received in SETUP_SIGNING)
+//! frames are signed on the way out and checked on the way in
+//! ([`crate::link::signing`]), on every transport.
 
 use std::net::SocketAddr;
 use std::sync::{Arc, Mutex};
@@ -18,6 +23,8 @@ use tokio::time::Instant;
 
 use crate::link::signing::{decode_checked, SigningSlot};
 use crate::link::{Address, AddressKind, LinkError, Msg};
+
+mod stream;
 
 /// Link faults, all off by default.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -41,8 +48,25 @@ pub struct Incoming {
     pub msg: Msg,
 }
 
+/// Whom an endpoint can send to right now.
+enum Reach {
+    /// A UDP peer, once known.
+    Udp(Arc<Mutex<Option<SocketAddr>>>),
+    /// A byte stream, while connected.
+    Stream(Arc<std::sync::atomic::AtomicBool>),
+}
+
+impl Reach {
+    fn can_send(&self) -> bool {
+        match self {
+            Reach::Udp(p) => p.lock().expect("peer lock").is_some(),
+            Reach::Stream(c) => c.load(std::sync::atomic::Ordering::Relaxed),
+        }
+    }
+}
+
 struct Endpoint {
-    peer: Arc<Mutex<Option<SocketAddr>>>,
+    reach: Reach,
     out: mpsc::UnboundedSender<(Instant, Vec<u8>)>,
 }
 
@@ -56,8 +80,7 @@ pub struct Transport {
 }
 
 impl Transport {
-    /// Binds every address; received messages that `signing` accepts go
-    /// to `incoming`.
+    /// Binds every address; received messages go to `incoming`.
     pub async fn bind(
         addresses: &[Address],
         faults: LinkFaults,
@@ -73,6 +96,17 @@ impl Transport {
                 address: a.to_string(),
                 source,
             };
+            if !matches!(a.kind, AddressKind::UdpIn(_) | AddressKind::UdpOut(_)) {
+                let (tx, rx) = mpsc::unbounded_channel::<(Instant, Vec<u8>)>();
+                let deliver = Deliver::new(index, &faults, &rng_rx, incoming.clone(), &signing);
+                let (connected, addr) = stream::open(a, rx, deliver).await.map_err(open)?;
+                local.push(addr);
+                endpoints.push(Endpoint {
+                    reach: Reach::Stream(connected),
+                    out: tx,
+                });
+                continue;
+            }
             let (bind, peer) = match &a.kind {
                 AddressKind::UdpIn(addr) => (*addr, None),
                 AddressKind::UdpOut(addr) => {
@@ -83,30 +117,18 @@ impl Transport {
                     };
                     (any, Some(*addr))
                 }
-                _ => {
-                    return Err(open(std::io::Error::new(
-                        std::io::ErrorKind::Unsupported,
-                        "the SITL speaks udpin and udpout only",
-                    )))
-                }
+                _ => unreachable!("streams are opened above"),
             };
             let socket = Arc::new(UdpSocket::bind(bind).await.map_err(open)?);
             local.push(socket.local_addr().map_err(open)?);
             let peer = Arc::new(Mutex::new(peer));
             let fixed = matches!(a.kind, AddressKind::UdpOut(_));
             // Receiver: datagram -> (loss, latency) -> decoded messages.
-            let inbound = Inbound {
-                faults: faults.clone(),
-                rng: Arc::clone(&rng_rx),
-                incoming: incoming.clone(),
-                signing: signing.clone(),
-            };
             tokio::spawn(receive_loop(
-                index,
                 Arc::clone(&socket),
                 Arc::clone(&peer),
                 fixed,
-                inbound,
+                Deliver::new(index, &faults, &rng_rx, incoming.clone(), &signing),
             ));
             // Sender: frames leave in order once due.
             let (tx, mut rx) = mpsc::unbounded_channel::<(Instant, Vec<u8>)>();
@@ -122,7 +144,10 @@ impl Transport {
                     }
                 }
             });
-            endpoints.push(Endpoint { peer, out: tx });
+            endpoints.push(Endpoint {
+                reach: Reach::Udp(peer),
+                out: tx,
+            });
         }
         Ok(Transport {
             endpoints,
@@ -138,7 +163,8 @@ impl Transport {
         &self.signing
     }
 
-    /// The local address of each endpoint, in order.
+    /// The local address of each endpoint, in order (for `tcpout` the
+    /// server's, for a serial port 0.0.0.0:0).
     pub fn local_addrs(&self) -> &[SocketAddr] {
         &self.local
     }
@@ -155,7 +181,7 @@ impl Transport {
         let Some(ep) = self.endpoints.get(i) else {
             return;
         };
-        if ep.peer.lock().expect("peer lock").is_none() {
+        if !ep.reach.can_send() {
             return;
         }
         let copies = {
@@ -185,86 +211,124 @@ impl Transport {
     }
 }
 
-/// What a receive loop does with a datagram: faults, the signing check,
-/// and where the messages go.
-struct Inbound {
+/// Hands received frames to the SITL through the receive faults (loss
+/// and duplication per call, constant latency, so order is kept) and the
+/// signing check.
+#[derive(Clone)]
+struct Deliver {
     faults: LinkFaults,
     rng: Arc<Mutex<ChaCha8Rng>>,
+    queue: mpsc::UnboundedSender<(Instant, Vec<(mavlink::MavHeader, Msg)>)>,
     incoming: mpsc::Sender<Incoming>,
     signing: SigningSlot,
 }
 
-async fn receive_loop(
-    index: usize,
-    socket: Arc<UdpSocket>,
-    peer: Arc<Mutex<Option<SocketAddr>>>,
-    fixed_peer: bool,
-    inbound: Inbound,
-) {
-    let Inbound {
-        faults,
-        rng,
-        incoming,
-        signing,
-    } = inbound;
-    let mut buf = vec![0u8; 65536];
-    // Delayed delivery keeps order: one queue, constant latency.
-    let (dtx, mut drx) = mpsc::unbounded_channel::<(Instant, Vec<(mavlink::MavHeader, Msg)>)>();
-    let deliver = incoming.clone();
-    tokio::spawn(async move {
-        while let Some((due, msgs)) = drx.recv().await {
-            tokio::time::sleep_until(due).await;
-            for (header, msg) in msgs {
-                if deliver
-                    .send(Incoming {
+impl Deliver {
+    /// A delivery to `incoming` for endpoint `index`, with its own task.
+    fn new(
+        index: usize,
+        faults: &LinkFaults,
+        rng: &Arc<Mutex<ChaCha8Rng>>,
+        incoming: mpsc::Sender<Incoming>,
+        signing: &SigningSlot,
+    ) -> Deliver {
+        let (queue, mut drx) =
+            mpsc::unbounded_channel::<(Instant, Vec<(mavlink::MavHeader, Msg)>)>();
+        let deliver = incoming.clone();
+        tokio::spawn(async move {
+            while let Some((due, msgs)) = drx.recv().await {
+                tokio::time::sleep_until(due).await;
+                for (header, msg) in msgs {
+                    let inc = Incoming {
                         endpoint: index,
                         header,
                         msg,
-                    })
-                    .await
-                    .is_err()
-                {
-                    return;
+                    };
+                    if deliver.send(inc).await.is_err() {
+                        return;
+                    }
                 }
             }
+        });
+        Deliver {
+            faults: faults.clone(),
+            rng: Arc::clone(rng),
+            queue,
+            incoming,
+            signing: signing.clone(),
         }
-    });
+    }
+
+    /// The messages of `bytes` that the signing in force accepts.
+    fn decode(&self, bytes: &[u8]) -> Vec<(mavlink::MavHeader, Msg)> {
+        decode_checked(bytes, self.signing.current().as_deref())
+    }
+
+    /// Whether the SITL has stopped listening.
+    fn closed(&self) -> bool {
+        self.incoming.is_closed()
+    }
+
+    /// Draws this delivery's faults: (dropped, duplicated).
+    fn draw(&self) -> (bool, bool) {
+        let mut r = self.rng.lock().expect("rng lock");
+        let drop = self.faults.loss > 0.0 && r.random::<f32>() < self.faults.loss;
+        let dup = self.faults.duplicate > 0.0 && r.random::<f32>() < self.faults.duplicate;
+        (drop, dup)
+    }
+
+    /// Queues `msgs` (twice if `dup`) for delivery after the latency.
+    fn enqueue(&self, msgs: Vec<(mavlink::MavHeader, Msg)>, dup: bool) {
+        let due = Instant::now() + self.faults.latency;
+        if dup {
+            let _ = self.queue.send((due, msgs.clone()));
+        }
+        let _ = self.queue.send((due, msgs));
+    }
+
+    /// Both: loss, then duplication and latency.
+    fn push(&self, msgs: Vec<(mavlink::MavHeader, Msg)>) {
+        let (drop, dup) = self.draw();
+        if !drop {
+            self.enqueue(msgs, dup);
+        }
+    }
+}
+
+async fn receive_loop(
+    socket: Arc<UdpSocket>,
+    peer: Arc<Mutex<Option<SocketAddr>>>,
+    fixed_peer: bool,
+    deliver: Deliver,
+) {
+    let mut buf = vec![0u8; 65536];
     loop {
         let (n, from) = match socket.recv_from(&mut buf).await {
             Ok(x) => x,
             Err(e) => {
                 // ICMP "port unreachable" from a peer that is not up yet.
-                tracing::trace!("endpoint {index}: {e}");
-                if incoming.is_closed() {
+                tracing::trace!("udp endpoint: {e}");
+                if deliver.closed() {
                     return;
                 }
                 tokio::time::sleep(Duration::from_millis(10)).await;
                 continue;
             }
         };
-        if incoming.is_closed() {
+        if deliver.closed() {
             return;
         }
-        let (drop, dup) = {
-            let mut r = rng.lock().expect("rng lock");
-            let drop = faults.loss > 0.0 && r.random::<f32>() < faults.loss;
-            let dup = faults.duplicate > 0.0 && r.random::<f32>() < faults.duplicate;
-            (drop, dup)
-        };
+        let (drop, dup) = deliver.draw();
         if drop {
             continue;
         }
-        let msgs = decode_checked(&buf[..n], signing.current().as_deref());
+        let msgs = deliver.decode(&buf[..n]);
         if msgs.is_empty() {
             continue;
         }
         if !fixed_peer {
             *peer.lock().expect("peer lock") = Some(from);
         }
-        let due = Instant::now() + faults.latency;
-        if dup {
-            let _ = dtx.send((due, msgs.clone()));
-        }
-        let _ = dtx.send((due, msgs));
+        deliver.enqueue(msgs, dup);
     }
 }

@@ -186,7 +186,8 @@ try:
     lat0, lon0 = 47.397742, 8.545594
     east_lon = lon0 + 150.0 / (6378137.0 * math.pi / 180.0 * math.cos(math.radians(lat0)))
     cmd = gcs.command_long_encode(1, 191, m.MAV_CMD_DO_REPOSITION, 0, -1, 0, 0, math.nan,
-                                  lat0 + v.pos[0] / (6378137.0 * math.pi / 180.0), east_lon, 5.0)
+                                  lat0 + v.pos[0] / (6378137.0 * math.pi / 180.0), east_lon,
+                                  488.0 + 5.0)  # param7 AMSL, as PX4 reads it (home 488 m)
     link.write(cmd.pack(gcs))
     t3 = time.time()
     acked = False

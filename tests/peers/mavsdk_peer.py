@@ -1,6 +1,7 @@
 """MAVSDK (the native `mavsdk` 4.x Python binding, unmodified) against
-`navbridge sitl` (PX4 flavour): connect, arm, take off, offboard velocity,
-land."""
+`navbridge sitl` (PX4 flavour): connect, set the takeoff altitude (PX4's
+MIS_TAKEOFF_ALT over the parameter protocol), arm, take off to it, offboard
+velocity, land."""
 import argparse
 import asyncio
 
@@ -42,6 +43,11 @@ async def main():
             action = ActionAsync(system)
             offboard = OffboardAsync(system)
             telemetry = TelemetryAsync(system)
+            # set_takeoff_altitude writes MIS_TAKEOFF_ALT (PARAM_SET, echoed
+            # PARAM_VALUE); takeoff() then climbs to it.
+            await action.set_takeoff_altitude(7.0)
+            alt = await action.get_takeoff_altitude()
+            check(abs(alt - 7.0) < 1e-3, f"takeoff altitude reads back {alt}")
             await action.arm()
             await until("armed", 20, telemetry.armed)
             print("ok: armed", flush=True)
@@ -49,10 +55,10 @@ async def main():
 
             async def high():
                 p = await telemetry.position()
-                return p.relative_altitude_m > 2.0 and await telemetry.in_air()
+                return p.relative_altitude_m > 6.7 and await telemetry.in_air()
 
-            await until("in the air", 60, high)
-            print("ok: took off", flush=True)
+            await until("at the takeoff altitude set through MAVSDK", 60, high)
+            print("ok: took off to the altitude set through MAVSDK", flush=True)
             start_pos = (await telemetry.position_velocity_ned()).position
             await offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
             await offboard.start()

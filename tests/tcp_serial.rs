@@ -1,0 +1,163 @@
+//! Whole missions over the byte-stream transports: the SITL on `tcpin:` with
+//! the bridge on `tcpout:` over loopback TCP, and both on `serial:` over a
+//! pair of pseudo-terminals joined back to back (what `socat pty pty`
+//! does, in a few lines here so that the test needs nothing installed).
+//! Each flight arms, takes off, engages OFFBOARD / GUIDED and flies to the
+//! goal: every command round trip of the bridge over that transport.
+//! Deadlines only guard against hangs.
+
+use std::fs::File;
+use std::io::{Read, Write};
+use std::os::fd::OwnedFd;
+use std::path::Path;
+use std::time::Duration;
+
+use navbridge::bridge::{self, BridgeConfig, FlightEnd, Goal};
+use navbridge::link::{Address, Flavour};
+use navbridge::reactive::Reactive;
+use navbridge::sitl::{Sitl, SitlConfig, SitlReport};
+use navbridge::world::Scenario;
+
+const HANG_GUARD: Duration = Duration::from_secs(300);
+
+fn scenario() -> Scenario {
+    Scenario::load(Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/data/short.toml"
+    )))
+    .unwrap()
+}
+
+/// The SITL on `sitl_at`, then the bridge on what `bridge_at` makes of the
+/// SITL's bound address; the mission of seed 1 at speed 4.
+async fn fly_over(
+    flavour: Flavour,
+    sitl_at: &str,
+    bridge_at: impl FnOnce(std::net::SocketAddr) -> Address,
+) -> (bridge::FlightReport, SitlReport) {
+    let speed = 4.0;
+    let mut cfg = SitlConfig::new(scenario(), 1);
+    cfg.flavour = flavour;
+    cfg.endpoints = vec![sitl_at.parse().unwrap()];
+    cfg.speed = speed;
+    let sitl = Sitl::bind(cfg.validated().unwrap()).await.unwrap();
+    let connect = bridge_at(sitl.local_addrs()[0]);
+    let m = sitl.mission().clone();
+    let mut state = sitl.watch();
+    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+    let task = tokio::spawn(sitl.run(async move {
+        let _ = stopped.await;
+    }));
+    let mut b = BridgeConfig::new(connect, Goal::Local(m.goal_local));
+    b.takeoff_alt_m = Some(m.takeoff_alt_m);
+    b.time_scale = speed;
+    b.connect_timeout = Duration::from_secs(20);
+    b.safety.stale_ranges = Duration::from_secs(2);
+    b.safety.heartbeat_timeout = Duration::from_secs(8);
+    b.safety.stale_state = Duration::from_secs(3);
+    b.safety.trapped_after = Duration::from_secs(180);
+    let env = b.env.clone();
+    let flight = bridge::fly(
+        b,
+        Box::new(Reactive::for_env(&env)),
+        tokio::time::sleep(HANG_GUARD),
+    )
+    .await
+    .expect("flight");
+    let until = state.borrow().sim_time_s + 0.4;
+    tokio::time::timeout(HANG_GUARD, state.wait_for(|s| s.sim_time_s >= until))
+        .await
+        .unwrap()
+        .unwrap();
+    stop.send(()).unwrap();
+    (flight, task.await.unwrap())
+}
+
+fn assert_flown(flight: &bridge::FlightReport, sitl: &SitlReport) {
+    assert_eq!(flight.outcome, FlightEnd::SUCCESS, "{flight:#?}");
+    assert!(sitl.reached_goal, "the simulator agrees");
+    assert!(sitl.collision.is_none());
+    assert!(sitl.setpoints > 50, "{} setpoints arrived", sitl.setpoints);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn px4_mission_over_tcp() {
+    let (flight, sitl) = fly_over(Flavour::Px4, "tcpin:127.0.0.1:0", |a| {
+        format!("tcpout:{a}").parse().unwrap()
+    })
+    .await;
+    assert_flown(&flight, &sitl);
+}
+
+/// A pseudo-terminal's master side and its slave's path.
+fn pty() -> (File, String) {
+    use nix::fcntl::OFlag;
+    use nix::pty::{grantpt, posix_openpt, ptsname_r, unlockpt};
+    let master = posix_openpt(OFlag::O_RDWR | OFlag::O_NOCTTY).unwrap();
+    grantpt(&master).unwrap();
+    unlockpt(&master).unwrap();
+    let path = ptsname_r(&master).unwrap();
+    (File::from(OwnedFd::from(master)), path)
+}
+
+/// Opens the slave at `path` raw (no echo, no line editing) and keeps it
+/// open, so that the master never reads a hang-up between the users'
+/// opens and closes.
+fn hold_raw(path: &str) -> File {
+    use nix::sys::termios::{cfmakeraw, tcgetattr, tcsetattr, SetArg};
+    let f = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .open(path)
+        .unwrap();
+    let mut t = tcgetattr(&f).unwrap();
+    cfmakeraw(&mut t);
+    tcsetattr(&f, SetArg::TCSANOW, &t).unwrap();
+    f
+}
+
+/// Copies `from` to `to` forever (a thread; the process's end stops it).
+fn relay(mut from: File, mut to: File) {
+    std::thread::spawn(move || {
+        let mut buf = [0u8; 4096];
+        loop {
+            match from.read(&mut buf) {
+                Ok(n) if n > 0 => {
+                    if to.write_all(&buf[..n]).is_err() {
+                        return;
+                    }
+                }
+                // No one on the slave side yet (EIO) or nothing read.
+                _ => std::thread::sleep(Duration::from_millis(5)),
+            }
+        }
+    });
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn ardupilot_mission_over_a_serial_pseudo_terminal_pair() {
+    let (a, a_path) = pty();
+    let (b, b_path) = pty();
+    let _held = (hold_raw(&a_path), hold_raw(&b_path));
+    relay(a.try_clone().unwrap(), b.try_clone().unwrap());
+    relay(b, a);
+    let (flight, sitl) = fly_over(
+        Flavour::ArduPilot,
+        &format!("serial:{a_path}:921600"),
+        |_| format!("serial:{b_path}:921600").parse().unwrap(),
+    )
+    .await;
+    assert_flown(&flight, &sitl);
+    assert_eq!(flight.autopilot, "ardupilot");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_missing_serial_device_fails_the_bind_with_its_name() {
+    let mut cfg = SitlConfig::new(scenario(), 1);
+    cfg.endpoints = vec!["serial:/dev/navbridge-no-such-tty:57600".parse().unwrap()];
+    let e = Sitl::bind(cfg.validated().unwrap())
+        .await
+        .err()
+        .expect("refused");
+    assert!(e.to_string().contains("navbridge-no-such-tty"), "{e}");
+}

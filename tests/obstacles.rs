@@ -94,6 +94,8 @@ async fn forwarded_obstacles_match_the_world() {
     );
     assert!(log.received <= flight.obstacle_messages_sent);
     let (mut compared, mut close) = (0usize, 0usize);
+    // The same over the sectors whose true range was within the sensor's.
+    let (mut near, mut near_close) = (0usize, 0usize);
     for s in &log.samples {
         let d = &s.message;
         assert_eq!(d.frame, MavFrame::MAV_FRAME_BODY_FRD);
@@ -120,21 +122,29 @@ async fn forwarded_obstacles_match_the_world() {
             let truth = s.truth_m[az].min(max_range);
             // The vehicle moves (at most 3 m/s) and turns between the scan
             // the bridge heard and the moment this arrived.
-            if (seen - truth).abs() <= 1.0 {
-                close += 1;
+            let ok = (seen - truth).abs() <= 1.0;
+            close += usize::from(ok);
+            if s.truth_m[az].is_finite() {
+                near += 1;
+                near_close += usize::from(ok);
             }
         }
     }
+    println!(
+        "{}: {} OBSTACLE_DISTANCE received of {} sent in {:.0} s simulated; {close} of {compared} sectors within 1 m of the truth, {near_close} of the {near} with something in range",
+        flight.outcome, log.received, flight.obstacle_messages_sent, sitl.sim_time_s
+    );
     assert!(compared > 7 * log.samples.len() / 2, "{compared} compared");
     assert!(
         close as f64 >= 0.9 * compared as f64,
         "{close} of {compared} sectors within 1 m of the truth"
     );
-    // Something was in range at some point (the test would be empty otherwise).
-    assert!(log
-        .samples
-        .iter()
-        .any(|s| s.truth_m.iter().any(|r| r.is_finite())));
+    // Obstacles were in range, and those sectors match too.
+    assert!(near >= 50, "{near} sectors with something in range");
+    assert!(
+        near_close as f64 >= 0.8 * near as f64,
+        "{near_close} of {near} sectors in range within 1 m"
+    );
     assert!(log.summary().contains("OBSTACLE_DISTANCE"));
     // The sectors the bridge sends are what `obstacles` computes.
     assert_eq!(obstacles::SECTORS, 72);

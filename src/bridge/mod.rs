@@ -112,8 +112,7 @@ pub async fn fly(
     let report = match run(&mut flight, mode_rx, shutdown).await {
         Ok((outcome, why)) => {
             flight.finish(&outcome, &why).await;
-            let mut log = std::mem::take(&mut flight.log);
-            log.obstacle_messages_sent = obstacles_sent.load(Ordering::Relaxed);
+            let log = std::mem::take(&mut flight.log);
             Ok(FlightReport::new(
                 outcome,
                 why,
@@ -140,7 +139,11 @@ pub async fn fly(
     .await;
     tasks.abort_all();
     conn.flush();
-    report
+    // Counted once the sender has stopped: everything it ever sent.
+    report.map(|mut r| {
+        r.obstacle_messages_sent = obstacles_sent.load(Ordering::Relaxed);
+        r
+    })
 }
 
 /// Prepares and flies `flight` until it ends or `shutdown` completes.

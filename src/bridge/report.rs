@@ -35,7 +35,8 @@ pub struct FlightReport {
     /// How long the hold setpoint streamed before the mode request, s
     /// (vehicle time; `None` if it never got that far).
     pub engage_lead_s: Option<f32>,
-    /// OBSTACLE_DISTANCE messages sent (`--forward-obstacles`).
+    /// OBSTACLE_DISTANCE messages sent (`--forward-obstacles`; filled in
+    /// by `bridge::fly` once its sender has stopped).
     pub obstacle_messages_sent: u64,
 }
 
@@ -56,8 +57,6 @@ pub struct FlightLog {
     pub engaged_at: Option<Instant>,
     /// How long setpoints streamed before the mode request (vehicle time).
     pub engage_lead: Option<std::time::Duration>,
-    /// OBSTACLE_DISTANCE messages sent.
-    pub obstacle_messages_sent: u64,
 }
 
 impl FlightReport {
@@ -86,7 +85,7 @@ impl FlightReport {
             events: log.events,
             rejected: Default::default(),
             engage_lead_s: log.engage_lead.map(|d| d.as_secs_f32()),
-            obstacle_messages_sent: log.obstacle_messages_sent,
+            obstacle_messages_sent: 0,
         }
     }
 }

@@ -1,5 +1,6 @@
 //! Whole missions over the byte-stream transports: the SITL on `tcpin:` with
-//! the bridge on `tcpout:` over loopback TCP, and both on `serial:` over a
+//! the bridge on `tcpout:` over loopback TCP and the other way round, and
+//! both on `serial:` over a
 //! pair of pseudo-terminals joined back to back (what `socat pty pty`
 //! does, in a few lines here so that the test needs nothing installed).
 //! Each flight arms, takes off, engages OFFBOARD / GUIDED and flies to the
@@ -84,6 +85,22 @@ fn assert_flown(flight: &bridge::FlightReport, sitl: &SitlReport) {
 async fn px4_mission_over_tcp() {
     let (flight, sitl) = fly_over(Flavour::Px4, "tcpin:127.0.0.1:0", |a| {
         format!("tcpout:{a}").parse().unwrap()
+    })
+    .await;
+    assert_flown(&flight, &sitl);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn px4_mission_over_tcp_with_the_bridge_listening() {
+    // The bridge's `tcpin` waits for its client; the SITL's `tcpout`
+    // connects (and retries until the bridge listens).
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let (flight, sitl) = fly_over(Flavour::Px4, &format!("tcpout:127.0.0.1:{port}"), |_| {
+        format!("tcpin:127.0.0.1:{port}").parse().unwrap()
     })
     .await;
     assert_flown(&flight, &sitl);

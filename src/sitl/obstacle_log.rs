@@ -5,7 +5,7 @@
 
 use crate::link::dialect;
 use crate::observation::NUM_BEAMS;
-use crate::sensing::{beam_index, AZIMUTHS_DEG};
+use crate::sensing::beam_index;
 
 /// How many of the latest messages are kept (about 100 s at 10 Hz).
 pub const KEPT: usize = 1000;
@@ -82,8 +82,8 @@ impl ObstacleLog {
                 format!("{:.2} m", f32::from(*d) / 100.0)
             });
         format!(
-            "{} OBSTACLE_DISTANCE received; the last: {known} known sectors of {} deg, nearest {nearest} (azimuths {:?})",
-            self.received, m.increment, AZIMUTHS_DEG
+            "{} OBSTACLE_DISTANCE received; the last: {known} known sectors of {} deg, nearest {nearest}",
+            self.received, m.increment
         )
     }
 }

@@ -136,9 +136,11 @@ fn fly_checks_its_controller_and_outputs_before_connecting() {
 #[test]
 fn sitl_and_demo_refuse_bad_input() {
     expect_usage_error(&["sitl", "--autopilot", "inav"], &["--autopilot", "inav"]);
+    // Every transport is an endpoint now (tests/tcp_serial.rs); a bad one
+    // is still named.
     expect_usage_error(
-        &["sitl", "--mavlink", "tcpin:127.0.0.1:5760"],
-        &["udpin and udpout only"],
+        &["sitl", "--mavlink", "serial:/dev/ttyUSB0:fast"],
+        &["serial:/dev/ttyUSB0:fast", "baud"],
     );
     expect_usage_error(
         &["sitl", "--mavlink", "udpout:nowhere"],

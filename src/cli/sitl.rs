@@ -8,6 +8,7 @@ use std::time::Duration;
 use anyhow::Result;
 
 use navbridge::error::InputError;
+use navbridge::link::AddressKind;
 use navbridge::sitl::{LinkFaults, SensorFaults, Sitl, SitlConfig};
 
 use super::common::{self, Autopilot, EnvConfigArg, ResponseArg, WorldArgs};
@@ -111,9 +112,20 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let signed = cfg.signing.is_some();
     common::runtime()?.block_on(async move {
         let flavour = cfg.flavour;
+        let endpoints = cfg.endpoints.clone();
         let sitl = Sitl::bind(cfg).await?;
         print!("{}", sitl.mission().describe());
-        let addrs: Vec<String> = sitl.local_addrs().iter().map(|a| a.to_string()).collect();
+        // UDP sockets as the bound address (what scripts read), a TCP
+        // listener with the port it got, the others as given.
+        let addrs: Vec<String> = endpoints
+            .iter()
+            .zip(sitl.local_addrs())
+            .map(|(e, local)| match e.kind {
+                AddressKind::UdpIn(_) | AddressKind::UdpOut(_) => local.to_string(),
+                AddressKind::TcpIn(_) => format!("tcpin:{local}"),
+                _ => e.to_string(),
+            })
+            .collect();
         println!(
             "{flavour:?} SITL (system 1, component 1) on {}",
             addrs.join(", ")

@@ -66,7 +66,8 @@ impl Action {
     }
 
     /// NAV_TAKEOFF to `alt_m` above home. PX4 takes the altitude AMSL (NaN,
-    /// its default altitude, if `home` is unknown); ArduPilot above home.
+    /// its MIS_TAKEOFF_ALT, if `home` is unknown: the flight waits for home
+    /// first); ArduPilot above home.
     pub async fn takeoff(
         &self,
         flavour: Flavour,

@@ -221,10 +221,22 @@ impl Flight {
         if flavour == Flavour::ArduPilot {
             self.action.set_mode(flavour, Mode::External).await?;
         }
+        // PX4 takes the altitude AMSL; without home it would be NaN, and
+        // PX4 would climb to MIS_TAKEOFF_ALT instead of `target`.
+        let home = match (flavour, t.home) {
+            (Flavour::Px4, None) => Some(
+                self.wait_for(self.scaled(Duration::from_secs(5)), |t| t.home)
+                    .await
+                    .ok_or(BridgeError::NoTelemetry {
+                        what: "HOME_POSITION (PX4 takes the takeoff altitude AMSL)",
+                    })?,
+            ),
+            (_, home) => home,
+        };
         if !armed {
             self.action.arm().await?;
         }
-        self.action.takeoff(flavour, target, t.home).await?;
+        self.action.takeoff(flavour, target, home).await?;
         self.event(
             MavSeverity::MAV_SEVERITY_INFO,
             format!("navbridge: taking off to {target:.1} m"),

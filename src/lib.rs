@@ -8,7 +8,7 @@
 //! [`reactive`]), and the evaluation harness ([`eval`]) with its pictures
 //! ([`plot`]); learning ([`learn`]: FRSVG(0), RSVG(0), DDPG) and the frozen
 //! policies it makes ([`policy`]); the MAVLink edge ([`link`]), the SITL emulator ([`sitl`]),
-//! the companion-computer bridge ([`bridge`]) and the loopback [`demo`].
+//! the companion-computer bridge ([`bridge`]) with its missions ([`mission`]), the [`serve`] daemon, and the loopback [`demo`].
 //! Shared file helpers are in [`fsutil`], error types in [`error`].
 //! docs/architecture.md shows how data flows between them.
 #![deny(unused_must_use)]
@@ -23,6 +23,7 @@ pub mod eval;
 pub mod fsutil;
 pub mod learn;
 pub mod link;
+pub mod mission;
 pub mod observation;
 pub mod plot;
 pub mod policy;
@@ -30,6 +31,7 @@ pub mod reactive;
 pub mod reward;
 pub mod seed;
 pub mod sensing;
+pub mod serve;
 pub mod sitl;
 pub mod vehicle;
 pub mod world;

@@ -5,6 +5,7 @@ use std::time::Duration;
 
 use nalgebra::Point3;
 
+use super::mission::MissionSource;
 use super::safety::SafetyConfig;
 use super::trust::Trust;
 use crate::env::EnvConfig;
@@ -32,8 +33,11 @@ pub enum Goal {
 pub struct BridgeConfig {
     /// Where the autopilot is (udpin/udpout/tcp/serial address).
     pub connect: Address,
-    /// Where to fly, local or global.
+    /// Where to fly, local or global (unused when `mission` is given: the
+    /// mission's waypoints are the goals).
     pub goal: Goal,
+    /// A mission to fly instead of the one goal.
+    pub mission: Option<MissionSource>,
     /// Arm and take off to this altitude first.
     pub takeoff_alt_m: Option<f32>,
     /// Land on arrival instead of holding.
@@ -66,6 +70,7 @@ impl BridgeConfig {
         BridgeConfig {
             connect,
             goal,
+            mission: None,
             takeoff_alt_m: None,
             land: false,
             record: None,

@@ -69,6 +69,8 @@ pub struct Connection {
     /// Frames the dialect could not parse (unknown id or enum value).
     undecodable: AtomicU64,
     warnings: Mutex<RateLimit>,
+    /// Mission-protocol replies addressed to us (bridge/mission.rs).
+    missions: broadcast::Sender<(SysComp, Msg)>,
 }
 
 impl Connection {
@@ -91,6 +93,7 @@ impl Connection {
         conn.set_allow_recv_any_version(true);
         conn.set_protocol_version(mavlink::MavlinkVersion::V2);
         let (acks, _) = broadcast::channel(64);
+        let (missions, _) = broadcast::channel(64);
         Ok(Arc::new(Connection {
             conn,
             address: s,
@@ -108,12 +111,23 @@ impl Connection {
             denied: AtomicU64::new(0),
             undecodable: AtomicU64::new(0),
             warnings: Mutex::new(RateLimit::new(WARN_EVERY)),
+            missions,
         }))
     }
 
     /// A live view of the telemetry cache.
     pub fn telemetry(&self) -> watch::Receiver<TelemetryCache> {
         self.telemetry.subscribe()
+    }
+
+    /// The address as opened.
+    pub fn address(&self) -> &str {
+        &self.address
+    }
+
+    /// Mission-protocol messages addressed to us, from now on.
+    pub fn mission_messages(&self) -> broadcast::Receiver<(SysComp, Msg)> {
+        self.missions.subscribe()
     }
 
     /// The followed autopilot (system 1, component 1 until heard).
@@ -335,6 +349,14 @@ impl Connection {
             Msg::COMMAND_ACK(a) if a.target_system == 0 || a.target_system == self.me.system => {
                 if from == self.vehicle() {
                     let _ = self.acks.send((a.command, a.result));
+                }
+                return;
+            }
+            Msg::MISSION_COUNT(_) | Msg::MISSION_ITEM_INT(_) | Msg::MISSION_ACK(_) => {
+                use mavlink::Message;
+                let (s, c) = (msg.target_system_id(), msg.target_component_id());
+                if self.is_for_me(s.unwrap_or(0), c.unwrap_or(0)) {
+                    let _ = self.missions.send((from, msg.clone()));
                 }
                 return;
             }

@@ -42,6 +42,8 @@ pub(super) struct Flight {
     pub(super) log: FlightLog,
     /// The heading held when braking.
     pub(super) last_yaw: f32,
+    /// A mission's legs (empty: fly to `goal`).
+    pub(super) legs: Vec<super::mission::Leg>,
 }
 
 impl Flight {
@@ -74,6 +76,7 @@ impl Flight {
             goal,
             log: FlightLog::default(),
             last_yaw: 0.0,
+            legs: Vec::new(),
         }
     }
 
@@ -136,6 +139,9 @@ impl Flight {
                 })?;
             let (n, e) = global_to_local(home, lat, lon);
             self.goal = Point3::new(n as f32, e as f32, alt);
+        }
+        if let Some(source) = self.cfg.mission.clone() {
+            self.plan_mission(flavour, source).await?;
         }
         self.takeoff(flavour).await?;
         // Ranges should be flowing before we take control (brake otherwise).

@@ -5,6 +5,7 @@ use nalgebra::Point3;
 use tokio::time::Instant;
 
 use super::end::FlightEnd;
+use super::mission::MissionProgress;
 use crate::link::Flavour;
 
 /// How a flight went.
@@ -32,6 +33,9 @@ pub struct FlightReport {
     /// Input refused, ignored, rejected or denied, per reason
     /// (docs/security.md).
     pub rejected: std::collections::BTreeMap<String, u64>,
+    /// How far the mission got (mission flights only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mission: Option<MissionProgress>,
 }
 
 /// What the flight logic records as it goes.
@@ -49,6 +53,8 @@ pub struct FlightLog {
     pub steps: u64,
     /// When the bridge took control.
     pub engaged_at: Option<Instant>,
+    /// Mission progress, for a mission flight.
+    pub mission: Option<MissionProgress>,
 }
 
 impl FlightReport {
@@ -76,6 +82,7 @@ impl FlightReport {
             controller_steps: log.steps,
             events: log.events,
             rejected: Default::default(),
+            mission: log.mission,
         }
     }
 }

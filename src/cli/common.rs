@@ -199,6 +199,19 @@ pub fn print_flight(r: &FlightReport) {
             .collect();
         println!("refused or ignored input: {}", all.join("; "));
     }
+    if let Some(m) = &r.mission {
+        println!(
+            "mission: {} of {} items reached ({:?}), {}",
+            m.reached.len(),
+            m.total,
+            m.reached,
+            if m.complete {
+                "complete"
+            } else {
+                "not complete"
+            }
+        );
+    }
 }
 
 /// Exit code of a flight: 0 on success or an operator's interrupt.

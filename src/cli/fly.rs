@@ -6,10 +6,12 @@ use std::time::Duration;
 
 use anyhow::Result;
 
+use navbridge::bridge::mission::MissionSource;
 use navbridge::bridge::{BridgeConfig, Geofence, Goal};
 use navbridge::error::InputError;
 use navbridge::fsutil;
 use navbridge::link::Address;
+use navbridge::mission::Mission;
 
 use super::common::{self, ControllerArgs, EnvConfigArg};
 use super::security::TrustArgs;
@@ -26,6 +28,12 @@ pub struct Args {
     /// Goal LAT,LON,ALT: degrees, altitude in m above home.
     #[arg(long, allow_hyphen_values = true)]
     goal_global: Option<String>,
+    /// Fly this mission instead of one goal: a QGroundControl .plan file or a "QGC WPL 110" waypoint file.
+    #[arg(long, conflicts_with_all = ["goal", "goal_global", "mission_from_autopilot"])]
+    mission: Option<PathBuf>,
+    /// Fly the mission stored on the autopilot (downloaded over the MAVLink mission protocol).
+    #[arg(long, conflicts_with_all = ["goal", "goal_global"])]
+    mission_from_autopilot: bool,
     #[command(flatten)]
     controller: ControllerArgs,
     /// Arm and take off to this altitude (m) first.
@@ -73,8 +81,24 @@ pub struct Args {
     json: Option<PathBuf>,
 }
 
-/// `--goal` or `--goal-global`, exactly one of them.
+/// `--mission FILE` or `--mission-from-autopilot`, if given.
+pub fn mission(
+    file: Option<&std::path::Path>,
+    from_autopilot: bool,
+) -> Result<Option<MissionSource>, InputError> {
+    Ok(match (file, from_autopilot) {
+        (Some(p), _) => Some(MissionSource::Plan(Mission::load(p)?)),
+        (None, true) => Some(MissionSource::Autopilot),
+        (None, false) => None,
+    })
+}
+
+/// `--goal` or `--goal-global`, exactly one of them (or a mission).
 fn goal(a: &Args) -> Result<Goal, InputError> {
+    if a.mission.is_some() || a.mission_from_autopilot {
+        // The mission's waypoints are the goals.
+        return Ok(Goal::Local(nalgebra::Point3::origin()));
+    }
     match (&a.goal, &a.goal_global) {
         (Some(g), None) => {
             let [n, e, alt] = common::parse_floats::<3>("--goal", g)?;
@@ -96,7 +120,7 @@ fn goal(a: &Args) -> Result<Goal, InputError> {
         )),
         (None, None) => Err(InputError::invalid(
             "--goal",
-            "a goal is needed: --goal N,E,ALT or --goal-global LAT,LON,ALT",
+            "a goal is needed: --goal N,E,ALT, --goal-global LAT,LON,ALT, --mission FILE or --mission-from-autopilot",
         )),
     }
 }
@@ -118,6 +142,7 @@ fn secs(what: &str, v: f32) -> Result<Duration, InputError> {
 fn config(a: &Args) -> Result<BridgeConfig, InputError> {
     let connect: Address = a.connect.parse()?;
     let mut cfg = BridgeConfig::new(connect, goal(a)?);
+    cfg.mission = mission(a.mission.as_deref(), a.mission_from_autopilot)?;
     cfg.takeoff_alt_m = a.takeoff_alt;
     cfg.land = a.land;
     cfg.record = a.record.clone();

@@ -1,12 +1,13 @@
 //! The subcommands, one module each: its flags (`Args`) and its `run`.
 //! `world` and `eval` drive the simulation core, `train` the learners,
-//! `sitl`, `fly` and `demo` the MAVLink edge.
+//! `sitl`, `fly`, `serve` and `demo` the MAVLink edge.
 
 pub mod common;
 pub mod demo;
 pub mod eval;
 pub mod fly;
 pub mod security;
+pub mod serve;
 pub mod sitl;
 pub mod train;
 pub mod world;
@@ -37,6 +38,8 @@ enum Command {
     Sitl(sitl::Args),
     /// The bridge: fly a vehicle to a goal over MAVLink with a controller.
     Fly(fly::Args),
+    /// The daemon: wait for goals and mission starts from the ground station, fly them, reconnect after link loss.
+    Serve(serve::Args),
     /// SITL + bridge over loopback UDP: one mission, a picture, exit 0 on success.
     Demo(demo::Args),
     /// Train a policy (FRSVG(0), RSVG(0) or DDPG) and write it to DIR.
@@ -51,6 +54,7 @@ impl Cli {
             Command::Eval(a) => eval::run(a),
             Command::Sitl(a) => sitl::run(a),
             Command::Fly(a) => fly::run(a),
+            Command::Serve(a) => serve::run(a),
             Command::Demo(a) => demo::run(a),
             Command::Train(a) => train::run(a),
         }

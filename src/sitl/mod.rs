@@ -11,6 +11,7 @@
 //! fault injection), and the loop here that ties them together.
 
 pub mod autopilot;
+pub mod mission;
 pub mod telemetry;
 pub mod transport;
 
@@ -399,6 +400,8 @@ struct Runner {
     report: SitlReport,
     last_track: f64,
     events: Vec<Event>,
+    missions: mission::MissionStore,
+    replies: Vec<Msg>,
 }
 
 impl Runner {
@@ -427,6 +430,8 @@ impl Runner {
             report: SitlReport::default(),
             last_track: -1.0,
             events: Vec::new(),
+            missions: mission::MissionStore::default(),
+            replies: Vec::new(),
         }
     }
 
@@ -505,6 +510,51 @@ impl Runner {
         for id in due {
             self.emit(id);
         }
+        self.missions.tick(self.now, &mut self.replies);
+        self.send_replies();
+    }
+
+    fn send_replies(&mut self) {
+        let replies = std::mem::take(&mut self.replies);
+        for m in &replies {
+            self.send(m);
+        }
+        self.replies = replies;
+        self.replies.clear();
+    }
+
+    /// Routes a message for someone else to the other endpoints, as
+    /// ArduPilot and PX4 forward between their links: messages without a
+    /// target, and those targeted at another system or at another
+    /// component of ours (the companion, 191). Broadcasts to our system's
+    /// component 0 are answered here, not forwarded.
+    fn forward(&mut self, inc: &transport::Incoming) {
+        if self.transport.len() < 2 || SysComp::sender(&inc.header) == VEHICLE {
+            return;
+        }
+        use mavlink::Message;
+        let target = (inc.msg.target_system_id(), inc.msg.target_component_id());
+        let route = match target {
+            (None, _) => true,
+            (Some(0), _) => false,
+            (Some(s), _) if s != SYSTEM_ID => true,
+            (Some(_), c) => !matches!(c, None | Some(0) | Some(COMPONENT_ID)),
+        };
+        if route {
+            let from = SysComp::sender(&inc.header);
+            // Re-encoded (and signed with the SITL's key, if it has one):
+            // the transport keeps decoded messages, not raw frames.
+            let header = mavlink::MavHeader {
+                system_id: u32::from(from.system),
+                component_id: from.component,
+                sequence: inc.header.sequence,
+            };
+            let signing = self.transport.signing().current();
+            let frame = crate::link::signing::encode(signing.as_deref(), header, &inc.msg);
+            for i in (0..self.transport.len()).filter(|&i| i != inc.endpoint) {
+                self.transport.send(i, &frame);
+            }
+        }
     }
 
     /// Sends the message with id `id` now.
@@ -565,6 +615,21 @@ impl Runner {
     fn handle(&mut self, inc: transport::Incoming) {
         self.report.received += 1;
         let from = SysComp::sender(&inc.header);
+        self.forward(&inc);
+        if mission::MissionStore::handles(&inc.msg) {
+            use mavlink::Message;
+            let ours = inc.msg.target_system_id().is_none_or(|s| s == SYSTEM_ID)
+                && inc
+                    .msg
+                    .target_component_id()
+                    .is_none_or(|c| c == COMPONENT_ID || c == 0);
+            if ours {
+                self.missions
+                    .handle(from, &inc.msg, self.now, &mut self.replies);
+                self.send_replies();
+            }
+            return;
+        }
         match inc.msg {
             Msg::COMMAND_LONG(c) if VEHICLE.is_targeted_by(c.target_system, c.target_component) => {
                 self.command(CommandArgs::from_long(&c), from);
@@ -635,6 +700,13 @@ impl Runner {
                     return;
                 }
                 MavResult::MAV_RESULT_DENIED
+            }
+            MavCmd::MAV_CMD_DO_SET_MISSION_CURRENT => {
+                if self.missions.set_current(p[0] as u16) {
+                    MavResult::MAV_RESULT_ACCEPTED
+                } else {
+                    MavResult::MAV_RESULT_DENIED
+                }
             }
             MavCmd::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES => {
                 self.ack(cmd, MavResult::MAV_RESULT_ACCEPTED, from);

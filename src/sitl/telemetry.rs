@@ -293,7 +293,8 @@ impl Emitter {
             ids::AUTOPILOT_VERSION => Msg::AUTOPILOT_VERSION(dialect::AUTOPILOT_VERSION_DATA {
                 capabilities: MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MAVLINK2
                     | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-                    | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_COMMAND_INT,
+                    | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                    | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MISSION_INT,
                 uid: 0x6e61_7662_7269_6467,
                 flight_sw_version: match self.flavour {
                     Flavour::Px4 => 0x010F_0000,

@@ -1,0 +1,137 @@
+//! `navbridge serve`: the companion-computer daemon (docs/serve.md).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::Result;
+use tokio::sync::mpsc;
+
+use navbridge::bridge::{BridgeConfig, Goal};
+use navbridge::error::InputError;
+use navbridge::link::Address;
+use navbridge::mission::Mission;
+use navbridge::serve::status::Sink;
+use navbridge::serve::{self, Notifier, ServeConfig};
+
+use super::common::{self, ControllerArgs, EnvConfigArg};
+
+/// The daemon: wait for goals and mission starts from the ground station, fly them, reconnect after link loss.
+#[derive(clap::Args, Debug, Clone)]
+pub struct Args {
+    /// MAVLink connection: udpin:, udpout:, tcpin:, tcpout:HOST:PORT or serial:DEVICE:BAUD.
+    #[arg(long, default_value = "udpin:0.0.0.0:14540")]
+    connect: String,
+    #[command(flatten)]
+    controller: ControllerArgs,
+    /// The mission a MISSION_START flies (.plan or QGC WPL 110); without it, the autopilot's mission is downloaded.
+    #[arg(long)]
+    mission: Option<PathBuf>,
+    /// System id of a ground station whose goals and mission starts are taken (repeatable).
+    #[arg(long = "gcs-sysid", default_values_t = [255u8])]
+    gcs_sysid: Vec<u8>,
+    /// Take-off altitude (m) for a goal or a mission without a takeoff item, when on the ground.
+    #[arg(long, default_value_t = 5.0, allow_negative_numbers = true)]
+    takeoff_alt: f32,
+    /// Append the JSON status lines to this file instead of stdout.
+    #[arg(long)]
+    status_file: Option<PathBuf>,
+    /// Hold and report "trapped" after this many seconds without progress.
+    #[arg(long, default_value_t = 60.0, allow_negative_numbers = true)]
+    trapped_after: f32,
+    /// Stop commanding (and reconnect) after this long without a heartbeat, s.
+    #[arg(long, default_value_t = 3.0, allow_negative_numbers = true)]
+    heartbeat_timeout: f32,
+    /// Brake when no range message came for this long, ms.
+    #[arg(long, default_value_t = 500)]
+    stale_ranges_ms: u64,
+    /// Seconds to wait for the autopilot's heartbeat on each link before reopening it.
+    #[arg(long, default_value_t = 30.0, allow_negative_numbers = true)]
+    connect_timeout: f32,
+    /// The longest wait between two reconnection tries, s.
+    #[arg(long, default_value_t = 8.0, allow_negative_numbers = true)]
+    backoff_max: f32,
+    /// Simulation only: vehicle seconds per wall second (match the SITL's --speed).
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
+    time_scale: f32,
+    #[command(flatten)]
+    env_config: EnvConfigArg,
+}
+
+/// A positive, finite number of seconds given to flag `what`.
+fn secs(what: &str, v: f32) -> Result<Duration, InputError> {
+    if v.is_finite() && v > 0.0 && v < 1e6 {
+        Ok(Duration::from_secs_f32(v))
+    } else {
+        Err(InputError::invalid(
+            what,
+            format!("{v} is not a positive number of seconds"),
+        ))
+    }
+}
+
+/// The daemon's configuration from the flags, checked.
+fn config(a: &Args) -> Result<ServeConfig, InputError> {
+    let connect: Address = a.connect.parse()?;
+    let mut b = BridgeConfig::new(connect, Goal::Local(nalgebra::Point3::origin()));
+    b.takeoff_alt_m = Some(a.takeoff_alt);
+    b.env = a.env_config.load()?;
+    b.safety.trapped_after = secs("--trapped-after", a.trapped_after)?;
+    b.safety.heartbeat_timeout = secs("--heartbeat-timeout", a.heartbeat_timeout)?;
+    if a.stale_ranges_ms == 0 {
+        return Err(InputError::invalid("--stale-ranges-ms", "must be positive"));
+    }
+    b.safety.stale_ranges = Duration::from_millis(a.stale_ranges_ms);
+    b.time_scale = a.time_scale;
+    b.connect_timeout = secs("--connect-timeout", a.connect_timeout)?;
+    if let Some(p) = &a.status_file {
+        navbridge::fsutil::check_writable(p)?;
+    }
+    Ok(ServeConfig {
+        bridge: b.validated()?,
+        controller: a.controller.choice()?,
+        mission: a.mission.as_deref().map(Mission::load).transpose()?,
+        gcs_sysids: a.gcs_sysid.clone(),
+        status: a.status_file.clone().map_or(Sink::Stdout, Sink::File),
+        backoff_max: secs("--backoff-max", a.backoff_max)?,
+    })
+}
+
+/// Serves until SIGINT / SIGTERM; SIGHUP reloads the policy. Exit 0.
+pub fn run(a: Args) -> Result<ExitCode> {
+    let cfg = config(&a)?;
+    let flier = cfg.controller.load(&cfg.bridge.env)?;
+    eprintln!("controller: {}", flier.boxed().name());
+    let rt = common::runtime()?;
+    let summary = rt.block_on(async {
+        let (tx, rx) = mpsc::channel(4);
+        tokio::spawn(hangups(tx));
+        serve::serve(cfg, flier, Notifier::from_env(), rx, common::signals()).await
+    })?;
+    tracing::info!(
+        "served {} flights over {} links, {} reloads",
+        summary.flights,
+        summary.links,
+        summary.reloads
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// One message on `tx` per SIGHUP.
+async fn hangups(tx: mpsc::Sender<()>) {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{signal, SignalKind};
+        let Ok(mut hup) = signal(SignalKind::hangup()) else {
+            tracing::warn!("SIGHUP cannot be caught: no policy reloads");
+            return;
+        };
+        while hup.recv().await.is_some() {
+            if tx.send(()).await.is_err() {
+                return;
+            }
+        }
+    }
+    #[cfg(not(unix))]
+    drop(tx);
+}

@@ -1,0 +1,246 @@
+//! `navbridge serve` as a process against in-process SITLs over real UDP.
+//! The soak: one daemon flies 20 consecutive missions (MISSION_START from
+//! a ground station, routed by the SITL) against one SITL configuration
+//! that is stopped and started again between missions, so each mission
+//! follows a link drop and a reconnection; its RSS (from /proc) after
+//! mission 2 and after mission 20 may differ by less than [`RSS_GROWTH_KIB`].
+//! On the way: readiness and watchdog over a real NOTIFY_SOCKET datagram
+//! socket, a goal refused from an unlisted ground station, SIGHUP with a
+//! broken policy file refused (the old one keeps flying) and with a good
+//! one accepted, and SIGTERM ending it with exit 0.
+
+mod support;
+
+use std::io::{BufRead, BufReader};
+use std::os::unix::net::UnixDatagram;
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
+use std::time::Duration;
+
+use navbridge::link::dialect::{MavCmd, MavResult};
+use navbridge::link::Flavour;
+use support::{ack_of, to_bridge, write_plan, Gcs, RunningSitl};
+
+/// Simulated seconds per wall second for the SITL and the daemon.
+const SPEED: f32 = 20.0;
+/// Missions flown by one daemon.
+const MISSIONS: u64 = 20;
+/// The largest RSS growth allowed between mission 2 and mission 20, KiB.
+const RSS_GROWTH_KIB: u64 = 4096;
+
+fn free_udp_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// VmRSS of `pid`, KiB.
+fn rss_kib(pid: u32) -> u64 {
+    let s = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
+    let line = s.lines().find(|l| l.starts_with("VmRSS:")).unwrap();
+    line.split_whitespace().nth(1).unwrap().parse().unwrap()
+}
+
+/// The daemon's status lines, parsed, as they come.
+struct Daemon {
+    child: Child,
+    lines: mpsc::Receiver<serde_json::Value>,
+}
+
+impl Daemon {
+    /// The next status line whose state is `state` (guarded against hangs).
+    fn next(&self, state: &str) -> serde_json::Value {
+        loop {
+            let v = self
+                .lines
+                .recv_timeout(Duration::from_secs(120))
+                .unwrap_or_else(|e| panic!("no status line {state:?}: {e}"));
+            if v["state"] == state {
+                return v;
+            }
+        }
+    }
+
+    fn signal(&self, sig: &str) {
+        let ok = Command::new("kill")
+            .args([sig, &self.child.id().to_string()])
+            .status()
+            .unwrap()
+            .success();
+        assert!(ok);
+    }
+}
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn start_daemon(args: &[String], notify: &std::path::Path) -> Daemon {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_navbridge"))
+        .arg("serve")
+        .args(args)
+        .env("NOTIFY_SOCKET", notify)
+        .env("WATCHDOG_USEC", "200000")
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let out = child.stdout.take().unwrap();
+    let (tx, lines) = mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(out).lines().map_while(Result::ok) {
+            if let Ok(v) = serde_json::from_str(&line) {
+                if tx.send(v).is_err() {
+                    return;
+                }
+            }
+        }
+    });
+    Daemon { child, lines }
+}
+
+/// Every datagram that reached `sock` so far, as text.
+fn notifications(sock: &UnixDatagram) -> Vec<String> {
+    let mut out = Vec::new();
+    let mut buf = [0u8; 512];
+    while let Ok(n) = sock.recv(&mut buf) {
+        out.push(String::from_utf8_lossy(&buf[..n]).into_owned());
+    }
+    out
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn twenty_missions_with_link_drops_reloads_and_flat_memory() {
+    let dir = tempfile::tempdir().unwrap();
+    let notify_path = dir.path().join("notify");
+    let notify = UnixDatagram::bind(&notify_path).unwrap();
+    notify.set_nonblocking(true).unwrap();
+    let policy = dir.path().join("frsvg0.safetensors");
+    for ext in ["safetensors", "json"] {
+        let from = concat!(env!("CARGO_MANIFEST_DIR"), "/policies/frsvg0.");
+        std::fs::copy(
+            format!("{from}{ext}"),
+            dir.path().join(format!("frsvg0.{ext}")),
+        )
+        .unwrap();
+    }
+    let good_policy = std::fs::read(&policy).unwrap();
+    let port = free_udp_port();
+    let gcs = Gcs::bind().await;
+    let endpoints = [format!("udpout:127.0.0.1:{port}"), gcs.endpoint()];
+    let sitl = RunningSitl::start(Flavour::Px4, SPEED, &endpoints).await;
+    let plan = write_plan(dir.path(), &sitl.mission, 0.0, 21);
+    let args: Vec<String> = [
+        "--connect",
+        &format!("udpin:127.0.0.1:{port}"),
+        "--mission",
+        plan.to_str().unwrap(),
+        "--policy",
+        policy.to_str().unwrap(),
+        "--time-scale",
+        &SPEED.to_string(),
+        "--heartbeat-timeout",
+        "8",
+        "--stale-ranges-ms",
+        "2000",
+        "--trapped-after",
+        "180",
+        "--backoff-max",
+        "2",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let daemon = start_daemon(&args, &notify_path);
+    let mut sitl = Some(sitl);
+    let mut rss = Vec::new();
+    for n in 1..=MISSIONS {
+        let s = match sitl.take() {
+            Some(s) => s,
+            None => {
+                gcs.forget_peer();
+                RunningSitl::start(Flavour::Px4, SPEED, &endpoints).await
+            }
+        };
+        daemon.next("idle");
+        if n == 1 {
+            let got = notifications(&notify);
+            assert!(got.iter().any(|d| d == "READY=1"), "{got:?}");
+            // A goal from an unlisted ground station is refused.
+            gcs.clear();
+            gcs.send_as(
+                77,
+                &to_bridge(
+                    MavCmd::MAV_CMD_DO_REPOSITION,
+                    [-1.0, 1.0, 0.0, f32::NAN, 47.4, 8.5, 5.0],
+                ),
+            )
+            .await;
+            let r = gcs
+                .wait_for(ack_of(MavCmd::MAV_CMD_DO_REPOSITION, 191))
+                .await;
+            assert_eq!(r, MavResult::MAV_RESULT_DENIED);
+        }
+        if n == 5 {
+            std::fs::write(&policy, b"not a policy").unwrap();
+            daemon.signal("-HUP");
+            let v = daemon.next("reload_refused");
+            assert!(v["detail"].as_str().unwrap().contains("frsvg0"), "{v}");
+        }
+        if n == 6 {
+            std::fs::write(&policy, &good_policy).unwrap();
+            daemon.signal("-HUP");
+            daemon.next("reloaded");
+        }
+        gcs.clear();
+        gcs.send_as(255, &to_bridge(MavCmd::MAV_CMD_MISSION_START, [0.0; 7]))
+            .await;
+        let r = gcs
+            .wait_for(ack_of(MavCmd::MAV_CMD_MISSION_START, 191))
+            .await;
+        assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+        daemon.next("flying");
+        let done = daemon.next("idle");
+        assert_eq!(done["flights"], n, "{done}");
+        assert_eq!(done["outcome"], "success", "mission {n}: {done}");
+        if n == 2 || n == MISSIONS {
+            rss.push(rss_kib(daemon.child.id()));
+        }
+        let mut s = s;
+        s.until(|st| !st.armed).await;
+        let report = s.stop().await;
+        assert!(
+            report.reached_goal && report.collision.is_none(),
+            "mission {n}: {report:?}"
+        );
+        if n < MISSIONS {
+            let lost = daemon.next("link_lost");
+            assert!(
+                lost["detail"].as_str().unwrap().contains("silent"),
+                "{lost}"
+            );
+        }
+    }
+    let got = notifications(&notify);
+    assert!(
+        got.iter().any(|d| d == "WATCHDOG=1"),
+        "watchdog pings: {got:?}"
+    );
+    let (at2, at20) = (rss[0], rss[1]);
+    eprintln!("serve RSS: after mission 2 {at2} KiB, after mission {MISSIONS} {at20} KiB");
+    assert!(
+        at20 < at2 + RSS_GROWTH_KIB,
+        "RSS grew from {at2} to {at20} KiB"
+    );
+    let mut daemon = daemon;
+    daemon.signal("-TERM");
+    daemon.next("stopping");
+    let status = daemon.child.wait().unwrap();
+    assert!(status.success(), "{status}");
+    assert!(notifications(&notify).iter().any(|d| d == "STOPPING=1"));
+}

@@ -208,7 +208,7 @@ impl Gcs {
                 .await;
             match next {
                 Ok(seq) => {
-                    self.send_as(255, &Msg::MISSION_ITEM_INT(items[usize::from(seq)]))
+                    self.send_as(255, &Msg::MISSION_ITEM_INT(items[usize::from(seq)].clone()))
                         .await;
                     sent = usize::from(seq) + 1;
                 }

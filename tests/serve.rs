@@ -14,7 +14,6 @@ mod support;
 use std::io::{BufRead, BufReader};
 use std::os::unix::net::UnixDatagram;
 use std::process::{Child, Command, Stdio};
-use std::sync::mpsc;
 use std::time::Duration;
 
 use navbridge::link::dialect::{MavCmd, MavResult};
@@ -46,17 +45,17 @@ fn rss_kib(pid: u32) -> u64 {
 /// The daemon's status lines, parsed, as they come.
 struct Daemon {
     child: Child,
-    lines: mpsc::Receiver<serde_json::Value>,
+    lines: tokio::sync::mpsc::UnboundedReceiver<serde_json::Value>,
 }
 
 impl Daemon {
     /// The next status line whose state is `state` (guarded against hangs).
-    fn next(&self, state: &str) -> serde_json::Value {
+    async fn next(&mut self, state: &str) -> serde_json::Value {
         loop {
-            let v = self
-                .lines
-                .recv_timeout(Duration::from_secs(120))
-                .unwrap_or_else(|e| panic!("no status line {state:?}: {e}"));
+            let v = tokio::time::timeout(Duration::from_secs(120), self.lines.recv())
+                .await
+                .unwrap_or_else(|_| panic!("no status line {state:?}"))
+                .expect("the daemon runs");
             if v["state"] == state {
                 return v;
             }
@@ -86,12 +85,15 @@ fn start_daemon(args: &[String], notify: &std::path::Path) -> Daemon {
         .args(args)
         .env("NOTIFY_SOCKET", notify)
         .env("WATCHDOG_USEC", "200000")
-        .env("RUST_LOG", "warn")
+        .env(
+            "RUST_LOG",
+            std::env::var("SERVE_LOG").unwrap_or("warn".into()),
+        )
         .stdout(Stdio::piped())
         .spawn()
         .unwrap();
     let out = child.stdout.take().unwrap();
-    let (tx, lines) = mpsc::channel();
+    let (tx, lines) = tokio::sync::mpsc::unbounded_channel();
     std::thread::spawn(move || {
         for line in BufReader::new(out).lines().map_while(Result::ok) {
             if let Ok(v) = serde_json::from_str(&line) {
@@ -104,22 +106,32 @@ fn start_daemon(args: &[String], notify: &std::path::Path) -> Daemon {
     Daemon { child, lines }
 }
 
-/// Every datagram that reached `sock` so far, as text.
-fn notifications(sock: &UnixDatagram) -> Vec<String> {
-    let mut out = Vec::new();
-    let mut buf = [0u8; 512];
-    while let Ok(n) = sock.recv(&mut buf) {
-        out.push(String::from_utf8_lossy(&buf[..n]).into_owned());
-    }
-    out
+/// Reads every datagram that reaches `sock`, as systemd does; what came
+/// so far is in the returned list.
+fn drain(sock: UnixDatagram) -> std::sync::Arc<std::sync::Mutex<Vec<String>>> {
+    let got = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let out = std::sync::Arc::clone(&got);
+    std::thread::spawn(move || {
+        let mut buf = [0u8; 512];
+        while let Ok(n) = sock.recv(&mut buf) {
+            out.lock()
+                .unwrap()
+                .push(String::from_utf8_lossy(&buf[..n]).into_owned());
+        }
+    });
+    got
+}
+
+/// Whether `want` was among the notifications.
+fn notified(got: &std::sync::Mutex<Vec<String>>, want: &str) -> bool {
+    got.lock().unwrap().iter().any(|d| d == want)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn twenty_missions_with_link_drops_reloads_and_flat_memory() {
     let dir = tempfile::tempdir().unwrap();
     let notify_path = dir.path().join("notify");
-    let notify = UnixDatagram::bind(&notify_path).unwrap();
-    notify.set_nonblocking(true).unwrap();
+    let notify = drain(UnixDatagram::bind(&notify_path).unwrap());
     let policy = dir.path().join("frsvg0.safetensors");
     for ext in ["safetensors", "json"] {
         let from = concat!(env!("CARGO_MANIFEST_DIR"), "/policies/frsvg0.");
@@ -156,7 +168,7 @@ async fn twenty_missions_with_link_drops_reloads_and_flat_memory() {
     .iter()
     .map(|s| s.to_string())
     .collect();
-    let daemon = start_daemon(&args, &notify_path);
+    let mut daemon = start_daemon(&args, &notify_path);
     let mut sitl = Some(sitl);
     let mut rss = Vec::new();
     for n in 1..=MISSIONS {
@@ -167,10 +179,9 @@ async fn twenty_missions_with_link_drops_reloads_and_flat_memory() {
                 RunningSitl::start(Flavour::Px4, SPEED, &endpoints).await
             }
         };
-        daemon.next("idle");
+        daemon.next("idle").await;
         if n == 1 {
-            let got = notifications(&notify);
-            assert!(got.iter().any(|d| d == "READY=1"), "{got:?}");
+            assert!(notified(&notify, "READY=1"));
             // A goal from an unlisted ground station is refused.
             gcs.clear();
             gcs.send_as(
@@ -189,13 +200,13 @@ async fn twenty_missions_with_link_drops_reloads_and_flat_memory() {
         if n == 5 {
             std::fs::write(&policy, b"not a policy").unwrap();
             daemon.signal("-HUP");
-            let v = daemon.next("reload_refused");
+            let v = daemon.next("reload_refused").await;
             assert!(v["detail"].as_str().unwrap().contains("frsvg0"), "{v}");
         }
         if n == 6 {
             std::fs::write(&policy, &good_policy).unwrap();
             daemon.signal("-HUP");
-            daemon.next("reloaded");
+            daemon.next("reloaded").await;
         }
         gcs.clear();
         gcs.send_as(255, &to_bridge(MavCmd::MAV_CMD_MISSION_START, [0.0; 7]))
@@ -204,8 +215,8 @@ async fn twenty_missions_with_link_drops_reloads_and_flat_memory() {
             .wait_for(ack_of(MavCmd::MAV_CMD_MISSION_START, 191))
             .await;
         assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
-        daemon.next("flying");
-        let done = daemon.next("idle");
+        daemon.next("flying").await;
+        let done = daemon.next("idle").await;
         assert_eq!(done["flights"], n, "{done}");
         assert_eq!(done["outcome"], "success", "mission {n}: {done}");
         if n == 2 || n == MISSIONS {
@@ -219,28 +230,23 @@ async fn twenty_missions_with_link_drops_reloads_and_flat_memory() {
             "mission {n}: {report:?}"
         );
         if n < MISSIONS {
-            let lost = daemon.next("link_lost");
+            let lost = daemon.next("link_lost").await;
             assert!(
                 lost["detail"].as_str().unwrap().contains("silent"),
                 "{lost}"
             );
         }
     }
-    let got = notifications(&notify);
-    assert!(
-        got.iter().any(|d| d == "WATCHDOG=1"),
-        "watchdog pings: {got:?}"
-    );
+    assert!(notified(&notify, "WATCHDOG=1"), "watchdog pings");
     let (at2, at20) = (rss[0], rss[1]);
     eprintln!("serve RSS: after mission 2 {at2} KiB, after mission {MISSIONS} {at20} KiB");
     assert!(
         at20 < at2 + RSS_GROWTH_KIB,
         "RSS grew from {at2} to {at20} KiB"
     );
-    let mut daemon = daemon;
     daemon.signal("-TERM");
-    daemon.next("stopping");
+    daemon.next("stopping").await;
     let status = daemon.child.wait().unwrap();
     assert!(status.success(), "{status}");
-    assert!(notifications(&notify).iter().any(|d| d == "STOPPING=1"));
+    assert!(notified(&notify, "STOPPING=1"));
 }

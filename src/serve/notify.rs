@@ -2,7 +2,9 @@
 //! as `READY=1`, `WATCHDOG=1`, `STATUS=...` to the socket named in
 //! `$NOTIFY_SOCKET` (a path, or an abstract name starting with `@`).
 //! Hand-written: it is a few lines over std's `UnixDatagram`, and the
-//! crates for it either pull in libsystemd or add nothing over this.
+//! crates for it either pull in libsystemd or add nothing over this. The
+//! socket is non-blocking: a full receive buffer drops a notification
+//! rather than stalling the daemon.
 
 use std::time::Duration;
 
@@ -71,7 +73,11 @@ fn open(
         }
         _ => SocketAddr::from_pathname(name)?,
     };
-    Ok((UnixDatagram::unbound()?, addr))
+    let sock = UnixDatagram::unbound()?;
+    // A supervisor that stops reading must never wedge the flight loop:
+    // a notification that does not fit is dropped (and logged).
+    sock.set_nonblocking(true)?;
+    Ok((sock, addr))
 }
 
 /// Half the watchdog period systemd asks for in `$WATCHDOG_USEC` (when

@@ -7,7 +7,9 @@
 //! On the way: readiness and watchdog over a real NOTIFY_SOCKET datagram
 //! socket, a goal refused from an unlisted ground station, SIGHUP with a
 //! broken policy file refused (the old one keeps flying) and with a good
-//! one accepted, and SIGTERM ending it with exit 0.
+//! one accepted, and SIGTERM ending it with exit 0. Then a mission
+//! uploaded to the SITL and started by a second allowed ground station, and
+//! a goal (DO_REPOSITION) flown from the ground, status lines in a file.
 
 mod support;
 
@@ -249,4 +251,124 @@ async fn twenty_missions_with_link_drops_reloads_and_flat_memory() {
     let status = daemon.child.wait().unwrap();
     assert!(status.success(), "{status}");
     assert!(notified(&notify, "STOPPING=1"));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn serve_flies_an_uploaded_mission_then_a_goal_from_the_ground_station() {
+    let dir = tempfile::tempdir().unwrap();
+    let notify_path = dir.path().join("notify");
+    let _notify = drain(UnixDatagram::bind(&notify_path).unwrap());
+    let port = free_udp_port();
+    let gcs = Gcs::bind().await;
+    let endpoints = [format!("udpout:127.0.0.1:{port}"), gcs.endpoint()];
+    let mut sitl = RunningSitl::start(Flavour::Px4, SPEED, &endpoints).await;
+    let status = dir.path().join("status.jsonl");
+    let args: Vec<String> = [
+        "--connect",
+        &format!("udpin:127.0.0.1:{port}"),
+        "--controller",
+        "reactive",
+        "--gcs-sysid",
+        "200",
+        "--gcs-sysid",
+        "255",
+        "--status-file",
+        status.to_str().unwrap(),
+        "--time-scale",
+        &SPEED.to_string(),
+        "--heartbeat-timeout",
+        "8",
+        "--stale-ranges-ms",
+        "2000",
+        "--trapped-after",
+        "180",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let mut daemon = start_daemon(&args, &notify_path);
+    // Status lines go to the file: follow it.
+    let (tx, lines) = tokio::sync::mpsc::unbounded_channel();
+    daemon.lines = lines;
+    std::thread::spawn({
+        let status = status.clone();
+        move || {
+            let mut seen = 0;
+            loop {
+                let text = std::fs::read_to_string(&status).unwrap_or_default();
+                for line in text.lines().skip(seen) {
+                    seen += 1;
+                    if tx.send(serde_json::from_str(line).unwrap()).is_err() {
+                        return;
+                    }
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        }
+    });
+    daemon.next("idle").await;
+    // A mission uploaded to the autopilot: take off, the goal, return home.
+    let m = sitl.mission.clone();
+    let g = m.goal_local;
+    let items = [
+        support::item(
+            0,
+            MavCmd::MAV_CMD_NAV_TAKEOFF,
+            (0.0, 0.0),
+            m.takeoff_alt_m,
+            0.0,
+        ),
+        support::item(1, MavCmd::MAV_CMD_NAV_WAYPOINT, (g.x, g.y), g.z, 1.0),
+        support::item(
+            2,
+            MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH,
+            (0.0, 0.0),
+            0.0,
+            0.0,
+        ),
+    ];
+    let up = gcs.upload(&items).await;
+    assert_eq!(
+        up,
+        navbridge::link::dialect::MavMissionResult::MAV_MISSION_ACCEPTED
+    );
+    gcs.send_as(200, &to_bridge(MavCmd::MAV_CMD_MISSION_START, [0.0; 7]))
+        .await;
+    daemon.next("flying").await;
+    let done = daemon.next("idle").await;
+    assert_eq!(done["outcome"], "success", "{done}");
+    sitl.until(|s| !s.armed).await;
+    let home = sitl.mission.origin;
+    let at = sitl.state.borrow().position;
+    assert!(
+        (at - home).xy().norm() < 3.0,
+        "landed {:.1} m from home",
+        (at - home).xy().norm()
+    );
+    // Then a goal (DO_REPOSITION, altitude above home) while on the ground.
+    let (lat, lon) =
+        navbridge::link::local_to_global(support::HOME, f64::from(g.x), f64::from(g.y));
+    gcs.clear();
+    let goal = [-1.0, 1.0, 0.0, f32::NAN, lat as f32, lon as f32, g.z];
+    gcs.send_as(255, &to_bridge(MavCmd::MAV_CMD_DO_REPOSITION, goal))
+        .await;
+    let r = gcs
+        .wait_for(ack_of(MavCmd::MAV_CMD_DO_REPOSITION, 191))
+        .await;
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    daemon.next("flying").await;
+    let done = daemon.next("idle").await;
+    assert_eq!(
+        (done["outcome"].as_str(), done["flights"].as_u64()),
+        (Some("success"), Some(2)),
+        "{done}"
+    );
+    let report = sitl.stop().await;
+    assert!(
+        report.reached_goal && report.collision.is_none(),
+        "{report:?}"
+    );
+    daemon.signal("-INT");
+    daemon.next("stopping").await;
+    assert!(daemon.child.wait().unwrap().success());
 }

@@ -23,7 +23,7 @@ if [[ ! -x .venv/bin/python ]]; then python3 -m venv .venv; fi
 cd tests/peers
 py="$root/.venv/bin/python"
 status=0
-for t in "gcs.py --autopilot px4" "gcs.py --autopilot ardupilot" "fake_px4.py" "mavsdk_peer.py" "signing_peer.py"; do
+for t in "gcs.py --autopilot px4" "gcs.py --autopilot ardupilot" "fake_px4.py" "mavsdk_peer.py" "signing_peer.py" "mission_pymavlink.py" "mission_mavsdk.py"; do
   echo "=== $t"
   # shellcheck disable=SC2086
   if ! timeout 300 "$py" $t --bin "$bin"; then echo "FAILED: $t"; status=1; fi

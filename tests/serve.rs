@@ -372,3 +372,29 @@ async fn serve_flies_an_uploaded_mission_then_a_goal_from_the_ground_station() {
     daemon.next("stopping").await;
     assert!(daemon.child.wait().unwrap().success());
 }
+
+#[test]
+fn bad_serve_input_exits_2_with_the_reason() {
+    let cases: [(&[&str], &str); 4] = [
+        (
+            &["--policy", "/nonexistent/p.safetensors"],
+            "/nonexistent/p.",
+        ),
+        (&["--backoff-max", "0"], "--backoff-max"),
+        (&["--connect", "carrier-pigeon:1"], "carrier-pigeon"),
+        (
+            &["--status-file", "/nonexistent/dir/status.jsonl"],
+            "/nonexistent/dir",
+        ),
+    ];
+    for (args, want) in cases {
+        let out = Command::new(env!("CARGO_BIN_EXE_navbridge"))
+            .arg("serve")
+            .args(args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(want), "{args:?}: {err} should name {want}");
+    }
+}

@@ -92,7 +92,8 @@ impl Session {
 
     /// Flies one flight of `controller` as `cfg` says until it ends or
     /// `shutdown` completes; the vehicle is left holding (or landing)
-    /// unless someone else has it.
+    /// unless someone else has it. Poll it to the end: a flight future
+    /// dropped midway leaves the session unable to fly again.
     pub async fn fly(
         &mut self,
         cfg: BridgeConfig,
@@ -101,8 +102,12 @@ impl Session {
     ) -> Result<FlightReport, BridgeError> {
         let cfg = cfg.validated()?;
         let scale = cfg.time_scale;
+        // Only a flight future dropped before it finished keeps them.
         let (Some(sp_tx), Some(inbound)) = (self.setpoint.take(), self.inbound.take()) else {
-            unreachable!("a session flies one flight at a time");
+            return Err(BridgeError::Refused {
+                what: "start a flight on this session".into(),
+                result: "a cancelled flight kept its channels: open a new session".into(),
+            });
         };
         let before = self.sent.load(Ordering::Relaxed);
         let mut flight = Flight::new(cfg, Arc::clone(&self.conn), controller, sp_tx, inbound);

@@ -296,7 +296,9 @@ async fn serve_flies_an_uploaded_mission_then_a_goal_from_the_ground_station() {
             let mut seen = 0;
             loop {
                 let text = std::fs::read_to_string(&status).unwrap_or_default();
-                for line in text.lines().skip(seen) {
+                // Complete lines only (the last may still be written).
+                let done = text.rfind('\n').map_or("", |i| &text[..i]);
+                for line in done.lines().skip(seen) {
                     seen += 1;
                     if tx.send(serde_json::from_str(line).unwrap()).is_err() {
                         return;

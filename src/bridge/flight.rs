@@ -227,7 +227,10 @@ impl Flight {
         if flavour == Flavour::ArduPilot {
             self.action.set_mode(flavour, Mode::External).await?;
         }
-        if !armed {
+        // On the ground, arm even if the last heartbeat said armed: it may
+        // predate an auto-disarm after landing (arming an armed vehicle is
+        // accepted).
+        if !armed || alt < 1.0 {
             self.action.arm().await?;
         }
         self.action.takeoff(flavour, target, t.home).await?;

@@ -62,11 +62,12 @@ impl Sink {
                 let mut out = std::io::stdout().lock();
                 writeln!(out, "{line}").and_then(|_| out.flush())
             }
+            // One write of the whole line: a reader never sees half of it.
             Sink::File(p) => std::fs::OpenOptions::new()
                 .create(true)
                 .append(true)
                 .open(p)
-                .and_then(|mut f| writeln!(f, "{line}")),
+                .and_then(|mut f| f.write_all(format!("{line}\n").as_bytes())),
         };
         if let Err(e) = r {
             tracing::warn!("status line not written: {e}");

@@ -93,7 +93,7 @@ try:
     print("ok: MISSION_SET_CURRENT -> MISSION_CURRENT 2 of 3", flush=True)
     gcs.mav.command_long_send(1, 1, m.MAV_CMD_DO_SET_MISSION_CURRENT, 0, 0, 0, 0, 0, 0, 0, 0)
     ack = wait_msg(gcs, "COMMAND_ACK", 10, lambda a: a.command == m.MAV_CMD_DO_SET_MISSION_CURRENT)
-    check(ack.result == m.MAV_RESULT_ACCEPTED, "DO_SET_MISSION_CURRENT 0 accepted")
+    check(ack.result == m.MAV_RESULT_ACCEPTED, f"DO_SET_MISSION_CURRENT 0 accepted ({ack.result} from {ack.get_srcSystem()}/{ack.get_srcComponent()})")
     gcs.mav.command_long_send(1, 1, m.MAV_CMD_DO_SET_MISSION_CURRENT, 0, 7, 0, 0, 0, 0, 0, 0)
     ack = wait_msg(gcs, "COMMAND_ACK", 10, lambda a: a.command == m.MAV_CMD_DO_SET_MISSION_CURRENT)
     check(ack.result == m.MAV_RESULT_DENIED, "DO_SET_MISSION_CURRENT beyond the end denied")

@@ -83,6 +83,9 @@ fn config(a: &Args) -> Result<ServeConfig, InputError> {
     }
     b.safety.stale_ranges = Duration::from_millis(a.stale_ranges_ms);
     b.time_scale = a.time_scale;
+    // The one allowed-GCS notion (bridge/trust.rs): the link denies the
+    // others in flight too; serve's idle loop checks the same list.
+    b.trust.gcs_sysids = a.gcs_sysid.clone();
     b.connect_timeout = secs("--connect-timeout", a.connect_timeout)?;
     if let Some(p) = &a.status_file {
         navbridge::fsutil::check_writable(p)?;

@@ -5,6 +5,7 @@ use nalgebra::Point3;
 use tokio::time::Instant;
 
 use super::end::FlightEnd;
+use super::mission::MissionProgress;
 use crate::link::Flavour;
 
 /// How a flight went.
@@ -38,6 +39,9 @@ pub struct FlightReport {
     /// OBSTACLE_DISTANCE messages sent (`--forward-obstacles`; filled in
     /// by `bridge::fly` once its sender has stopped).
     pub obstacle_messages_sent: u64,
+    /// How far the mission got (mission flights only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mission: Option<MissionProgress>,
 }
 
 /// What the flight logic records as it goes.
@@ -57,6 +61,8 @@ pub struct FlightLog {
     pub engaged_at: Option<Instant>,
     /// How long setpoints streamed before the mode request (vehicle time).
     pub engage_lead: Option<std::time::Duration>,
+    /// Mission progress, for a mission flight.
+    pub mission: Option<MissionProgress>,
 }
 
 impl FlightReport {
@@ -86,6 +92,7 @@ impl FlightReport {
             rejected: Default::default(),
             engage_lead_s: log.engage_lead.map(|d| d.as_secs_f32()),
             obstacle_messages_sent: 0,
+            mission: log.mission,
         }
     }
 }

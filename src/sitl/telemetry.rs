@@ -298,7 +298,8 @@ impl Emitter {
                     | match self.flavour {
                         Flavour::Px4 => MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE,
                         Flavour::ArduPilot => MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST,
-                    },
+                    }
+                    | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MISSION_INT,
                 uid: 0x6e61_7662_7269_6467,
                 flight_sw_version: match self.flavour {
                     Flavour::Px4 => 0x010F_0000,

@@ -9,16 +9,78 @@
 //! up on that beam. The ground, ceiling and boundary are planes and read
 //! their exact thin-ray distance.
 //!
-//! The exact test is parry's ray cast against the obstacle's Minkowski sum
-//! with the ball (`RoundShape`), built on the stack per test.
+//! The exact test is a closed form against the obstacle grown by the ball
+//! (`exact.rs`: boxes, upright or tilted cylinders, balls); cones, other
+//! shapes and cylinder rims go to parry's ray cast against the Minkowski sum
+//! (`RoundShape`). Per beam the candidates are tried nearest box first and
+//! the loop stops at the first box that starts beyond the nearest touch so
+//! far. [`World::scan_footprint_parry`] keeps the previous path (parry for
+//! every shape, index order) for the comparison test and the benchmarks.
 
-use nalgebra::{Point3, Vector3};
+use nalgebra::{Matrix3, Point3, Vector3};
 use parry3d::bounding_volume::BoundingVolume;
 use parry3d::query::{Ray, RayCast};
 use parry3d::shape::{Ball, RoundShape, ShapeType};
 
 use super::cull::{inv, ray_aabb};
+use super::exact::{self, Cast};
 use super::{Obstacle, Scratch, World};
+
+/// Which closed form answers for an obstacle.
+#[derive(Debug, Clone, Copy)]
+enum Form {
+    /// A box of these half extents.
+    Cuboid(Vector3<f32>),
+    /// A cylinder along local y: half height, radius.
+    Cylinder(f32, f32),
+    /// A ball of this radius.
+    Ball(f32),
+    /// No closed form: parry.
+    Parry,
+}
+
+/// One scan's view of a candidate: its closed form and the scan's origin in
+/// the obstacle's frame (shared by the 35 beams; each beam only turns its
+/// direction into that frame).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Local {
+    form: Form,
+    to_local: Matrix3<f32>,
+    origin: Point3<f32>,
+}
+
+impl Local {
+    fn of(o: &Obstacle, origin: &Point3<f32>) -> Self {
+        let form = match o.shape.shape_type() {
+            ShapeType::Cuboid => o.shape.as_cuboid().map(|c| Form::Cuboid(c.half_extents)),
+            ShapeType::Cylinder => o
+                .shape
+                .as_cylinder()
+                .map(|c| Form::Cylinder(c.half_height, c.radius)),
+            ShapeType::Ball => o.shape.as_ball().map(|b| Form::Ball(b.radius)),
+            _ => None,
+        };
+        let to_local = o.pose.rotation.inverse().to_rotation_matrix().into_inner();
+        Local {
+            form: form.unwrap_or(Form::Parry),
+            to_local,
+            origin: Point3::from(to_local * (origin - o.pose.translation.vector).coords),
+        }
+    }
+
+    /// The closed-form cast of the beam `dir` (world frame) within `max`;
+    /// [`Cast::Rim`] where parry must answer.
+    #[inline]
+    fn cast(&self, dir: &Vector3<f32>, radius: f32, max: f32) -> Cast {
+        let d = self.to_local * dir;
+        match self.form {
+            Form::Cuboid(h) => exact::rounded_cuboid(&self.origin, &d, &h, radius, max),
+            Form::Cylinder(hh, r) => exact::rounded_cylinder(&self.origin, &d, hh, r, radius, max),
+            Form::Ball(r) => exact::grown_ball(&self.origin, &d, r, radius, max),
+            Form::Parry => Cast::Rim,
+        }
+    }
+}
 
 /// Ray cast from `ray` (world frame) against `o` grown by `radius`.
 fn cast_grown(o: &Obstacle, ray: &Ray, max: f32, radius: f32) -> Option<f32> {
@@ -52,9 +114,10 @@ fn cast_grown(o: &Obstacle, ray: &Ray, max: f32, radius: f32) -> Option<f32> {
 }
 
 impl World {
-    /// Like [`World::scan`], but each beam has a footprint of `radius` (see
-    /// the module documentation). `radius = 0` gives the thin-ray scan.
-    pub fn scan_footprint(
+    /// [`World::scan_footprint`] as it was before the closed forms: parry's
+    /// ray cast against every grown shape, candidates in index order. Kept
+    /// as the reference that tests and benchmarks compare against.
+    pub fn scan_footprint_parry(
         &self,
         origin: &Point3<f32>,
         dirs: &[Vector3<f32>],
@@ -110,6 +173,107 @@ impl World {
                 frame
             };
         }
+    }
+}
+
+impl World {
+    /// Like [`World::scan`], but each beam has a footprint of `radius` (see
+    /// the module documentation). `radius = 0` gives the thin-ray scan.
+    pub fn scan_footprint(
+        &self,
+        origin: &Point3<f32>,
+        dirs: &[Vector3<f32>],
+        max: f32,
+        radius: f32,
+        out: &mut [f32],
+        scratch: &mut Scratch,
+    ) {
+        if radius <= 0.0 {
+            return self.scan(origin, dirs, max, out, scratch);
+        }
+        assert_eq!(dirs.len(), out.len(), "one output per beam");
+        if !self.in_bounds(origin) {
+            out.fill(0.0);
+            return;
+        }
+        self.gather_footprint_candidates(origin, max, radius, scratch);
+        for (dir, r) in dirs.iter().zip(out.iter_mut()) {
+            let frame = self.frame_exit(origin, dir).min(max);
+            // Obstacles: the ball travels `t`, its front is at `t + radius`.
+            let t = self.footprint_travel(origin, dir, (frame - radius).max(0.0), radius, scratch);
+            *r = (t + radius).min(frame);
+        }
+    }
+
+    /// The scan's candidates (`scratch.beams`) and their local views
+    /// (`scratch.locals`), computed once for all beams of the scan.
+    fn gather_footprint_candidates(
+        &self,
+        origin: &Point3<f32>,
+        max: f32,
+        radius: f32,
+        scratch: &mut Scratch,
+    ) {
+        let reach_r = max + radius;
+        scratch.candidates.clear();
+        self.grid.query_rect(
+            origin.x - reach_r,
+            origin.y - reach_r,
+            origin.x + reach_r,
+            origin.y + reach_r,
+            &mut scratch.candidates,
+        );
+        // The ball travels at most `max`, so a grown box farther than that
+        // from the origin cannot be touched.
+        self.gather_beam_candidates(origin, max, radius, scratch);
+        scratch.locals.clear();
+        let obstacles = &self.obstacles;
+        scratch.locals.extend(
+            scratch
+                .beams
+                .iter()
+                .map(|c| Local::of(&obstacles[c.index as usize], origin)),
+        );
+    }
+
+    /// How far the ball of `radius` travels along `dir` before it touches a
+    /// candidate, or `bound` if it does not within `bound`: nearest grown
+    /// box first, stopping at the first box that starts beyond the best
+    /// touch so far.
+    fn footprint_travel(
+        &self,
+        origin: &Point3<f32>,
+        dir: &Vector3<f32>,
+        bound: f32,
+        radius: f32,
+        scratch: &mut Scratch,
+    ) -> f32 {
+        let inv_d = Vector3::new(inv(dir.x), inv(dir.y), inv(dir.z));
+        scratch.order.clear();
+        for (k, c) in scratch.beams.iter().enumerate() {
+            if let Some(t_box) = ray_aabb(origin, &inv_d, &c.aabb, bound) {
+                scratch.order.push((t_box, k as u32));
+            }
+        }
+        scratch.order.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+        let mut best = bound;
+        for &(t_box, k) in &scratch.order {
+            if t_box > best {
+                break;
+            }
+            let t = match scratch.locals[k as usize].cast(dir, radius, best) {
+                Cast::Hit(t) => Some(t),
+                Cast::Miss => None,
+                Cast::Rim => {
+                    let o = &self.obstacles[scratch.beams[k as usize].index as usize];
+                    cast_grown(o, &Ray::new(*origin, *dir), best, radius)
+                }
+            };
+            if let Some(t) = t {
+                best = best.min(t);
+            }
+        }
+        best
     }
 }
 
@@ -199,11 +363,12 @@ mod same_answers {
         }
     }
 
-    /// Culling only skips exact tests that cannot hit: the readings are the
-    /// same bit for bit (parry's GJK answers carry a tolerance, so a culling
-    /// test that was too tight, or a different order, shows up here).
+    /// Culling only skips exact tests that cannot hit: the readings of the
+    /// parry path are the same bit for bit (parry's GJK answers carry a
+    /// tolerance, so a culling test that was too tight, or a different
+    /// order, shows up here).
     #[test]
-    fn footprint_scan_is_bit_for_bit_the_unculled_scan() {
+    fn footprint_parry_scan_is_bit_for_bit_the_unculled_scan() {
         use crate::sensing::SensorConfig;
         use crate::world::generate::{generate, Knobs};
         use crate::world::EnvKind;
@@ -227,7 +392,7 @@ mod same_answers {
                 }
                 let dirs = SensorConfig::beam_directions(rng.random_range(-3.2..3.2));
                 for radius in [0.5, 0.2] {
-                    w.scan_footprint(&p, &dirs, 10.0, radius, &mut out, &mut s);
+                    w.scan_footprint_parry(&p, &dirs, 10.0, radius, &mut out, &mut s);
                     reference(&w, &p, &dirs, 10.0, radius, &mut want, &mut s2);
                     for k in 0..35 {
                         assert_eq!(
@@ -244,5 +409,91 @@ mod same_answers {
             }
             assert!(near > 1000, "{}: only {near} beams read something", w.name);
         }
+    }
+}
+
+#[cfg(test)]
+mod closed_forms_agree_with_parry {
+    use super::*;
+    use crate::sensing::SensorConfig;
+    use crate::world::generate::{generate, Knobs};
+    use crate::world::EnvKind;
+    use rand::{Rng, SeedableRng};
+
+    /// Tolerance of the comparison with parry's GJK answers (m): parry's
+    /// GJK stops short of the surface by up to 9 mm on these beams (its
+    /// answers are the shorter ones; the closed forms are checked against
+    /// hand-computed answers in `exact.rs`).
+    const TOL_M: f32 = 1e-2;
+
+    /// 100 k footprint beams (35-beam scans from free origins, the sensor's
+    /// 0.5 m footprint) in ENV-I..IV read the same as parry's path within
+    /// `TOL_M`. Where a reading moves by more, the beam grazes a surface:
+    /// the closed form's readings with the footprint `TOL_M` wider and
+    /// narrower must bracket parry's.
+    #[test]
+    fn footprint_scan_matches_parry_on_100k_beams() {
+        let (mut beams, mut near, mut grazing) = (0usize, 0usize, 0usize);
+        let mut worst = 0.0f32;
+        let radius = SensorConfig::default().beam_radius_m;
+        for (kind, seed) in [
+            (EnvKind::I, 7),
+            (EnvKind::II, 8),
+            (EnvKind::III, 9),
+            (EnvKind::IV, 10),
+        ] {
+            let w = generate(&kind.scenario(), seed, Knobs::default());
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let mut s = Scratch::default();
+            let [hx, hy] = w.half_extent;
+            let (mut new, mut old) = ([0.0f32; 35], [0.0f32; 35]);
+            let (mut wide, mut narrow) = ([0.0f32; 35], [0.0f32; 35]);
+            let mut scans = 0;
+            while scans < 715 {
+                let p = Point3::new(
+                    rng.random_range(-hx + 5.0..hx - 5.0),
+                    rng.random_range(-hy + 5.0..hy - 5.0),
+                    rng.random_range(0.5..25.0),
+                );
+                if !w.sphere_is_free(&p, 0.4, &mut s) {
+                    continue;
+                }
+                scans += 1;
+                let dirs = SensorConfig::beam_directions(rng.random_range(-3.2..3.2));
+                w.scan_footprint(&p, &dirs, 10.0, radius, &mut new, &mut s);
+                w.scan_footprint_parry(&p, &dirs, 10.0, radius, &mut old, &mut s);
+                for k in 0..35 {
+                    beams += 1;
+                    near += usize::from(old[k] < 10.0);
+                    let diff = (new[k] - old[k]).abs();
+                    if diff <= TOL_M {
+                        worst = worst.max(diff);
+                        continue;
+                    }
+                    grazing += 1;
+                    w.scan_footprint(&p, &dirs, 10.0, radius + TOL_M, &mut wide, &mut s);
+                    w.scan_footprint(&p, &dirs, 10.0, radius - TOL_M, &mut narrow, &mut s);
+                    assert!(
+                        wide[k] - TOL_M <= old[k] && old[k] <= narrow[k] + TOL_M,
+                        "{}: beam {k} {:?} from {p:?}: closed form {} ({} .. {}), parry {}",
+                        w.name,
+                        dirs[k],
+                        new[k],
+                        wide[k],
+                        narrow[k],
+                        old[k]
+                    );
+                }
+            }
+        }
+        eprintln!(
+            "{beams} beams, {near} read an obstacle or the frame, {grazing} grazing, worst {worst}"
+        );
+        assert!(beams >= 100_000);
+        assert!(near > 10_000, "only {near} beams read something");
+        assert!(
+            grazing * 2_000 < beams,
+            "{grazing} of {beams} beams differ by more than {TOL_M} m"
+        );
     }
 }

@@ -8,12 +8,13 @@
 //! `z = ceiling`. A world is immutable once built and shared by reference.
 //!
 //! The files: `obstacle.rs` (the shapes), `cull.rs` (cheap tests that skip
-//! exact ones), `ray.rs` (thin beams), `beam.rs` (beams with a footprint),
+//! exact ones), `exact.rs` (closed-form footprint tests), `ray.rs` (thin beams), `beam.rs` (beams with a footprint),
 //! `sweep.rs` (swept-sphere collision), `grid.rs` (the index they share),
 //! `generate.rs` and `scenario.rs` (what to build and how).
 
 mod beam;
 mod cull;
+mod exact;
 pub mod generate;
 mod grid;
 mod obstacle;
@@ -41,6 +42,10 @@ const GRID_CELL_M: f32 = 10.0;
 pub struct Scratch {
     candidates: Vec<u32>,
     beams: Vec<Candidate>,
+    /// Per footprint candidate: its closed form and local origin.
+    locals: Vec<beam::Local>,
+    /// One footprint beam's candidates: box entry and index in `beams`.
+    order: Vec<(f32, u32)>,
 }
 
 /// The static world: its frame, its obstacles and the index over them.

@@ -1,0 +1,308 @@
+//! Closed-form ray tests against obstacles grown by a ball (the footprint
+//! beams of `beam.rs`), in the obstacle's own frame. They replace parry's
+//! GJK ray cast against `RoundShape`s, which was most of an env step.
+//!
+//! Written by hand because parry answers these shapes only through GJK.
+//! Every test here takes a unit direction, an origin in the obstacle's frame
+//! and a bound `max`, and returns the ball's travel to the first touch, as
+//! parry's `cast_local_ray(.., max, solid = true)` does (0 when the origin
+//! already lies inside):
+//!
+//! - a rounded box: the slab test of the box grown by the radius gives the
+//!   entry; where that entry point lies on a flat face it is the answer;
+//!   otherwise the answer is on the edge cylinders or the corner sphere of
+//!   the octant the entry point lies in (the ray cannot pass from one
+//!   octant's rounded edge into the flat part of a face without first
+//!   touching that edge, whose disk covers the face's border);
+//! - a rounded vertical cylinder (parry's axis is local y): the grown
+//!   cylinder (radius and half height both grown) gives the entry; on the
+//!   side or on a cap it is the answer. Where the entry falls on the rim
+//!   (the quarter torus around each cap's edge, a quartic), the test says
+//!   [`Cast::Rim`] and the caller asks parry: rims are rare (a cap is the
+//!   top of a trunk or a tower, or below ground) and a quartic solver is
+//!   more code than those few calls are worth;
+//! - a ball: the ball grown by the radius, a quadratic.
+
+use nalgebra::{Point3, Vector3};
+
+/// What a closed-form test found.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) enum Cast {
+    /// The ball touches after travelling this far (within the bound).
+    Hit(f32),
+    /// No touch within the bound.
+    Miss,
+    /// The entry lies on a cylinder's rim: ask parry.
+    Rim,
+}
+
+impl Cast {
+    fn from_t(t: f32, max: f32) -> Self {
+        if t <= max {
+            Cast::Hit(t.max(0.0))
+        } else {
+            Cast::Miss
+        }
+    }
+}
+
+/// Entry `[t0, t1]` of the ray into the box `[-h, h]` within `[0, max]`.
+#[inline]
+fn slab(o: &Point3<f32>, d: &Vector3<f32>, h: &Vector3<f32>, max: f32) -> Option<(f32, f32)> {
+    let (mut t0, mut t1) = (0.0f32, max);
+    for k in 0..3 {
+        if d[k] == 0.0 {
+            if o[k].abs() > h[k] {
+                return None;
+            }
+            continue;
+        }
+        let inv = 1.0 / d[k];
+        let (a, b) = ((-h[k] - o[k]) * inv, (h[k] - o[k]) * inv);
+        let (lo, hi) = if a < b { (a, b) } else { (b, a) };
+        t0 = t0.max(lo);
+        t1 = t1.min(hi);
+        if t0 > t1 {
+            return None;
+        }
+    }
+    Some((t0, t1))
+}
+
+/// Where the ray `oc + t d` comes closest to the origin of its `N`
+/// coordinates (`tc`), and the squared distance there (`q2`). Computed from
+/// the closest point itself rather than from `b² - a c`, which cancels
+/// catastrophically in f32 for a grazing ray that starts metres away.
+#[inline]
+fn closest<const N: usize>(oc: [f32; N], d: [f32; N]) -> (f32, f32, f32) {
+    let a: f32 = d.iter().map(|v| v * v).sum();
+    let b: f32 = oc.iter().zip(&d).map(|(o, v)| o * v).sum();
+    let tc = if a > 0.0 { -b / a } else { 0.0 };
+    let q2 = oc.iter().zip(&d).map(|(o, v)| (o + tc * v).powi(2)).sum();
+    (a, tc, q2)
+}
+
+/// First entry `t >= 0` of the ray `oc + t d` into the ball (`N = 3`) or
+/// infinite cylinder (`N = 2`, the coordinates across its axis) of squared
+/// radius `r2` about the origin, for an origin outside it; `None` otherwise
+/// (from inside an edge's infinite cylinder the corner sphere answers, see
+/// [`rounded_cuboid`]).
+#[inline]
+fn entry_root<const N: usize>(oc: [f32; N], d: [f32; N], r2: f32) -> Option<f32> {
+    let (a, tc, q2) = closest(oc, d);
+    let c0: f32 = oc.iter().map(|v| v * v).sum();
+    if a <= 0.0 || tc <= 0.0 || c0 <= r2 || q2 > r2 {
+        return None;
+    }
+    Some((tc - ((r2 - q2) / a).sqrt()).max(0.0))
+}
+
+/// The ray cast against the box of half extents `h` grown by `r`.
+pub(super) fn rounded_cuboid(
+    o: &Point3<f32>,
+    d: &Vector3<f32>,
+    h: &Vector3<f32>,
+    r: f32,
+    max: f32,
+) -> Cast {
+    // Inside already: the distance to the box is at most `r`.
+    let outside = o.coords.abs() - h;
+    let out = outside.sup(&Vector3::zeros());
+    if out.norm_squared() <= r * r {
+        return Cast::Hit(0.0);
+    }
+    let Some((t0, _)) = slab(o, d, &h.add_scalar(r), max) else {
+        return Cast::Miss;
+    };
+    // Work in the octant of the entry point (mirror the ray into it).
+    let p = o + d * t0;
+    let s = p.coords.map(|v| if v < 0.0 { -1.0 } else { 1.0 });
+    let (o, d) = (o.coords.component_mul(&s), d.component_mul(&s));
+    let p = p.coords.component_mul(&s);
+    let beyond = [p.x > h.x, p.y > h.y, p.z > h.z];
+    if beyond.iter().filter(|&&b| b).count() <= 1 {
+        return Cast::Hit(t0);
+    }
+    // Edges along each axis k (the corner's two other coordinates), then
+    // the corner sphere; `oc` is the origin seen from the corner.
+    let oc = o - h;
+    let r2 = r * r;
+    let mut best = f32::INFINITY;
+    for k in 0..3 {
+        let (i, j) = ((k + 1) % 3, (k + 2) % 3);
+        if let Some(t) = entry_root([oc[i], oc[j]], [d[i], d[j]], r2) {
+            if t < best && (o[k] + d[k] * t).abs() <= h[k] {
+                best = t;
+            }
+        }
+    }
+    if let Some(t) = entry_root([oc.x, oc.y, oc.z], [d.x, d.y, d.z], r2) {
+        best = best.min(t);
+    }
+    Cast::from_t(best, max)
+}
+
+/// The ray cast against the cylinder of axis y, `half_height` and `radius`,
+/// grown by `r`; [`Cast::Rim`] where the answer is on a rim (see the module
+/// documentation).
+pub(super) fn rounded_cylinder(
+    o: &Point3<f32>,
+    d: &Vector3<f32>,
+    half_height: f32,
+    radius: f32,
+    r: f32,
+    max: f32,
+) -> Cast {
+    let (rg, hg) = (radius + r, half_height + r);
+    let (mut t0, mut t1) = (0.0f32, max);
+    // The slab |y| <= hg.
+    if d.y == 0.0 {
+        if o.y.abs() > hg {
+            return Cast::Miss;
+        }
+    } else {
+        let inv = 1.0 / d.y;
+        let (a, b) = ((-hg - o.y) * inv, (hg - o.y) * inv);
+        let (lo, hi) = if a < b { (a, b) } else { (b, a) };
+        t0 = t0.max(lo);
+        t1 = t1.min(hi);
+    }
+    // The infinite cylinder x² + z² <= rg².
+    let (a, tc, q2) = closest([o.x, o.z], [d.x, d.z]);
+    if q2 > rg * rg {
+        return Cast::Miss;
+    }
+    if a > 0.0 {
+        let half = ((rg * rg - q2) / a).sqrt();
+        t0 = t0.max(tc - half);
+        t1 = t1.min(tc + half);
+    }
+    if t0 > t1 {
+        return Cast::Miss;
+    }
+    let p = o + d * t0;
+    if p.y.abs() <= half_height || p.x * p.x + p.z * p.z <= radius * radius {
+        Cast::Hit(t0)
+    } else {
+        Cast::Rim
+    }
+}
+
+/// The ray cast against the ball of `radius` at the origin grown by `r`.
+pub(super) fn grown_ball(o: &Point3<f32>, d: &Vector3<f32>, radius: f32, r: f32, max: f32) -> Cast {
+    let rg = radius + r;
+    if o.coords.norm_squared() <= rg * rg {
+        return Cast::Hit(0.0);
+    }
+    match entry_root([o.x, o.y, o.z], [d.x, d.y, d.z], rg * rg) {
+        Some(t) => Cast::from_t(t, max),
+        None => Cast::Miss,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn hit(c: Cast) -> f32 {
+        match c {
+            Cast::Hit(t) => t,
+            other => panic!("expected a hit, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn rounded_box_faces_edges_corners_and_inside() {
+        let h = Vector3::new(1.0, 2.0, 3.0);
+        let x = Vector3::x();
+        // Flat face: the grown face at x = 1.5.
+        let t = hit(rounded_cuboid(
+            &Point3::new(-5.0, 0.0, 0.0),
+            &x,
+            &h,
+            0.5,
+            10.0,
+        ));
+        assert!((t - 3.5).abs() < 1e-6, "{t}");
+        // Along the edge line y = 2.3, z = 0: the edge cylinder (axis z)
+        // at (1, 2) is reached where (x - 1)² + 0.09 = 0.25.
+        let t = hit(rounded_cuboid(
+            &Point3::new(5.0, 2.3, 0.0),
+            &-x,
+            &h,
+            0.5,
+            10.0,
+        ));
+        assert!((t - (4.0 - 0.4)).abs() < 1e-5, "{t}");
+        // Towards the corner (1, 2, 3) along the diagonal: the sphere.
+        let d = Vector3::new(-1.0, -1.0, -1.0).normalize();
+        let o = Point3::new(1.0, 2.0, 3.0) - d * 5.0;
+        let t = hit(rounded_cuboid(&o, &d, &h, 0.5, 10.0));
+        assert!((t - 4.5).abs() < 1e-5, "{t}");
+        // Past the corner's sphere, inside the grown box's corner: a miss.
+        let o = Point3::new(1.45, 2.45, -10.0);
+        assert_eq!(rounded_cuboid(&o, &Vector3::z(), &h, 0.5, 30.0), Cast::Miss);
+        // Inside, and too short.
+        assert_eq!(
+            rounded_cuboid(&Point3::new(1.2, 0.0, 0.0), &x, &h, 0.5, 1.0),
+            Cast::Hit(0.0)
+        );
+        assert_eq!(
+            rounded_cuboid(&Point3::new(-5.0, 0.0, 0.0), &x, &h, 0.5, 3.0),
+            Cast::Miss
+        );
+    }
+
+    #[test]
+    fn rounded_cylinder_side_cap_rim_and_ball() {
+        // Axis y, half height 4, radius 1, grown by 0.5.
+        let t = hit(rounded_cylinder(
+            &Point3::new(-5.0, 0.0, 0.0),
+            &Vector3::x(),
+            4.0,
+            1.0,
+            0.5,
+            10.0,
+        ));
+        assert!((t - 3.5).abs() < 1e-6, "{t}");
+        let t = hit(rounded_cylinder(
+            &Point3::new(0.3, 10.0, 0.0),
+            &-Vector3::y(),
+            4.0,
+            1.0,
+            0.5,
+            10.0,
+        ));
+        assert!((t - 5.5).abs() < 1e-6, "{t}");
+        let c = rounded_cylinder(
+            &Point3::new(1.3, 10.0, 0.0),
+            &-Vector3::y(),
+            4.0,
+            1.0,
+            0.5,
+            10.0,
+        );
+        assert_eq!(c, Cast::Rim);
+        let c = rounded_cylinder(
+            &Point3::new(1.6, 10.0, 0.0),
+            &-Vector3::y(),
+            4.0,
+            1.0,
+            0.5,
+            10.0,
+        );
+        assert_eq!(c, Cast::Miss);
+        let t = hit(grown_ball(
+            &Point3::new(0.0, 0.0, -5.0),
+            &Vector3::z(),
+            1.0,
+            0.5,
+            10.0,
+        ));
+        assert!((t - 3.5).abs() < 1e-6, "{t}");
+        assert_eq!(
+            grown_ball(&Point3::new(0.0, 0.0, 5.0), &Vector3::z(), 1.0, 0.5, 10.0),
+            Cast::Miss
+        );
+    }
+}

@@ -2,10 +2,15 @@
 //! - `sensor_to_setpoint`: one telemetry burst (35 DISTANCE_SENSOR,
 //!   LOCAL_POSITION_NED, ATTITUDE) from wire bytes to the encoded setpoint
 //!   frame: decode, telemetry cache, observation, controller, setpoint,
-//!   encode. Also printed as p50/p99 over 20 000 runs.
+//!   encode, with the controller the bridge flies by default, the bundled
+//!   FRSVG(0) (`Choice::Bundled`). Also printed as p50/p99 over 20 000 runs.
+//!   `sensor_to_setpoint_reactive` is the same with the reactive baseline,
+//!   for the share of the policy's forward pass.
 //! - `decode`: MAVLink decode throughput on a recorded-like stream (the same
 //!   bytes `benches/decode_pymavlink.py` times with pymavlink); the stream is
-//!   written to target/bridge-bench-stream.bin.
+//!   written to target/bridge-bench-stream.bin. The figure to compare with
+//!   pymavlink is the printed median of 25 whole-stream passes, the
+//!   statistic the Python script prints too.
 //! - `hostile_ingest`: well-formed frames with hostile values (tests/hostile:
 //!   NaN, ±inf, extremes, zero-norm quaternions, time going backwards) from
 //!   wire bytes through the decoder into the telemetry cache's checks, in
@@ -20,11 +25,11 @@ use std::time::Instant;
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use navbridge::bridge::telemetry::TelemetryCache;
 use navbridge::bridge::{offboard, Pilot};
+use navbridge::controller::{Choice, Controller};
 use navbridge::env::EnvConfig;
 use navbridge::link::dialect::{self, MavAutopilot, MavModeFlag, MavState, MavType};
 use navbridge::link::ranges::distance_sensor;
 use navbridge::link::{decode_all, encode_v2, Msg, SysComp};
-use navbridge::reactive::Reactive;
 
 fn burst(seq: &mut u8, t_ms: u32) -> Vec<u8> {
     let mut out = Vec::new();
@@ -89,16 +94,17 @@ fn pipeline(
     encode_v2(1, 191, 0, &offboard::message(&sp, SysComp::new(1, 1), 0))
 }
 
-fn sensor_to_setpoint(c: &mut Criterion) {
+/// The burst-to-setpoint pipeline with `controller`, as p50/p99 by hand
+/// (criterion reports means) and as criterion bench `name`.
+fn bench_pipeline(c: &mut Criterion, name: &str, controller: Box<dyn Controller>) {
     let env = EnvConfig::default();
-    let mut pilot = Pilot::new(Box::new(Reactive::for_env(&env)), &env);
+    let mut pilot = Pilot::new(controller, &env);
     let mut tel = TelemetryCache::default();
     let mut seq = 0u8;
     // 200 s apart: when the 64 bursts wrap around, time steps back far
     // enough to read as an autopilot reboot (accepted), not as a replay.
     let bursts: Vec<Vec<u8>> = (0..64).map(|k| burst(&mut seq, k * 200_000)).collect();
     let goal = nalgebra::Point3::new(150.0, 40.0, 10.0);
-    // Percentiles, measured by hand (criterion reports means).
     let mut samples = Vec::with_capacity(20_000);
     for k in 0..20_000 {
         let b = &bursts[k % bursts.len()];
@@ -110,19 +116,29 @@ fn sensor_to_setpoint(c: &mut Criterion) {
     samples.sort_unstable();
     let p = |q: f64| samples[((samples.len() as f64 - 1.0) * q) as usize] as f64 / 1000.0;
     eprintln!(
-        "sensor_to_setpoint ({} bytes, 38 frames in, 1 frame out): p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs",
+        "{name} ({} bytes, 38 frames in, 1 frame out): p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs",
         bursts[0].len(),
         p(0.5),
         p(0.99),
         p(1.0)
     );
     let mut k = 0;
-    c.bench_function("sensor_to_setpoint", |b| {
+    c.bench_function(name, |b| {
         b.iter(|| {
             k += 1;
             pipeline(&bursts[k % bursts.len()], &mut tel, &mut pilot, &goal)
         })
     });
+}
+
+fn sensor_to_setpoint(c: &mut Criterion) {
+    let env = EnvConfig::default();
+    let bundled = Choice::Bundled
+        .build(&env)
+        .expect("the bundled policy loads");
+    bench_pipeline(c, "sensor_to_setpoint", bundled);
+    let reactive = Choice::Reactive.build(&env).expect("reactive");
+    bench_pipeline(c, "sensor_to_setpoint_reactive", reactive);
 }
 
 fn decode(c: &mut Criterion) {
@@ -141,6 +157,22 @@ fn decode(c: &mut Criterion) {
         "decode stream: {} bytes, {frames} frames -> {}",
         stream.len(),
         path.display()
+    );
+    // The statistic the pymavlink script prints: the median of 25 passes.
+    let mut passes: Vec<f64> = (0..25)
+        .map(|_| {
+            let t = Instant::now();
+            std::hint::black_box(decode_all(std::hint::black_box(&stream)).len());
+            t.elapsed().as_secs_f64()
+        })
+        .collect();
+    passes.sort_by(f64::total_cmp);
+    let median = passes[passes.len() / 2];
+    eprintln!(
+        "navbridge decode_all: {} bytes, {frames} frames, median of 25: {:.3} ms = {:.1} MB/s",
+        stream.len(),
+        median * 1e3,
+        stream.len() as f64 / median / 1e6
     );
     let mut g = c.benchmark_group("decode");
     g.throughput(Throughput::Bytes(stream.len() as u64));

@@ -4,12 +4,15 @@
 //!   35-beam scan, observation, reward) per second in each environment, with a
 //!   fixed, seeded action sequence; a finished episode is restarted at the
 //!   next of a fixed list of free start/goal pairs in the same world (no world
-//!   generation inside the loop).
+//!   generation inside the loop). `env_step/ENV-*-parry` is the same loop
+//!   with the footprint beams on parry's path (`World::with_parry_footprint`,
+//!   the implementation before the closed forms), measured in the same run.
 //! - `rays/ENV-*/{grid_scan,grid_scan_footprint,grid_cast_ray,bvh,brute_force}`:
 //!   the same 35-beam scans from the same free origins (3-20 m altitude) in
 //!   the same world, through the grid (`World::scan`; `World::scan_footprint`
 //!   with the sensor's default 0.5 m footprint, which is what `Env::step`
-//!   uses; `World::cast_ray` one beam at a time), parry's `Bvh`
+//!   uses, and `grid_scan_footprint_parry`, the same through parry's path;
+//!   `World::cast_ray` one beam at a time), parry's `Bvh`
 //!   (`BvhIndex::cast_ray`, the tree built once outside the timing) and brute
 //!   force (`World::cast_ray_brute_force`), all thin rays except the footprint
 //!   row. Throughput is rays, so criterion prints rays/s; ns per ray is the
@@ -125,8 +128,13 @@ struct Runner {
 }
 
 impl Runner {
-    fn new(kind: EnvKind) -> Self {
-        let world = Arc::new(world_of(kind));
+    fn new(kind: EnvKind, parry: bool) -> Self {
+        let world = world_of(kind);
+        let world = Arc::new(if parry {
+            world.with_parry_footprint()
+        } else {
+            world
+        });
         let specs = episode_specs(&world, 64, 11);
         let actions = action_sequence(4096, 12);
         let env = Env::paper(EnvConfig::default(), &[kind], Knobs::default()).expect("env");
@@ -168,8 +176,12 @@ fn bench_env_steps(c: &mut Criterion) {
     group.sample_size(20);
     group.warm_up_time(Duration::from_millis(500));
     group.measurement_time(Duration::from_secs(2));
-    for kind in EnvKind::ALL {
-        let mut runner = Runner::new(kind);
+    for (kind, parry) in EnvKind::ALL
+        .into_iter()
+        .flat_map(|k| [(k, false), (k, true)])
+    {
+        let mut runner = Runner::new(kind, parry);
+        let name = format!("ENV-{kind}{}", if parry { "-parry" } else { "" });
         // Say how long the episodes of this action sequence last, so that
         // the share of resets in the loop is known.
         let (e0, n) = (runner.episodes, 20_000u64);
@@ -177,11 +189,11 @@ fn bench_env_steps(c: &mut Criterion) {
             runner.step();
         }
         eprintln!(
-            "env_step/ENV-{kind}: {} obstacles, {:.1} steps per episode",
+            "env_step/{name}: {} obstacles, {:.1} steps per episode",
             runner.world.obstacles().len(),
             n as f64 / (runner.episodes - e0).max(1) as f64
         );
-        group.bench_function(BenchmarkId::from_parameter(format!("ENV-{kind}")), |b| {
+        group.bench_function(BenchmarkId::from_parameter(name), |b| {
             b.iter(|| black_box(runner.step()))
         });
     }
@@ -227,6 +239,14 @@ fn bench_rays(c: &mut Criterion) {
                 let (o, dirs) = &scans[k % scans.len()];
                 k += 1;
                 world.scan_footprint(o, dirs, RANGE_M, footprint, &mut out, &mut scratch);
+                black_box(out[0])
+            })
+        });
+        group.bench_function("grid_scan_footprint_parry", |b| {
+            b.iter(|| {
+                let (o, dirs) = &scans[k % scans.len()];
+                k += 1;
+                world.scan_footprint_parry(o, dirs, RANGE_M, footprint, &mut out, &mut scratch);
                 black_box(out[0])
             })
         });

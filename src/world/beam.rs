@@ -191,6 +191,9 @@ impl World {
         if radius <= 0.0 {
             return self.scan(origin, dirs, max, out, scratch);
         }
+        if self.parry_footprint {
+            return self.scan_footprint_parry(origin, dirs, max, radius, out, scratch);
+        }
         assert_eq!(dirs.len(), out.len(), "one output per beam");
         if !self.in_bounds(origin) {
             out.fill(0.0);

@@ -32,8 +32,9 @@ impl Default for Knobs {
 impl Knobs {
     /// Largest accepted density multiplier.
     pub const MAX_DENSITY: f32 = 8.0;
-    /// Largest accepted scale multiplier.
-    pub const MAX_SCALE: f32 = 16.0;
+    /// Largest accepted scale multiplier: 100 km² from the 1 km² ENVs (the
+    /// scaling table of docs/benchmarks.md measures up to there).
+    pub const MAX_SCALE: f32 = 100.0;
 
     /// Checks the knobs, naming the flag that is off.
     pub fn validated(self) -> Result<Self, InputError> {

@@ -60,6 +60,9 @@ pub struct World {
     grid: Grid,
     /// Per obstacle: its culling stand-in.
     culls: Vec<Cull>,
+    /// Whether footprint scans take parry's path (the reference) instead
+    /// of the closed forms; see [`World::with_parry_footprint`].
+    parry_footprint: bool,
 }
 
 impl std::fmt::Debug for World {
@@ -99,7 +102,17 @@ impl World {
             obstacles,
             grid,
             culls,
+            parry_footprint: false,
         }
+    }
+
+    /// The same world, but its footprint scans (and so `Env::step` in it)
+    /// take parry's path, [`World::scan_footprint_parry`]: the old
+    /// implementation, kept so that benchmarks and comparisons can run both
+    /// on one world in one process.
+    pub fn with_parry_footprint(mut self) -> Self {
+        self.parry_footprint = true;
+        self
     }
 
     /// An empty world (no obstacles) of the given size: for tests and demos.

@@ -67,7 +67,9 @@ fn episode_specs(world: &World, n: usize, seed: u64) -> Vec<EpisodeSpec> {
     let [hx, hy] = world.half_extent;
     let mut specs = Vec::with_capacity(n);
     let mut free = |p: Point3<f32>| {
-        p.x.abs() < hx - 10.0 && p.y.abs() < hy - 10.0 && world.sphere_is_free(&p, 3.0, &mut scratch)
+        p.x.abs() < hx - 10.0
+            && p.y.abs() < hy - 10.0
+            && world.sphere_is_free(&p, 3.0, &mut scratch)
     };
     while specs.len() < n {
         let start = Point3::new(

@@ -55,17 +55,23 @@ impl Knobs {
 }
 
 /// Circles already placed, hashed on a coarse grid, for spacing tests.
+///
+/// Each cell keeps its circles by value, and the cells are 32 m: a spacing
+/// test reads 1-4 short contiguous lists. With 16 m cells holding indices
+/// into one array of circles, a 100 km² world spent 2 s of generation on
+/// cache misses (a test read about 25 cell headers and a circle per entry,
+/// scattered over megabytes), against 1.5 ms for 1 km². The answers are the
+/// same (the same predicate over the same circles), so the worlds are too.
 struct Placement {
     cell: f32,
     half: [f32; 2],
     dims: [usize; 2],
-    cells: Vec<Vec<u32>>,
-    circles: Vec<[f32; 3]>,
+    cells: Vec<Vec<[f32; 3]>>,
 }
 
 impl Placement {
     fn new(half: [f32; 2]) -> Self {
-        let cell = 16.0;
+        let cell = 32.0;
         let dims = [
             ((2.0 * half[0] / cell).ceil() as usize).max(1),
             ((2.0 * half[1] / cell).ceil() as usize).max(1),
@@ -75,7 +81,6 @@ impl Placement {
             half,
             dims,
             cells: vec![Vec::new(); dims[0] * dims[1]],
-            circles: Vec::new(),
         }
     }
 
@@ -100,8 +105,7 @@ impl Placement {
         let (ri, rj) = self.range(x, y, r + gap);
         for i in ri {
             for j in rj.clone() {
-                for &k in &self.cells[i * self.dims[1] + j] {
-                    let [cx, cy, cr] = self.circles[k as usize];
+                for &[cx, cy, cr] in &self.cells[i * self.dims[1] + j] {
                     let need = r + cr + gap;
                     if (cx - x).powi(2) + (cy - y).powi(2) < need * need {
                         return false;
@@ -113,12 +117,10 @@ impl Placement {
     }
 
     fn insert(&mut self, x: f32, y: f32, r: f32) {
-        let k = self.circles.len() as u32;
-        self.circles.push([x, y, r]);
         let (ri, rj) = self.range(x, y, r);
         for i in ri {
             for j in rj.clone() {
-                self.cells[i * self.dims[1] + j].push(k);
+                self.cells[i * self.dims[1] + j].push([x, y, r]);
             }
         }
     }

@@ -176,6 +176,32 @@ impl World {
     }
 }
 
+/// Drops from `scratch.beams` the grown boxes that lie wholly behind every
+/// beam of the scan: the sensor's fan spans at most ±90° about the heading,
+/// so a half-space behind the origin, about half the candidates, is out of
+/// reach. Conservative: it runs only where every beam has a non-negative
+/// component (1e-6 slack) along the fan's mean direction, and keeps a box
+/// that the slack could reach.
+fn drop_behind_fan(origin: &Point3<f32>, dirs: &[Vector3<f32>], max: f32, scratch: &mut Scratch) {
+    let sum: Vector3<f32> = dirs.iter().sum();
+    let Some(h) = sum.try_normalize(1e-6) else {
+        return;
+    };
+    const SLACK: f32 = 1e-6;
+    if dirs.iter().any(|d| d.dot(&h) < -SLACK) {
+        return;
+    }
+    // The box's farthest reach along h, relative to the origin.
+    let limit = -SLACK * max - 1e-4;
+    scratch.beams.retain(|c| {
+        let mut far = 0.0f32;
+        for k in 0..3 {
+            far += ((c.aabb.mins[k] - origin[k]) * h[k]).max((c.aabb.maxs[k] - origin[k]) * h[k]);
+        }
+        far >= limit
+    });
+}
+
 impl World {
     /// Like [`World::scan`], but each beam has a footprint of `radius` (see
     /// the module documentation). `radius = 0` gives the thin-ray scan.
@@ -200,6 +226,8 @@ impl World {
             return;
         }
         self.gather_footprint_candidates(origin, max, radius, scratch);
+        drop_behind_fan(origin, dirs, max, scratch);
+        self.compute_locals(origin, scratch);
         for (dir, r) in dirs.iter().zip(out.iter_mut()) {
             let frame = self.frame_exit(origin, dir).min(max);
             // Obstacles: the ball travels `t`, its front is at `t + radius`.
@@ -208,8 +236,8 @@ impl World {
         }
     }
 
-    /// The scan's candidates (`scratch.beams`) and their local views
-    /// (`scratch.locals`), computed once for all beams of the scan.
+    /// The scan's candidates (`scratch.beams`), gathered once for all beams
+    /// of the scan.
     fn gather_footprint_candidates(
         &self,
         origin: &Point3<f32>,
@@ -229,6 +257,10 @@ impl World {
         // The ball travels at most `max`, so a grown box farther than that
         // from the origin cannot be touched.
         self.gather_beam_candidates(origin, max, radius, scratch);
+    }
+
+    /// The local views of `scratch.beams` (`scratch.locals`), once per scan.
+    fn compute_locals(&self, origin: &Point3<f32>, scratch: &mut Scratch) {
         scratch.locals.clear();
         let obstacles = &self.obstacles;
         scratch.locals.extend(

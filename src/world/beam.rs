@@ -300,8 +300,15 @@ impl World {
                 Cast::Hit(t) => Some(t),
                 Cast::Miss => None,
                 Cast::Rim => {
-                    let o = &self.obstacles[scratch.beams[k as usize].index as usize];
-                    cast_grown(o, &Ray::new(*origin, *dir), best, radius)
+                    // parry's GJK, behind the cheap culls of the parry path.
+                    let c = &scratch.beams[k as usize];
+                    let o = &self.obstacles[c.index as usize];
+                    let ray = Ray::new(*origin, *dir);
+                    if c.may_touch(o, &ray, best, radius, false) {
+                        cast_grown(o, &ray, best, radius)
+                    } else {
+                        None
+                    }
                 }
             };
             if let Some(t) = t {

@@ -8,12 +8,13 @@
 //! `z = ceiling`. A world is immutable once built and shared by reference.
 //!
 //! The files: `obstacle.rs` (the shapes), `cull.rs` (cheap tests that skip
-//! exact ones), `ray.rs` (thin beams), `beam.rs` (beams with a footprint),
+//! exact ones), `exact.rs` (closed-form footprint tests), `ray.rs` (thin beams), `beam.rs` (beams with a footprint),
 //! `sweep.rs` (swept-sphere collision), `grid.rs` (the index they share),
 //! `generate.rs` and `scenario.rs` (what to build and how).
 
 mod beam;
 mod cull;
+mod exact;
 pub mod generate;
 mod grid;
 mod obstacle;
@@ -41,6 +42,10 @@ const GRID_CELL_M: f32 = 10.0;
 pub struct Scratch {
     candidates: Vec<u32>,
     beams: Vec<Candidate>,
+    /// Per footprint candidate: its closed form and local origin.
+    locals: Vec<beam::Local>,
+    /// One footprint beam's candidates: box entry and index in `beams`.
+    order: Vec<(f32, u32)>,
 }
 
 /// The static world: its frame, its obstacles and the index over them.
@@ -55,6 +60,9 @@ pub struct World {
     grid: Grid,
     /// Per obstacle: its culling stand-in.
     culls: Vec<Cull>,
+    /// Whether footprint scans take parry's path (the reference) instead
+    /// of the closed forms; see [`World::with_parry_footprint`].
+    parry_footprint: bool,
 }
 
 impl std::fmt::Debug for World {
@@ -94,7 +102,17 @@ impl World {
             obstacles,
             grid,
             culls,
+            parry_footprint: false,
         }
+    }
+
+    /// The same world, but its footprint scans (and so `Env::step` in it)
+    /// take parry's path, [`World::scan_footprint_parry`]: the old
+    /// implementation, kept so that benchmarks and comparisons can run both
+    /// on one world in one process.
+    pub fn with_parry_footprint(mut self) -> Self {
+        self.parry_footprint = true;
+        self
     }
 
     /// An empty world (no obstacles) of the given size: for tests and demos.

@@ -13,9 +13,9 @@
 //! loop here that ties them together.
 
 pub mod autopilot;
+pub mod mission;
 pub mod obstacle_log;
 pub mod params;
-pub mod mission;
 pub mod telemetry;
 pub mod transport;
 

@@ -123,6 +123,13 @@ fn bad_keys_and_flags_exit_2_naming_what() {
     assert!(!err.contains("070707"), "the key is never printed");
     let (code, err) = navbridge(&["sitl", "--signing-key", k, "--duration", "1"]);
     assert_eq!(code, 2, "{err}");
+    // The daemon takes fly's trust flags, with the same checks.
+    let (code, err) = navbridge(&["serve", "--signing-key", k, "--connect-timeout", "1"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("shared.key") && err.contains("0644"), "{err}");
+    let (code, err) = navbridge(&["serve", "--target-system", "0"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--target-system"), "{err}");
     let missing = dir.path().join("missing.key");
     let (code, err) = navbridge(&["demo", "--signing-key", missing.to_str().unwrap()]);
     assert_eq!(code, 2, "{err}");

@@ -1,6 +1,6 @@
 //! The signing and trust flags (docs/security.md): `--signing-key` and
-//! `--allow-unsigned` for `fly`, `sitl` and `demo`; `--target-system`,
-//! `--gcs-sysid` and `--setup-signing` for `fly`.
+//! `--allow-unsigned` for `fly`, `serve`, `sitl` and `demo`; `--target-system`,
+//! `--gcs-sysid` and `--setup-signing` for `fly` and `serve`.
 
 use std::path::PathBuf;
 

@@ -15,6 +15,7 @@ use navbridge::serve::status::Sink;
 use navbridge::serve::{self, Notifier, ServeConfig};
 
 use super::common::{self, ControllerArgs, EnvConfigArg};
+use super::security::TrustArgs;
 
 /// The daemon: wait for goals and mission starts from the ground station, fly them, reconnect after link loss.
 #[derive(clap::Args, Debug, Clone)]
@@ -27,9 +28,13 @@ pub struct Args {
     /// The mission a MISSION_START flies (.plan or QGC WPL 110); without it, the autopilot's mission is downloaded.
     #[arg(long)]
     mission: Option<PathBuf>,
-    /// System id of a ground station whose goals and mission starts are taken (repeatable).
-    #[arg(long = "gcs-sysid", default_values_t = [255u8])]
-    gcs_sysid: Vec<u8>,
+    /// Signing, the followed autopilot and the allowed ground stations
+    /// (`--gcs-sysid`: whose goals and mission starts are taken), as for `fly`.
+    #[command(flatten)]
+    trust: TrustArgs,
+    /// Send OBSTACLE_DISTANCE (72 bins, body FRD) from the level beams to the autopilot at 10 Hz.
+    #[arg(long)]
+    forward_obstacles: bool,
     /// Take-off altitude (m) for a goal or a mission without a takeoff item, when on the ground.
     #[arg(long, default_value_t = 5.0, allow_negative_numbers = true)]
     takeoff_alt: f32,
@@ -85,16 +90,18 @@ fn config(a: &Args) -> Result<ServeConfig, InputError> {
     b.time_scale = a.time_scale;
     // The one allowed-GCS notion (bridge/trust.rs): the link denies the
     // others in flight too; serve's idle loop checks the same list.
-    b.trust.gcs_sysids = a.gcs_sysid.clone();
+    b.trust = a.trust.trust()?;
+    b.forward_obstacles = a.forward_obstacles;
     b.connect_timeout = secs("--connect-timeout", a.connect_timeout)?;
     if let Some(p) = &a.status_file {
         navbridge::fsutil::check_writable(p)?;
     }
+    let gcs_sysids = b.trust.gcs_sysids.clone();
     Ok(ServeConfig {
         bridge: b.validated()?,
         controller: a.controller.choice()?,
         mission: a.mission.as_deref().map(Mission::load).transpose()?,
-        gcs_sysids: a.gcs_sysid.clone(),
+        gcs_sysids,
         status: a.status_file.clone().map_or(Sink::Stdout, Sink::File),
         backoff_max: secs("--backoff-max", a.backoff_max)?,
     })

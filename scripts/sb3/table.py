@@ -45,12 +45,11 @@ def training_facts(name: str, report: dict, card: str | None) -> str:
     if card is not None:
         t = json.loads((ROOT / card).read_text())["training"]
         return f"{t['env_steps']:,} steps, {t['wall_time_s'] / 60:.0f} min"
-    run = report["sb3"]["run"] or {}
-    steps = run.get("env_steps", "?")
-    done = "" if run.get("completed") else " (stopped short)"
+    run = report["sb3"]["run"]
+    done = "" if run["completed"] else " (stopped)"
     return (
-        f"{steps:,} steps{done}, {run.get('wall_time_s', 0) / 60:.0f} min, "
-        f"load {run.get('mean_load_1min', '?')}"
+        f"{run['env_steps']:,} steps{done}, {run['wall_time_s'] / 60:.0f} min "
+        f"(CPU {run['cpu_time_s'] / 60:.0f} min, 1-min load {run['mean_load_1min']})"
     )
 
 

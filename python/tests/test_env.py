@@ -85,7 +85,7 @@ def test_bad_arguments_raise_with_the_rust_message(tmp_path) -> None:
     with pytest.raises(ValueError, match="--density"):
         navbridge.make_env("I", density=-1.0)
     with pytest.raises(ValueError, match="--scale"):
-        navbridge.make_env("I", scale=100.0)
+        navbridge.make_env("I", scale=1000.0)
     with pytest.raises(ValueError, match="realism"):
         navbridge.make_env("I", realism="noisy")
     navbridge.make_env("I", realism="ideal")

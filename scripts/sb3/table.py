@@ -23,7 +23,8 @@ OURS = [
 OUTSIDE = [
     ("SB3 SAC", "results/sb3/sac.json"),
     ("SB3 PPO", "results/sb3/ppo.json"),
-    ("sb3-contrib RecurrentPPO", "results/sb3/recurrent_ppo.json"),
+    ("sb3-contrib RecurrentPPO (stopped)", "results/sb3/recurrent_ppo.json"),
+    ("sb3-contrib RecurrentPPO (full budget)", "results/sb3/recurrent_ppo-full.json"),
 ]
 RATES = ("success", "collision", "trapped")
 

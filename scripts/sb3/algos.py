@@ -46,6 +46,19 @@ class Trainer:
         return self.name == "recurrent_ppo"
 
 
+#: What PPO and RecurrentPPO share: SB3's PPO defaults (the PPO paper's
+#: MuJoCo settings), which sb3-contrib's RecurrentPPO also uses.
+_PPO_COMMON = dict(
+    learning_rate=3e-4,
+    n_epochs=10,
+    gamma=0.99,
+    gae_lambda=0.95,
+    clip_range=0.2,
+    ent_coef=0.0,
+    vf_coef=0.5,
+    max_grad_norm=0.5,
+)
+
 TRAINERS = {
     # SAC: SB3 defaults (lr 3e-4, buffer 1e6, batch 256, tau 0.005, gamma 0.99,
     # ent_coef auto) + the zoo's learning_starts 10000. Departures: 4 slots with
@@ -79,19 +92,7 @@ TRAINERS = {
         name="ppo",
         n_envs=4,
         normalize=True,
-        kwargs=dict(
-            policy="MlpPolicy",
-            learning_rate=3e-4,
-            n_steps=512,
-            batch_size=64,
-            n_epochs=10,
-            gamma=0.99,
-            gae_lambda=0.95,
-            clip_range=0.2,
-            ent_coef=0.0,
-            vf_coef=0.5,
-            max_grad_norm=0.5,
-        ),
+        kwargs=dict(_PPO_COMMON, policy="MlpPolicy", n_steps=512, batch_size=64),
     ),
     # RecurrentPPO: sb3-contrib defaults (MlpLstmPolicy with a separate critic
     # LSTM, [64, 64]; 10 epochs, lr 3e-4, gamma 0.99, GAE 0.95, clip 0.2) +
@@ -106,17 +107,10 @@ TRAINERS = {
         n_envs=8,
         normalize=True,
         kwargs=dict(
+            _PPO_COMMON,
             policy="MlpLstmPolicy",
-            learning_rate=3e-4,
             n_steps=64,
             batch_size=512,
-            n_epochs=10,
-            gamma=0.99,
-            gae_lambda=0.95,
-            clip_range=0.2,
-            ent_coef=0.0,
-            vf_coef=0.5,
-            max_grad_norm=0.5,
             policy_kwargs=dict(lstm_hidden_size=64),
         ),
     ),

@@ -9,8 +9,9 @@
 //! ([`loaded_machine_margins`]). Async tests use tokio sockets; blocking
 //! floods run in `spawn_blocking`.
 
+mod support;
+
 use std::net::UdpSocket;
-use std::path::Path;
 use std::time::Duration;
 
 use navbridge::bridge::{self, BridgeConfig, FlightEnd, Goal};
@@ -20,45 +21,10 @@ use navbridge::link::dialect::{self, MavCmd, MavResult};
 use navbridge::link::{decode_all, encode_v2, Flavour, Msg};
 use navbridge::reactive::Reactive;
 use navbridge::sitl::{LinkFaults, Sitl, SitlConfig, SitlReport, SitlState};
-use navbridge::world::Scenario;
 use rand::{Rng, SeedableRng};
 use tokio::sync::watch;
 
-/// Wall-clock guard against a hung test: never reached by a passing one.
-const HANG_GUARD: Duration = Duration::from_secs(300);
-
-/// Watchdog timeouts (vehicle time) wide enough that a machine loaded by
-/// `stress-ng --cpu 2` does not trip them at the tests' speeds: at speed 4
-/// the defaults leave 125 ms of wall time for stale ranges and 750 ms for
-/// the heartbeat.
-fn loaded_machine_margins(b: &mut BridgeConfig) {
-    b.safety.stale_ranges = Duration::from_secs(2);
-    b.safety.heartbeat_timeout = Duration::from_secs(8);
-    b.safety.stale_state = Duration::from_secs(3);
-    b.safety.trapped_after = Duration::from_secs(180);
-}
-
-/// Waits (guarded against hangs) until the SITL's state meets `ready`.
-async fn until(state: &mut watch::Receiver<SitlState>, ready: impl FnMut(&SitlState) -> bool) {
-    tokio::time::timeout(HANG_GUARD, state.wait_for(ready))
-        .await
-        .expect("the vehicle gets there")
-        .expect("the SITL runs");
-}
-
-/// Waits `secs` of simulated time.
-async fn sim_sleep(state: &mut watch::Receiver<SitlState>, secs: f64) {
-    let until_s = state.borrow().sim_time_s + secs;
-    until(state, |s| s.sim_time_s >= until_s).await;
-}
-
-fn scenario() -> Scenario {
-    Scenario::load(Path::new(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/tests/data/short.toml"
-    )))
-    .unwrap()
-}
+use support::{loaded_machine_margins, scenario, sim_sleep, until, HANG_GUARD};
 
 fn reactive(env: &EnvConfig) -> Box<dyn Controller> {
     Box::new(Reactive::for_env(env))
@@ -69,7 +35,7 @@ struct Run {
     sitl: SitlReport,
 }
 
-/// SITL on `udpin:127.0.0.1:0` (+ extra endpoints), the bridge on `udpout` to it.
+/// SITL on `udpin:127.0.0.1:0`, the bridge on `udpout` to it.
 async fn mission(
     flavour: Flavour,
     speed: f32,
@@ -87,41 +53,19 @@ async fn mission_with(
     tweak: impl FnOnce(&mut BridgeConfig),
     wait_disarmed: bool,
 ) -> Run {
-    let mut cfg = SitlConfig::new(scenario(), 1);
-    cfg.flavour = flavour;
-    cfg.endpoints = vec!["udpin:127.0.0.1:0".parse().unwrap()];
-    cfg.speed = speed;
-    cfg.link_faults = faults;
-    sitl_tweak(&mut cfg);
-    let cfg = cfg.validated().unwrap();
-    let sitl = Sitl::bind(cfg.clone()).await.unwrap();
-    let mut state = sitl.watch();
-    let port = sitl.local_addrs()[0].port();
-    let m = sitl.mission().clone();
-    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
-    let task = tokio::spawn(sitl.run(async move {
-        let _ = stopped.await;
-    }));
-    let mut b = BridgeConfig::new(
-        format!("udpout:127.0.0.1:{port}").parse().unwrap(),
-        Goal::Local(m.goal_local),
-    );
-    b.takeoff_alt_m = Some(m.takeoff_alt_m);
-    b.time_scale = speed;
-    b.connect_timeout = Duration::from_secs(20);
-    loaded_machine_margins(&mut b);
-    tweak(&mut b);
-    let env = b.env.clone();
-    let flight = bridge::fly(b, reactive(&env), tokio::time::sleep(HANG_GUARD))
-        .await
-        .expect("flight");
-    if wait_disarmed {
-        until(&mut state, |s| !s.armed).await;
+    let mut link = support::udp(scenario());
+    link.wait_disarmed = wait_disarmed;
+    let sitl_tweak = |cfg: &mut SitlConfig| {
+        cfg.flavour = flavour;
+        cfg.speed = speed;
+        cfg.link_faults = faults;
+        sitl_tweak(cfg);
+    };
+    let run = support::fly(link, sitl_tweak, tweak, |_| {}).await;
+    Run {
+        flight: run.flight.expect("flight"),
+        sitl: run.sitl,
     }
-    sim_sleep(&mut state, 0.4).await;
-    stop.send(()).unwrap();
-    let sitl = task.await.unwrap();
-    Run { flight, sitl }
 }
 
 fn assert_success(r: &Run) {

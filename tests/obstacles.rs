@@ -5,73 +5,35 @@
 //! second before OFFBOARD was asked for. Deadlines only guard against
 //! hangs; waits for the vehicle are in its simulated time.
 
-use std::path::Path;
-use std::time::Duration;
+mod support;
 
-use navbridge::bridge::{self, obstacles, BridgeConfig, FlightEnd, Goal};
+use std::path::Path;
+
+use navbridge::bridge::{obstacles, FlightEnd};
+use navbridge::env::EnvConfig;
 use navbridge::link::dialect::{MavDistanceSensor, MavFrame};
 use navbridge::link::Flavour;
-use navbridge::reactive::Reactive;
-use navbridge::sitl::{Sitl, SitlConfig};
 use navbridge::world::Scenario;
-
-const HANG_GUARD: Duration = Duration::from_secs(300);
-
-fn scenario() -> Scenario {
-    Scenario::load(Path::new(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/tests/data/cluttered.toml"
-    )))
-    .unwrap()
-}
 
 /// The sector each level beam (azimuth -90..90 by 30) lands in.
 const LEVEL_SECTORS: [usize; 7] = [54, 60, 66, 0, 6, 12, 18];
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn forwarded_obstacles_match_the_world() {
-    let speed = 4.0;
-    let mut cfg = SitlConfig::new(scenario(), 1);
-    cfg.flavour = Flavour::Px4;
-    cfg.endpoints = vec!["udpin:127.0.0.1:0".parse().unwrap()];
-    cfg.speed = speed;
-    let sitl = Sitl::bind(cfg.validated().unwrap()).await.unwrap();
-    let port = sitl.local_addrs()[0].port();
-    let m = sitl.mission().clone();
-    let mut state = sitl.watch();
-    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
-    let task = tokio::spawn(sitl.run(async move {
-        let _ = stopped.await;
-    }));
-    let mut b = BridgeConfig::new(
-        format!("udpout:127.0.0.1:{port}").parse().unwrap(),
-        Goal::Local(m.goal_local),
-    );
-    b.takeoff_alt_m = Some(m.takeoff_alt_m);
-    b.time_scale = speed;
-    b.connect_timeout = Duration::from_secs(20);
-    b.forward_obstacles = true;
-    // Wide watchdogs: a loaded machine slows the SITL, never the mission.
-    b.safety.stale_ranges = Duration::from_secs(2);
-    b.safety.heartbeat_timeout = Duration::from_secs(8);
-    b.safety.stale_state = Duration::from_secs(3);
-    b.safety.trapped_after = Duration::from_secs(180);
-    let env = b.env.clone();
-    let max_range = env.sensor.range_m;
-    let flight = bridge::fly(
-        b,
-        Box::new(Reactive::for_env(&env)),
-        tokio::time::sleep(HANG_GUARD),
+    let cluttered = Scenario::load(Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/data/cluttered.toml"
+    )))
+    .unwrap();
+    let run = support::fly(
+        support::udp(cluttered),
+        |c| c.flavour = Flavour::Px4,
+        |b| b.forward_obstacles = true,
+        |_| {},
     )
-    .await
-    .expect("flight");
-    let until = state.borrow().sim_time_s + 0.4;
-    tokio::time::timeout(HANG_GUARD, state.wait_for(|s| s.sim_time_s >= until))
-        .await
-        .unwrap()
-        .unwrap();
-    stop.send(()).unwrap();
-    let sitl = task.await.unwrap();
+    .await;
+    let (flight, sitl) = (run.flight.expect("flight"), run.sitl);
+    let max_range = EnvConfig::default().sensor.range_m;
     // The flight itself is other tests' business; this one needs it to
     // have flown a while in control.
     assert!(

@@ -4,7 +4,7 @@
 //! wrong key refused; and the command line's bad-input cases (exit 2).
 //! pymavlink interop is tests/peers/signing_peer.py.
 
-mod sitl_run;
+mod support;
 
 use std::net::UdpSocket;
 use std::process::Command;
@@ -12,7 +12,7 @@ use std::process::Command;
 use navbridge::bridge::BridgeError;
 use navbridge::link::signing::{SigningKey, SigningSetup};
 use navbridge::link::{encode_v2, Msg};
-use sitl_run::{assert_success, mission};
+use support::{assert_success, mission};
 
 fn setup(passphrase: &str) -> SigningSetup {
     SigningSetup::new(SigningKey::from_passphrase(passphrase))

@@ -1,5 +1,5 @@
 //! One vehicle, one commander (issue 10, item 2), over a shared UDP "radio"
-//! ([`sitl_run::Hub`]): a spoofer on the same link sends fake HEARTBEAT,
+//! ([`support::Hub`]): a spoofer on the same link sends fake HEARTBEAT,
 //! LOCAL_POSITION_NED and DISTANCE_SENSOR from another system (and state
 //! from another component of the vehicle's), fake COMMAND_ACKs, and
 //! DO_REPOSITION from a ground station that is not allowed. The mission
@@ -8,7 +8,7 @@
 //! are acked DENIED. An unknown `--target-system` is bad input.
 
 mod hostile;
-mod sitl_run;
+mod support;
 
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -19,7 +19,7 @@ use navbridge::bridge::{BridgeConfig, BridgeError};
 use navbridge::link::dialect::{self, MavCmd, MavResult};
 use navbridge::link::ranges::distance_sensor;
 use navbridge::link::{encode_v2, statustext_str, Msg};
-use sitl_run::{assert_success, mission, Hub};
+use support::{assert_success, mission, Hub};
 
 /// What the spoofer saw of the bridge's answers.
 #[derive(Debug, Default)]

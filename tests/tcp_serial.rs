@@ -7,27 +7,16 @@
 //! goal: every command round trip of the bridge over that transport.
 //! Deadlines only guard against hangs.
 
+mod support;
+
 use std::fs::File;
 use std::io::{Read, Write};
 use std::os::fd::OwnedFd;
-use std::path::Path;
 use std::time::Duration;
 
-use navbridge::bridge::{self, BridgeConfig, FlightEnd, Goal};
+use navbridge::bridge::{self, FlightEnd};
 use navbridge::link::{Address, Flavour};
-use navbridge::reactive::Reactive;
 use navbridge::sitl::{Sitl, SitlConfig, SitlReport};
-use navbridge::world::Scenario;
-
-const HANG_GUARD: Duration = Duration::from_secs(300);
-
-fn scenario() -> Scenario {
-    Scenario::load(Path::new(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/tests/data/short.toml"
-    )))
-    .unwrap()
-}
 
 /// The SITL on `sitl_at`, then the bridge on what `bridge_at` makes of the
 /// SITL's bound address; the mission of seed 1 at speed 4.
@@ -36,42 +25,9 @@ async fn fly_over(
     sitl_at: &str,
     bridge_at: impl FnOnce(std::net::SocketAddr) -> Address,
 ) -> (bridge::FlightReport, SitlReport) {
-    let speed = 4.0;
-    let mut cfg = SitlConfig::new(scenario(), 1);
-    cfg.flavour = flavour;
-    cfg.endpoints = vec![sitl_at.parse().unwrap()];
-    cfg.speed = speed;
-    let sitl = Sitl::bind(cfg.validated().unwrap()).await.unwrap();
-    let connect = bridge_at(sitl.local_addrs()[0]);
-    let m = sitl.mission().clone();
-    let mut state = sitl.watch();
-    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
-    let task = tokio::spawn(sitl.run(async move {
-        let _ = stopped.await;
-    }));
-    let mut b = BridgeConfig::new(connect, Goal::Local(m.goal_local));
-    b.takeoff_alt_m = Some(m.takeoff_alt_m);
-    b.time_scale = speed;
-    b.connect_timeout = Duration::from_secs(20);
-    b.safety.stale_ranges = Duration::from_secs(2);
-    b.safety.heartbeat_timeout = Duration::from_secs(8);
-    b.safety.stale_state = Duration::from_secs(3);
-    b.safety.trapped_after = Duration::from_secs(180);
-    let env = b.env.clone();
-    let flight = bridge::fly(
-        b,
-        Box::new(Reactive::for_env(&env)),
-        tokio::time::sleep(HANG_GUARD),
-    )
-    .await
-    .expect("flight");
-    let until = state.borrow().sim_time_s + 0.4;
-    tokio::time::timeout(HANG_GUARD, state.wait_for(|s| s.sim_time_s >= until))
-        .await
-        .unwrap()
-        .unwrap();
-    stop.send(()).unwrap();
-    (flight, task.await.unwrap())
+    let link = support::Link::new(support::scenario(), sitl_at, bridge_at);
+    let run = support::fly(link, |c| c.flavour = flavour, |_| {}, |_| {}).await;
+    (run.flight.expect("flight"), run.sitl)
 }
 
 fn assert_flown(flight: &bridge::FlightReport, sitl: &SitlReport) {
@@ -170,7 +126,7 @@ async fn ardupilot_mission_over_a_serial_pseudo_terminal_pair() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_missing_serial_device_fails_the_bind_with_its_name() {
-    let mut cfg = SitlConfig::new(scenario(), 1);
+    let mut cfg = SitlConfig::new(support::scenario(), 1);
     cfg.endpoints = vec!["serial:/dev/navbridge-no-such-tty:57600".parse().unwrap()];
     let e = Sitl::bind(cfg.validated().unwrap())
         .await

@@ -1,9 +1,14 @@
-//! What the mission and serve tests share: the short scenario, a SITL with
-//! a ground-station endpoint, a ground station on a real UDP socket (it
-//! hears what the SITL sends and what it forwards from the bridge), and
-//! mission files built from the SITL's drawn mission. Deadlines only guard
-//! against hangs; waits for the vehicle are in its simulated time.
+//! What the SITL tests share: the short scenario, one mission of the bridge
+//! against the SITL ([`flight`]), a SITL with a ground-station endpoint, a
+//! ground station on a real UDP socket (it hears what the SITL sends and
+//! what it forwards from the bridge), and mission files built from the
+//! SITL's drawn mission. Deadlines only guard against hangs; waits for the
+//! vehicle are in its simulated time.
 #![allow(dead_code)]
+
+pub mod flight;
+#[allow(unused_imports)] // not every test binary flies a whole mission
+pub use flight::*;
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};

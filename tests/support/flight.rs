@@ -1,36 +1,25 @@
-//! One mission of the bridge against the SITL over loopback UDP, for
-//! tests/signing.rs and tests/spoof.rs: the SITL and the bridge are set up
-//! by closures, and [`Hub`] can stand between them as a shared radio link
-//! (every datagram to every other member) that a spoofer can join.
-//! Deadlines only guard against hangs; waits for the vehicle are in its
-//! simulated time; watchdogs get the wide margins of tests/bridge_sitl.rs.
-
-#![allow(dead_code)]
+//! One mission of the bridge against an in-process SITL over a real
+//! transport (loopback UDP by default; TCP and serial in tests/tcp_serial.rs):
+//! the SITL and the bridge are set up by closures, and [`Hub`] can stand
+//! between them as a shared radio link (every datagram to every other
+//! member) that a spoofer can join. Deadlines only guard against hangs;
+//! waits for the vehicle are in its simulated time; watchdogs get wide
+//! margins for a loaded machine.
 
 use std::collections::BTreeSet;
 use std::net::{SocketAddr, UdpSocket};
-use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
 use navbridge::bridge::{self, BridgeConfig, BridgeError, FlightReport, Goal};
+use navbridge::link::Address;
 use navbridge::reactive::Reactive;
 use navbridge::sitl::{Sitl, SitlConfig, SitlReport, SitlState};
 use navbridge::world::Scenario;
 use tokio::sync::watch;
 
-/// Wall-clock guard against a hung test: never reached by a passing one.
-pub const HANG_GUARD: Duration = Duration::from_secs(300);
-
-/// The short mission of tests/data/short.toml.
-pub fn scenario() -> Scenario {
-    Scenario::load(Path::new(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/tests/data/short.toml"
-    )))
-    .unwrap()
-}
+use super::{scenario, HANG_GUARD};
 
 /// How a run went on both sides.
 pub struct Run {
@@ -88,8 +77,10 @@ impl Drop for Hub {
     }
 }
 
-/// Watchdogs wide enough for a loaded 2-core machine (as in
-/// tests/bridge_sitl.rs).
+/// Watchdog timeouts (vehicle time) wide enough that a machine loaded by
+/// `stress-ng --cpu 2` does not trip them at the tests' speeds: at speed 4
+/// the defaults leave 125 ms of wall time for stale ranges and 750 ms for
+/// the heartbeat.
 pub fn loaded_machine_margins(b: &mut BridgeConfig) {
     b.safety.stale_ranges = Duration::from_secs(2);
     b.safety.heartbeat_timeout = Duration::from_secs(8);
@@ -97,7 +88,8 @@ pub fn loaded_machine_margins(b: &mut BridgeConfig) {
     b.safety.trapped_after = Duration::from_secs(180);
 }
 
-async fn until(state: &mut watch::Receiver<SitlState>, ready: impl FnMut(&SitlState) -> bool) {
+/// Waits (guarded against hangs) until the SITL's state meets `ready`.
+pub async fn until(state: &mut watch::Receiver<SitlState>, ready: impl FnMut(&SitlState) -> bool) {
     tokio::time::timeout(HANG_GUARD, state.wait_for(ready))
         .await
         .expect("the vehicle gets there")
@@ -110,24 +102,75 @@ pub async fn sim_sleep(state: &mut watch::Receiver<SitlState>, secs: f64) {
     until(state, |s| s.sim_time_s >= until_s).await;
 }
 
-/// Flies the mission of seed 1 at speed 4: the SITL on `udpin` (or
-/// `udpout` to `hub`), the bridge on `udpout` to it (or to `hub`).
-/// `after` runs once the flight ended, while the SITL still runs, with the
-/// SITL's address.
+/// Flies the mission of seed 1 of tests/data/short.toml at speed 4: the
+/// SITL on `udpin` (or `udpout` to `hub`), the bridge on `udpout` to it (or
+/// to `hub`). `after` runs once the flight ended, while the SITL still
+/// runs, with the SITL's address.
 pub async fn mission(
     hub: Option<SocketAddr>,
     sitl_tweak: impl FnOnce(&mut SitlConfig),
     tweak: impl FnOnce(&mut BridgeConfig),
     after: impl FnOnce(SocketAddr),
 ) -> Run {
-    let speed = 4.0;
-    let mut cfg = SitlConfig::new(scenario(), 1);
-    cfg.endpoints = vec![match hub {
-        Some(h) => format!("udpout:{h}").parse().unwrap(),
-        None => "udpin:127.0.0.1:0".parse().unwrap(),
-    }];
-    cfg.speed = speed;
+    let sitl_at = match hub {
+        Some(h) => format!("udpout:{h}"),
+        None => "udpin:127.0.0.1:0".into(),
+    };
+    let bridge_at = |sitl: SocketAddr| {
+        let to = hub.unwrap_or(sitl);
+        format!("udpout:{to}").parse().unwrap()
+    };
+    let link = Link::new(scenario(), &sitl_at, bridge_at);
+    fly(link, sitl_tweak, tweak, after).await
+}
+
+/// Where the two sides of [`fly`] meet.
+pub struct Link<'a, F: FnOnce(SocketAddr) -> Address> {
+    /// The world (its mission of seed 1 is flown).
+    pub scenario: Scenario,
+    /// The SITL's endpoint.
+    pub sitl_at: &'a str,
+    /// The bridge's address, from the SITL's bound one.
+    pub bridge_at: F,
+    /// After the flight, wait until the vehicle disarmed (a landing).
+    pub wait_disarmed: bool,
+}
+
+impl<'a, F: FnOnce(SocketAddr) -> Address> Link<'a, F> {
+    /// The SITL on `sitl_at`, the bridge on what `bridge_at` makes of it.
+    pub fn new(scenario: Scenario, sitl_at: &'a str, bridge_at: F) -> Self {
+        Link {
+            scenario,
+            sitl_at,
+            bridge_at,
+            wait_disarmed: false,
+        }
+    }
+}
+
+/// The SITL on `udpin:127.0.0.1:0`, the bridge on `udpout` to it.
+pub fn udp(scenario: Scenario) -> Link<'static, impl FnOnce(SocketAddr) -> Address> {
+    Link::new(scenario, "udpin:127.0.0.1:0", |a| {
+        format!("udpout:{a}").parse().unwrap()
+    })
+}
+
+/// Flies the mission of seed 1 of `link.scenario` with the reactive
+/// controller at speed 4 (or the speed `sitl_tweak` sets; the bridge's time
+/// scale follows it): the SITL on `link.sitl_at`, the bridge on what
+/// `link.bridge_at` makes of the SITL's bound address; `after` as in
+/// [`mission`].
+pub async fn fly<F: FnOnce(SocketAddr) -> Address>(
+    link: Link<'_, F>,
+    sitl_tweak: impl FnOnce(&mut SitlConfig),
+    tweak: impl FnOnce(&mut BridgeConfig),
+    after: impl FnOnce(SocketAddr),
+) -> Run {
+    let mut cfg = SitlConfig::new(link.scenario, 1);
+    cfg.endpoints = vec![link.sitl_at.parse().unwrap()];
+    cfg.speed = 4.0;
     sitl_tweak(&mut cfg);
+    let speed = cfg.speed;
     let sitl = Sitl::bind(cfg.validated().unwrap()).await.unwrap();
     let mut state = sitl.watch();
     let sitl_addr = sitl.local_addrs()[0];
@@ -136,11 +179,7 @@ pub async fn mission(
     let task = tokio::spawn(sitl.run(async move {
         let _ = stopped.await;
     }));
-    let to = hub.unwrap_or(sitl_addr);
-    let mut b = BridgeConfig::new(
-        format!("udpout:{to}").parse().unwrap(),
-        Goal::Local(m.goal_local),
-    );
+    let mut b = BridgeConfig::new((link.bridge_at)(sitl_addr), Goal::Local(m.goal_local));
     b.takeoff_alt_m = Some(m.takeoff_alt_m);
     b.time_scale = speed;
     b.connect_timeout = Duration::from_secs(20);
@@ -154,6 +193,9 @@ pub async fn mission(
     )
     .await;
     after(sitl_addr);
+    if link.wait_disarmed {
+        until(&mut state, |s| !s.armed).await;
+    }
     sim_sleep(&mut state, 0.4).await;
     stop.send(()).unwrap();
     let sitl = task.await.unwrap();

@@ -11,7 +11,9 @@ use serde::{Deserialize, Serialize};
 use crate::controller::Controller;
 use crate::env::{Env, EnvConfig, EnvError, EpisodeSpec, Outcome};
 use crate::error::InputError;
+use crate::policy::file::LineageSummary;
 use crate::seed;
+use crate::stats::{self, Interval};
 use crate::world::generate::Knobs;
 use crate::world::{EnvKind, Scenario};
 
@@ -109,6 +111,16 @@ pub struct EnvSummary {
     pub mean_steps: f64,
     /// Mean return over all episodes.
     pub mean_return: f64,
+    /// Wilson 95 % interval of `success_rate` (absent in reports from
+    /// before it was recorded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub success_ci: Option<Interval>,
+    /// Wilson 95 % interval of `collision_rate`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub collision_ci: Option<Interval>,
+    /// Wilson 95 % interval of `trapped_rate`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trapped_ci: Option<Interval>,
 }
 
 impl EnvSummary {
@@ -124,6 +136,23 @@ impl EnvSummary {
             mean_path_length_m: records.iter().map(|r| r.path_length_m as f64).sum::<f64>() / n,
             mean_steps: records.iter().map(|r| r.steps as f64).sum::<f64>() / n,
             mean_return: records.iter().map(|r| r.return_ as f64).sum::<f64>() / n,
+            success_ci: None,
+            collision_ci: None,
+            trapped_ci: None,
+        }
+        .with_intervals()
+    }
+
+    /// Fills in the Wilson 95 % intervals of the three rates over
+    /// `episodes` trials. For the average row, whose rates are the mean of
+    /// rows of equal size, that is the interval of the pooled counts.
+    pub fn with_intervals(self) -> Self {
+        let n = self.episodes as u64;
+        EnvSummary {
+            success_ci: Some(stats::wilson95_of_rate(self.success_rate, n)),
+            collision_ci: Some(stats::wilson95_of_rate(self.collision_rate, n)),
+            trapped_ci: Some(stats::wilson95_of_rate(self.trapped_rate, n)),
+            ..self
         }
     }
 }
@@ -145,6 +174,10 @@ pub struct Report {
     pub envs: Vec<EnvSummary>,
     /// The mean of the rows (each row weighs the same).
     pub average: EnvSummary,
+    /// Where the evaluated policy came from (commit, training seed,
+    /// episodes: its card's lineage summary); absent for controllers.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lineage: Option<LineageSummary>,
 }
 
 /// Short row name: "I" for ENV-I, else the scenario's name.
@@ -223,6 +256,23 @@ pub fn evaluate_jobs<F>(
 where
     F: Fn() -> Box<dyn Controller> + Sync,
 {
+    let eval_seed = |e, i| seed::eval_episode_seed(cfg.seed, e, i);
+    evaluate_seeded(cfg, jobs, &eval_seed, make_controller, on_episode)
+}
+
+/// [`evaluate_jobs`] with another source of episode seeds: `episode_seed(row,
+/// index)` (training's validation uses [`seed::validation_episode_seed`], so
+/// that checkpoint selection never sees an evaluation episode).
+pub fn evaluate_seeded<F>(
+    cfg: &EvalConfig,
+    jobs: &[(usize, usize)],
+    episode_seed: &(dyn Fn(usize, usize) -> u64 + Sync),
+    make_controller: F,
+    on_episode: &(dyn Fn() + Sync),
+) -> Result<Vec<EpisodeRecord>, EnvError>
+where
+    F: Fn() -> Box<dyn Controller> + Sync,
+{
     let results: Vec<Result<EpisodeRecord, EnvError>> = jobs
         .par_iter()
         .map_init(
@@ -238,7 +288,7 @@ where
             },
             |(envs, controller), &(e, i)| {
                 let env = &mut envs[e];
-                let spec = env.draw(seed::eval_episode_seed(cfg.seed, e, i))?;
+                let spec = env.draw(episode_seed(e, i))?;
                 let mut r = run_episode(env, controller.as_mut(), spec, i < cfg.keep_trajectories);
                 if let Ok(rec) = r.as_mut() {
                     rec.row = e;
@@ -274,7 +324,11 @@ pub fn summarize(cfg: &EvalConfig, policy: &str, algo: &str, records: &[EpisodeR
         mean_path_length_m: mean(|r| r.mean_path_length_m),
         mean_steps: mean(|r| r.mean_steps),
         mean_return: mean(|r| r.mean_return),
-    };
+        success_ci: None,
+        collision_ci: None,
+        trapped_ci: None,
+    }
+    .with_intervals();
     Report {
         policy: policy.to_string(),
         algo: algo.to_string(),
@@ -283,6 +337,7 @@ pub fn summarize(cfg: &EvalConfig, policy: &str, algo: &str, records: &[EpisodeR
         scale: cfg.knobs.scale,
         envs: rows,
         average,
+        lineage: None,
     }
 }
 
@@ -290,17 +345,17 @@ impl Report {
     /// The table printed on stdout.
     pub fn table(&self) -> String {
         let mut s = format!(
-            "{:<10} {:>8} {:>9} {:>10} {:>9} {:>10} {:>8}\n",
+            "{:<10} {:>8} {:>23} {:>23} {:>23} {:>10} {:>8}\n",
             "env", "episodes", "success", "collision", "trapped", "path_m", "steps"
         );
         let row = |name: &str, r: &EnvSummary| {
             format!(
-                "{:<10} {:>8} {:>8.2}% {:>9.2}% {:>8.2}% {:>10.1} {:>8.1}\n",
+                "{:<10} {:>8} {:>23} {:>23} {:>23} {:>10.1} {:>8.1}\n",
                 name,
                 r.episodes,
-                100.0 * r.success_rate,
-                100.0 * r.collision_rate,
-                100.0 * r.trapped_rate,
+                rate_cell(r.success_rate, r.success_ci),
+                rate_cell(r.collision_rate, r.collision_ci),
+                rate_cell(r.trapped_rate, r.trapped_ci),
                 r.mean_path_length_m,
                 r.mean_steps
             )
@@ -310,6 +365,19 @@ impl Report {
         }
         s.push_str(&row("average", &self.average));
         s
+    }
+}
+
+/// "98.25% [97.6, 98.7]": a rate and its interval, in percent.
+fn rate_cell(rate: f64, ci: Option<Interval>) -> String {
+    match ci {
+        Some(i) => format!(
+            "{:.2}% [{:.1}, {:.1}]",
+            100.0 * rate,
+            100.0 * i.lo,
+            100.0 * i.hi
+        ),
+        None => format!("{:.2}%", 100.0 * rate),
     }
 }
 
@@ -348,6 +416,39 @@ mod tests {
         let whole = summarize(&cfg, "reactive", "reactive", &all);
         assert_eq!(summarize(&cfg, "reactive", "reactive", &parts), whole);
         assert_eq!(whole.envs.len(), 2);
+    }
+
+    /// Every rate of the report carries its Wilson interval, the average's
+    /// over the pooled episodes; the table prints them.
+    #[test]
+    fn every_rate_has_its_wilson_interval() {
+        let cfg = config();
+        let make = || Box::new(Reactive::for_env(&cfg.env)) as Box<dyn Controller>;
+        let r = summarize(&cfg, "r", "r", &evaluate(&cfg, make, &|| {}).unwrap());
+        for row in r.envs.iter().chain([&r.average]) {
+            let n = row.episodes as u64;
+            for (rate, ci) in [
+                (row.success_rate, row.success_ci),
+                (row.collision_rate, row.collision_ci),
+                (row.trapped_rate, row.trapped_ci),
+            ] {
+                assert_eq!(ci, Some(stats::wilson95_of_rate(rate, n)));
+                let ci = ci.unwrap();
+                assert!(ci.lo <= rate && rate <= ci.hi, "{rate} outside {ci:?}");
+            }
+        }
+        assert_eq!(r.average.episodes, 6);
+        let table = r.table();
+        let i = r.average.success_ci.unwrap();
+        assert!(
+            table.contains(&format!("[{:.1}, {:.1}]", 100.0 * i.lo, 100.0 * i.hi)),
+            "{table}"
+        );
+        // Reports from before the intervals still read.
+        let mut v = serde_json::to_value(&r).unwrap();
+        v["average"].as_object_mut().unwrap().remove("success_ci");
+        let back: Report = serde_json::from_value(v).unwrap();
+        assert!(back.average.success_ci.is_none() && back.lineage.is_none());
     }
 
     #[test]

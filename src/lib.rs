@@ -9,7 +9,8 @@
 //! ([`plot`]); learning ([`learn`]: FRSVG(0), RSVG(0), DDPG) and the frozen
 //! policies it makes ([`policy`]); the MAVLink edge ([`link`]), the SITL emulator ([`sitl`]),
 //! the companion-computer bridge ([`bridge`]) with its missions ([`mission`]), the [`serve`] daemon, and the loopback [`demo`].
-//! Shared file helpers are in [`fsutil`], error types in [`error`].
+//! Shared file helpers are in [`fsutil`], error types in [`error`], the
+//! Wilson interval every rate is reported with in [`stats`].
 //! docs/architecture.md shows how data flows between them.
 #![deny(unused_must_use)]
 #![warn(missing_docs)]
@@ -33,6 +34,7 @@ pub mod seed;
 pub mod sensing;
 pub mod serve;
 pub mod sitl;
+pub mod stats;
 pub mod vehicle;
 pub mod world;
 

@@ -48,6 +48,8 @@ pub mod stream {
     pub const EXECUTION: u64 = NOISE + (1 << 28);
     /// Gymnasium-style resets without a seed: the episodes after a seeded one.
     pub const RESET: u64 = 6 << 32;
+    /// Held-out validation during training: per-episode seeds.
+    pub const VALIDATE: u64 = 7 << 32;
 }
 
 /// The generator of obstacle family `family` (its index in the scenario),
@@ -81,6 +83,21 @@ pub fn reset_episode_seed(reset_seed: u64, episode: u64) -> u64 {
 /// The seed of training episode `index` (even; see [`eval_episode_seed`]).
 pub fn training_episode_seed(train_seed: u64, index: u64) -> u64 {
     derive(train_seed, stream::TRAIN.wrapping_add(index)) & !1
+}
+
+/// The seed of validation episode `index` of environment `env_index`
+/// (training's held-out set, for checkpoint selection): even, so that it
+/// never is an evaluation seed ([`eval_episode_seed`], odd) whatever the
+/// evaluation seed; and from its own stream, apart from the training
+/// seeds ([`training_episode_seed`], also even) as any two streams of
+/// [`derive`] are: `validation_seed` is the config's, not the training
+/// seed, so that runs with different training seeds are scored on the
+/// same episodes. Checked over a large sample in the tests.
+pub fn validation_episode_seed(validation_seed: u64, env_index: usize, index: usize) -> u64 {
+    derive(
+        validation_seed,
+        stream::VALIDATE + ((env_index as u64) << 24) + index as u64,
+    ) & !1
 }
 
 /// A training episode's exploration noise.
@@ -146,6 +163,34 @@ mod tests {
         }
     }
 
+    /// Validation seeds are even (never an evaluation seed) and, over a
+    /// large sample, meet no training seed: 400 000 training seeds of four
+    /// training seeds against 40 000 validation seeds of two validation
+    /// seeds (a chance collision of two 63-bit values would take ~2^63 /
+    /// (400 000 x 40 000) = 5.8e8 such samples).
+    #[test]
+    fn validation_seeds_meet_neither_training_nor_evaluation_seeds() {
+        let mut training = std::collections::HashSet::new();
+        for s in [0, 1, 5, 7] {
+            training.extend((0..100_000).map(|k| training_episode_seed(s, k)));
+        }
+        let mut seen = std::collections::HashSet::new();
+        for v in [0, 1] {
+            for e in 0..4 {
+                for i in 0..5_000 {
+                    let x = validation_episode_seed(v, e, i);
+                    assert_eq!(x & 1, 0, "validation seeds are even");
+                    assert!(!training.contains(&x), "{x} is also a training seed");
+                    assert!(seen.insert(x), "{x} drawn twice");
+                }
+            }
+        }
+        assert_ne!(
+            validation_episode_seed(0, 0, 0),
+            validation_episode_seed(0, 1, 0)
+        );
+    }
+
     /// A seeded reset flies its seed; the unseeded ones after it differ.
     #[test]
     fn reset_seeds_start_at_the_given_seed() {
@@ -175,6 +220,7 @@ mod tests {
             NET_INIT,
             EXECUTION,
             RESET,
+            VALIDATE,
         ];
         for (i, a) in labels.iter().enumerate() {
             assert!(labels[i + 1..].iter().all(|b| a != b), "{a:#x} twice");

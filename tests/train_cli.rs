@@ -24,6 +24,18 @@ burn_in = 4
 update_every = 8
 "#;
 
+/// [`EASY`] validated every 4 episodes on 2 episodes of the full ENV-I,
+/// shipping the best candidate.
+fn validated() -> String {
+    format!(
+        "validate_every_episodes = 4\nvalidation_episodes = 2\nselect = \"best-validation\"\n{EASY}"
+    )
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
 fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
     let p = dir.join(name);
     std::fs::write(&p, text).unwrap();
@@ -93,6 +105,19 @@ fn bad_policy_files_exit_2_with_a_message() {
         "{}",
         String::from_utf8_lossy(&ok.stderr)
     );
+    // The report names the policy's lineage and gives every rate its interval.
+    let report = json(&tmp.path().join("e.json"));
+    assert_eq!(report["lineage"]["train_seed"], 5);
+    assert_eq!(report["lineage"]["episodes"], 4);
+    assert_eq!(report["lineage"]["segments"], 1);
+    assert_eq!(report["lineage"]["selected"], "episode 4 (last)");
+    let ci = &report["average"]["success_ci"];
+    assert!(ci["lo"].as_f64().unwrap() <= ci["hi"].as_f64().unwrap());
+    let stdout = String::from_utf8_lossy(&ok.stdout);
+    assert!(
+        stdout.contains("policy lineage: commit") && stdout.contains("train seed 5"),
+        "{stdout}"
+    );
     let copy = |name: &str| -> PathBuf {
         let w = tmp.path().join(format!("{name}.safetensors"));
         std::fs::copy(&good, &w).unwrap();
@@ -144,10 +169,87 @@ fn bad_policy_files_exit_2_with_a_message() {
     expect2(&tmp.path().join("missing.safetensors"), "missing");
 }
 
+/// The candidates of a run's validation.json without their wall times.
+fn candidates(dir: &Path) -> Vec<serde_json::Value> {
+    let v = json(&dir.join("validation.json"));
+    v["candidates"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| {
+            let mut c = c.clone();
+            c.as_object_mut().unwrap().remove("wall_s");
+            c
+        })
+        .collect()
+}
+
+/// A validated run's files: every candidate with its counts in
+/// validation.json, the best one shipped, the card's lineage naming it.
+fn check_validated_run(dir: &Path, episodes: u64) {
+    let file = json(&dir.join("validation.json"));
+    assert!(file["seeds"]
+        .as_str()
+        .unwrap()
+        .contains("validation_episode_seed"));
+    let cands = file["candidates"].as_array().unwrap();
+    let eps: Vec<u64> = cands
+        .iter()
+        .map(|c| c["episode"].as_u64().unwrap())
+        .collect();
+    assert!(eps.windows(2).all(|w| w[0] < w[1]), "{eps:?}");
+    assert_eq!(
+        eps.last(),
+        Some(&episodes),
+        "the last weights are a candidate"
+    );
+    for c in cands {
+        let row = &c["envs"][0];
+        assert_eq!(
+            (row["env"].as_str(), row["episodes"].as_u64()),
+            (Some("I"), Some(2))
+        );
+        let n: u64 = ["successes", "collisions", "trapped"]
+            .iter()
+            .map(|k| row[k].as_u64().unwrap())
+            .sum();
+        assert_eq!(n, 2, "{row}");
+        assert!(row["success_ci"]["hi"].as_f64().unwrap() > 0.0);
+    }
+    let card = json(&dir.join("frsvg0.json"));
+    let l = &card["lineage"];
+    let sel = &l["selection"];
+    assert_eq!(sel["rule"], "best-validation");
+    let chosen = cands
+        .iter()
+        .find(|c| c["episode"] == sel["episode"])
+        .expect("the shipped candidate is in the file");
+    let best = cands
+        .iter()
+        .map(|c| c["average"]["success_rate"].as_f64().unwrap())
+        .fold(0.0, f64::max);
+    assert_eq!(chosen["average"]["success_rate"].as_f64(), Some(best));
+    assert_eq!(card["weights_fnv1a64"], chosen["weights_fnv1a64"]);
+    assert_eq!(card["training"]["episodes"], sel["episode"]);
+    assert_eq!(l["episodes"].as_u64(), Some(episodes));
+    let v = &l["validation"];
+    let bytes = std::fs::read(dir.join("validation.json")).unwrap();
+    assert_eq!(
+        v["file_fnv1a64"].as_str().unwrap(),
+        format!("{:016x}", navbridge::policy::file::fnv1a64(&bytes))
+    );
+    assert_eq!(v["candidates"].as_array().unwrap().len(), cands.len());
+    let seg = &l["segments"][0];
+    assert_eq!(seg["from_episode"], 0);
+    assert_eq!(seg["config"]["validate_every_episodes"], 4);
+    assert_eq!(seg["worlds"][0]["name"], "ENV-I");
+    assert_eq!(seg["stages"][0]["scale"].as_f64(), Some(0.05));
+}
+
 #[test]
 fn same_seed_same_curve_and_a_killed_run_resumes() {
     let tmp = tempfile::tempdir().unwrap();
-    let cfg = write(tmp.path(), "easy.toml", EASY);
+    let cfg = write(tmp.path(), "easy.toml", &validated());
     let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
     for d in [&a, &b] {
         let o = train(d, &cfg, 12, &[]);
@@ -162,6 +264,13 @@ fn same_seed_same_curve_and_a_killed_run_resumes() {
         std::fs::read(a.join("frsvg0.safetensors")).unwrap(),
         std::fs::read(b.join("frsvg0.safetensors")).unwrap()
     );
+    check_validated_run(&a, 12);
+    assert_eq!(
+        candidates(&a),
+        candidates(&b),
+        "same seed, other validation"
+    );
+    assert_eq!(candidates(&a).len(), 3, "episodes 4, 8, 12");
 
     // Kill a run once its first checkpoint is on disk, then resume it.
     let c = tmp.path().join("c");
@@ -202,10 +311,36 @@ fn same_seed_same_curve_and_a_killed_run_resumes() {
     assert_eq!(eps, (1..=done + 6).collect::<Vec<_>>());
     // The resumed run started from the checkpoint, not from scratch: its
     // update counter continues.
-    let card: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(c.join("frsvg0.json")).unwrap()).unwrap();
-    assert_eq!(card["training"]["episodes"].as_u64(), Some(done + 6));
-    assert!(card["training"]["updates"].as_u64().unwrap() > counters["updates"].as_u64().unwrap());
+    let last = candidates(&c).last().unwrap().clone();
+    assert_eq!(last["episode"].as_u64(), Some(done + 6));
+    assert!(last["updates"].as_u64().unwrap() > counters["updates"].as_u64().unwrap());
+    let card = json(&c.join("frsvg0.json"));
+    assert_eq!(card["lineage"]["episodes"].as_u64(), Some(done + 6));
+    assert!(card["lineage"]["segments"][1]["commit"].is_string());
+    let segs: Vec<(u64, u64)> = card["lineage"]["segments"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| {
+            let e = |k: &str| s[k].as_u64().unwrap();
+            (e("from_episode"), e("to_episode"))
+        })
+        .collect();
+    assert_eq!(
+        segs,
+        [(0, done), (done, done + 6)],
+        "the resume is a segment"
+    );
+    check_validated_run(&c, done + 6);
+    // A validation to ship the best candidate from is required.
+    let bad = write(
+        tmp.path(),
+        "bad.toml",
+        &format!("select = \"best-validation\"\n{EASY}"),
+    );
+    let o = train(&tmp.path().join("bad"), &bad, 4, &[]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("select"));
     // Resuming where there is no checkpoint is bad input.
     let o = train(&tmp.path().join("none"), &cfg, 5, &["--resume"]);
     assert_eq!(o.status.code(), Some(2));

@@ -87,7 +87,11 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let records = pool.install(|| eval::evaluate(&plan.cfg, make, &|| bar.inc(1)))?;
     bar.finish_and_clear();
     let (name, algo) = plan.flier.report_names();
-    let report = eval::summarize(&plan.cfg, &name, &algo, &records);
+    let mut report = eval::summarize(&plan.cfg, &name, &algo, &records);
+    report.lineage = plan.flier.policy().and_then(|p| p.card().lineage_summary());
+    if let Some(l) = &report.lineage {
+        println!("{}", l.line());
+    }
     if a.record_in_card {
         record_in_card(&plan, &report, a.execution)?;
     }

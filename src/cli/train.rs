@@ -135,12 +135,15 @@ fn print_summary(summary: &TrainSummary) {
         t.wall_time_s,
         summary.policy.display()
     );
-    if let Some(e) = &summary.card.evaluation {
-        println!(
-            "evaluation: success {:.1}% collision {:.1}% trapped {:.1}%",
-            100.0 * e.average.success_rate,
-            100.0 * e.average.collision_rate,
-            100.0 * e.average.trapped_rate
-        );
+    if let Some(l) = &summary.card.lineage {
+        if let Some(v) = &l.validation {
+            println!(
+                "validated {} candidates: {} (seeds: validation_seed {})",
+                v.candidates.len(),
+                v.file,
+                v.validation_seed
+            );
+        }
+        println!("shipped ({}): {}", l.selection.rule, l.selection.reason);
     }
 }

@@ -23,6 +23,7 @@ use crate::learn::agent::{ActorCritic, Losses};
 use crate::learn::error::LearnError;
 use crate::learn::replay::Replay;
 use crate::policy::file;
+use crate::policy::lineage::Segment;
 
 /// The commit record.
 const COUNTERS: &str = "counters.json";
@@ -52,6 +53,11 @@ pub(crate) struct Counters {
     /// Save count; names this checkpoint's files (0: the older fixed names).
     #[serde(default)]
     pub generation: u64,
+    /// The run's segments so far (the first run, then each resume), the
+    /// card's lineage (absent in older checkpoints: one is made up from
+    /// `config_toml` on resume).
+    #[serde(default)]
+    pub segments: Vec<Segment>,
 }
 
 fn state_file(generation: u64) -> String {

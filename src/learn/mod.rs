@@ -3,7 +3,8 @@
 //! it happens. They share the networks and the halves of an update
 //! ([`agent`]), the history replay ([`replay`]), and the harness: the
 //! training loop ([`train`]), the environment workers (`workers`),
-//! checkpoints (`checkpoint`), progress and metrics ([`progress`],
+//! checkpoints (`checkpoint`), held-out validation and checkpoint
+//! selection ([`validation`]), progress and metrics ([`progress`],
 //! [`metrics`]), and the errors ([`error`]).
 
 pub mod agent;
@@ -13,9 +14,11 @@ pub mod error;
 pub mod frsvg0;
 pub mod metrics;
 pub mod progress;
+mod provenance;
 pub mod replay;
 pub mod rsvg0;
 pub mod train;
+pub mod validation;
 mod workers;
 
 use rand_chacha::ChaCha8Rng;
@@ -147,6 +150,42 @@ impl Algo {
     }
 }
 
+/// Which weights a run ships (`select`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Select {
+    /// The last weights of the run (what every run did before).
+    #[default]
+    Last,
+    /// The candidate with the best held-out validation score.
+    BestValidation,
+}
+
+impl Select {
+    /// Its config spelling.
+    pub fn name(self) -> &'static str {
+        match self {
+            Select::Last => "last",
+            Select::BestValidation => "best-validation",
+        }
+    }
+
+    fn is_last(&self) -> bool {
+        *self == Select::Last
+    }
+}
+
+fn is_zero_u64(v: &u64) -> bool {
+    *v == 0
+}
+
+fn is_default_validation_episodes(v: &usize) -> bool {
+    *v == DEFAULT_VALIDATION_EPISODES
+}
+
+/// Validation episodes per environment per candidate unless configured.
+pub const DEFAULT_VALIDATION_EPISODES: usize = 100;
+
 /// A curriculum stage: easier worlds until an episode count.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -192,8 +231,25 @@ pub struct TrainConfig {
     pub warmup_steps: usize,
     /// Checkpoint after every this many finished episodes.
     pub checkpoint_every_episodes: u64,
-    /// Episodes per environment of the evaluation run at the end (0: none).
+    /// Episodes per environment of a validation of the last weights at the
+    /// end (0: none; only without `validate_every_episodes`). It used to fly
+    /// the evaluation seeds of `eval --seed SEED`; it now flies validation
+    /// seeds, like every candidate.
     pub eval_episodes: usize,
+    /// Validate a candidate every this many episodes, at a checkpoint, and
+    /// at the end (0: no validation during training).
+    #[serde(skip_serializing_if = "is_zero_u64")]
+    pub validate_every_episodes: u64,
+    /// Validation episodes per environment per candidate (full task, mean action).
+    #[serde(skip_serializing_if = "is_default_validation_episodes")]
+    pub validation_episodes: usize,
+    /// Seed of the validation episodes (`seed::validation_episode_seed`):
+    /// its own, so that runs of different training seeds are scored alike.
+    #[serde(skip_serializing_if = "is_zero_u64")]
+    pub validation_seed: u64,
+    /// Which weights to ship: "last" or "best-validation".
+    #[serde(skip_serializing_if = "Select::is_last")]
+    pub select: Select,
     /// Curriculum stages, in order; after the last, the full task.
     pub curriculum: Vec<Stage>,
     /// Environment constants.
@@ -222,6 +278,10 @@ impl Default for TrainConfig {
             warmup_steps: 2_000,
             checkpoint_every_episodes: 50,
             eval_episodes: 0,
+            validate_every_episodes: 0,
+            validation_episodes: DEFAULT_VALIDATION_EPISODES,
+            validation_seed: 0,
+            select: Select::Last,
             curriculum: vec![],
             env: EnvConfig::default(),
             update: UpdateConfig::default(),
@@ -290,6 +350,7 @@ impl TrainConfig {
                 "gamma and tau must be in [0, 1], learning rates positive",
             ));
         }
+        self.check_validation()?;
         let mut last = 0;
         for (i, s) in self.curriculum.iter().enumerate() {
             if s.until_episode <= last && i > 0 {
@@ -314,5 +375,112 @@ impl TrainConfig {
             }
         }
         Ok(TrainConfig { env, ..self })
+    }
+
+    /// Validation and selection settings that cannot work together.
+    fn check_validation(&self) -> Result<(), InputError> {
+        let validating = self.validate_every_episodes > 0;
+        if validating && self.validation_episodes == 0 {
+            return Err(InputError::invalid(
+                "validation_episodes",
+                "must be at least 1 when validate_every_episodes is set",
+            ));
+        }
+        if validating && self.eval_episodes > 0 {
+            return Err(InputError::invalid(
+                "eval_episodes",
+                "the end-of-run validation is validation_episodes when validate_every_episodes is set: drop eval_episodes",
+            ));
+        }
+        if self.select == Select::BestValidation && !validating {
+            return Err(InputError::invalid(
+                "select",
+                "\"best-validation\" needs validate_every_episodes of at least 1",
+            ));
+        }
+        Ok(())
+    }
+
+    /// Validation episodes per environment per candidate, and how often
+    /// (None: the run does not validate).
+    pub fn validation_plan(&self) -> Option<(usize, u64)> {
+        if self.validate_every_episodes > 0 {
+            Some((self.validation_episodes, self.validate_every_episodes))
+        } else if self.eval_episodes > 0 {
+            Some((self.eval_episodes, u64::MAX))
+        } else {
+            None
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn refused(cfg: TrainConfig, field: &str) {
+        let e = cfg.validated().unwrap_err();
+        assert!(e.to_string().contains(field), "{e}");
+        assert!(crate::error::Blame::is_input(&e));
+    }
+
+    #[test]
+    fn validation_settings_that_cannot_work_are_refused() {
+        let ok = TrainConfig {
+            validate_every_episodes: 50,
+            select: Select::BestValidation,
+            ..TrainConfig::default()
+        };
+        assert_eq!(
+            ok.clone().validated().unwrap().validation_plan(),
+            Some((100, 50))
+        );
+        refused(
+            TrainConfig {
+                validate_every_episodes: 0,
+                ..ok.clone()
+            },
+            "select",
+        );
+        refused(
+            TrainConfig {
+                validation_episodes: 0,
+                ..ok.clone()
+            },
+            "validation_episodes",
+        );
+        refused(
+            TrainConfig {
+                eval_episodes: 10,
+                ..ok.clone()
+            },
+            "eval_episodes",
+        );
+        let end_only = TrainConfig {
+            eval_episodes: 10,
+            ..TrainConfig::default()
+        };
+        assert_eq!(end_only.validation_plan(), Some((10, u64::MAX)));
+        assert_eq!(TrainConfig::default().validation_plan(), None);
+    }
+
+    /// A config without the new fields writes what it wrote before, and an
+    /// unknown `select` is refused by name.
+    #[test]
+    fn old_configs_are_written_as_before_and_bad_select_is_named() {
+        let text = toml::to_string(&TrainConfig::default()).unwrap();
+        for key in [
+            "validate_every_episodes",
+            "validation_episodes",
+            "validation_seed",
+            "select",
+        ] {
+            assert!(!text.contains(key), "{key} in {text}");
+        }
+        let cfg: TrainConfig =
+            toml::from_str("validate_every_episodes = 5\nselect = \"best-validation\"").unwrap();
+        assert_eq!(cfg.select, Select::BestValidation);
+        let e = toml::from_str::<TrainConfig>("select = \"best\"").unwrap_err();
+        assert!(e.to_string().contains("best-validation"), "{e}");
     }
 }

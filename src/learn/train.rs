@@ -22,19 +22,19 @@
 use std::path::{Path, PathBuf};
 
 use crate::error::InputError;
-use crate::eval::{self, EvalConfig};
 use crate::learn::agent::{ActorCritic, Losses};
 use crate::learn::checkpoint::{self, Counters};
 use crate::learn::metrics;
 use crate::learn::progress::{remember, Reporter};
+use crate::learn::provenance;
 use crate::learn::replay::{Episode, Replay};
+use crate::learn::validation::{self, At, Validator};
 use crate::learn::workers::{stage_of, Workers};
-use crate::learn::{Algorithm, TrainConfig};
-use crate::policy::file::{self, EvaluationCard, PolicyCard, TrainingCard};
+use crate::learn::{Algorithm, Select, TrainConfig};
+use crate::policy::file::{self, PolicyCard, TrainingCard};
+use crate::policy::lineage::Lineage;
 use crate::policy::net::NetConfig;
-use crate::policy::Policy;
 use crate::seed;
-use crate::world::generate::Knobs;
 use crate::world::{EnvKind, Scenario};
 
 pub use crate::learn::error::LearnError;
@@ -75,6 +75,15 @@ pub fn train(
             threads: cfg.threads,
             source,
         })?;
+    let mut validator = Validator::new(&cfg, &scenarios, out, resume, c.episodes)?;
+    // The card a candidate flies with (its checks need one; not written).
+    let vcard = PolicyCard::new(
+        learner.algo.name(),
+        &net,
+        &cfg.env,
+        TrainingCard::default(),
+        String::new(),
+    );
     let in_flight = std::mem::take(&mut c.in_flight);
     let mut workers = Workers::start(
         &cfg,
@@ -88,6 +97,13 @@ pub fn train(
     let (stochastic, noise) = (learner.algo.stochastic(), learner.algo.exploration_noise());
     let mut last_checkpoint = c.episodes;
     let mut progress = Progress::default();
+    // A resumed run whose checkpoint was due for a validation it did not
+    // live to finish validates it now (same weights, same score).
+    if let Some(v) = validator.as_mut() {
+        if v.due(c.episodes) {
+            validate(v, &vcard, &learner, &c, report.wall_s(), &pool)?;
+        }
+    }
 
     while c.episodes < cfg.episodes {
         let finished = workers.step(&learner.ac, stochastic, noise)?;
@@ -109,22 +125,29 @@ pub fn train(
         if finished.is_empty() {
             continue;
         }
-        learner.sync(&mut c, &workers, report.wall_s());
+        learner.sync(&mut c, &workers, report.wall_s(), &cfg);
         progress = report.progress(&c, cfg.episodes, learner.losses, stage);
         on_progress(&progress);
         let due = c.episodes - last_checkpoint >= cfg.checkpoint_every_episodes;
-        if due || c.episodes >= cfg.episodes {
+        let validating = validator.as_ref().is_some_and(|v| v.due(c.episodes));
+        if due || validating || c.episodes >= cfg.episodes {
             report.flush()?;
             checkpoint::save(out, &learner.ac, &learner.replay, &mut c)?;
             let _ = report.plot();
             last_checkpoint = c.episodes;
         }
+        if let Some(v) = validator.as_mut().filter(|_| validating) {
+            validate(v, &vcard, &learner, &c, report.wall_s(), &pool)?;
+        }
     }
     report.flush()?;
-    learner.sync(&mut c, &workers, report.wall_s());
+    learner.sync(&mut c, &workers, report.wall_s(), &cfg);
     checkpoint::save(out, &learner.ac, &learner.replay, &mut c)?;
     report.plot()?;
-    let (policy, card) = write_policy(&cfg, &net, &learner, &c, out, &scenarios, &pool)?;
+    if let Some(v) = validator.as_mut().filter(|v| !v.has(c.episodes)) {
+        validate(v, &vcard, &learner, &c, report.wall_s(), &pool)?;
+    }
+    let (policy, card) = write_policy(&cfg, &net, &learner, &c, out, validator.as_ref())?;
     Ok(TrainSummary {
         policy,
         card,
@@ -166,7 +189,11 @@ impl Learner {
             seed::network_seed(cfg.seed),
         )?;
         let (replay, mut c) = if resume {
-            let (r, c) = checkpoint::load(out, &mut ac)?;
+            let (r, mut c) = checkpoint::load(out, &mut ac)?;
+            if c.segments.is_empty() {
+                c.segments
+                    .push(provenance::legacy_segment(&c.config_toml, c.episodes));
+            }
             metrics::truncate(&out.join("metrics.csv"), c.episodes)?;
             algo.set_pending_steps(c.pending_steps);
             tracing::info!(
@@ -180,6 +207,7 @@ impl Learner {
             (Replay::new(cfg.replay_capacity_steps), Counters::default())
         };
         c.config_toml = config_toml.clone();
+        c.segments.push(provenance::start_segment(cfg, c.episodes));
         let path = out.join("config.toml");
         std::fs::write(&path, &config_toml).map_err(werr(&path))?;
         let learner = Learner {
@@ -242,7 +270,8 @@ impl Learner {
     }
 
     /// Copies what a checkpoint needs from the learner and workers into `c`.
-    fn sync(&self, c: &mut Counters, workers: &Workers, wall_s: f64) {
+    fn sync(&self, c: &mut Counters, workers: &Workers, wall_s: f64, cfg: &TrainConfig) {
+        provenance::close_segment(&mut c.segments, cfg, c.episodes);
         c.wall_s = wall_s;
         c.updates = self.ac.updates;
         c.rng_draws = self.draws;
@@ -252,20 +281,45 @@ impl Learner {
     }
 }
 
-/// Writes the final policy file and its card, evaluated when the config
-/// asks for it.
+/// Validates the learner's actor as a candidate at `c`'s counters.
+fn validate(
+    v: &mut Validator,
+    card: &PolicyCard,
+    learner: &Learner,
+    c: &Counters,
+    wall_s: f64,
+    pool: &rayon::ThreadPool,
+) -> Result<(), LearnError> {
+    let at = At {
+        episode: c.episodes,
+        env_steps: c.env_steps,
+        updates: learner.ac.updates,
+        wall_s,
+    };
+    let tensors = learner.ac.actor_tensors()?;
+    let done = v.validate(card, &tensors, at, pool)?;
+    tracing::info!(
+        episode = done.episode,
+        success = done.average.summary.success_rate,
+        collision = done.average.summary.collision_rate,
+        "validated a candidate"
+    );
+    Ok(())
+}
+
+/// Writes the policy file the config selects and its card with the
+/// lineage: the last weights, or the best validated candidate's (whose
+/// `training` counts are then the candidate's; the lineage has the run's).
 fn write_policy(
     cfg: &TrainConfig,
     net: &NetConfig,
     learner: &Learner,
     c: &Counters,
     out: &Path,
-    scenarios: &[Scenario],
-    pool: &rayon::ThreadPool,
+    validator: Option<&Validator>,
 ) -> Result<(PathBuf, PolicyCard), LearnError> {
     let name = learner.algo.name();
-    let tensors = learner.ac.actor_tensors()?;
-    let training = TrainingCard {
+    let mut training = TrainingCard {
         config: serde_json::to_value(cfg)
             .map_err(|e| InputError::invalid("config", e.to_string()))?,
         seed: cfg.seed,
@@ -274,41 +328,32 @@ fn write_policy(
         updates: learner.ac.updates,
         wall_time_s: c.wall_s,
     };
-    let card = PolicyCard::new(name, net, &cfg.env, training, git_commit());
-    let path = out.join(format!("{name}.safetensors"));
-    let mut card = file::save(&path, &tensors, &card)?;
-    if cfg.eval_episodes == 0 {
-        return Ok((path, card));
-    }
-    let ecfg = EvalConfig {
-        scenarios: scenarios.to_vec(),
-        episodes: cfg.eval_episodes,
-        seed: cfg.seed,
-        knobs: Knobs::default(),
-        env: cfg.env.clone(),
-        keep_trajectories: 0,
+    let tensors = match (cfg.select, validator) {
+        (Select::BestValidation, Some(v)) => {
+            let (best, tensors) = v.best_tensors()?;
+            training.episodes = best.episode;
+            training.env_steps = best.env_steps;
+            training.updates = best.updates;
+            training.wall_time_s = best.wall_s;
+            tensors
+        }
+        _ => learner.ac.actor_tensors()?,
     };
-    let policy = Policy::from_tensors(card.clone(), tensors)?;
-    let records = pool.install(|| eval::evaluate(&ecfg, || Box::new(policy.clone()), &|| {}))?;
-    let report = eval::summarize(&ecfg, &path.display().to_string(), name, &records);
-    card.evaluation = Some(EvaluationCard {
-        seed: ecfg.seed,
-        envs: report.envs,
-        average: report.average,
-        setup: None,
+    let commit = c
+        .segments
+        .last()
+        .map_or_else(|| "unknown".into(), |s| s.commit.clone());
+    let mut card = PolicyCard::new(name, net, &cfg.env, training, commit);
+    card.lineage = Some(Lineage {
+        train_seed: cfg.seed,
+        episodes: c.episodes,
+        segments: c.segments.clone(),
+        validation: validator.map(Validator::record).transpose()?,
+        selection: validation::selection(cfg.select, c.episodes, validator),
     });
-    file::write_card(&file::card_path(&path), &card)?;
+    let path = out.join(format!("{name}.safetensors"));
+    let card = file::save(&path, &tensors, &card)?;
     Ok((path, card))
-}
-
-fn git_commit() -> String {
-    std::process::Command::new("git")
-        .args(["rev-parse", "--short=12", "HEAD"])
-        .output()
-        .ok()
-        .filter(|o| o.status.success())
-        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
-        .unwrap_or_else(|| "unknown".into())
 }
 
 fn werr(path: &Path) -> impl Fn(std::io::Error) -> InputError + '_ {

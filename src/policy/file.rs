@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::eval::EnvSummary;
 use crate::observation::{Normalisation, LAYOUT_VERSION, OBS_DIM};
+pub use crate::policy::lineage::{Lineage, LineageSummary};
 use crate::policy::net::{NetConfig, ACT_DIM};
 use crate::vehicle::VehicleConfig;
 
@@ -169,6 +170,10 @@ pub struct PolicyCard {
     /// Evaluation summary (average over environments), if evaluated.
     #[serde(default)]
     pub evaluation: Option<EvaluationCard>,
+    /// Where the weights came from: segments, stages, worlds, validation,
+    /// selection (absent in cards from before it was recorded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lineage: Option<Lineage>,
 }
 
 impl PolicyCard {
@@ -199,7 +204,34 @@ impl PolicyCard {
             commit,
             weights_fnv1a64: String::new(),
             evaluation: None,
+            lineage: None,
         }
+    }
+
+    /// What `eval` reports of where this policy came from: the lineage's
+    /// when recorded, else the older card's commit, seed and episodes;
+    /// None for an untrained card (no training config).
+    pub fn lineage_summary(&self) -> Option<LineageSummary> {
+        if self.training.config.is_null() {
+            return None;
+        }
+        let mut s = LineageSummary {
+            commit: self.commit.clone(),
+            dirty: None,
+            train_seed: self.training.seed,
+            episodes: self.training.episodes,
+            segments: None,
+            selected: None,
+        };
+        if let Some(l) = &self.lineage {
+            s.dirty = l.segments.last().and_then(|g| g.dirty);
+            s.segments = Some(l.segments.len());
+            s.selected = Some(format!(
+                "episode {} ({})",
+                l.selection.episode, l.selection.rule
+            ));
+        }
+        Some(s)
     }
 
     /// Checks that the policy in `path` with this card was made for the
@@ -526,6 +558,33 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(msg.contains("action scales"), "{msg}");
+    }
+
+    /// The bundled card predates the lineage: it loads, and `eval` still
+    /// gets its commit, seed and episodes.
+    #[test]
+    fn cards_without_a_lineage_still_load() {
+        let text = include_str!("../../policies/frsvg0.json");
+        assert!(!text.contains("\"lineage\""));
+        let card = parse_card(text, Path::new("policies/frsvg0.json")).unwrap();
+        assert!(card.lineage.is_none());
+        let s = card.lineage_summary().unwrap();
+        assert_eq!(
+            (s.commit.as_str(), s.train_seed, s.episodes),
+            (
+                card.commit.as_str(),
+                card.training.seed,
+                card.training.episodes
+            )
+        );
+        assert!(s.episodes > 0 && s.segments.is_none());
+        assert!(s.line().contains(&card.commit), "{}", s.line());
+        // An untrained card has no lineage to report.
+        assert!(card_for_test().lineage_summary().is_none());
+    }
+
+    fn card_for_test() -> PolicyCard {
+        card(&EnvConfig::default())
     }
 
     #[test]

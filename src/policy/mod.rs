@@ -1,4 +1,5 @@
-//! Learned policies: the networks ([`net`]), the frozen file ([`file`]),
+//! Learned policies: the networks ([`net`]), the frozen file ([`file`])
+//! with its card's record of where the weights came from ([`lineage`]),
 //! and [`Policy`], the one inference type that `eval`, `demo` and `fly` use.
 //!
 //! Inference is built from plain (detached) tensors read from the file, so
@@ -8,6 +9,7 @@
 //! slower with more.
 
 pub mod file;
+pub mod lineage;
 pub mod lstm_kernel;
 pub(crate) mod lstm_op;
 pub mod net;

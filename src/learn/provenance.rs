@@ -1,0 +1,168 @@
+//! What a run records of where its weights came from: the segments (the
+//! first run and each `--resume`, kept in the checkpoint's counters), each
+//! with its commit and dirty flag, episode range, full config, curriculum
+//! stages and worlds; assembled into the card's
+//! [`Lineage`](crate::policy::lineage::Lineage) at the end.
+
+use crate::learn::{Stage, TrainConfig};
+use crate::policy::file;
+use crate::policy::lineage::{Segment, StageSpan, WorldRecord};
+use crate::world::EnvKind;
+
+/// The commit of the checkout in the working directory ("unknown" outside
+/// one) and whether its tracked files differ from it (None: unknown).
+pub(crate) fn checkout() -> (String, Option<bool>) {
+    let git = |args: &[&str]| {
+        std::process::Command::new("git")
+            .args(args)
+            .output()
+            .ok()
+            .filter(|o| o.status.success())
+            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+    };
+    match git(&["rev-parse", "--short=12", "HEAD"]) {
+        Some(commit) => {
+            let dirty =
+                git(&["status", "--porcelain", "--untracked-files=no"]).map(|s| !s.is_empty());
+            (commit, dirty)
+        }
+        None => ("unknown".into(), None),
+    }
+}
+
+/// A segment that starts at episode `from` under `cfg`.
+pub(crate) fn start_segment(cfg: &TrainConfig, from: u64) -> Segment {
+    let (commit, dirty) = checkout();
+    Segment {
+        commit,
+        dirty,
+        from_episode: from,
+        to_episode: from,
+        config: serde_json::to_value(cfg).unwrap_or(serde_json::Value::Null),
+        stages: vec![],
+        worlds: worlds(&cfg.envs),
+    }
+}
+
+/// The segment of a checkpoint written before segments were recorded:
+/// episodes 0..`to` under the config the checkpoint kept (its commit
+/// unknown).
+pub(crate) fn legacy_segment(config_toml: &str, to: u64) -> Segment {
+    let cfg: Option<TrainConfig> = toml::from_str(config_toml).ok();
+    let mut s = Segment {
+        commit: "unknown (trained before lineage was recorded)".into(),
+        dirty: None,
+        from_episode: 0,
+        to_episode: to,
+        config: cfg
+            .as_ref()
+            .and_then(|c| serde_json::to_value(c).ok())
+            .unwrap_or(serde_json::Value::Null),
+        stages: vec![],
+        worlds: cfg.as_ref().map(|c| worlds(&c.envs)).unwrap_or_default(),
+    };
+    if let Some(c) = &cfg {
+        s.stages = stage_spans(c, 0, to);
+    }
+    s
+}
+
+/// Ends the current (last) segment at episode `to` under `cfg`.
+pub(crate) fn close_segment(segments: &mut [Segment], cfg: &TrainConfig, to: u64) {
+    if let Some(s) = segments.last_mut() {
+        s.to_episode = to;
+        s.stages = stage_spans(cfg, s.from_episode, to);
+    }
+}
+
+/// The curriculum stages (then the full task) that fall in episodes
+/// `from..to`, with their knobs.
+pub(crate) fn stage_spans(cfg: &TrainConfig, from: u64, to: u64) -> Vec<StageSpan> {
+    let full = Stage {
+        until_episode: u64::MAX,
+        density: 1.0,
+        scale: 1.0,
+        max_time_s: None,
+    };
+    let mut start = 0;
+    let mut out = vec![];
+    for (i, s) in cfg.curriculum.iter().chain([&full]).enumerate() {
+        let (lo, hi) = (start.max(from), s.until_episode.min(to));
+        if lo < hi {
+            out.push(StageSpan {
+                stage: i,
+                from_episode: lo,
+                until_episode: hi,
+                density: s.density,
+                scale: s.scale,
+                max_time_s: s.max_time_s.unwrap_or(cfg.env.max_time_s),
+            });
+        }
+        start = s.until_episode;
+        if start >= to {
+            break;
+        }
+    }
+    out
+}
+
+/// The built-in worlds of an environment list, each with the hash of its
+/// parsed content.
+fn worlds(envs: &str) -> Vec<WorldRecord> {
+    EnvKind::parse_list(envs)
+        .unwrap_or_default()
+        .into_iter()
+        .map(|k| {
+            let s = k.scenario();
+            let json = serde_json::to_vec(&s).unwrap_or_default();
+            WorldRecord {
+                name: s.name.clone(),
+                source: format!("{} (built in)", k.file_name()),
+                content_fnv1a64: format!("{:016x}", file::fnv1a64(&json)),
+            }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stage_spans_cut_the_curriculum_to_a_segment() {
+        let cfg: TrainConfig = toml::from_str(
+            "curriculum = [{ until_episode = 10, density = 0.0, scale = 0.05, max_time_s = 60.0 }, { until_episode = 30, density = 0.5 }]",
+        )
+        .unwrap();
+        let all = stage_spans(&cfg, 0, 50);
+        let ranges: Vec<(usize, u64, u64)> = all
+            .iter()
+            .map(|s| (s.stage, s.from_episode, s.until_episode))
+            .collect();
+        assert_eq!(ranges, [(0, 0, 10), (1, 10, 30), (2, 30, 50)]);
+        assert_eq!((all[0].max_time_s, all[1].max_time_s), (60.0, 300.0));
+        assert_eq!((all[2].density, all[2].scale), (1.0, 1.0));
+        let resumed = stage_spans(&cfg, 20, 25);
+        assert_eq!(resumed.len(), 1);
+        assert_eq!((resumed[0].stage, resumed[0].from_episode), (1, 20));
+        assert!(stage_spans(&cfg, 7, 7).is_empty());
+    }
+
+    #[test]
+    fn worlds_are_named_and_hashed_and_a_legacy_checkpoint_gets_a_segment() {
+        let w = worlds("I,IV");
+        assert_eq!(w.len(), 2);
+        assert_eq!(w[0].name, "ENV-I");
+        assert_ne!(w[0].content_fnv1a64, w[1].content_fnv1a64);
+        assert_eq!(w, worlds("I,IV"), "the hash is stable");
+        let cfg = TrainConfig::default();
+        let s = legacy_segment(&toml::to_string(&cfg).unwrap(), 40);
+        assert_eq!((s.from_episode, s.to_episode, s.dirty), (0, 40, None));
+        assert_eq!(s.config, serde_json::to_value(&cfg).unwrap());
+        assert_eq!(s.worlds.len(), 4);
+        assert_eq!(
+            legacy_segment("not toml [", 3).config,
+            serde_json::Value::Null
+        );
+    }
+}

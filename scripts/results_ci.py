@@ -38,7 +38,9 @@ def wilson95(hits: int, n: int) -> tuple[float, float]:
     d = 1 + z2 / n
     c = (p + z2 / (2 * n)) / d
     h = Z95 / d * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n))
-    return max(0.0, c - h), min(1.0, c + h)
+    lo = 0.0 if hits == 0 else max(0.0, c - h)
+    hi = 1.0 if hits >= n else min(1.0, c + h)
+    return lo, hi
 
 
 def cell(row: dict, rate: str, digits: int = 2) -> str:

@@ -32,9 +32,10 @@ pub fn wilson95(hits: u64, n: u64) -> Interval {
     let denom = 1.0 + z2 / n;
     let centre = (p + z2 / (2.0 * n)) / denom;
     let half = Z95 / denom * (p * (1.0 - p) / n + z2 / (4.0 * n * n)).sqrt();
+    // At 0 or n hits the ends are exactly 0 or 1 (rounding leaves 1e-16).
     Interval {
-        lo: (centre - half).max(0.0),
-        hi: (centre + half).min(1.0),
+        lo: if k == 0.0 { 0.0 } else { (centre - half).max(0.0) },
+        hi: if k == n { 1.0 } else { (centre + half).min(1.0) },
     }
 }
 
@@ -70,6 +71,7 @@ mod tests {
     fn edge_cases_stay_inside_the_unit_interval() {
         assert_eq!(wilson95(0, 0), Interval { lo: 0.0, hi: 1.0 });
         assert_eq!(wilson95(12, 10), wilson95(10, 10));
+        assert_eq!((wilson95(0, 7).lo, wilson95(7, 7).hi), (0.0, 1.0));
         let i = wilson95_of_rate(0.9825, 2000);
         assert!(i.lo < 0.9825 && 0.9825 < i.hi && i.hi <= 1.0);
         // 1965/2000, the SB3 table's FRSVG(0) average: [97.6, 98.7] %

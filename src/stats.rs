@@ -33,9 +33,11 @@ pub fn wilson95(hits: u64, n: u64) -> Interval {
     let centre = (p + z2 / (2.0 * n)) / denom;
     let half = Z95 / denom * (p * (1.0 - p) / n + z2 / (4.0 * n * n)).sqrt();
     // At 0 or n hits the ends are exactly 0 or 1 (rounding leaves 1e-16).
+    let lo = if k == 0.0 { 0.0 } else { centre - half };
+    let hi = if k == n { 1.0 } else { centre + half };
     Interval {
-        lo: if k == 0.0 { 0.0 } else { (centre - half).max(0.0) },
-        hi: if k == n { 1.0 } else { (centre + half).min(1.0) },
+        lo: lo.max(0.0),
+        hi: hi.min(1.0),
     }
 }
 

@@ -1,8 +1,8 @@
 //! Learning benchmarks: the policy's batch-1 step (LSTM state carried) for
 //! the default and paper presets against a hand-written matrix-vector
 //! forward of the same weights (the floor); one training update with
-//! candle's LSTM and the fused one, its phases, and its hand-written floor
-//! (`floor.rs`); steady-state environment steps per second in the training
+//! candle's LSTM, the fused one and the native engine (on 1 and 2
+//! threads), its phases, and its hand-written floor (`mod floor`); steady-state environment steps per second in the training
 //! loop. docs/benchmarks.md, "Where training time goes".
 //!
 //! `cargo bench --bench learn` (candle on one thread, as `navbridge` runs it).
@@ -11,7 +11,7 @@ use std::cell::RefCell;
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 use navbridge::env::Outcome;
-use navbridge::learn::agent::{ActorCritic, UpdateConfig};
+use navbridge::learn::agent::{ActorCritic, Engine, UpdateConfig};
 use navbridge::learn::replay::{Episode, Replay};
 use navbridge::learn::TrainConfig;
 use navbridge::observation::{Observation, OBS_DIM};
@@ -76,12 +76,42 @@ fn policy_step(c: &mut Criterion) {
 
 /// An actor-critic with `lstm` and the update knobs of configs/frsvg0.toml.
 fn agent(preset: &str, lstm: LstmKernel) -> ActorCritic {
+    engine_agent(preset, lstm, Engine::Candle)
+}
+
+/// The same with the update run by `engine`.
+fn engine_agent(preset: &str, lstm: LstmKernel, engine: Engine) -> ActorCritic {
     let net = NetConfig::preset(preset, true).unwrap();
     let update = UpdateConfig {
         lstm,
+        engine,
         ..TrainConfig::default().update
     };
     ActorCritic::new(&net, true, update, 0).unwrap()
+}
+
+/// How one `training_update` case runs: candle's graph with either LSTM,
+/// or the native engine on 1 or 2 threads.
+#[derive(Debug, Clone, Copy)]
+enum Way {
+    Candle,
+    Fused,
+    Native,
+    Native1,
+}
+
+impl Way {
+    fn agent(self, preset: &str) -> ActorCritic {
+        let mut ac = match self {
+            Way::Candle => agent(preset, LstmKernel::Candle),
+            Way::Fused => agent(preset, LstmKernel::Fused),
+            Way::Native | Way::Native1 => engine_agent(preset, LstmKernel::Candle, Engine::Native),
+        };
+        if let Way::Native1 = self {
+            ac.set_native_threads(1);
+        }
+        ac
+    }
 }
 
 /// One whole update on batches drawn before the clock starts
@@ -90,19 +120,22 @@ fn update(c: &mut Criterion) {
     let mut g = c.benchmark_group("training_update");
     g.sample_size(10);
     let r = replay(120);
-    for (preset, window, burn, batch, lstm) in [
-        ("small", 8, 8, 32, LstmKernel::Candle),
-        ("small", 8, 8, 32, LstmKernel::Fused),
-        ("default", 8, 8, 32, LstmKernel::Candle),
-        ("default", 8, 8, 32, LstmKernel::Fused),
-        ("default", 16, 8, 32, LstmKernel::Candle),
-        ("paper", 16, 8, 32, LstmKernel::Candle),
+    for (preset, window, burn, batch, way) in [
+        ("small", 8, 8, 32, Way::Candle),
+        ("small", 8, 8, 32, Way::Fused),
+        ("small", 8, 8, 32, Way::Native),
+        ("small", 8, 8, 32, Way::Native1),
+        ("default", 8, 8, 32, Way::Candle),
+        ("default", 8, 8, 32, Way::Fused),
+        ("default", 8, 8, 32, Way::Native),
+        ("default", 16, 8, 32, Way::Candle),
+        ("paper", 16, 8, 32, Way::Candle),
     ] {
-        let mut ac = agent(preset, lstm);
+        let mut ac = way.agent(preset);
         let mut draw = ChaCha8Rng::seed_from_u64(2);
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         g.bench_function(
-            format!("frsvg0/{preset}/B{batch}_T{window}_burn{burn}/{lstm:?}"),
+            format!("frsvg0/{preset}/B{batch}_T{window}_burn{burn}/{way:?}"),
             |b| {
                 b.iter_batched(
                     || r.sample_windows(batch, window, burn, &mut draw).unwrap(),
@@ -205,10 +238,31 @@ fn train_throughput(c: &mut Criterion) {
     let mut g = c.benchmark_group("train_loop");
     g.sample_size(10);
     let dir = tempfile::tempdir().unwrap();
-    for (name, warmup, lstm) in [
-        ("acting_only", usize::MAX, LstmKernel::Candle),
-        ("acting_and_updates", 200, LstmKernel::Candle),
-        ("acting_and_updates_fused", 200, LstmKernel::Fused),
+    for (name, warmup, lstm, engine) in [
+        (
+            "acting_only",
+            usize::MAX,
+            LstmKernel::Candle,
+            Engine::Candle,
+        ),
+        (
+            "acting_and_updates",
+            200,
+            LstmKernel::Candle,
+            Engine::Candle,
+        ),
+        (
+            "acting_and_updates_fused",
+            200,
+            LstmKernel::Fused,
+            Engine::Candle,
+        ),
+        (
+            "acting_and_updates_native",
+            200,
+            LstmKernel::Candle,
+            Engine::Native,
+        ),
     ] {
         g.bench_function(name, |b| {
             b.iter_custom(|iters| {
@@ -227,6 +281,7 @@ fn train_throughput(c: &mut Criterion) {
                     cfg.frsvg0.burn_in = 8;
                     cfg.frsvg0.update_every = 4;
                     cfg.update.lstm = lstm;
+                    cfg.update.engine = engine;
                     let mut first: Option<(std::time::Instant, u64)> = None;
                     let mut last = None;
                     let acting_only = warmup == usize::MAX;

@@ -14,6 +14,7 @@ use rand::Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
+use crate::learn::native::{self, Layout, Native};
 use crate::learn::replay::Batch;
 use crate::policy::net::{inputs, Actor, Critic, Lstm, LstmKernel, NetConfig};
 
@@ -44,6 +45,32 @@ pub struct UpdateConfig {
     /// and cards when `candle`.
     #[serde(skip_serializing_if = "LstmKernel::is_candle")]
     pub lstm: LstmKernel,
+    /// What runs the FRSVG(0) / RSVG(0) update: `candle` (default) or
+    /// `native` (hand-written, docs/learning.md). Left out of configs and
+    /// cards when `candle`.
+    #[serde(skip_serializing_if = "Engine::is_candle")]
+    pub engine: Engine,
+}
+
+/// What runs an update (`[update] engine`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Engine {
+    /// candle's autograd graph (with `lstm`'s LSTM): today's path.
+    #[default]
+    Candle,
+    /// The whole update by hand on flat buffers
+    /// ([`native`](crate::learn::native)); recurrent stochastic nets only
+    /// (FRSVG(0), RSVG(0)). Equal to candle within float rounding, not bit
+    /// for bit.
+    Native,
+}
+
+impl Engine {
+    /// Whether this is the default (configs and cards leave it out).
+    pub fn is_candle(&self) -> bool {
+        *self == Engine::Candle
+    }
 }
 
 impl Default for UpdateConfig {
@@ -58,6 +85,7 @@ impl Default for UpdateConfig {
             grad_clip: 10.0,
             reward_scale: 1.0,
             lstm: LstmKernel::Candle,
+            engine: Engine::Candle,
         }
     }
 }
@@ -293,6 +321,8 @@ pub struct ActorCritic {
     target_critic: Critic,
     opt_actor: Adam,
     opt_critic: Adam,
+    /// The hand-written update's state when `engine = "native"`.
+    native: Option<Native>,
     /// Updates made.
     pub updates: u64,
 }
@@ -325,7 +355,7 @@ impl ActorCritic {
         soft_update(&cv, &tcv, 1.0)?;
         let opt_actor = Adam::new(&av, cfg.actor_lr, 0.0)?;
         let opt_critic = Adam::new(&cv, cfg.critic_lr, cfg.critic_weight_decay)?;
-        Ok(ActorCritic {
+        let mut ac = ActorCritic {
             net: net.clone(),
             stochastic,
             cfg,
@@ -339,8 +369,66 @@ impl ActorCritic {
             target_critic,
             opt_actor,
             opt_critic,
+            native: None,
             updates: 0,
-        })
+        };
+        ac.native = ac.build_native()?;
+        Ok(ac)
+    }
+
+    /// The native update's state from the current vars and optimisers
+    /// (`None` unless `engine = "native"`).
+    fn build_native(&self) -> candle_core::Result<Option<Native>> {
+        if self.cfg.engine != Engine::Native {
+            return Ok(None);
+        }
+        if !(self.net.recurrent && self.stochastic) {
+            candle_core::bail!("engine = \"native\" runs recurrent stochastic nets only");
+        }
+        let (av, cv) = (named_vars(&self.actor_vars), named_vars(&self.critic_vars));
+        let (al, cl) = (Layout::of(&av), Layout::of(&cv));
+        let w = native::Weights {
+            actor: al.read(&av)?,
+            critic: cl.read(&cv)?,
+            target_actor: al.read(&named_vars(&self.target_actor_vars))?,
+            target_critic: cl.read(&named_vars(&self.target_critic_vars))?,
+        };
+        let adam = |o: &Adam, l: &Layout| -> candle_core::Result<native::Adam> {
+            let m = l.read_tensors(o.m.iter().cloned())?;
+            let v = l.read_tensors(o.v.iter().cloned())?;
+            Ok(native::Adam::new(m, v, o.step, o.lr, o.weight_decay))
+        };
+        let opts = (adam(&self.opt_actor, &al)?, adam(&self.opt_critic, &cl)?);
+        Ok(Some(Native::new(&self.net, &self.cfg, (al, cl), w, opts)))
+    }
+
+    /// Threads of the native update (1 or 2, the same result; bench and
+    /// tests). No effect on the candle engine.
+    pub fn set_native_threads(&mut self, threads: usize) {
+        if let Some(n) = &mut self.native {
+            n.set_threads(threads);
+        }
+    }
+
+    /// A whole FRSVG(0) / RSVG(0) update by the native engine, or `None`
+    /// when the engine is candle (the caller runs the candle halves).
+    pub fn native_update(
+        &mut self,
+        batch: &Batch,
+        rng: &mut impl Rng,
+    ) -> candle_core::Result<Option<Losses>> {
+        let Some(n) = &mut self.native else {
+            return Ok(None);
+        };
+        let losses = n.update(batch, rng)?;
+        n.write_back([
+            &named_vars(&self.actor_vars),
+            &named_vars(&self.critic_vars),
+            &named_vars(&self.target_actor_vars),
+            &named_vars(&self.target_critic_vars),
+        ])?;
+        self.updates += 1;
+        Ok(Some(losses))
     }
 
     /// The actor's current weights (what a policy file stores).
@@ -523,6 +611,9 @@ impl ActorCritic {
         }
         self.opt_actor.state("adam_actor", &mut out);
         self.opt_critic.state("adam_critic", &mut out);
+        if let Some(n) = &self.native {
+            n.adam_state(&mut out)?;
+        }
         Ok(out)
     }
 
@@ -539,7 +630,46 @@ impl ActorCritic {
         self.opt_actor.restore("adam_actor", t, updates)?;
         self.opt_critic.restore("adam_critic", t, updates)?;
         self.updates = updates;
+        let threads = self.native.as_ref().map(Native::threads);
+        self.native = self.build_native()?;
+        if let Some(t) = threads {
+            self.set_native_threads(t);
+        }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+impl ActorCritic {
+    /// The native engine's state (tests).
+    pub(crate) fn native_mut(&mut self) -> Option<&mut Native> {
+        self.native.as_mut()
+    }
+
+    /// candle's full gradients of the critic loss (critic vars) and of the
+    /// actor loss (actor vars, on the critic's detached features), flat in
+    /// sorted-name order, zero where the loss does not reach (tests).
+    pub(crate) fn candle_grads(
+        &self,
+        batch: &Batch,
+        rng: &mut impl Rng,
+    ) -> candle_core::Result<(Vec<f32>, Vec<f32>)> {
+        let flat = |vars: &VarMap, g: &GradStore| -> candle_core::Result<Vec<f32>> {
+            let mut out = Vec::new();
+            for (_, v) in named_vars(vars) {
+                let t = match g.get(v.as_tensor()) {
+                    Some(t) => t.clone(),
+                    None => v.zeros_like()?,
+                };
+                out.extend(t.flatten_all()?.to_vec1::<f32>()?);
+            }
+            Ok(out)
+        };
+        let (loss, z) = self.critic_loss_tensor(batch, rng)?;
+        let critic = flat(&self.critic_vars, &loss.backward()?)?;
+        let (loss, _) = self.actor_loss(batch, &z.detach(), rng)?;
+        let actor = flat(&self.actor_vars, &loss.backward()?)?;
+        Ok((critic, actor))
     }
 }
 

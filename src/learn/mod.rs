@@ -13,6 +13,7 @@ pub mod ddpg;
 pub mod error;
 pub mod frsvg0;
 pub mod metrics;
+mod native;
 pub mod progress;
 mod provenance;
 pub mod replay;
@@ -351,6 +352,12 @@ impl TrainConfig {
             ));
         }
         self.check_validation()?;
+        if u.engine == agent::Engine::Native && self.algo == Algo::Ddpg {
+            return Err(InputError::invalid(
+                "update.engine",
+                "\"native\" runs the recurrent nets of frsvg0 and rsvg0; ddpg's are feed-forward (use \"candle\")",
+            ));
+        }
         let mut last = 0;
         for (i, s) in self.curriculum.iter().enumerate() {
             if s.until_episode <= last && i > 0 {

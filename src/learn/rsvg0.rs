@@ -53,6 +53,9 @@ pub fn update(
     batch: &Batch,
     rng: &mut impl Rng,
 ) -> candle_core::Result<Losses> {
+    if let Some(losses) = ac.native_update(batch, rng)? {
+        return Ok(losses);
+    }
     // y_t = r_t + gamma (1 - terminal_t) Q'(h_{t+1}, pi'(h_{t+1}, nu))
     let y = ac.td_targets(batch, rng)?;
     // critic: minimise the mean over all steps of (y_t - Q(h_t, a_t))^2, BPTT

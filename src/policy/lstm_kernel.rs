@@ -48,10 +48,10 @@ pub struct Tape {
 }
 
 /// A read-only matrix: `rows x cols` with element (r, k) at `r * rs + k * cs`.
-struct Mat<'a> {
-    data: &'a [f32],
-    rs: usize,
-    cs: usize,
+pub(crate) struct Mat<'a> {
+    pub(crate) data: &'a [f32],
+    pub(crate) rs: usize,
+    pub(crate) cs: usize,
 }
 
 impl Mat<'_> {
@@ -62,7 +62,7 @@ impl Mat<'_> {
 
 /// `c = a b + beta c` for `a` `m x k`, `b` `k x n` and a row-major `c`
 /// (`m x n`), bounds checked.
-fn gemm(m: usize, k: usize, n: usize, a: Mat, b: Mat, beta: f32, c: &mut [f32]) {
+pub(crate) fn gemm(m: usize, k: usize, n: usize, a: Mat, b: Mat, beta: f32, c: &mut [f32]) {
     assert!(
         a.reaches(m, k) && b.reaches(k, n),
         "gemm operand out of bounds"
@@ -173,6 +173,25 @@ impl Tape {
         out
     }
 
+    /// The outputs h of every step, batch-major (`[batch, steps, hidden]`),
+    /// into `out` (the native update's features).
+    pub fn hidden_into(&self, out: &mut Vec<f32>) {
+        let Dims {
+            batch: b,
+            steps: t,
+            hidden: h,
+        } = self.dims;
+        out.clear();
+        out.resize(b * t * h, 0.0);
+        for k in 0..t {
+            for s in 0..b {
+                let src = (k * b + s) * h;
+                let dst = (s * t + k) * h;
+                out[dst..dst + h].copy_from_slice(&self.h[src..src + h]);
+            }
+        }
+    }
+
     /// Backpropagates `grad_out` (`[batch, steps, 2 hidden]`, the gradient
     /// of h and c of each step) through the window. The state entering step
     /// `detach_after` is cut from the earlier steps (burn-in), as
@@ -241,7 +260,7 @@ impl Tape {
 }
 
 /// A row-major matrix with `cols` columns.
-fn rows(data: &[f32], cols: usize) -> Mat<'_> {
+pub(crate) fn rows(data: &[f32], cols: usize) -> Mat<'_> {
     Mat {
         data,
         rs: cols,

@@ -379,7 +379,7 @@ impl Native {
                 if with_logp {
                     q -= pa.logp[next] * alpha;
                 }
-                let cont = d.terminal[r] * -1.0 + 1.0;
+                let cont = 1.0 - d.terminal[r];
                 y.push(d.rewards[r] * self.cfg.reward_scale + q * cont * self.cfg.gamma);
             }
         }

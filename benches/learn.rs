@@ -2,8 +2,9 @@
 //! the default and paper presets against a hand-written matrix-vector
 //! forward of the same weights (the floor); one training update with
 //! candle's LSTM, the fused one and the native engine (on 1 and 2
-//! threads), its phases, and its hand-written floor (`mod floor`); steady-state environment steps per second in the training
-//! loop. docs/benchmarks.md, "Where training time goes".
+//! threads), its phases, and its hand-written floor (`mod floor`);
+//! steady-state environment steps per second in the training loop.
+//! docs/benchmarks.md, "Where training time goes".
 //!
 //! `cargo bench --bench learn` (candle on one thread, as `navbridge` runs it).
 

@@ -1,7 +1,8 @@
 //! The native update against candle's: gradients, one whole update's new
 //! parameters (all four nets and Adam's moments), a broken gradient term
-//! caught, thread-count independence, checkpoint round trip, and the
-//! config's bad inputs. Small shapes (B 6, T 5 + burn-in 3) keep it fast.
+//! caught, RSVG(0)'s whole-episode update, thread-count independence,
+//! checkpoint round trip, and the config's bad inputs. Small shapes (B 6,
+//! T 5 + burn-in 3) keep it fast.
 
 use std::collections::HashMap;
 
@@ -144,6 +145,40 @@ fn native_updates_leave_candles_parameters() {
         assert!(d <= 1e-5, "update {i}: {name} off by {d}");
     }
     assert_eq!(native.updates, 2);
+}
+
+/// RSVG(0) reuses the engine: on whole episodes (no burn-in, shorter
+/// episodes masked at the end, BPTT over 30 steps) the gradients are
+/// candle's to 1e-5, and one update moves every parameter as candle's
+/// does to 1e-7 (1 + the tensor's largest magnitude): a ten-thousandth
+/// of the critic's Adam step, or an ulp at 1 (not relative:
+/// Adam's first step is about lr sign(g), so elements with |g| near its
+/// eps 1e-8 amplify rounding, and a relative measure on tensors that
+/// start at zero, as the LSTM biases, would read that as an error).
+#[test]
+fn a_native_rsvg0_update_matches_candles() {
+    let (mut native, mut candle) = (agent(Engine::Native), agent(Engine::Candle));
+    let b = replay()
+        .sample_episodes(3, &mut ChaCha8Rng::seed_from_u64(4))
+        .unwrap();
+    let (c, a) = gradient_errors(&mut native, &candle, &b);
+    assert!(c <= 1e-5 && a <= 1e-5, "gradients off by {c} / {a}");
+    for ac in [&mut native, &mut candle] {
+        crate::learn::rsvg0::update(ac, &b, &mut ChaCha8Rng::seed_from_u64(6)).unwrap();
+    }
+    let (sn, sc) = (native.state().unwrap(), candle.state().unwrap());
+    let flat = |t: &Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    for k in ["actor.", "critic.", "target_actor.", "target_critic."] {
+        for (name, t) in sc.iter().filter(|(n, _)| n.starts_with(k)) {
+            let (x, y) = (flat(t), flat(&sn[name]));
+            let d = x
+                .iter()
+                .zip(&y)
+                .fold(0.0f32, |m, (p, q)| m.max((p - q).abs()));
+            let tol = 1e-7 * (1.0 + x.iter().fold(0.0f32, |m, v| m.max(v.abs())));
+            assert!(d <= tol, "{name} off by {d}");
+        }
+    }
 }
 
 /// One thread or two: the same bits.

@@ -1,16 +1,21 @@
 //! The one interface every way of flying shares: the reactive baseline, the
 //! learned policies, and whatever the bridge runs on a real vehicle. A
 //! controller sees only observations (never the world), and carries whatever
-//! memory it has itself. [`Choice`] is how a command picks one.
+//! memory it has itself; the one exception is the oracle, which is given
+//! the map and the true state through two hooks that every other
+//! controller ignores ([`Controller::plan_episode`],
+//! [`Controller::see_state`]). [`Choice`] is how a command picks one.
 
 use std::path::{Path, PathBuf};
 
-use crate::env::EnvConfig;
+use crate::env::{EnvConfig, EpisodeSpec};
 use crate::error::InputError;
 use crate::observation::Observation;
+use crate::oracle::{self, Band, OracleConfig};
 use crate::policy::{Policy, PolicyError};
 use crate::reactive::Reactive;
-use crate::vehicle::Action;
+use crate::vehicle::{Action, VehicleState};
+use crate::world::World;
 
 /// Maps observations to actions, one step at a time.
 pub trait Controller: Send {
@@ -20,6 +25,13 @@ pub trait Controller: Send {
     /// to start (called after `reset`), so that a stochastic controller
     /// flies the same episode the same way. Deterministic ones ignore it.
     fn seed_episode(&mut self, _seed: u64) {}
+    /// Shows the whole map and the mission before the episode flies (after
+    /// `seed_episode`): only the oracle looks; controllers that fly blind
+    /// ignore it, so nothing they do depends on the map.
+    fn plan_episode(&mut self, _world: &World, _spec: &EpisodeSpec, _band: Band) {}
+    /// Shows the vehicle's true state before each `act`: only the oracle's
+    /// path follower looks; the others act on the observation alone.
+    fn see_state(&mut self, _state: &VehicleState) {}
     /// The action for this step's observation.
     fn act(&mut self, observation: &Observation) -> Action;
     /// A short name for reports ("reactive", "frsvg0", ...).
@@ -37,6 +49,8 @@ pub enum Kind {
     Reactive,
     /// A learned policy from --policy FILE.
     Policy,
+    /// The oracle: plans on the whole map, follows its path (`eval` only).
+    Oracle,
 }
 
 /// Which controller flies: what `--controller` and `--policy` asked for.
@@ -48,6 +62,8 @@ pub enum Choice {
     Policy(PathBuf),
     /// [`BUNDLED_POLICY`], built into the binary.
     Bundled,
+    /// The oracle (needs the simulator's map: `eval` only).
+    Oracle,
 }
 
 /// A loaded controller that can be copied, one per worker.
@@ -55,6 +71,8 @@ pub enum Choice {
 pub enum Flier {
     /// The reactive baseline.
     Reactive(Reactive),
+    /// The oracle's planner and path follower.
+    Oracle(oracle::Follower),
     /// A policy and the file it came from.
     Policy {
         /// Its weights file.
@@ -71,14 +89,22 @@ impl Choice {
         match (kind, policy) {
             (None, None) => Ok(Choice::Bundled),
             (Some(Kind::Reactive), None) => Ok(Choice::Reactive),
+            (Some(Kind::Oracle), None) => Ok(Choice::Oracle),
             (Some(Kind::Policy) | None, Some(p)) => Ok(Choice::Policy(p)),
             (Some(Kind::Policy), None) => Err(InputError::invalid(
                 "--controller",
                 "`policy` needs --policy FILE",
             )),
-            (Some(Kind::Reactive), Some(_)) => Err(InputError::invalid(
+            (Some(k @ (Kind::Reactive | Kind::Oracle)), Some(_)) => Err(InputError::invalid(
                 "--policy",
-                "given with --controller reactive",
+                format!(
+                    "given with --controller {}",
+                    if k == Kind::Oracle {
+                        "oracle"
+                    } else {
+                        "reactive"
+                    }
+                ),
             )),
         }
     }
@@ -88,6 +114,10 @@ impl Choice {
     pub fn load(&self, env: &EnvConfig) -> Result<Flier, PolicyError> {
         let (path, policy) = match self {
             Choice::Reactive => return Ok(Flier::Reactive(Reactive::for_env(env))),
+            Choice::Oracle => {
+                let f = oracle::Follower::for_env(env, OracleConfig::default());
+                return Ok(Flier::Oracle(f));
+            }
             Choice::Policy(p) => (p.as_path(), Policy::load(p)?),
             Choice::Bundled => (Path::new(BUNDLED_POLICY), Policy::bundled()?),
         };
@@ -96,6 +126,18 @@ impl Choice {
             path: path.to_path_buf(),
             policy: Box::new(policy),
         })
+    }
+
+    /// Refuses the oracle where no simulator map exists (`fly`, `demo`,
+    /// `serve`: the controller flies over MAVLink on observations alone).
+    pub fn check_flies_blind(&self) -> Result<(), InputError> {
+        if *self == Choice::Oracle {
+            return Err(InputError::invalid(
+                "--controller",
+                "`oracle` plans on the simulator's map, so it flies only in `eval`",
+            ));
+        }
+        Ok(())
     }
 
     /// [`Choice::load`], boxed for a single flight.
@@ -109,6 +151,7 @@ impl Flier {
     pub fn boxed(&self) -> Box<dyn Controller> {
         match self {
             Flier::Reactive(r) => Box::new(r.clone()),
+            Flier::Oracle(o) => Box::new(o.clone()),
             Flier::Policy { policy, .. } => Box::new(Policy::clone(policy)),
         }
     }
@@ -121,13 +164,14 @@ impl Flier {
                 (path.display().to_string(), policy.card().algorithm.clone())
             }
             Flier::Reactive(_) => ("reactive".to_string(), "reactive".to_string()),
+            Flier::Oracle(_) => ("oracle".to_string(), "oracle".to_string()),
         }
     }
 
     /// The policy, if this is one.
     pub fn policy(&self) -> Option<&Policy> {
         match self {
-            Flier::Reactive(_) => None,
+            Flier::Reactive(_) | Flier::Oracle(_) => None,
             Flier::Policy { policy, .. } => Some(&**policy),
         }
     }

@@ -198,7 +198,28 @@ pub enum EnvError {
     /// An environment needs at least one scenario.
     #[error("no scenario given")]
     NoScenario,
+    /// `[mission] solvable = true`, but no draw gave a mission the oracle
+    /// can solve (the scenario file is at fault).
+    #[error(
+        "field `mission.solvable`: the oracle solved none of {attempts} missions drawn in {world} (goals sealed off, or the band too narrow?)"
+    )]
+    Unsolvable {
+        /// World (scenario) name.
+        world: String,
+        /// Draws tried.
+        attempts: usize,
+    },
 }
+
+impl crate::error::Blame for EnvError {
+    fn is_input(&self) -> bool {
+        matches!(self, EnvError::Unsolvable { .. })
+    }
+}
+
+/// Draws tried per episode when its scenario asks for solvable missions,
+/// before the scenario is declared unsolvable.
+pub const MAX_DRAWS: usize = 20;
 
 /// A navigation environment over a set of scenarios.
 pub struct Env {
@@ -216,6 +237,7 @@ pub struct Env {
     last_scan: RangeScan,
     last_contact: Option<Contact>,
     scratch: Scratch,
+    redraws: usize,
 }
 
 impl Env {
@@ -250,6 +272,7 @@ impl Env {
             last_scan,
             last_contact: None,
             scratch: Scratch::default(),
+            redraws: 0,
         })
     }
 
@@ -314,9 +337,47 @@ impl Env {
         self.outcome
     }
 
+    /// How many times the latest [`Env::draw`] redrew a mission the oracle
+    /// could not solve (0 unless the scenario asks for solvable missions).
+    pub fn redraws(&self) -> usize {
+        self.redraws
+    }
+
     /// Draws the episode of `seed`: scenario, world, start, heading, target.
+    /// Where the drawn scenario says `[mission] solvable = true`, a mission
+    /// the oracle cannot solve is drawn again from the next sub-seed
+    /// ([`seed::stream::REDRAW`]), at most [`MAX_DRAWS`] times in all.
     pub fn draw(&mut self, seed: u64) -> Result<EpisodeSpec, EnvError> {
-        let mut rng = seed::rng(seed, seed::stream::EPISODE);
+        self.redraws = 0;
+        let mut spec = self.draw_from(seed, seed)?;
+        while self.scenarios[spec.scenario].mission.solvable && !self.oracle_solves(&spec) {
+            self.redraws += 1;
+            if self.redraws >= MAX_DRAWS {
+                return Err(EnvError::Unsolvable {
+                    world: self.world.name.clone(),
+                    attempts: MAX_DRAWS,
+                });
+            }
+            let sub = seed::derive(seed, seed::stream::REDRAW + self.redraws as u64);
+            spec = self.draw_from(seed, sub)?;
+        }
+        Ok(spec)
+    }
+
+    /// Whether the oracle finds a path for the mission of `spec` (whose
+    /// world is loaded).
+    fn oracle_solves(&self, spec: &EpisodeSpec) -> bool {
+        let band = crate::oracle::Band::of(&self.scenarios[spec.scenario]);
+        let cfg = crate::oracle::OracleConfig::default();
+        let radius = self.config.vehicle.radius_m;
+        crate::oracle::plan(&self.world, &spec.start, &spec.goal, band, radius, &cfg).is_some()
+    }
+
+    /// One draw of the episode `seed` from the generator of `sub` (the
+    /// seed itself for the first draw, so that worlds without the oracle
+    /// check draw exactly as they always did).
+    fn draw_from(&mut self, seed: u64, sub: u64) -> Result<EpisodeSpec, EnvError> {
+        let mut rng = seed::rng(sub, seed::stream::EPISODE);
         let scenario = rng.random_range(0..self.scenarios.len());
         let world_seed = rng.random::<u64>();
         self.load_world(scenario, world_seed);
@@ -570,5 +631,72 @@ mod tests {
         assert!(t < 0.5);
         assert!(first_within(&from, &d, &Point3::new(1.5, 2.5, 0.0), 2.0).is_none());
         assert!(first_within(&from, &d, &Point3::new(10.0, 0.0, 0.0), 2.0).is_none());
+    }
+}
+
+#[cfg(test)]
+mod redraw_tests {
+    use super::*;
+    use crate::error::Blame;
+
+    fn scenario(name: &str) -> Scenario {
+        let path = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/data")
+            .join(name);
+        Scenario::load(&path).unwrap()
+    }
+
+    /// Missions sealed off are drawn again, only when the scenario asks;
+    /// without the field the same seed gives the first, unsolvable draw.
+    #[test]
+    fn unsolvable_missions_are_redrawn() {
+        let sealed = scenario("sealed.toml");
+        assert!(sealed.mission.solvable);
+        let mut open = sealed.clone();
+        open.mission.solvable = false;
+        let cfg = EnvConfig::default();
+        let mut env = Env::new(cfg.clone(), vec![sealed], Knobs::default()).unwrap();
+        let mut plain = Env::new(cfg, vec![open], Knobs::default()).unwrap();
+        let mut redrawn = 0;
+        for seed in 0..12 {
+            let spec = env.draw(seed).unwrap();
+            assert!(env.oracle_solves(&spec), "seed {seed}");
+            let first = plain.draw(seed).unwrap();
+            assert_eq!(plain.redraws(), 0);
+            if env.redraws() > 0 {
+                redrawn += 1;
+                assert_ne!(spec, first);
+                assert!(
+                    !plain.oracle_solves(&first),
+                    "seed {seed} was redrawn though solvable"
+                );
+            } else {
+                assert_eq!(spec, first);
+            }
+        }
+        assert!(redrawn > 0, "no mission of 12 was sealed off");
+    }
+
+    #[test]
+    fn a_scenario_without_solvable_missions_is_bad_input() {
+        let mut env = Env::new(
+            EnvConfig::default(),
+            vec![scenario("unsolvable.toml")],
+            Knobs::default(),
+        )
+        .unwrap();
+        let e = env.draw(0).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                EnvError::Unsolvable {
+                    attempts: MAX_DRAWS,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        assert!(e.is_input());
+        assert!(e.to_string().contains("mission.solvable"), "{e}");
     }
 }

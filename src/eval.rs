@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 use crate::controller::Controller;
 use crate::env::{Env, EnvConfig, EnvError, EpisodeSpec, Outcome};
 use crate::error::InputError;
+use crate::oracle::{self, Band, OracleConfig};
 use crate::policy::file::LineageSummary;
 use crate::seed;
 use crate::stats::{self, Interval};
@@ -83,6 +84,26 @@ pub struct EpisodeRecord {
     pub return_: f32,
     /// Straight-line start-to-target distance, m.
     pub mission_distance_m: f32,
+    /// Length of the oracle's path for this mission, m (when measured and
+    /// the oracle found one).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub oracle_path_length_m: Option<f32>,
+    /// The oracle's length over the flown length, for a success with an
+    /// oracle length (docs/oracle.md).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub path_efficiency: Option<f32>,
+    /// Median altitude after each step, m.
+    #[serde(default)]
+    pub altitude_median_m: f32,
+    /// 95th percentile of the altitude after each step, m.
+    #[serde(default)]
+    pub altitude_p95_m: f32,
+    /// The altitude after each step, m (what the row's distribution pools).
+    #[serde(default)]
+    pub altitudes_m: Vec<f32>,
+    /// Missions redrawn before this one because the oracle could not solve them.
+    #[serde(default)]
+    pub redraws: usize,
     /// Positions, start first (only for the first few episodes).
     #[serde(skip)]
     pub trajectory: Option<Vec<Point3<f32>>>,
@@ -121,12 +142,44 @@ pub struct EnvSummary {
     /// Wilson 95 % interval of `trapped_rate`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub trapped_ci: Option<Interval>,
+    /// Mean over successful episodes of the oracle's path length over the
+    /// flown length (absent when not measured or nothing succeeded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub path_efficiency: Option<f64>,
+    /// Median altitude over every step of every episode, m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub altitude_median_m: Option<f64>,
+    /// 95th percentile of the altitude over every step of every episode, m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub altitude_p95_m: Option<f64>,
+    /// Missions redrawn because the oracle could not solve them.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub redraws: usize,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
+}
+
+/// The nearest-rank `q` quantile of sorted values (`None` if empty).
+pub fn quantile(sorted: &[f32], q: f64) -> Option<f32> {
+    let n = sorted.len();
+    (n > 0).then(|| sorted[((q * n as f64).ceil() as usize).clamp(1, n) - 1])
+}
+
+/// The mean of the values that are there, if any.
+fn mean_of(values: impl Iterator<Item = Option<f64>>) -> Option<f64> {
+    let v: Vec<f64> = values.flatten().collect();
+    (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
 }
 
 impl EnvSummary {
     fn of(env: String, records: &[&EpisodeRecord]) -> Self {
         let n = records.len().max(1) as f64;
         let rate = |o: Outcome| records.iter().filter(|r| r.outcome == o).count() as f64 / n;
+        let mut alts: Vec<f32> = records.iter().flat_map(|r| r.altitudes_m.clone()).collect();
+        alts.sort_unstable_by(f32::total_cmp);
+        let q = |q: f64| quantile(&alts, q).map(f64::from);
         EnvSummary {
             env,
             episodes: records.len(),
@@ -136,6 +189,10 @@ impl EnvSummary {
             mean_path_length_m: records.iter().map(|r| r.path_length_m as f64).sum::<f64>() / n,
             mean_steps: records.iter().map(|r| r.steps as f64).sum::<f64>() / n,
             mean_return: records.iter().map(|r| r.return_ as f64).sum::<f64>() / n,
+            path_efficiency: mean_of(records.iter().map(|r| r.path_efficiency.map(f64::from))),
+            altitude_median_m: q(0.5),
+            altitude_p95_m: q(0.95),
+            redraws: records.iter().map(|r| r.redraws).sum(),
             success_ci: None,
             collision_ci: None,
             trapped_ci: None,
@@ -195,17 +252,24 @@ pub fn run_episode(
     controller.reset();
     controller.seed_episode(spec.seed);
     let mut obs = env.reset_to(spec.clone());
+    let band = Band::of(&env.scenarios()[spec.scenario]);
+    controller.plan_episode(env.world(), &spec, band);
     let mut trajectory = keep.then(|| vec![env.state().position]);
+    let mut altitudes = Vec::new();
     let mut ret = 0.0;
     loop {
+        controller.see_state(env.state());
         let action = controller.act(&obs);
         let step = env.step(action)?;
         ret += step.reward;
         obs = step.observation;
+        altitudes.push(env.state().position.z);
         if let Some(t) = trajectory.as_mut() {
             t.push(env.state().position);
         }
         if step.outcome.is_done() {
+            let mut sorted = altitudes.clone();
+            sorted.sort_unstable_by(f32::total_cmp);
             return Ok(EpisodeRecord {
                 env: row_name(&env.scenarios()[spec.scenario]),
                 row: 0,
@@ -216,6 +280,12 @@ pub fn run_episode(
                 path_length_m: env.path_length_m(),
                 return_: ret,
                 mission_distance_m: (spec.goal - spec.start).norm(),
+                oracle_path_length_m: None,
+                path_efficiency: None,
+                altitude_median_m: quantile(&sorted, 0.5).unwrap_or(0.0),
+                altitude_p95_m: quantile(&sorted, 0.95).unwrap_or(0.0),
+                altitudes_m: altitudes,
+                redraws: 0,
                 trajectory,
                 spec,
             });
@@ -273,6 +343,52 @@ pub fn evaluate_seeded<F>(
 where
     F: Fn() -> Box<dyn Controller> + Sync,
 {
+    let measures = Measures::default();
+    run_jobs(
+        cfg,
+        jobs,
+        episode_seed,
+        measures,
+        make_controller,
+        on_episode,
+    )
+}
+
+/// What an evaluation measures beyond the rates.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Measures {
+    /// Plan each mission with the oracle, for the path efficiency
+    /// (`eval` does by default; `--no-efficiency` skips it).
+    pub efficiency: bool,
+}
+
+/// [`evaluate_jobs`], measuring `measures` too.
+pub fn evaluate_measured<F>(
+    cfg: &EvalConfig,
+    jobs: &[(usize, usize)],
+    measures: Measures,
+    make_controller: F,
+    on_episode: &(dyn Fn() + Sync),
+) -> Result<Vec<EpisodeRecord>, EnvError>
+where
+    F: Fn() -> Box<dyn Controller> + Sync,
+{
+    let eval_seed = |e, i| seed::eval_episode_seed(cfg.seed, e, i);
+    run_jobs(cfg, jobs, &eval_seed, measures, make_controller, on_episode)
+}
+
+/// The episodes of `jobs`, seeded by `episode_seed`, in parallel.
+fn run_jobs<F>(
+    cfg: &EvalConfig,
+    jobs: &[(usize, usize)],
+    episode_seed: &(dyn Fn(usize, usize) -> u64 + Sync),
+    measures: Measures,
+    make_controller: F,
+    on_episode: &(dyn Fn() + Sync),
+) -> Result<Vec<EpisodeRecord>, EnvError>
+where
+    F: Fn() -> Box<dyn Controller> + Sync,
+{
     let results: Vec<Result<EpisodeRecord, EnvError>> = jobs
         .par_iter()
         .map_init(
@@ -289,10 +405,20 @@ where
             |(envs, controller), &(e, i)| {
                 let env = &mut envs[e];
                 let spec = env.draw(episode_seed(e, i))?;
+                let redraws = env.redraws();
+                let oracle = measures
+                    .efficiency
+                    .then(|| oracle_length(env, &spec))
+                    .flatten();
                 let mut r = run_episode(env, controller.as_mut(), spec, i < cfg.keep_trajectories);
                 if let Ok(rec) = r.as_mut() {
                     rec.row = e;
                     rec.index = i;
+                    rec.redraws = redraws;
+                    rec.oracle_path_length_m = oracle;
+                    rec.path_efficiency = oracle
+                        .filter(|_| rec.outcome == Outcome::Success && rec.path_length_m > 0.0)
+                        .map(|l| l / rec.path_length_m);
                 }
                 on_episode();
                 r
@@ -300,6 +426,15 @@ where
         )
         .collect();
     results.into_iter().collect()
+}
+
+/// The length of the oracle's path for the mission of `spec`, drawn in
+/// `env` (its world is loaded), if the oracle finds one.
+pub fn oracle_length(env: &Env, spec: &EpisodeSpec) -> Option<f32> {
+    let band = Band::of(&env.scenarios()[spec.scenario]);
+    let radius = env.config().vehicle.radius_m;
+    let cfg = OracleConfig::default();
+    oracle::plan(env.world(), &spec.start, &spec.goal, band, radius, &cfg).map(|p| p.length_m())
 }
 
 /// Summarises records into the report.
@@ -324,6 +459,10 @@ pub fn summarize(cfg: &EvalConfig, policy: &str, algo: &str, records: &[EpisodeR
         mean_path_length_m: mean(|r| r.mean_path_length_m),
         mean_steps: mean(|r| r.mean_steps),
         mean_return: mean(|r| r.mean_return),
+        path_efficiency: mean_of(rows.iter().map(|r| r.path_efficiency)),
+        altitude_median_m: mean_of(rows.iter().map(|r| r.altitude_median_m)),
+        altitude_p95_m: mean_of(rows.iter().map(|r| r.altitude_p95_m)),
+        redraws: rows.iter().map(|r| r.redraws).sum(),
         success_ci: None,
         collision_ci: None,
         trapped_ci: None,
@@ -345,19 +484,37 @@ impl Report {
     /// The table printed on stdout.
     pub fn table(&self) -> String {
         let mut s = format!(
-            "{:<10} {:>8} {:>23} {:>23} {:>23} {:>10} {:>8}\n",
-            "env", "episodes", "success", "collision", "trapped", "path_m", "steps"
+            "{:<10} {:>8} {:>23} {:>23} {:>23} {:>10} {:>8} {:>10} {:>8} {:>8} {:>8}\n",
+            "env",
+            "episodes",
+            "success",
+            "collision",
+            "trapped",
+            "path_m",
+            "steps",
+            "efficiency",
+            "alt_med",
+            "alt_p95",
+            "redraws"
         );
+        let opt = |v: Option<f64>, digits: usize| match v {
+            Some(v) => format!("{v:.digits$}"),
+            None => "-".to_string(),
+        };
         let row = |name: &str, r: &EnvSummary| {
             format!(
-                "{:<10} {:>8} {:>23} {:>23} {:>23} {:>10.1} {:>8.1}\n",
+                "{:<10} {:>8} {:>23} {:>23} {:>23} {:>10.1} {:>8.1} {:>10} {:>8} {:>8} {:>8}\n",
                 name,
                 r.episodes,
                 rate_cell(r.success_rate, r.success_ci),
                 rate_cell(r.collision_rate, r.collision_ci),
                 rate_cell(r.trapped_rate, r.trapped_ci),
                 r.mean_path_length_m,
-                r.mean_steps
+                r.mean_steps,
+                opt(r.path_efficiency, 3),
+                opt(r.altitude_median_m, 1),
+                opt(r.altitude_p95_m, 1),
+                r.redraws
             )
         };
         for r in &self.envs {

@@ -26,6 +26,7 @@ pub mod learn;
 pub mod link;
 pub mod mission;
 pub mod observation;
+pub mod oracle;
 pub mod plot;
 pub mod policy;
 pub mod reactive;
@@ -57,6 +58,7 @@ pub fn is_input_error(err: &(dyn std::error::Error + 'static)) -> bool {
         .or_else(|| {
             err.downcast_ref::<bridge::BridgeError>()
                 .map(|e| e as &dyn Blame)
-        });
+        })
+        .or_else(|| err.downcast_ref::<env::EnvError>().map(|e| e as &dyn Blame));
     blame.is_some_and(Blame::is_input)
 }

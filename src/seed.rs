@@ -46,6 +46,9 @@ pub mod stream {
     pub const NET_INIT: u64 = TRAIN + 0xA11;
     /// A flying policy's execution noise, from the episode's seed.
     pub const EXECUTION: u64 = NOISE + (1 << 28);
+    /// Redraws of an episode whose mission the oracle cannot solve
+    /// (`[mission] solvable = true`): the k-th redraw's sub-seed.
+    pub const REDRAW: u64 = EPISODE + (1 << 28);
     /// Gymnasium-style resets without a seed: the episodes after a seeded one.
     pub const RESET: u64 = 6 << 32;
     /// Held-out validation during training: per-episode seeds.

@@ -633,3 +633,73 @@ fn train_flags_are_typed() {
         );
     }
 }
+
+/// The oracle flies in `eval` and reports path efficiency and altitudes;
+/// it refuses the places it has no map, and an unsolvable scenario file is
+/// bad input that names the file and the field.
+#[test]
+fn the_oracle_flies_in_eval_only_and_unsolvable_scenarios_exit_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("oracle.json");
+    let json = json.to_str().unwrap();
+    let o = navbridge(&[
+        "eval",
+        "--controller",
+        "oracle",
+        "--envs",
+        "I",
+        "--episodes",
+        "3",
+        "--json",
+        json,
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        out.contains("controller: oracle") && out.contains("efficiency"),
+        "{out}"
+    );
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap();
+    let row = &r["envs"][0];
+    assert_eq!(row["success_rate"], 1.0, "{r}");
+    let eff = row["path_efficiency"].as_f64().unwrap();
+    assert!(
+        eff > 0.9 && eff < 1.05,
+        "the oracle flies its own path: {eff}"
+    );
+    let med = row["altitude_median_m"].as_f64().unwrap();
+    assert!((3.0..=20.0).contains(&med), "{med}");
+    assert!(row["altitude_p95_m"].as_f64().unwrap() >= med);
+    expect_usage_error(
+        &[
+            "eval",
+            "--controller",
+            "oracle",
+            "--policy",
+            "p.safetensors",
+            "--json",
+            json,
+        ],
+        &["--policy", "oracle"],
+    );
+    expect_usage_error(
+        &["demo", "--controller", "oracle"],
+        &["--controller", "oracle"],
+    );
+    expect_usage_error(
+        &[
+            "eval",
+            "--controller",
+            "reactive",
+            "--scenario",
+            "tests/data/unsolvable.toml",
+            "--episodes",
+            "1",
+            "--no-efficiency",
+            "--json",
+            json,
+        ],
+        &["tests/data/unsolvable.toml", "mission.solvable"],
+    );
+}

@@ -70,8 +70,8 @@ impl EnvConfigArg {
 /// Which controller flies (default: the bundled FRSVG(0) policy).
 #[derive(clap::Args, Debug, Clone)]
 pub struct ControllerArgs {
-    /// Controller: reactive or policy (default: the bundled FRSVG(0),
-    /// policies/frsvg0.safetensors as built into this binary).
+    /// Controller: reactive, policy or oracle (`eval` only) (default: the
+    /// bundled FRSVG(0), policies/frsvg0.safetensors as built into this binary).
     #[arg(long, value_enum)]
     pub controller: Option<Kind>,
     /// Policy file (NAME.safetensors with NAME.json next to it); implies --controller policy.
@@ -83,6 +83,14 @@ impl ControllerArgs {
     /// The choice these flags make.
     pub fn choice(&self) -> Result<Choice, InputError> {
         Choice::from_flags(self.controller, self.policy.clone())
+    }
+
+    /// [`ControllerArgs::choice`] for a flight over MAVLink, where the
+    /// oracle has no map to plan on.
+    pub fn blind_choice(&self) -> Result<Choice, InputError> {
+        let choice = self.choice()?;
+        choice.check_flies_blind()?;
+        Ok(choice)
     }
 }
 

@@ -53,7 +53,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     sitl.response = a.response.into();
     sitl.speed = a.speed;
     sitl.signing = a.signing.setup()?;
-    let controller = a.controller.choice()?.build(&sitl.env)?;
+    let controller = a.controller.blind_choice()?.build(&sitl.env)?;
     if let Some(dir) = a.png.parent().filter(|d| !d.as_os_str().is_empty()) {
         common::create_dir(dir)?;
     }

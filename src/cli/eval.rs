@@ -9,7 +9,7 @@ use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use navbridge::controller::{Choice, Flier};
-use navbridge::env::Env;
+use navbridge::env::{Env, EnvError};
 use navbridge::error::InputError;
 use navbridge::eval::{self, EpisodeRecord, EvalConfig, Report};
 use navbridge::fsutil;
@@ -64,6 +64,10 @@ pub struct Args {
     /// (tanh(mu + sigma * nu), noise seeded per episode).
     #[arg(long, default_value_t = Execution::Mean)]
     execution: Execution,
+    /// Skip the oracle plan of each mission that the path efficiency needs
+    /// (planning costs a few ms per episode; docs/oracle.md).
+    #[arg(long)]
+    no_efficiency: bool,
 }
 
 /// Everything checked and loaded before the first episode flies.
@@ -84,7 +88,13 @@ pub fn run(a: Args) -> Result<ExitCode> {
         .context("building the worker pool")?;
     let bar = progress_bar((plan.cfg.scenarios.len() * a.episodes) as u64);
     let make = || plan.flier.boxed();
-    let records = pool.install(|| eval::evaluate(&plan.cfg, make, &|| bar.inc(1)))?;
+    let measures = eval::Measures {
+        efficiency: !a.no_efficiency,
+    };
+    let jobs = eval::jobs(&plan.cfg);
+    let records = pool
+        .install(|| eval::evaluate_measured(&plan.cfg, &jobs, measures, make, &|| bar.inc(1)))
+        .map_err(|e| blame_file(e, &plan.cfg, &a.scenario))?;
     bar.finish_and_clear();
     let (name, algo) = plan.flier.report_names();
     let mut report = eval::summarize(&plan.cfg, &name, &algo, &records);
@@ -103,6 +113,21 @@ pub fn run(a: Args) -> Result<ExitCode> {
         println!("wrote trajectory pictures to {}", dir.display());
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// An unsolvable scenario names its file (when it came from one) and field.
+fn blame_file(e: EnvError, cfg: &EvalConfig, files: &[PathBuf]) -> anyhow::Error {
+    if let EnvError::Unsolvable { world, .. } = &e {
+        let row = cfg.scenarios.iter().position(|s| &s.name == world);
+        if let Some(path) = row.and_then(|r| files.get(r)) {
+            return InputError::Parse {
+                path: path.clone(),
+                message: e.to_string(),
+            }
+            .into();
+        }
+    }
+    e.into()
 }
 
 /// Checks every flag and file, in the order the user reads them.

@@ -179,7 +179,7 @@ fn config(a: &Args) -> Result<BridgeConfig, InputError> {
 /// Flies to the goal; exit 0 on success or interrupt, 1 otherwise.
 pub fn run(a: Args) -> Result<ExitCode> {
     let cfg = config(&a)?;
-    let controller = a.controller.choice()?.build(&cfg.env)?;
+    let controller = a.controller.blind_choice()?.build(&cfg.env)?;
     println!("controller: {}", controller.name());
     let rt = common::runtime()?;
     let report = rt.block_on(navbridge::bridge::fly(cfg, controller, common::signals()))?;

@@ -99,7 +99,7 @@ fn config(a: &Args) -> Result<ServeConfig, InputError> {
     let gcs_sysids = b.trust.gcs_sysids.clone();
     Ok(ServeConfig {
         bridge: b.validated()?,
-        controller: a.controller.choice()?,
+        controller: a.controller.blind_choice()?,
         mission: a.mission.as_deref().map(Mission::load).transpose()?,
         gcs_sysids,
         status: a.status_file.clone().map_or(Sink::Stdout, Sink::File),

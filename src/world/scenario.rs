@@ -249,6 +249,10 @@ pub struct MissionSpec {
     /// Free radius required around start and target, m.
     #[serde(deserialize_with = "positive")]
     pub clearance_m: f32,
+    /// Redraw missions the oracle cannot solve (docs/oracle.md); off by
+    /// default, so that worlds without it draw exactly as before.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub solvable: bool,
 }
 
 impl Default for MissionSpec {
@@ -257,6 +261,7 @@ impl Default for MissionSpec {
             distance_m: Interval([100.0, 300.0]),
             altitude_m: Interval([3.0, 20.0]),
             clearance_m: 3.0,
+            solvable: false,
         }
     }
 }

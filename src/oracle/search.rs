@@ -6,9 +6,9 @@
 //! Why A* with shortening rather than Theta*: Theta* asks for a line of
 //! sight to the parent at every relaxation, that is an exact sweep per
 //! neighbour of every expanded cell (hundreds of thousands per mission);
-//! the shortening pass asks a few per vertex of the final path, and on
-//! these worlds the two give paths within a few per cent of each other
-//! (docs/oracle.md). `pathfinding`'s A* needs no parent access, Theta* would.
+//! the shortening pass asks a few per vertex of the final path (the two
+//! were not compared here: docs/oracle.md). `pathfinding`'s A* needs no
+//! parent access, Theta* would.
 
 use nalgebra::Point3;
 use pathfinding::directed::astar::astar;

@@ -11,6 +11,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::InputError;
 use crate::observation::{GoalVector, Normalisation, Observation, RangeScan};
+use crate::realism::flight::Realistic;
+use crate::realism::{Preset, Realism, RealismSpec};
 use crate::reward::{RewardConfig, RewardTerms, StepFacts};
 use crate::seed;
 use crate::sensing::{SensorConfig, FORWARD_BEAM};
@@ -36,6 +38,10 @@ pub struct EnvConfig {
     pub normalisation: Normalisation,
     /// Weights of the reward's terms (paper, eq. 8-11; docs/reward.md).
     pub reward: RewardConfig,
+    /// The `[realism]` table: a preset and overrides (docs/realism.md);
+    /// absent = ideal, and then not written out either.
+    #[serde(skip_serializing_if = "RealismSpec::is_empty")]
+    pub realism: RealismSpec,
 }
 
 impl Default for EnvConfig {
@@ -48,6 +54,7 @@ impl Default for EnvConfig {
             sensor: SensorConfig::default(),
             normalisation: Normalisation::default(),
             reward: RewardConfig::default(),
+            realism: RealismSpec::default(),
         }
     }
 }
@@ -66,6 +73,20 @@ impl EnvConfig {
             Some(p) => crate::fsutil::read_toml(p)?,
         }
         .validated()
+    }
+
+    /// The realism knobs: the table's preset and overrides, resolved.
+    pub fn realism(&self) -> Realism {
+        self.realism.resolve()
+    }
+
+    /// The same constants with `preset` as the realism base (`--realism`):
+    /// the file's overrides still apply on top of it.
+    pub fn with_realism_preset(mut self, preset: Option<Preset>) -> Result<Self, InputError> {
+        if let Some(p) = preset {
+            self.realism.preset = Some(p);
+        }
+        self.validated()
     }
 
     /// Checks the values that would make episodes meaningless.
@@ -94,6 +115,8 @@ impl EnvConfig {
             "env.normalisation.distance_scale_m",
             self.normalisation.distance_scale_m,
         )?;
+        self.realism()
+            .validated(self.vehicle.max_speed_mps, self.dt_s)?;
         if self.max_time_s / self.dt_s > 1e6 {
             return Err(InputError::invalid(
                 "env.max_time_s",
@@ -216,6 +239,8 @@ pub struct Env {
     last_scan: RangeScan,
     last_contact: Option<Contact>,
     scratch: Scratch,
+    realism: Option<Realism>,
+    realistic: Option<Box<Realistic>>,
 }
 
 impl Env {
@@ -231,6 +256,7 @@ impl Env {
         let spec = EpisodeSpec::default();
         let world = Arc::new(World::empty([10.0, 10.0], 100.0));
         let state = VehicleState::at_rest(spec.start, 0.0);
+        let realism = Some(config.realism()).filter(|r| !r.is_ideal());
         let last_scan = RangeScan::from_simulation(
             [config.sensor.range_m; crate::observation::NUM_BEAMS],
             config.sensor.range_m,
@@ -250,6 +276,8 @@ impl Env {
             last_scan,
             last_contact: None,
             scratch: Scratch::default(),
+            realism,
+            realistic: None,
         })
     }
 
@@ -415,20 +443,30 @@ impl Env {
         self.last_contact = None;
         self.path_length = 0.0;
         self.goal_distance = (self.spec.goal - self.state.position).norm();
-        self.observe()
+        self.realistic = self
+            .realism
+            .as_ref()
+            .map(|r| Box::new(Realistic::new(r, self.spec.seed, &self.state)));
+        self.observe(0.0)
     }
 
-    /// Scans and builds the observation at the current state.
-    fn observe(&mut self) -> Observation {
+    /// Scans and builds the observation at the current state, `dt` s after
+    /// the previous one. Under realism the policy sees noisy ranges and an
+    /// estimated pose; `last_scan` (and the reward) keep the truth.
+    fn observe(&mut self, dt: f32) -> Observation {
         self.last_scan = self.config.sensor.scan(
             &self.world,
             &self.state.position,
             self.state.heading,
             &mut self.scratch,
         );
-        let goal = GoalVector::new(&self.state.position, self.state.heading, &self.spec.goal)
+        let (scan, position, heading) = match self.realistic.as_mut() {
+            Some(r) => r.sense(&self.last_scan, &self.state, dt),
+            None => (self.last_scan, self.state.position, self.state.heading),
+        };
+        let goal = GoalVector::new(&position, heading, &self.spec.goal)
             .expect("simulated state is finite");
-        self.config.normalisation.observe(&self.last_scan, &goal)
+        self.config.normalisation.observe(&scan, &goal)
     }
 
     /// Flies one action for one time step: moves the vehicle, checks the swept
@@ -438,6 +476,9 @@ impl Env {
             return Err(EnvError::Finished(self.outcome));
         }
         let action = sanitize(action).ok_or(EnvError::BadAction(action))?;
+        if self.realistic.is_some() {
+            return Ok(self.step_realistic(action));
+        }
         let cfg = &self.config;
         let from = self.state.position;
         let mut next = cfg.vehicle.step(&self.state, action, cfg.dt_s);
@@ -470,13 +511,46 @@ impl Env {
         }
         self.path_length += (next.position - from).norm();
         self.state = next;
+        Ok(self.finish_step(outcome))
+    }
+
+    /// [`Env::step`] under realism ([`Realistic::fly`]).
+    fn step_realistic(&mut self, action: Action) -> StepResult {
+        let cfg = &self.config;
+        let r = self.realistic.as_mut().expect("checked by the caller");
+        let f = r.fly(
+            &cfg.vehicle,
+            cfg.dt_s,
+            &self.state,
+            action,
+            &self.world,
+            (&self.spec.goal, cfg.goal_radius_m),
+            &mut self.scratch,
+        );
+        let mut outcome = Outcome::Running;
+        let mut next = f.state;
+        if f.reached {
+            outcome = Outcome::Success;
+        } else if let Some(what) = f.contact {
+            self.last_contact = Some(what);
+            next.speed = 0.0;
+            next.climb = 0.0;
+            outcome = Outcome::Collision;
+        }
+        self.path_length += f.path_m;
+        self.state = next;
+        self.finish_step(outcome)
+    }
+
+    /// Counts the step, applies the time limit, observes and scores.
+    fn finish_step(&mut self, mut outcome: Outcome) -> StepResult {
         self.step_count += 1;
-        if outcome == Outcome::Running && self.step_count >= cfg.max_steps() {
+        if outcome == Outcome::Running && self.step_count >= self.config.max_steps() {
             outcome = Outcome::Trapped;
         }
         self.outcome = outcome;
         let prev = self.goal_distance;
-        let observation = self.observe();
+        let observation = self.observe(self.config.dt_s);
         self.goal_distance = (self.spec.goal - self.state.position).norm();
         let cfg = &self.config;
         let terms = cfg.reward.terms(&StepFacts {
@@ -490,12 +564,12 @@ impl Env {
             success: outcome == Outcome::Success,
             collision: outcome == Outcome::Collision,
         });
-        Ok(StepResult {
+        StepResult {
             observation,
             reward: terms.total(),
             terms,
             outcome,
-        })
+        }
     }
 
     /// What the last step touched, if it ended in a collision.

@@ -178,6 +178,10 @@ pub struct Report {
     /// episodes: its card's lineage summary); absent for controllers.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub lineage: Option<LineageSummary>,
+    /// The realism knobs flown under, resolved (absent when ideal, so that
+    /// ideal reports stay as they were).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub realism: Option<crate::realism::Realism>,
 }
 
 /// Short row name: "I" for ENV-I, else the scenario's name.
@@ -338,6 +342,7 @@ pub fn summarize(cfg: &EvalConfig, policy: &str, algo: &str, records: &[EpisodeR
         envs: rows,
         average,
         lineage: None,
+        realism: Some(cfg.env.realism()).filter(|r| !r.is_ideal()),
     }
 }
 

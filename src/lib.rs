@@ -29,6 +29,7 @@ pub mod observation;
 pub mod plot;
 pub mod policy;
 pub mod reactive;
+pub mod realism;
 pub mod reward;
 pub mod seed;
 pub mod sensing;

@@ -50,6 +50,31 @@ pub mod stream {
     pub const RESET: u64 = 6 << 32;
     /// Held-out validation during training: per-episode seeds.
     pub const VALIDATE: u64 = 7 << 32;
+    /// Realism (`crate::realism`): one sub-stream per part, from the
+    /// episode's seed (see [`super::Realism`]).
+    pub const REALISM: u64 = NOISE + (2 << 28);
+}
+
+/// The parts of the realism model, each with its own generator, so that
+/// turning one knob does not move another's noise.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Realism {
+    /// Which actions the link loses.
+    ActionLoss = 1,
+    /// Range noise, outliers and lost returns.
+    Ranges = 2,
+    /// Beam outages.
+    Beams = 3,
+    /// Position and heading estimate noise and drift.
+    Nav = 4,
+    /// Wind direction and gusts.
+    Wind = 5,
+}
+
+/// The generator of realism part `part` for the episode of `episode_seed`
+/// (the SITL passes its episode seed: the same noise as `eval`'s episode).
+pub fn realism(episode_seed: u64, part: Realism) -> ChaCha8Rng {
+    rng(episode_seed, stream::REALISM + part as u64)
 }
 
 /// The generator of obstacle family `family` (its index in the scenario),
@@ -221,6 +246,7 @@ mod tests {
             EXECUTION,
             RESET,
             VALIDATE,
+            REALISM,
         ];
         for (i, a) in labels.iter().enumerate() {
             assert!(labels[i + 1..].iter().all(|b| a != b), "{a:#x} twice");

@@ -13,6 +13,9 @@
 use nalgebra::Point3;
 use serde::{Deserialize, Serialize};
 
+pub mod response;
+pub use response::{Command, Motion, Response};
+
 /// One action: `[steering, throttle, climb]`, each in [-1, 1].
 pub type Action = [f32; 3];
 

@@ -390,6 +390,47 @@ fn bad_eval_arguments_exit_2() {
     expect_usage_error(&["eval", "--json"], &["--json"]);
 }
 
+/// Realism's bad input (docs/realism.md): exit 2, the field named, on
+/// every command that takes `--realism`.
+#[test]
+fn bad_realism_exits_2_with_the_field_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("r.json");
+    let json = json.to_str().unwrap();
+    for cmd in [
+        &["eval", "--json", json][..],
+        &["train", "--algo", "frsvg0", "--out", json],
+        &["sitl", "--duration", "1"],
+        &["demo"],
+    ] {
+        let mut args = cmd.to_vec();
+        args.extend(["--realism", "storm"]);
+        expect_usage_error(&args, &["--realism", "storm"]);
+    }
+    for (name, table, field) in [
+        ("neg.toml", "range_sigma_m = -0.1", "realism.range_sigma_m"),
+        ("lat.toml", "latency_ms = -1", "realism.latency_ms"),
+        ("frac.toml", "beam_dropout = 1.2", "realism.beam_dropout"),
+        ("wind.toml", "wind_mps = 4.0", "realism.wind_mps"),
+        ("late.toml", "latency_ms = 2000", "realism.latency_ms"),
+        ("preset.toml", "preset = \"storm\"", "preset"),
+    ] {
+        let cfg = write(dir.path(), name, &format!("[realism]\n{table}\n"));
+        expect_usage_error(
+            &[
+                "eval",
+                "--env-config",
+                &cfg,
+                "--episodes",
+                "1",
+                "--json",
+                json,
+            ],
+            &[field],
+        );
+    }
+}
+
 #[test]
 fn an_env_config_file_changes_the_episodes() {
     let dir = tempfile::tempdir().unwrap();

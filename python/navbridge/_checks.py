@@ -9,14 +9,13 @@ from typing import Any
 MAX_SEED = 2**64 - 1
 
 
-def check_realism(realism: str | None) -> None:
-    """Only the ideal simulator exists on this version (no realism presets):
-    ``None`` or ``"ideal"``; anything else is refused, never ignored."""
-    if realism is not None and realism != "ideal":
-        raise ValueError(
-            f"invalid realism: {realism!r}: this navbridge has only the ideal simulator "
-            "(None or 'ideal')"
-        )
+def check_realism(realism: str | None) -> str | None:
+    """A realism preset name (``"ideal"``, ``"px4-like"``, ``"harsh"``, as
+    ``--realism``) or None (the config's, else ideal). The Rust core checks
+    the name, so an unknown one raises its ``ValueError``."""
+    if realism is not None and not isinstance(realism, str):
+        raise TypeError(f"invalid realism: {realism!r} is not a preset name")
+    return realism
 
 
 def check_seed(seed: Any, what: str = "seed") -> int | None:

@@ -24,6 +24,7 @@ class Env:
         scale: float = 1.0,
         config: str | os.PathLike[str] | None = None,
         seed: int | None = None,
+        realism: str | None = None,
     ) -> None: ...
     def reset(self, seed: int | None = None) -> tuple[bytearray, dict[str, Any]]: ...
     def step(
@@ -47,6 +48,7 @@ class VectorEnv:
         scale: float = 1.0,
         config: str | os.PathLike[str] | None = None,
         seed: int | None = None,
+        realism: str | None = None,
     ) -> None: ...
     def reset(self, seeds: list[int | None] | None = None) -> tuple[bytearray, bytearray]: ...
     def step(

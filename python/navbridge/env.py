@@ -63,7 +63,7 @@ class NavbridgeEnv(gym.Env[np.ndarray, np.ndarray]):
         render_mode: str | None = None,
         render_size: tuple[int, int] = (480, 480),
     ) -> None:
-        check_realism(realism)
+        realism = check_realism(realism)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"invalid render_mode: {render_mode!r} (only 'rgb_array')")
         if not isinstance(env, str):
@@ -75,6 +75,7 @@ class NavbridgeEnv(gym.Env[np.ndarray, np.ndarray]):
             scale=number(scale, "scale"),
             config=path_or_none(config, "config"),
             seed=check_seed(seed),
+            realism=realism,
         )
         self.observation_space = observation_space()
         self.action_space = action_space()

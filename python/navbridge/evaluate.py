@@ -51,7 +51,7 @@ def setup(
     threads: int | None = None,
 ) -> dict[str, Any]:
     """The evaluation's setup as the core reads it (``navbridge eval``'s flags)."""
-    check_realism(realism)
+    realism = check_realism(realism)
     if not isinstance(envs, str):
         envs = ",".join(envs)
     if scenario is None:
@@ -72,6 +72,7 @@ def setup(
         "density": number(density, "density"),
         "scale": number(scale, "scale"),
         "config": path_or_none(config, "config"),
+        "realism": realism,
         "execution": execution,
         "threads": threads,
     }

@@ -189,7 +189,7 @@ def arguments(argv: Sequence[str] | None) -> argparse.Namespace:
     ap.add_argument("--seed", type=int, default=0, help="evaluation seed")
     ap.add_argument("--density", default="1", help="density multipliers, comma separated (Fig. 10)")
     ap.add_argument("--scale", default="1", help="area multipliers, comma separated (Fig. 11)")
-    ap.add_argument("--realism", default=None, help="only 'ideal' exists on this version")
+    ap.add_argument("--realism", default=None, help="realism preset: ideal, px4-like or harsh")
     ap.add_argument("--config", default=None, help="environment constants (TOML), as --env-config")
     ap.add_argument("--execution", default="mean", help="mean or sample (a policy's)")
     ap.add_argument("--batch", type=int, default=25, help="episodes per Ray task")

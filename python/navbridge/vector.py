@@ -43,7 +43,7 @@ class VectorEnv(gym.vector.VectorEnv):
         config: str | os.PathLike[str] | None = None,
         seed: int | None = None,
     ) -> None:
-        check_realism(realism)
+        realism = check_realism(realism)
         if isinstance(num_envs, bool) or not isinstance(num_envs, int):
             raise TypeError(f"invalid num_envs: {num_envs!r} is not an integer")
         if not isinstance(env, str):
@@ -56,6 +56,7 @@ class VectorEnv(gym.vector.VectorEnv):
             scale=number(scale, "scale"),
             config=path_or_none(config, "config"),
             seed=check_seed(seed),
+            realism=realism,
         )
         self.num_envs = num_envs
         self.single_observation_space = observation_space()

@@ -86,7 +86,7 @@ pub struct Env {
 #[pymethods]
 impl Env {
     #[new]
-    #[pyo3(signature = (env = "IV", scenario = None, density = 1.0, scale = 1.0, config = None, seed = None))]
+    #[pyo3(signature = (env = "IV", scenario = None, density = 1.0, scale = 1.0, config = None, seed = None, realism = None))]
     fn new(
         env: &str,
         scenario: Option<PathBuf>,
@@ -94,8 +94,9 @@ impl Env {
         scale: f32,
         config: Option<PathBuf>,
         seed: Option<u64>,
+        realism: Option<&str>,
     ) -> PyResult<Self> {
-        let env = one_env(env, scenario, density, scale, config)?;
+        let env = one_env(env, scenario, density, scale, config, realism)?;
         Ok(Env {
             slot: Slot::new(env, seed),
             trajectory: Vec::new(),

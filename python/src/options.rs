@@ -15,13 +15,15 @@ use serde::Deserialize;
 use crate::errors::{bad_arg, py_err};
 
 /// One environment's world: a built-in ENV-I..IV or a scenario file, its
-/// knobs and its constants.
+/// knobs and its constants (with `realism` as the realism preset, as
+/// `--realism` gives it).
 pub fn one_env(
     name: &str,
     scenario: Option<PathBuf>,
     density: f32,
     scale: f32,
     config: Option<PathBuf>,
+    realism: Option<&str>,
 ) -> PyResult<env::Env> {
     let scenario = match scenario {
         Some(p) => Scenario::load(&p),
@@ -29,8 +31,19 @@ pub fn one_env(
     }
     .map_err(py_err)?;
     let knobs = Knobs { density, scale }.validated().map_err(py_err)?;
-    let config = EnvConfig::load(config.as_deref()).map_err(py_err)?;
+    let config = env_config(config.as_deref(), realism)?;
     env::Env::new(config, vec![scenario], knobs).map_err(py_err)
+}
+
+/// The constants of `--env-config FILE` with the `--realism` preset, checked.
+fn env_config(file: Option<&std::path::Path>, realism: Option<&str>) -> PyResult<EnvConfig> {
+    let preset = realism
+        .map(str::parse::<navbridge::realism::Preset>)
+        .transpose()
+        .map_err(py_err)?;
+    EnvConfig::load(file)
+        .and_then(|c| c.with_realism_preset(preset))
+        .map_err(py_err)
 }
 
 /// An evaluation's setup: the fields of `navbridge eval`'s flags.
@@ -53,6 +66,9 @@ pub struct Setup {
     /// `--env-config`.
     #[serde(default)]
     pub config: Option<PathBuf>,
+    /// `--realism` (a preset name; default: the config's, else ideal).
+    #[serde(default)]
+    pub realism: Option<String>,
     /// `--execution` (`mean` or `sample`).
     pub execution: String,
     /// `--threads` (default: all cores).
@@ -80,7 +96,7 @@ impl Setup {
             episodes: self.episodes,
             seed: self.seed,
             knobs,
-            env: EnvConfig::load(self.config.as_deref()).map_err(py_err)?,
+            env: env_config(self.config.as_deref(), self.realism.as_deref())?,
             keep_trajectories: 0,
         })
     }

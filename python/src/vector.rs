@@ -61,7 +61,8 @@ pub struct VectorEnv {
 #[pymethods]
 impl VectorEnv {
     #[new]
-    #[pyo3(signature = (n, env = "IV", scenario = None, density = 1.0, scale = 1.0, config = None, seed = None))]
+    #[pyo3(signature = (n, env = "IV", scenario = None, density = 1.0, scale = 1.0, config = None, seed = None, realism = None))]
+    #[allow(clippy::too_many_arguments)]
     fn new(
         n: usize,
         env: &str,
@@ -70,11 +71,12 @@ impl VectorEnv {
         scale: f32,
         config: Option<PathBuf>,
         seed: Option<u64>,
+        realism: Option<&str>,
     ) -> PyResult<Self> {
         if !(1..=65536).contains(&n) {
             return Err(bad_arg("num_envs", format!("{n} is outside [1, 65536]")));
         }
-        let first = one_env(env, scenario, density, scale, config)?;
+        let first = one_env(env, scenario, density, scale, config, realism)?;
         let base = seed.unwrap_or(0);
         let mut slots = Vec::with_capacity(n);
         for i in 0..n {

@@ -118,3 +118,20 @@ def test_stepping_a_finished_episode_raises(short_config) -> None:
         done = term or trunc
     with pytest.raises(RuntimeError, match="step after the episode ended"):
         env.step(np.zeros(3, np.float32))
+
+
+def test_realism_presets_change_what_the_policy_sees_and_are_seeded() -> None:
+    """px4-like flies the same episode with noisy ranges and a drifting
+    estimate; the same seed gives the same noise."""
+    ideal = navbridge.make_env("II", realism="ideal")
+    noisy = navbridge.make_env("II", realism="px4-like")
+    again = navbridge.make_env("II", realism="px4-like")
+    a, _ = ideal.reset(seed=11)
+    b, _ = noisy.reset(seed=11)
+    c, _ = again.reset(seed=11)
+    assert not np.array_equal(a, b)
+    assert np.array_equal(b, c)
+    for _ in range(5):
+        b = noisy.step(np.array([0.0, 1.0, 0.0], dtype=np.float32))[0]
+        c = again.step(np.array([0.0, 1.0, 0.0], dtype=np.float32))[0]
+    assert np.array_equal(b, c)

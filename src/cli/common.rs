@@ -11,7 +11,8 @@ use navbridge::controller::{Choice, Kind};
 use navbridge::env::EnvConfig;
 use navbridge::error::InputError;
 use navbridge::link::Flavour;
-use navbridge::sitl::autopilot::Response;
+use navbridge::realism::Preset;
+use navbridge::vehicle::Response;
 use navbridge::world::generate::Knobs;
 use navbridge::world::{EnvKind, Scenario};
 
@@ -64,6 +65,28 @@ impl EnvConfigArg {
     /// The file's configuration (the defaults without one), checked.
     pub fn load(&self) -> Result<EnvConfig, InputError> {
         EnvConfig::load(self.env_config.as_deref())
+    }
+}
+
+/// `--realism PRESET`: the vehicle and sensor model (docs/realism.md).
+#[derive(clap::Args, Debug, Clone)]
+pub struct RealismArg {
+    /// Realism preset: ideal, px4-like or harsh (docs/realism.md). It
+    /// replaces the config's `[realism]` preset; the table's other fields
+    /// still override it.
+    #[arg(long, value_name = "PRESET")]
+    pub realism: Option<String>,
+}
+
+impl RealismArg {
+    /// The preset named, checked.
+    pub fn preset(&self) -> Result<Option<Preset>, InputError> {
+        self.realism.as_deref().map(str::parse).transpose()
+    }
+
+    /// `env` with the preset as its realism base, checked.
+    pub fn apply(&self, env: EnvConfig) -> Result<EnvConfig, InputError> {
+        env.with_realism_preset(self.preset()?)
     }
 }
 

@@ -11,7 +11,7 @@ use navbridge::fsutil;
 use navbridge::sitl::SitlConfig;
 use navbridge::world::EnvKind;
 
-use super::common::{self, Autopilot, ControllerArgs, ResponseArg};
+use super::common::{self, Autopilot, ControllerArgs, RealismArg, ResponseArg};
 use super::security::SigningArgs;
 
 /// SITL + bridge over loopback UDP: one mission, a picture, exit 0 on success.
@@ -28,9 +28,11 @@ pub struct Args {
     /// Autopilot flavour of the SITL: px4 or ardupilot.
     #[arg(long, value_enum, ignore_case = true, default_value = "px4")]
     autopilot: Autopilot,
-    /// Vehicle response: ideal or lag.
-    #[arg(long, value_enum, default_value = "ideal")]
-    response: ResponseArg,
+    /// Vehicle response: ideal or lag (default: the realism's).
+    #[arg(long, value_enum)]
+    response: Option<ResponseArg>,
+    #[command(flatten)]
+    realism: RealismArg,
     /// Simulated seconds per wall second.
     #[arg(long, default_value_t = 5.0, allow_negative_numbers = true)]
     speed: f32,
@@ -50,7 +52,10 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let scenario = a.env.parse::<EnvKind>()?.scenario();
     let mut sitl = SitlConfig::new(scenario, a.seed);
     sitl.flavour = a.autopilot.into();
-    sitl.response = a.response.into();
+    sitl.env = a.realism.apply(sitl.env)?;
+    sitl.response = a
+        .response
+        .map_or_else(|| sitl.env.realism().response(), Into::into);
     sitl.speed = a.speed;
     sitl.signing = a.signing.setup()?;
     let controller = a.controller.choice()?.build(&sitl.env)?;

@@ -18,7 +18,7 @@ use navbridge::policy::file::{self as policy_file, EvaluationCard, EvaluationSet
 use navbridge::policy::Execution;
 use navbridge::world::World;
 
-use super::common::{self, ControllerArgs, EnvConfigArg};
+use super::common::{self, ControllerArgs, EnvConfigArg, RealismArg};
 
 /// Evaluate a controller over many episodes (the paper's Table I).
 #[derive(clap::Args, Debug)]
@@ -48,6 +48,8 @@ pub struct Args {
     scale: f32,
     #[command(flatten)]
     env_config: EnvConfigArg,
+    #[command(flatten)]
+    realism: RealismArg,
     /// Where to write the JSON report.
     #[arg(long)]
     json: PathBuf,
@@ -110,7 +112,7 @@ fn plan(a: &Args) -> Result<Plan> {
     let knobs = common::knobs(a.density, a.scale)?;
     eval::check_episodes(a.episodes)?;
     let scenarios = eval::scenarios(&a.envs, &a.scenario)?;
-    let env = a.env_config.load()?;
+    let env = a.realism.apply(a.env_config.load()?)?;
     let choice = a.controller.choice()?;
     let flier = match choice.load(&env)? {
         Flier::Policy { path, policy } => Flier::Policy {

@@ -11,7 +11,7 @@ use navbridge::error::InputError;
 use navbridge::link::AddressKind;
 use navbridge::sitl::{LinkFaults, SensorFaults, Sitl, SitlConfig};
 
-use super::common::{self, Autopilot, EnvConfigArg, ResponseArg, WorldArgs};
+use super::common::{self, Autopilot, EnvConfigArg, RealismArg, ResponseArg, WorldArgs};
 use super::security::SigningArgs;
 
 /// The SITL emulator: a MAVLink vehicle (PX4 or ArduPilot flavour) flying in a generated world.
@@ -29,9 +29,12 @@ pub struct Args {
     /// tcpout:HOST:PORT or serial:DEVICE:BAUD.
     #[arg(long = "mavlink", default_values_t = ["udpout:127.0.0.1:14540".to_string(), "udpout:127.0.0.1:14550".to_string()])]
     mavlink: Vec<String>,
-    /// Vehicle response: ideal (eq. 7) or lag (first order, acceleration limits).
-    #[arg(long, value_enum, default_value = "ideal")]
-    response: ResponseArg,
+    /// Vehicle response: ideal (eq. 7) or lag (first order, acceleration
+    /// limits); default: the realism's (ideal without --realism).
+    #[arg(long, value_enum)]
+    response: Option<ResponseArg>,
+    #[command(flatten)]
+    realism: RealismArg,
     /// Simulated seconds per wall-clock second (tests and demos run faster).
     #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
     speed: f32,
@@ -70,14 +73,16 @@ pub struct Args {
 fn config(a: &Args) -> Result<SitlConfig, InputError> {
     let mut cfg = SitlConfig::new(a.world.scenario()?, a.seed);
     cfg.knobs = a.world.knobs()?;
-    cfg.env = a.env_config.load()?;
+    cfg.env = a.realism.apply(a.env_config.load()?)?;
     cfg.flavour = a.autopilot.into();
     cfg.endpoints = a
         .mavlink
         .iter()
         .map(|s| s.parse())
         .collect::<Result<_, _>>()?;
-    cfg.response = a.response.into();
+    cfg.response = a
+        .response
+        .map_or_else(|| cfg.env.realism().response(), Into::into);
     cfg.speed = a.speed;
     if let Some(p) = &a.params {
         cfg.params = navbridge::sitl::params::read_file(cfg.flavour, p)?;

@@ -59,6 +59,8 @@ pub struct Args {
     /// No progress bar (logs a line per checkpoint instead).
     #[arg(long)]
     quiet: bool,
+    #[command(flatten)]
+    realism: super::common::RealismArg,
 }
 
 /// The configuration file with the flags' overrides, checked.
@@ -77,6 +79,7 @@ fn config(a: &Args) -> Result<TrainConfig> {
     if let Some(p) = &a.preset {
         cfg.preset = p.clone();
     }
+    cfg.env = a.realism.apply(cfg.env)?;
     Ok(cfg.validated()?)
 }
 

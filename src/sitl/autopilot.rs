@@ -6,35 +6,13 @@ use nalgebra::{Point3, Vector3};
 
 use crate::link::dialect::MavResult;
 use crate::link::{Flavour, Mode};
-use crate::vehicle::{wrap_angle, VehicleConfig};
+use crate::realism::wind::Wind;
+use crate::vehicle::{wrap_angle, Command, Motion, VehicleConfig};
 use crate::world::{Contact, Scratch, World};
 
-/// How the vehicle follows velocity commands.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Response {
-    /// Eq. 7-ideal: the commanded velocity and heading at once.
-    Ideal,
-    /// A first-order lag with acceleration and yaw-rate limits.
-    Lag {
-        /// Time constant, s.
-        tau_s: f32,
-        /// Acceleration limit, m/s².
-        max_accel_mps2: f32,
-        /// Yaw rate limit, rad/s.
-        max_yaw_rate_rps: f32,
-    },
-}
-
-impl Response {
-    /// The lag model's defaults.
-    pub fn lag() -> Self {
-        Response::Lag {
-            tau_s: 0.5,
-            max_accel_mps2: 3.0,
-            max_yaw_rate_rps: std::f32::consts::FRAC_PI_2,
-        }
-    }
-}
+/// The response model lives beside eq. 7 (`crate::vehicle::response`):
+/// one model for the env and the SITL.
+pub use crate::vehicle::Response;
 
 /// A velocity setpoint as received (world frame: north, east, up).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -110,6 +88,13 @@ pub struct Autopilot {
     pub vehicle: VehicleConfig,
     /// Response model.
     pub response: Response,
+    /// Wind and gusts (realism), if any.
+    pub wind: Option<Wind>,
+    /// Action latency (realism): a setpoint takes effect this long after it
+    /// arrives, vehicle time, s.
+    pub latency_s: f64,
+    /// Setpoints received but not yet in effect (latency), oldest first.
+    pending: std::collections::VecDeque<(f64, VelocityTarget)>,
     /// Default takeoff altitude (NaN in the command), m above home.
     pub default_takeoff_alt: f32,
     /// PX4's lowest takeoff altitude (MIS_TAKEOFF_ALT), m above home;
@@ -149,6 +134,9 @@ impl Autopilot {
             touchdown_at: None,
             vehicle,
             response,
+            wind: None,
+            latency_s: 0.0,
+            pending: Default::default(),
             default_takeoff_alt,
             min_takeoff_alt: default_takeoff_alt,
             takeoff_note: None,
@@ -247,9 +235,12 @@ impl Autopilot {
         match (self.flavour, mode) {
             (_, Mode::Other(_)) => return MavResult::MAV_RESULT_UNSUPPORTED,
             (Flavour::Px4, Mode::External) => {
-                let fresh = self
-                    .setpoint
-                    .is_some_and(|(t, _)| now - t <= PX4_OFFBOARD_ENTRY_S);
+                let received = |t: f64| now - t <= PX4_OFFBOARD_ENTRY_S;
+                let fresh = self.setpoint.is_some_and(|(t, _)| received(t))
+                    || self
+                        .pending
+                        .back()
+                        .is_some_and(|(t, _)| received(t - self.latency_s));
                 if !fresh {
                     return MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
                 }
@@ -269,7 +260,22 @@ impl Autopilot {
 
     /// A velocity setpoint arrived at sim time `now`.
     pub fn on_setpoint(&mut self, target: VelocityTarget, now: f64) {
-        self.setpoint = Some((now, target));
+        if self.latency_s > 0.0 {
+            self.pending.push_back((now + self.latency_s, target));
+        } else {
+            self.setpoint = Some((now, target));
+        }
+    }
+
+    /// Puts the delayed setpoints that are due at `now` into effect.
+    fn apply_due(&mut self, now: f64) {
+        while let Some(&(t, sp)) = self.pending.front() {
+            if t > now {
+                break;
+            }
+            self.pending.pop_front();
+            self.setpoint = Some((t, sp));
+        }
     }
 
     /// Setpoint rules that depend on time: PX4 leaves OFFBOARD when the
@@ -347,51 +353,38 @@ impl Autopilot {
     /// Advances `h` simulated seconds at sim time `now`, with collisions
     /// against `world`; what the outside should hear goes to `events`.
     pub fn step(&mut self, world: &World, now: f64, h: f32, events: &mut Vec<Event>) {
+        self.apply_due(now);
         self.supervise(now, events);
         let (cmd, yaw, yaw_rate) = self.command(now);
-        match self.response {
-            Response::Ideal => {
-                self.velocity = cmd;
-                match yaw {
-                    Some(y) if y.is_finite() => {
-                        self.yaw_rate = wrap_angle(y - self.heading) / h.max(1e-3);
-                        self.heading = wrap_angle(y);
-                    }
-                    _ => {
-                        self.yaw_rate = yaw_rate;
-                        self.heading = wrap_angle(self.heading + yaw_rate * h);
-                    }
-                }
-            }
-            Response::Lag {
-                tau_s,
-                max_accel_mps2,
-                max_yaw_rate_rps,
-            } => {
-                let want = (cmd - self.velocity) * (h / tau_s.max(h)).min(1.0);
-                let max_dv = max_accel_mps2 * h;
-                let dv = if want.norm() > max_dv {
-                    want.normalize() * max_dv
-                } else {
-                    want
-                };
-                self.velocity += dv;
-                let rate = match yaw {
-                    Some(y) if y.is_finite() => (wrap_angle(y - self.heading) / tau_s.max(h))
-                        .clamp(-max_yaw_rate_rps, max_yaw_rate_rps),
-                    _ => yaw_rate.clamp(-max_yaw_rate_rps, max_yaw_rate_rps),
-                };
-                self.yaw_rate = rate;
-                self.heading = wrap_angle(self.heading + rate * h);
-            }
-        }
+        let m = self.response.track(
+            &Motion {
+                velocity: self.velocity,
+                heading: self.heading,
+                yaw_rate: self.yaw_rate,
+            },
+            &Command {
+                velocity: cmd,
+                yaw,
+                yaw_rate,
+            },
+            h,
+        );
+        self.velocity = m.velocity;
+        self.heading = m.heading;
+        self.yaw_rate = m.yaw_rate;
+        // The wind the velocity loop has not rejected yet (realism), only
+        // in free flight: on the ground the vehicle does not drift.
+        let gusts = match self.wind.as_mut() {
+            Some(w) if self.landed == Landed::InAir => w.advance(h),
+            _ => Vector3::zeros(),
+        };
         if !self.armed || self.crashed.is_some() {
             self.velocity = Vector3::zeros();
             self.yaw_rate = 0.0;
             return;
         }
         let from = self.position;
-        let mut to = from + self.velocity * h;
+        let mut to = from + (self.velocity + gusts) * h;
         if to.z <= self.home.z && self.velocity.z <= 0.0 {
             to.z = self.home.z;
         }

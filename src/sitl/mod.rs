@@ -26,7 +26,6 @@ use std::time::Duration;
 
 use nalgebra::Point3;
 use rand::Rng;
-use rand_distr::{Distribution, Normal};
 use tokio::sync::{mpsc, watch};
 
 use crate::env::{Env, EnvConfig, EnvError, EpisodeSpec};
@@ -49,10 +48,14 @@ pub const COMPONENT_ID: u8 = 1;
 /// Who the SITL is on the wire.
 pub const VEHICLE: SysComp = SysComp::new(SYSTEM_ID, COMPONENT_ID);
 
-/// Faults of the sensors, all off by default.
+/// The SITL's older sensor fault flags, all off by default. The range
+/// noise is an override of the realism knob `range_sigma_m` (the sensors
+/// are modelled by `crate::realism` as in `eval`); the dropout is a link
+/// fault: the beam's DISTANCE_SENSOR is not sent at all (docs/realism.md).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct SensorFaults {
-    /// Gaussian noise added to every range, standard deviation, m.
+    /// Gaussian noise added to every range, standard deviation, m (when
+    /// above 0, replaces the realism's `range_sigma_m`).
     pub range_noise_m: f32,
     /// Probability that a beam's DISTANCE_SENSOR is not sent in a burst.
     pub beam_dropout: f32,
@@ -387,6 +390,50 @@ impl Sitl {
     }
 }
 
+/// The realism the SITL applies beside the autopilot's response: the same
+/// knobs and the same per-part generators (from the episode seed) as `eval`.
+struct SensedRealism {
+    ranges: crate::realism::sensor::RangeNoise,
+    nav: Option<crate::realism::nav::NavNoise>,
+    action_loss: f32,
+    loss_rng: rand_chacha::ChaCha8Rng,
+    last_scan_s: f64,
+    last_nav_s: f64,
+}
+
+impl SensedRealism {
+    /// From `cfg.env`'s realism (with `--range-noise` as an override); puts
+    /// the wind and the latency into the autopilot `ap`.
+    fn new(cfg: &SitlConfig, seed: u64, ap: &mut Autopilot) -> Self {
+        use crate::realism::{nav::NavNoise, sensor::RangeNoise, wind::Wind};
+        use crate::seed::{realism as part, Realism as Part};
+        let mut knobs = cfg.env.realism();
+        if cfg.sensor_faults.range_noise_m > 0.0 {
+            knobs.range_sigma_m = cfg.sensor_faults.range_noise_m;
+        }
+        let wind = Wind::new(&knobs, part(seed, Part::Wind));
+        ap.wind = (!wind.is_calm()).then_some(wind);
+        ap.latency_s = f64::from(knobs.latency_ms) / 1000.0;
+        let noisy_nav = knobs.position_sigma_m > 0.0
+            || knobs.position_drift_m_per_sqrt_s > 0.0
+            || knobs.heading_sigma_rad > 0.0
+            || knobs.heading_drift_rad_per_sqrt_s > 0.0;
+        SensedRealism {
+            ranges: RangeNoise::new(&knobs, part(seed, Part::Ranges), part(seed, Part::Beams)),
+            nav: noisy_nav.then(|| NavNoise::new(&knobs, part(seed, Part::Nav))),
+            action_loss: knobs.action_loss,
+            loss_rng: part(seed, Part::ActionLoss),
+            last_scan_s: 0.0,
+            last_nav_s: 0.0,
+        }
+    }
+
+    /// Whether the realism's link loses this setpoint.
+    fn loses_action(&mut self) -> bool {
+        self.action_loss > 0.0 && self.loss_rng.random::<f32>() < self.action_loss
+    }
+}
+
 struct Runner {
     cfg: SitlConfig,
     mission: Mission,
@@ -398,6 +445,7 @@ struct Runner {
     seq: u8,
     scratch: Scratch,
     rng: rand_chacha::ChaCha8Rng,
+    realism: SensedRealism,
     report: SitlReport,
     last_track: f64,
     events: Vec<Event>,
@@ -419,6 +467,8 @@ impl Runner {
         let emitter = Emitter::new(cfg.flavour, mission.origin, cfg.home_global);
         let params = params::Params::new(cfg.flavour, &cfg.params, cfg.params_file.clone());
         let rng = crate::seed::sitl_sensor_faults(cfg.seed);
+        let mut ap = ap;
+        let realism = SensedRealism::new(&cfg, mission.spec.seed, &mut ap);
         Runner {
             cfg,
             mission,
@@ -430,6 +480,7 @@ impl Runner {
             seq: 0,
             scratch: Scratch::default(),
             rng,
+            realism,
             report: SitlReport::default(),
             last_track: -1.0,
             events: Vec::new(),
@@ -602,7 +653,15 @@ impl Runner {
                 self.send(&msg);
             }
             other => {
-                if let Some(msg) = self.emitter.message(other, &self.ap, now) {
+                // The autopilot reports its estimate, not the truth (realism).
+                let truth = (self.ap.position, self.ap.heading);
+                if let Some(nav) = self.realism.nav.as_mut() {
+                    let dt = (now - std::mem::replace(&mut self.realism.last_nav_s, now)) as f32;
+                    (self.ap.position, self.ap.heading) = nav.estimate(&truth.0, truth.1, dt);
+                }
+                let msg = self.emitter.message(other, &self.ap, now);
+                (self.ap.position, self.ap.heading) = truth;
+                if let Some(msg) = msg {
                     self.send(&msg);
                 }
             }
@@ -617,15 +676,10 @@ impl Runner {
             &mut self.scratch,
         );
         let mut r = *scan.ranges_m();
-        let sigma = self.cfg.sensor_faults.range_noise_m;
-        if sigma > 0.0 {
-            if let Ok(n) = Normal::new(0.0f32, sigma) {
-                let max = self.cfg.env.sensor.range_m;
-                for v in r.iter_mut().filter(|v| **v < max) {
-                    *v = (*v + n.sample(&mut self.rng)).clamp(0.0, max);
-                }
-            }
-        }
+        let dt = (self.now - std::mem::replace(&mut self.realism.last_scan_s, self.now)) as f32;
+        self.realism
+            .ranges
+            .corrupt(&mut r, self.cfg.env.sensor.range_m, dt);
         r
     }
 
@@ -664,7 +718,9 @@ impl Runner {
             {
                 if let Some(t) = telemetry::velocity_target(&sp, self.ap.heading) {
                     self.report.setpoints += 1;
-                    self.ap.on_setpoint(t, self.now);
+                    if !self.realism.loses_action() {
+                        self.ap.on_setpoint(t, self.now);
+                    }
                 }
             }
             ref m if params::Params::is_request_for(m, VEHICLE) => {

@@ -1,0 +1,41 @@
+#!/usr/bin/env bash
+# Success against action latency (docs/results.md, "Realism"): the bundled
+# FRSVG(0) on ENV-IV under px4-like realism with only the latency changed.
+# One `eval --env-config` per point; writes results/latency/latency-<ms>.json,
+# their table (results/latency/table.md) with Wilson 95 % intervals.
+#
+#   bash scripts/latency_curve.sh [EPISODES] [LATENCIES_MS...]
+#   (defaults: 100 episodes; 0 50 100 200 300 500)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+episodes=${1:-100}
+shift || true
+latencies=("$@")
+[[ ${#latencies[@]} -gt 0 ]] || latencies=(0 50 100 200 300 500)
+out=results/latency
+mkdir -p "$out"
+cargo build --release --quiet
+bin=target/release/navbridge
+for ms in "${latencies[@]}"; do
+  cfg="$out/latency-$ms.toml"
+  printf '[realism]\npreset = "px4-like"\nlatency_ms = %s\n' "$ms" >"$cfg"
+  "$bin" eval --envs IV --episodes "$episodes" --env-config "$cfg" \
+    --json "$out/latency-$ms.json" >/dev/null
+done
+python3 - "$out" "${latencies[@]}" <<'PY' | tee "$out/table.md"
+import json, math, sys
+out, lat = sys.argv[1], sys.argv[2:]
+def wilson(p, n, z=1.96):
+    c = (p + z * z / (2 * n)) / (1 + z * z / n)
+    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return 100 * (c - h), 100 * (c + h)
+print("| latency (ms) | episodes | success % [Wilson 95 %] | collision % [Wilson 95 %] | trapped % |")
+print("|---|---|---|---|---|")
+for ms in lat:
+    r = json.load(open(f"{out}/latency-{ms}.json"))["envs"][0]
+    n = r["episodes"]
+    s, c = r["success_rate"], r["collision_rate"]
+    sl, sh = wilson(s, n)
+    cl, ch = wilson(c, n)
+    print(f"| {ms} | {n} | {100*s:.1f} [{sl:.1f}, {sh:.1f}] | {100*c:.1f} [{cl:.1f}, {ch:.1f}] | {100*r['trapped_rate']:.1f} |")
+PY

@@ -129,7 +129,7 @@ mod tests {
         };
         let i = Response::Ideal.track(&m, &cmd, 0.02);
         assert_eq!(i.velocity, cmd.velocity);
-        assert_eq!(i.heading, 1.0);
+        assert!((i.heading - 1.0).abs() < 1e-6);
         let mut l = m;
         let lag = Response::lag();
         l = lag.track(&l, &cmd, 0.02);

@@ -185,11 +185,11 @@ knobs! {
     beam_dropout: f32,
     /// Mean length of a beam's outage, s.
     beam_outage_s: f32,
-    /// White noise on the position estimate, per axis, m.
+    /// Noise on the position estimate (σ per axis, correlated over 1 s), m.
     position_sigma_m: f32,
     /// Random-walk drift of the position estimate, per axis, m/√s.
     position_drift_m_per_sqrt_s: f32,
-    /// White noise on the heading estimate, rad.
+    /// Noise on the heading estimate (σ, correlated over 1 s), rad.
     heading_sigma_rad: f32,
     /// Random-walk drift of the heading estimate, rad/√s.
     heading_drift_rad_per_sqrt_s: f32,

@@ -1,6 +1,9 @@
-//! The position and heading estimate: the truth plus white noise plus a
-//! slowly drifting bias (a random walk), as a GNSS/INS or visual-inertial
-//! estimate drifts. The policy's goal vector is built from the estimate;
+//! The position and heading estimate: the truth plus noise plus a slowly
+//! drifting bias (a random walk), as a GNSS/INS or visual-inertial estimate
+//! drifts. The noise is not white: an estimator's output is filtered, so it
+//! is a first-order Gauss-Markov process with correlation time
+//! [`NOISE_TAU_S`] and the configured σ, the same whether it is sampled once
+//! per env step or at the SITL's telemetry rates. The policy's goal vector is built from the estimate;
 //! the beams are cast from the true pose (the sensors are on the vehicle).
 
 use nalgebra::{Point3, Vector3};
@@ -9,11 +12,15 @@ use rand_distr::{Distribution, StandardNormal};
 
 use super::Realism;
 
+/// Correlation time of the estimate's noise, s.
+pub const NOISE_TAU_S: f32 = 1.0;
+
 /// One episode's estimation errors.
 #[derive(Debug, Clone)]
 pub struct NavNoise {
     bias: Vector3<f32>,
     heading_bias: f32,
+    noise: Option<(Vector3<f32>, f32)>,
     sigma: f32,
     drift: f32,
     heading_sigma: f32,
@@ -27,6 +34,7 @@ impl NavNoise {
         NavNoise {
             bias: Vector3::zeros(),
             heading_bias: 0.0,
+            noise: None,
             sigma: r.position_sigma_m,
             drift: r.position_drift_m_per_sqrt_s,
             heading_sigma: r.heading_sigma_rad,
@@ -55,11 +63,22 @@ impl NavNoise {
         let db = self.n3() * (self.drift * walk);
         self.bias += db;
         self.heading_bias += self.n() * self.heading_drift * walk;
-        let white = self.n3() * self.sigma;
-        let hw = self.n() * self.heading_sigma;
+        let (fresh, fresh_h) = (self.n3(), self.n());
+        let (noise, hnoise) = match self.noise {
+            None => (fresh * self.sigma, fresh_h * self.heading_sigma),
+            Some((n, h)) => {
+                let a = (-dt.max(0.0) / NOISE_TAU_S).exp();
+                let k = (1.0 - a * a).sqrt();
+                (
+                    n * a + fresh * (self.sigma * k),
+                    h * a + fresh_h * (self.heading_sigma * k),
+                )
+            }
+        };
+        self.noise = Some((noise, hnoise));
         (
-            position + self.bias + white,
-            crate::vehicle::wrap_angle(heading + self.heading_bias + hw),
+            position + self.bias + noise,
+            crate::vehicle::wrap_angle(heading + self.heading_bias + hnoise),
         )
     }
 }

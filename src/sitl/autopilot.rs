@@ -576,6 +576,33 @@ mod tests {
         assert_eq!(a.mode, Mode::External, "GUIDED stays");
     }
 
+    /// Realism's latency in vehicle time: a setpoint takes effect
+    /// `latency_s` after it arrives, and OFFBOARD still sees the stream.
+    #[test]
+    fn latency_delays_setpoints_in_vehicle_time() {
+        let w = World::empty([100.0, 100.0], 50.0);
+        let mut a = ap(Flavour::Px4);
+        a.latency_s = 0.3;
+        let mut t = 0.0;
+        a.arm(true, false);
+        a.takeoff(f32::NAN, 0.0);
+        fly(&mut a, &w, &mut t, 6.0);
+        let sp = VelocityTarget {
+            velocity: Vector3::new(2.0, 0.0, 0.0),
+            yaw: Some(0.0),
+            yaw_rate: None,
+        };
+        a.on_setpoint(sp, t);
+        assert_eq!(
+            a.set_mode(Mode::External, t),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
+        fly(&mut a, &w, &mut t, 0.2);
+        assert_eq!(a.velocity, Vector3::zeros(), "not yet in effect");
+        fly(&mut a, &w, &mut t, 0.2);
+        assert_eq!(a.velocity.x, 2.0, "in effect after 0.3 s");
+    }
+
     #[test]
     fn collisions_stop_the_vehicle() {
         use crate::world::{FamilyKind, Obstacle};

@@ -95,3 +95,14 @@ def test_bad_evaluations_raise(tmp_path) -> None:
         navbridge.evaluate(broken, envs="I", episodes=2)
     with pytest.raises(ValueError, match="observation"):
         navbridge.Policy.bundled().act(np.zeros(5, np.float32))
+
+
+def test_realism_is_the_cli_s() -> None:
+    """evaluate(realism=...) is `eval --realism`: the report carries the
+    resolved knobs, and ideal reports carry none."""
+    ideal = navbridge.evaluate("reactive", envs="IV", episodes=4, realism="ideal")
+    harsh = navbridge.evaluate("reactive", envs="IV", episodes=4, realism="harsh")
+    assert "realism" not in ideal
+    assert harsh["realism"]["preset"] == "harsh"
+    assert harsh["realism"]["latency_ms"] == 300.0
+    assert harsh["envs"][0]["mean_steps"] != ideal["envs"][0]["mean_steps"]

@@ -235,12 +235,9 @@ impl Autopilot {
         match (self.flavour, mode) {
             (_, Mode::Other(_)) => return MavResult::MAV_RESULT_UNSUPPORTED,
             (Flavour::Px4, Mode::External) => {
-                let received = |t: f64| now - t <= PX4_OFFBOARD_ENTRY_S;
-                let fresh = self.setpoint.is_some_and(|(t, _)| received(t))
-                    || self
-                        .pending
-                        .back()
-                        .is_some_and(|(t, _)| received(t - self.latency_s));
+                let fresh = self
+                    .last_heard()
+                    .is_some_and(|t| now - t <= PX4_OFFBOARD_ENTRY_S);
                 if !fresh {
                     return MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
                 }
@@ -267,6 +264,16 @@ impl Autopilot {
         }
     }
 
+    /// When the latest setpoint arrived (sim s), in effect or still
+    /// delayed: the stream is alive while setpoints arrive, whatever the
+    /// latency.
+    fn last_heard(&self) -> Option<f64> {
+        match self.pending.back() {
+            Some((t, _)) => Some(t - self.latency_s),
+            None => self.setpoint.map(|(t, _)| t),
+        }
+    }
+
     /// Puts the delayed setpoints that are due at `now` into effect.
     fn apply_due(&mut self, now: f64) {
         while let Some(&(t, sp)) = self.pending.front() {
@@ -283,8 +290,8 @@ impl Autopilot {
     fn supervise(&mut self, now: f64, events: &mut Vec<Event>) {
         if self.flavour == Flavour::Px4 && self.mode == Mode::External {
             let lost = self
-                .setpoint
-                .is_none_or(|(t, _)| now - t > PX4_OFFBOARD_LOSS_S);
+                .last_heard()
+                .is_none_or(|t| now - t > PX4_OFFBOARD_LOSS_S);
             if lost {
                 self.mode = Mode::Hold;
                 events.push(Event::Text(true, "Offboard signal lost: holding".into()));

@@ -30,6 +30,7 @@ pub mod oracle;
 pub mod plot;
 pub mod policy;
 pub mod reactive;
+pub mod realism;
 pub mod reward;
 pub mod seed;
 pub mod sensing;

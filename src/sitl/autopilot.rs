@@ -6,35 +6,13 @@ use nalgebra::{Point3, Vector3};
 
 use crate::link::dialect::MavResult;
 use crate::link::{Flavour, Mode};
-use crate::vehicle::{wrap_angle, VehicleConfig};
+use crate::realism::wind::Wind;
+use crate::vehicle::{wrap_angle, Command, Motion, VehicleConfig};
 use crate::world::{Contact, Scratch, World};
 
-/// How the vehicle follows velocity commands.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Response {
-    /// Eq. 7-ideal: the commanded velocity and heading at once.
-    Ideal,
-    /// A first-order lag with acceleration and yaw-rate limits.
-    Lag {
-        /// Time constant, s.
-        tau_s: f32,
-        /// Acceleration limit, m/s².
-        max_accel_mps2: f32,
-        /// Yaw rate limit, rad/s.
-        max_yaw_rate_rps: f32,
-    },
-}
-
-impl Response {
-    /// The lag model's defaults.
-    pub fn lag() -> Self {
-        Response::Lag {
-            tau_s: 0.5,
-            max_accel_mps2: 3.0,
-            max_yaw_rate_rps: std::f32::consts::FRAC_PI_2,
-        }
-    }
-}
+/// The response model lives beside eq. 7 (`crate::vehicle::response`):
+/// one model for the env and the SITL.
+pub use crate::vehicle::Response;
 
 /// A velocity setpoint as received (world frame: north, east, up).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -110,6 +88,13 @@ pub struct Autopilot {
     pub vehicle: VehicleConfig,
     /// Response model.
     pub response: Response,
+    /// Wind and gusts (realism), if any.
+    pub wind: Option<Wind>,
+    /// Action latency (realism): a setpoint takes effect this long after it
+    /// arrives, vehicle time, s.
+    pub latency_s: f64,
+    /// Setpoints received but not yet in effect (latency), oldest first.
+    pending: std::collections::VecDeque<(f64, VelocityTarget)>,
     /// Default takeoff altitude (NaN in the command), m above home.
     pub default_takeoff_alt: f32,
     /// PX4's lowest takeoff altitude (MIS_TAKEOFF_ALT), m above home;
@@ -149,6 +134,9 @@ impl Autopilot {
             touchdown_at: None,
             vehicle,
             response,
+            wind: None,
+            latency_s: 0.0,
+            pending: Default::default(),
             default_takeoff_alt,
             min_takeoff_alt: default_takeoff_alt,
             takeoff_note: None,
@@ -248,8 +236,8 @@ impl Autopilot {
             (_, Mode::Other(_)) => return MavResult::MAV_RESULT_UNSUPPORTED,
             (Flavour::Px4, Mode::External) => {
                 let fresh = self
-                    .setpoint
-                    .is_some_and(|(t, _)| now - t <= PX4_OFFBOARD_ENTRY_S);
+                    .last_heard()
+                    .is_some_and(|t| now - t <= PX4_OFFBOARD_ENTRY_S);
                 if !fresh {
                     return MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
                 }
@@ -269,7 +257,32 @@ impl Autopilot {
 
     /// A velocity setpoint arrived at sim time `now`.
     pub fn on_setpoint(&mut self, target: VelocityTarget, now: f64) {
-        self.setpoint = Some((now, target));
+        if self.latency_s > 0.0 {
+            self.pending.push_back((now + self.latency_s, target));
+        } else {
+            self.setpoint = Some((now, target));
+        }
+    }
+
+    /// When the latest setpoint arrived (sim s), in effect or still
+    /// delayed: the stream is alive while setpoints arrive, whatever the
+    /// latency.
+    fn last_heard(&self) -> Option<f64> {
+        match self.pending.back() {
+            Some((t, _)) => Some(t - self.latency_s),
+            None => self.setpoint.map(|(t, _)| t),
+        }
+    }
+
+    /// Puts the delayed setpoints that are due at `now` into effect.
+    fn apply_due(&mut self, now: f64) {
+        while let Some(&(t, sp)) = self.pending.front() {
+            if t > now {
+                break;
+            }
+            self.pending.pop_front();
+            self.setpoint = Some((t, sp));
+        }
     }
 
     /// Setpoint rules that depend on time: PX4 leaves OFFBOARD when the
@@ -277,8 +290,8 @@ impl Autopilot {
     fn supervise(&mut self, now: f64, events: &mut Vec<Event>) {
         if self.flavour == Flavour::Px4 && self.mode == Mode::External {
             let lost = self
-                .setpoint
-                .is_none_or(|(t, _)| now - t > PX4_OFFBOARD_LOSS_S);
+                .last_heard()
+                .is_none_or(|t| now - t > PX4_OFFBOARD_LOSS_S);
             if lost {
                 self.mode = Mode::Hold;
                 events.push(Event::Text(true, "Offboard signal lost: holding".into()));
@@ -347,51 +360,38 @@ impl Autopilot {
     /// Advances `h` simulated seconds at sim time `now`, with collisions
     /// against `world`; what the outside should hear goes to `events`.
     pub fn step(&mut self, world: &World, now: f64, h: f32, events: &mut Vec<Event>) {
+        self.apply_due(now);
         self.supervise(now, events);
         let (cmd, yaw, yaw_rate) = self.command(now);
-        match self.response {
-            Response::Ideal => {
-                self.velocity = cmd;
-                match yaw {
-                    Some(y) if y.is_finite() => {
-                        self.yaw_rate = wrap_angle(y - self.heading) / h.max(1e-3);
-                        self.heading = wrap_angle(y);
-                    }
-                    _ => {
-                        self.yaw_rate = yaw_rate;
-                        self.heading = wrap_angle(self.heading + yaw_rate * h);
-                    }
-                }
-            }
-            Response::Lag {
-                tau_s,
-                max_accel_mps2,
-                max_yaw_rate_rps,
-            } => {
-                let want = (cmd - self.velocity) * (h / tau_s.max(h)).min(1.0);
-                let max_dv = max_accel_mps2 * h;
-                let dv = if want.norm() > max_dv {
-                    want.normalize() * max_dv
-                } else {
-                    want
-                };
-                self.velocity += dv;
-                let rate = match yaw {
-                    Some(y) if y.is_finite() => (wrap_angle(y - self.heading) / tau_s.max(h))
-                        .clamp(-max_yaw_rate_rps, max_yaw_rate_rps),
-                    _ => yaw_rate.clamp(-max_yaw_rate_rps, max_yaw_rate_rps),
-                };
-                self.yaw_rate = rate;
-                self.heading = wrap_angle(self.heading + rate * h);
-            }
-        }
+        let m = self.response.track(
+            &Motion {
+                velocity: self.velocity,
+                heading: self.heading,
+                yaw_rate: self.yaw_rate,
+            },
+            &Command {
+                velocity: cmd,
+                yaw,
+                yaw_rate,
+            },
+            h,
+        );
+        self.velocity = m.velocity;
+        self.heading = m.heading;
+        self.yaw_rate = m.yaw_rate;
+        // The wind the velocity loop has not rejected yet (realism), only
+        // in free flight: on the ground the vehicle does not drift.
+        let gusts = match self.wind.as_mut() {
+            Some(w) if self.landed == Landed::InAir => w.advance(h),
+            _ => Vector3::zeros(),
+        };
         if !self.armed || self.crashed.is_some() {
             self.velocity = Vector3::zeros();
             self.yaw_rate = 0.0;
             return;
         }
         let from = self.position;
-        let mut to = from + self.velocity * h;
+        let mut to = from + (self.velocity + gusts) * h;
         if to.z <= self.home.z && self.velocity.z <= 0.0 {
             to.z = self.home.z;
         }
@@ -581,6 +581,33 @@ mod tests {
         fly(&mut a, &w, &mut t, 1.5);
         assert_eq!(a.velocity, Vector3::zeros());
         assert_eq!(a.mode, Mode::External, "GUIDED stays");
+    }
+
+    /// Realism's latency in vehicle time: a setpoint takes effect
+    /// `latency_s` after it arrives, and OFFBOARD still sees the stream.
+    #[test]
+    fn latency_delays_setpoints_in_vehicle_time() {
+        let w = World::empty([100.0, 100.0], 50.0);
+        let mut a = ap(Flavour::Px4);
+        a.latency_s = 0.3;
+        let mut t = 0.0;
+        a.arm(true, false);
+        a.takeoff(f32::NAN, 0.0);
+        fly(&mut a, &w, &mut t, 6.0);
+        let sp = VelocityTarget {
+            velocity: Vector3::new(2.0, 0.0, 0.0),
+            yaw: Some(0.0),
+            yaw_rate: None,
+        };
+        a.on_setpoint(sp, t);
+        assert_eq!(
+            a.set_mode(Mode::External, t),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
+        fly(&mut a, &w, &mut t, 0.2);
+        assert_eq!(a.velocity, Vector3::zeros(), "not yet in effect");
+        fly(&mut a, &w, &mut t, 0.2);
+        assert_eq!(a.velocity.x, 2.0, "in effect after 0.3 s");
     }
 
     #[test]

@@ -448,6 +448,7 @@ impl Env {
             cfg.vehicle.radius_m,
             &mut self.scratch,
         );
+        let contact = fence_contact(&self.world, &from, &next.position, contact);
         let reach = first_within(&from, &delta, &self.spec.goal, cfg.goal_radius_m);
         let mut outcome = Outcome::Running;
         match (contact, reach) {
@@ -501,6 +502,32 @@ impl Env {
     /// What the last step touched, if it ended in a collision.
     pub fn last_contact(&self) -> Option<Contact> {
         self.last_contact
+    }
+}
+
+/// The operating band's rule, which the SITL applies too: a step that
+/// takes the vehicle's centre above the world's fence (the scenario's
+/// `ceiling_agl_m`) ends there, as a collision with [`Contact::Fence`],
+/// unless `contact` (what the step's sweep touched) comes first.
+pub fn fence_contact(
+    world: &World,
+    from: &Point3<f32>,
+    to: &Point3<f32>,
+    contact: Option<(f32, Contact)>,
+) -> Option<(f32, Contact)> {
+    let Some(top) = world.fence() else {
+        return contact;
+    };
+    let t = if from.z > top {
+        0.0
+    } else if to.z > top {
+        (top - from.z) / (to.z - from.z)
+    } else {
+        return contact;
+    };
+    match contact {
+        Some((tc, c)) if tc <= t => Some((tc, c)),
+        _ => Some((t, Contact::Fence)),
     }
 }
 
@@ -560,6 +587,45 @@ mod tests {
         let d1 = env.goal_distance_m();
         assert!((d1 - (env.spec().goal - env.state().position).norm()).abs() < 1e-4);
         assert_ne!(d0, d1);
+    }
+
+    #[test]
+    fn flying_above_the_band_is_a_fence_collision() {
+        let world = World::empty([50.0, 50.0], 100.0).with_fence(Some(30.0));
+        let p = |z| Point3::new(0.0, 0.0, z);
+        assert_eq!(fence_contact(&world, &p(10.0), &p(30.0), None), None);
+        let (t, c) = fence_contact(&world, &p(20.0), &p(40.0), None).unwrap();
+        assert_eq!(c, Contact::Fence);
+        assert!((t - 0.5).abs() < 1e-6, "{t}");
+        // What the sweep touched first stays first; a later touch yields.
+        let early = Some((0.2, Contact::Obstacle(3)));
+        assert_eq!(fence_contact(&world, &p(20.0), &p(40.0), early), early);
+        let late = Some((0.9, Contact::Obstacle(3)));
+        assert_eq!(
+            fence_contact(&world, &p(20.0), &p(40.0), late),
+            Some((0.5, Contact::Fence))
+        );
+        // No band: the sweep's answer alone.
+        let open = World::empty([50.0, 50.0], 100.0);
+        assert_eq!(fence_contact(&open, &p(20.0), &p(90.0), None), None);
+        // In an episode: climbing flat out ends in a fence collision.
+        let mut env = Env::paper(EnvConfig::default(), &[EnvKind::I], Knobs::default()).unwrap();
+        let spec = EpisodeSpec {
+            start: p(25.0),
+            goal: Point3::new(40.0, 0.0, 25.0),
+            ..EpisodeSpec::default()
+        };
+        env.reset_in(Arc::new(world), spec);
+        let mut outcome = Outcome::Running;
+        for _ in 0..20 {
+            outcome = env.step([0.0, 0.0, 1.0]).unwrap().outcome;
+            if outcome.is_done() {
+                break;
+            }
+        }
+        assert_eq!(outcome, Outcome::Collision);
+        assert_eq!(env.last_contact(), Some(Contact::Fence));
+        assert!(env.state().position.z <= 30.0 + 1e-3);
     }
 
     #[test]

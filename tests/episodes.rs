@@ -319,9 +319,16 @@ fn evaluation_does_not_depend_on_thread_count() {
     assert_eq!(run(&cfg, 1), run(&cfg, 3));
 }
 
+/// The sparse worlds (the built-ins before the recalibration of issue 8).
+fn sparse(file: &str) -> navbridge::world::Scenario {
+    navbridge::world::Scenario::load(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(file))
+        .unwrap()
+}
+
 #[test]
-fn reactive_solves_env_i_and_gets_trapped_more_in_env_iv() {
-    let cfg = eval_cfg(&[EnvKind::I, EnvKind::IV], 40);
+fn reactive_solves_sparse_env_i_and_gets_trapped_more_in_sparse_env_iv() {
+    let mut cfg = eval_cfg(&[], 40);
+    cfg.scenarios = vec![sparse("sitl/sparse/env-i.toml"), sparse("sitl/sparse/env-iv.toml")];
     let r = run(&cfg, 2);
     let (one, four) = (&r.envs[0], &r.envs[1]);
     assert!(

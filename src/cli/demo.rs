@@ -9,7 +9,7 @@ use anyhow::Result;
 use navbridge::demo::{self, DemoConfig, DemoReport};
 use navbridge::fsutil;
 use navbridge::sitl::SitlConfig;
-use navbridge::world::EnvKind;
+use navbridge::world::{EnvKind, Scenario};
 
 use super::common::{self, Autopilot, ControllerArgs, ResponseArg};
 use super::security::SigningArgs;
@@ -20,6 +20,9 @@ pub struct Args {
     /// Environment I, II, III or IV.
     #[arg(long, default_value = "I")]
     env: String,
+    /// A scenario file (TOML, see sitl/) instead of a built-in environment.
+    #[arg(long)]
+    scenario: Option<PathBuf>,
     /// Episode seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -47,7 +50,10 @@ pub struct Args {
 
 /// Flies the mission, prints both sides' summaries; exit 0 on success.
 pub fn run(a: Args) -> Result<ExitCode> {
-    let scenario = a.env.parse::<EnvKind>()?.scenario();
+    let scenario = match &a.scenario {
+        Some(path) => Scenario::load(path)?,
+        None => a.env.parse::<EnvKind>()?.scenario(),
+    };
     let mut sitl = SitlConfig::new(scenario, a.seed);
     sitl.flavour = a.autopilot.into();
     sitl.response = a.response.into();

@@ -8,7 +8,7 @@ use anyhow::Result;
 
 use navbridge::error::InputError;
 use navbridge::plot::MapPlot;
-use navbridge::world::generate;
+use navbridge::world::{generate, WorldStats};
 
 use super::common::WorldArgs;
 
@@ -52,6 +52,19 @@ pub fn run(a: Args) -> Result<ExitCode> {
     for (k, v) in counts {
         println!("  {k:<10} {v}");
     }
+    let st = WorldStats::of(&world);
+    println!(
+        "  built area {:.1} % (buildings' footprints, union, {} m raster); stems in stands {} (median {:.0} per ha within 8 m of each); cylinders {:.0} per ha; operating band {}",
+        100.0 * st.built_area,
+        st.raster_m,
+        st.stand_stems,
+        st.stems_per_ha,
+        st.cylinders_per_ha,
+        match world.fence() {
+            Some(top) => format!("0-{top} m AGL (above: fence collision)"),
+            None => format!("0-{} m (the ceiling)", world.ceiling),
+        }
+    );
     MapPlot {
         world: &world,
         title: format!(

@@ -415,6 +415,7 @@ impl Autopilot {
         } else {
             contact
         };
+        let contact = crate::env::fence_contact(world, &from, &to, contact);
         if let Some((t, c)) = contact {
             self.position = from + (to - from) * t;
             self.velocity = Vector3::zeros();

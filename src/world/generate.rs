@@ -10,6 +10,9 @@ use super::{Obstacle, World};
 use crate::error::InputError;
 use crate::seed;
 
+mod city;
+mod forest;
+
 /// The knobs of the paper's sweeps (Fig. 10: density, Fig. 11: scale).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Knobs {
@@ -54,19 +57,58 @@ impl Knobs {
     }
 }
 
-/// Circles already placed, hashed on a coarse grid, for spacing tests.
+/// Footprints already placed, hashed on a coarse grid, for spacing tests.
 ///
-/// Each cell keeps its circles by value, and the cells are 32 m: a spacing
-/// test reads 1-4 short contiguous lists. With 16 m cells holding indices
-/// into one array of circles, a 100 km² world spent 2 s of generation on
-/// cache misses (a test read about 25 cell headers and a circle per entry,
-/// scattered over megabytes), against 1.5 ms for 1 km². The answers are the
-/// same (the same predicate over the same circles), so the worlds are too.
+/// A footprint is an axis-aligned rectangle grown by a radius: a circle is
+/// a rectangle of zero size (every family before the recalibration), a
+/// block or a row is a rectangle of radius zero (its bounding box on the
+/// ground). One predicate, the distance between two such shapes, tests
+/// both; for two circles it computes exactly what the circle test did, so
+/// the sparse worlds are unchanged to the bit.
+///
+/// Each cell keeps its footprints by value, and the cells are 32 m: a
+/// spacing test reads a few short contiguous lists. With 16 m cells holding
+/// indices into one array of circles, a 100 km² world spent 2 s of
+/// generation on cache misses, against 1.5 ms for 1 km².
 struct Placement {
     cell: f32,
     half: [f32; 2],
     dims: [usize; 2],
-    cells: Vec<Vec<[f32; 3]>>,
+    cells: Vec<Vec<Spot>>,
+}
+
+/// A placed footprint: the rectangle `[x0, x1] x [y0, y1]` grown by `r`.
+#[derive(Debug, Clone, Copy)]
+struct Spot {
+    x: [f32; 2],
+    y: [f32; 2],
+    r: f32,
+}
+
+impl Spot {
+    /// A footprint `fp` centred at `(x, y)`.
+    fn at(x: f32, y: f32, fp: Footprint) -> Self {
+        match fp {
+            Footprint::Circle(r) => Spot {
+                x: [x, x],
+                y: [y, y],
+                r,
+            },
+            Footprint::Rect(h) => Spot {
+                x: [x - h[0], x + h[0]],
+                y: [y - h[1], y + h[1]],
+                r: 0.0,
+            },
+        }
+    }
+
+    /// Whether `self` and `o` are closer than `gap`.
+    fn near(&self, o: &Spot, gap: f32) -> bool {
+        let dx = (o.x[0] - self.x[1]).max(self.x[0] - o.x[1]).max(0.0);
+        let dy = (o.y[0] - self.y[1]).max(self.y[0] - o.y[1]).max(0.0);
+        let need = self.r + o.r + gap;
+        dx.powi(2) + dy.powi(2) < need * need
+    }
 }
 
 impl Placement {
@@ -84,44 +126,74 @@ impl Placement {
         }
     }
 
+    /// The cells that `s` grown by `pad` touches.
     fn range(
         &self,
-        x: f32,
-        y: f32,
-        r: f32,
+        s: &Spot,
+        pad: f32,
     ) -> (
         std::ops::RangeInclusive<usize>,
         std::ops::RangeInclusive<usize>,
     ) {
         let f =
             |v: f32, h: f32, n: usize| (((v + h) / self.cell).floor().max(0.0) as usize).min(n - 1);
+        let r = s.r + pad;
         (
-            f(x - r, self.half[0], self.dims[0])..=f(x + r, self.half[0], self.dims[0]),
-            f(y - r, self.half[1], self.dims[1])..=f(y + r, self.half[1], self.dims[1]),
+            f(s.x[0] - r, self.half[0], self.dims[0])..=f(s.x[1] + r, self.half[0], self.dims[0]),
+            f(s.y[0] - r, self.half[1], self.dims[1])..=f(s.y[1] + r, self.half[1], self.dims[1]),
         )
     }
 
-    fn is_free(&self, x: f32, y: f32, r: f32, gap: f32) -> bool {
-        let (ri, rj) = self.range(x, y, r + gap);
+    fn is_free(&self, s: &Spot, gap: f32) -> bool {
+        let (ri, rj) = self.range(s, gap);
         for i in ri {
             for j in rj.clone() {
-                for &[cx, cy, cr] in &self.cells[i * self.dims[1] + j] {
-                    let need = r + cr + gap;
-                    if (cx - x).powi(2) + (cy - y).powi(2) < need * need {
-                        return false;
-                    }
+                if self.cells[i * self.dims[1] + j]
+                    .iter()
+                    .any(|o| s.near(o, gap))
+                {
+                    return false;
                 }
             }
         }
         true
     }
 
-    fn insert(&mut self, x: f32, y: f32, r: f32) {
-        let (ri, rj) = self.range(x, y, r);
+    fn insert(&mut self, s: Spot) {
+        let (ri, rj) = self.range(&s, 0.0);
         for i in ri {
             for j in rj.clone() {
-                self.cells[i * self.dims[1] + j].push([x, y, r]);
+                self.cells[i * self.dims[1] + j].push(s);
             }
+        }
+    }
+}
+
+/// What a structure occupies on the ground plane, about its centre.
+#[derive(Debug, Clone, Copy)]
+enum Footprint {
+    /// A disc of this radius.
+    Circle(f32),
+    /// An axis-aligned rectangle of these half extents (the bounding box
+    /// of a turned one).
+    Rect([f32; 2]),
+}
+
+impl Footprint {
+    /// The rectangle of half extents `h` turned by `yaw`, as its bounding box.
+    fn turned(h: [f32; 2], yaw: f32) -> Self {
+        let (s, c) = yaw.sin_cos();
+        Footprint::Rect([
+            c.abs() * h[0] + s.abs() * h[1],
+            s.abs() * h[0] + c.abs() * h[1],
+        ])
+    }
+
+    /// Half its extent along x and y.
+    fn half(self) -> [f32; 2] {
+        match self {
+            Footprint::Circle(r) => [r, r],
+            Footprint::Rect(h) => h,
         }
     }
 }
@@ -167,9 +239,30 @@ fn wall_part(
 /// Builds the parts of a structure once its centre `(x, y)` is chosen.
 type Builder = Box<dyn Fn(f32, f32) -> Vec<Obstacle>>;
 
-/// The parts of one structure of `spec` at `(x, y)`, and its bounding radius
-/// on the ground plane, drawn from `rng`.
-fn structure(spec: &FamilySpec, rng: &mut ChaCha8Rng, structure: u32) -> (f32, Builder) {
+/// The draws every structure makes first, whatever its kind.
+#[derive(Debug, Clone, Copy)]
+struct Drawn {
+    yaw: f32,
+    size: f32,
+    height: f32,
+    length: f32,
+    thick: f32,
+    gate: f32,
+}
+
+/// A local point `(lx, ly)` of a structure at `(x, y)` turned by `yaw`, in
+/// the world.
+fn to_world(x: f32, y: f32, yaw: f32, lx: f32, ly: f32) -> [f32; 2] {
+    let (s, c) = yaw.sin_cos();
+    [x + c * lx - s * ly, y + s * lx + c * ly]
+}
+
+/// The parts of one structure of `spec` at `(x, y)`, and its footprint on
+/// the ground plane, drawn from `rng`. The first draws (yaw, size, height,
+/// length, thickness, canopy, gate) are the same for every kind, in this
+/// order, so that the sparse worlds stay what they were; the new kinds
+/// draw more after them.
+fn structure(spec: &FamilySpec, rng: &mut ChaCha8Rng, structure: u32) -> (Footprint, Builder) {
     let kind = spec.kind;
     let yaw = if spec.aligned {
         [
@@ -188,8 +281,23 @@ fn structure(spec: &FamilySpec, rng: &mut ChaCha8Rng, structure: u32) -> (f32, B
     let canopy = draw(rng, spec.canopy_m.unwrap_or(Interval([1.5, 3.5])));
     let gate = draw(rng, spec.gate_m.unwrap_or(Interval([5.0, 8.0])));
     let id = structure;
+    let circle = |r: f32, b: Builder| (Footprint::Circle(r), b);
+    let d = Drawn {
+        yaw,
+        size,
+        height,
+        length,
+        thick,
+        gate,
+    };
     match kind {
-        FamilyKind::Cylinder => (
+        FamilyKind::Row
+        | FamilyKind::Block
+        | FamilyKind::UBlock
+        | FamilyKind::Slab
+        | FamilyKind::Bridge => city::structure(spec, d, rng, id),
+        FamilyKind::Thicket | FamilyKind::Bay => forest::structure(spec, d, rng, id),
+        FamilyKind::Cylinder => circle(
             size,
             Box::new(move |x, y| {
                 vec![Obstacle::vertical_cylinder(
@@ -197,11 +305,11 @@ fn structure(spec: &FamilySpec, rng: &mut ChaCha8Rng, structure: u32) -> (f32, B
                 )]
             }),
         ),
-        FamilyKind::Cone => (
+        FamilyKind::Cone => circle(
             size,
             Box::new(move |x, y| vec![Obstacle::vertical_cone(x, y, 0.0, size, height, kind, id)]),
         ),
-        FamilyKind::Tree => (
+        FamilyKind::Tree => circle(
             size.max(canopy),
             Box::new(move |x, y| {
                 vec![
@@ -212,12 +320,12 @@ fn structure(spec: &FamilySpec, rng: &mut ChaCha8Rng, structure: u32) -> (f32, B
         ),
         FamilyKind::Ball => {
             let z = height.max(size);
-            (
+            circle(
                 size,
                 Box::new(move |x, y| vec![Obstacle::ball(x, y, z, size, kind, id)]),
             )
         }
-        FamilyKind::Cuboid => (
+        FamilyKind::Cuboid => circle(
             0.5 * (size * size + length * length).sqrt(),
             Box::new(move |x, y| {
                 vec![Obstacle::cuboid_on_ground(
@@ -230,7 +338,7 @@ fn structure(spec: &FamilySpec, rng: &mut ChaCha8Rng, structure: u32) -> (f32, B
                 )]
             }),
         ),
-        FamilyKind::Wall => (
+        FamilyKind::Wall => circle(
             0.5 * (size + thick),
             Box::new(move |x, y| {
                 vec![wall_part(
@@ -250,7 +358,7 @@ fn structure(spec: &FamilySpec, rng: &mut ChaCha8Rng, structure: u32) -> (f32, B
             // Corner at local (-a/2, -b/2); arms along +x and +y.
             let (a, b) = (size, length);
             let c = [-0.5 * a, -0.5 * b];
-            (
+            circle(
                 0.5 * (a * a + b * b).sqrt() + thick,
                 Box::new(move |x, y| {
                     vec![
@@ -263,7 +371,7 @@ fn structure(spec: &FamilySpec, rng: &mut ChaCha8Rng, structure: u32) -> (f32, B
         FamilyKind::UWall => {
             // Back wall at local x = -d/2, opening towards +x.
             let (w, d) = (size, length);
-            (
+            circle(
                 0.5 * (w * w + d * d).sqrt() + thick,
                 Box::new(move |x, y| {
                     let (bx, fx, hy) = (-0.5 * d, 0.5 * d, 0.5 * w);
@@ -278,7 +386,7 @@ fn structure(spec: &FamilySpec, rng: &mut ChaCha8Rng, structure: u32) -> (f32, B
         FamilyKind::Courtyard => {
             let h = 0.5 * size;
             let g = 0.5 * gate.min(0.6 * size);
-            (
+            circle(
                 h * std::f32::consts::SQRT_2 + thick,
                 Box::new(move |x, y| {
                     vec![
@@ -309,14 +417,16 @@ pub fn generate(scenario: &Scenario, seed: u64, knobs: Knobs) -> World {
         let mut rng = seed::world_family(seed, fi);
         let count = (spec.per_km2 * area_km2 * knobs.density).round() as usize;
         for _ in 0..count {
-            let (radius, build) = structure(spec, &mut rng, next_structure);
+            let (footprint, build) = structure(spec, &mut rng, next_structure);
+            let ext = footprint.half();
             for _attempt in 0..30 {
-                let mx = (half[0] - radius).max(0.0);
-                let my = (half[1] - radius).max(0.0);
+                let mx = (half[0] - ext[0]).max(0.0);
+                let my = (half[1] - ext[1]).max(0.0);
                 let x = rng.random_range(-mx..=mx);
                 let y = rng.random_range(-my..=my);
-                if placement.is_free(x, y, radius, spec.gap_m) {
-                    placement.insert(x, y, radius);
+                let spot = Spot::at(x, y, footprint);
+                if placement.is_free(&spot, spec.gap_m) {
+                    placement.insert(spot);
                     obstacles.extend(build(x, y));
                     next_structure += 1;
                     break;
@@ -325,12 +435,62 @@ pub fn generate(scenario: &Scenario, seed: u64, knobs: Knobs) -> World {
         }
     }
     World::new(scenario.name.clone(), half, scenario.ceiling_m, obstacles)
+        .with_fence(scenario.mission.ceiling_agl_m)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::world::EnvKind;
+
+    /// A digest of every obstacle's family, structure, pose and bounding box
+    /// (their bits), so two worlds agree only if they are the same.
+    fn digest(w: &World) -> String {
+        use sha2::{Digest, Sha256};
+        let mut h = Sha256::new();
+        for o in w.obstacles() {
+            h.update(format!("{:?}{}", o.family, o.structure).as_bytes());
+            let t = o.pose.translation.vector;
+            let q = o.pose.rotation.coords;
+            let (a, b) = (o.aabb.mins, o.aabb.maxs);
+            for v in [t.x, t.y, t.z, q.x, q.y, q.z, q.w, a.x, a.y, a.z, b.x, b.y, b.z] {
+                h.update(v.to_bits().to_le_bytes());
+            }
+        }
+        h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+    }
+
+    /// The files under sitl/sparse/ generate exactly the worlds the
+    /// built-ins generated before the recalibration (digests computed on
+    /// main at 6406bcc, seeds 0 and 12345).
+    #[test]
+    fn sparse_files_reproduce_the_old_worlds() {
+        let files = [
+            include_str!("../../sitl/sparse/env-i.toml"),
+            include_str!("../../sitl/sparse/env-ii.toml"),
+            include_str!("../../sitl/sparse/env-iii.toml"),
+            include_str!("../../sitl/sparse/env-iv.toml"),
+        ];
+        let mut got = Vec::new();
+        for f in files {
+            let s = Scenario::from_toml_str(f, std::path::Path::new("sparse")).unwrap();
+            for seed in [0, 12345] {
+                got.push(digest(&generate(&s, seed, Knobs::default()))[..16].to_string());
+            }
+        }
+        assert_eq!(got, SPARSE_DIGESTS, "{got:?}");
+    }
+
+    const SPARSE_DIGESTS: [&str; 8] = [
+        "5291049a883843c6",
+        "6fa8dbe9929136e9",
+        "f939c8d2a67ba5cf",
+        "15c13bac83d20b6b",
+        "166d8c7e380469ca",
+        "11bf7261a353ffa3",
+        "c4f20474df59b3ba",
+        "ce4cc8ca1bef36cd",
+    ];
 
     #[test]
     fn same_seed_same_world_other_seed_other_world() {
@@ -352,17 +512,34 @@ mod tests {
     }
 
     #[test]
-    fn envs_are_big_and_iv_is_most_covered() {
-        let cov: Vec<f32> = EnvKind::ALL
-            .iter()
-            .map(|e| {
-                let w = generate(&e.scenario(), 1, Knobs::default());
-                assert!(w.area_m2() >= 1.0e6, "{} is {} m²", w.name, w.area_m2());
-                w.coverage()
-            })
-            .collect();
-        for c in &cov[..3] {
-            assert!(cov[3] > *c, "coverages {cov:?}");
+    fn new_envs_have_the_densities_they_promise() {
+        use crate::world::WorldStats;
+        for e in EnvKind::ALL {
+            let s = e.scenario();
+            let w = generate(&s, 1, Knobs::default());
+            assert!(w.area_m2() >= 1.0e6, "{} is {} m²", w.name, w.area_m2());
+            assert_eq!(w.fence(), s.mission.ceiling_agl_m);
+            assert!(w.fence().is_some(), "{} has no operating band", w.name);
+            let st = WorldStats::of(&w);
+            match e {
+                // The median within 8 m errs low at the stands' edges:
+                // ENV-II's lattice is 400 stems/ha, ENV-I's 300.
+                EnvKind::I => assert!(st.stems_per_ha >= 150.0, "{}: {st:?}", w.name),
+                EnvKind::II => assert!(st.stems_per_ha >= 250.0, "{}: {st:?}", w.name),
+                EnvKind::III => assert!(st.built_area >= 0.25, "{}: {st:?}", w.name),
+                EnvKind::IV => assert!(st.built_area >= 0.30, "{}: {st:?}", w.name),
+            }
+        }
+    }
+
+    #[test]
+    fn missions_are_drawable_in_the_new_envs() {
+        use crate::env::{Env, EnvConfig};
+        let mut env = Env::paper(EnvConfig::default(), &EnvKind::ALL, Knobs::default()).unwrap();
+        for seed in 0..24 {
+            let spec = env.draw(seed).expect("a free start and goal");
+            let top = env.scenarios()[spec.scenario].band_top_m();
+            assert!(spec.start.z < top && spec.goal.z < top);
         }
     }
 

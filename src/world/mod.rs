@@ -10,7 +10,8 @@
 //! The files: `obstacle.rs` (the shapes), `cull.rs` (cheap tests that skip
 //! exact ones), `exact.rs` (closed-form footprint tests), `ray.rs` (thin beams), `beam.rs` (beams with a footprint),
 //! `sweep.rs` (swept-sphere collision), `grid.rs` (the index they share),
-//! `generate.rs` and `scenario.rs` (what to build and how).
+//! `generate.rs` and `scenario.rs` (what to build and how), `stats.rs`
+//! (what a world is like: coverage, built area, stem density).
 
 mod beam;
 mod cull;
@@ -20,12 +21,14 @@ mod grid;
 mod obstacle;
 mod ray;
 pub mod scenario;
+pub mod stats;
 mod sweep;
 
 pub use generate::generate;
 pub use obstacle::Obstacle;
 pub use ray::BvhIndex;
 pub use scenario::{EnvKind, FamilyKind, FamilySpec, MissionSpec, Scenario};
+pub use stats::WorldStats;
 pub use sweep::Contact;
 
 use cull::{cull_of, Candidate, Cull};
@@ -56,6 +59,10 @@ pub struct World {
     pub half_extent: [f32; 2],
     /// Ceiling altitude, m.
     pub ceiling: f32,
+    /// Top of the operating band, m above ground (the scenario's
+    /// `mission.ceiling_agl_m`): an invisible fence, not a surface, so
+    /// beams do not see it; `crate::env::fence_contact` enforces it.
+    fence: Option<f32>,
     obstacles: Vec<Obstacle>,
     grid: Grid,
     /// Per obstacle: its culling stand-in.
@@ -99,6 +106,7 @@ impl World {
             name: name.into(),
             half_extent,
             ceiling,
+            fence: None,
             obstacles,
             grid,
             culls,
@@ -113,6 +121,18 @@ impl World {
     pub fn with_parry_footprint(mut self) -> Self {
         self.parry_footprint = true;
         self
+    }
+
+    /// The same world with an operating band's top at `top` m above
+    /// ground (`None`: none).
+    pub fn with_fence(mut self, top: Option<f32>) -> Self {
+        self.fence = top;
+        self
+    }
+
+    /// The top of the operating band, if the scenario sets one.
+    pub fn fence(&self) -> Option<f32> {
+        self.fence
     }
 
     /// An empty world (no obstacles) of the given size: for tests and demos.

@@ -70,6 +70,26 @@ impl Obstacle {
         )
     }
 
+    /// A box of half extents `half` whose bottom is at `z0`, centred at
+    /// `(x, y)` and turned by `yaw`: slabs, bridge decks, overhangs.
+    pub fn cuboid_from(
+        x: f32,
+        y: f32,
+        z0: f32,
+        yaw: f32,
+        half: [f32; 3],
+        family: FamilyKind,
+        structure: u32,
+    ) -> Self {
+        let pose = Isometry3::new(Vector3::new(x, y, z0 + half[2]), Vector3::z() * yaw);
+        Obstacle::new(
+            SharedShape::cuboid(half[0], half[1], half[2]),
+            pose,
+            family,
+            structure,
+        )
+    }
+
     /// The pose that stands a parry shape whose axis is y (cylinders, cones)
     /// upright at `(x, y)`, from `z0` to `z0 + height`.
     fn upright(x: f32, y: f32, z0: f32, height: f32) -> Isometry3<f32> {

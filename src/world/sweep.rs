@@ -19,6 +19,9 @@ pub enum Contact {
     Ceiling,
     /// The world's boundary.
     Boundary,
+    /// The top of the scenario's operating band (an altitude fence, which
+    /// the sweep itself does not test: see `crate::env::fence_contact`).
+    Fence,
 }
 
 /// The first contact so far: a fraction of the way and what was touched.

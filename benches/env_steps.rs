@@ -37,7 +37,7 @@ use navbridge::observation::NUM_BEAMS;
 use navbridge::sensing::SensorConfig;
 use navbridge::vehicle::Action;
 use navbridge::world::generate::Knobs;
-use navbridge::world::{generate, BvhIndex, EnvKind, Scratch, World};
+use navbridge::world::{generate, BvhIndex, EnvKind, Scenario, Scratch, World};
 
 const WORLD_SEED: u64 = 1;
 const RANGE_M: f32 = 10.0;
@@ -128,8 +128,8 @@ struct Runner {
 }
 
 impl Runner {
-    fn new(kind: EnvKind, parry: bool) -> Self {
-        let world = world_of(kind);
+    fn new(scenario: Scenario, parry: bool) -> Self {
+        let world = generate(&scenario, WORLD_SEED, Knobs::default());
         let world = Arc::new(if parry {
             world.with_parry_footprint()
         } else {
@@ -137,7 +137,7 @@ impl Runner {
         });
         let specs = episode_specs(&world, 64, 11);
         let actions = action_sequence(4096, 12);
-        let env = Env::paper(EnvConfig::default(), &[kind], Knobs::default()).expect("env");
+        let env = Env::new(EnvConfig::default(), vec![scenario], Knobs::default()).expect("env");
         let mut r = Runner {
             env,
             world,
@@ -176,12 +176,24 @@ fn bench_env_steps(c: &mut Criterion) {
     group.sample_size(20);
     group.warm_up_time(Duration::from_millis(500));
     group.measurement_time(Duration::from_secs(2));
-    for (kind, parry) in EnvKind::ALL
+    // The built-ins, and the sparse ENV-IV (the built-in before issue 8)
+    // beside them, so that one run compares the two.
+    let sparse_iv = Scenario::load(std::path::Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/sitl/sparse/env-iv.toml"
+    )))
+    .expect("sparse ENV-IV");
+    let runs = EnvKind::ALL
         .into_iter()
-        .flat_map(|k| [(k, false), (k, true)])
-    {
-        let mut runner = Runner::new(kind, parry);
-        let name = format!("ENV-{kind}{}", if parry { "-parry" } else { "" });
+        .flat_map(|k| {
+            [false, true].map(|parry| {
+                let name = format!("ENV-{k}{}", if parry { "-parry" } else { "" });
+                (k.scenario(), parry, name)
+            })
+        })
+        .chain([(sparse_iv, false, "sparse-ENV-IV".to_string())]);
+    for (scenario, parry, name) in runs {
+        let mut runner = Runner::new(scenario, parry);
         // Say how long the episodes of this action sequence last, so that
         // the share of resets in the loop is known.
         let (e0, n) = (runner.episodes, 20_000u64);

@@ -328,7 +328,10 @@ fn sparse(file: &str) -> navbridge::world::Scenario {
 #[test]
 fn reactive_solves_sparse_env_i_and_gets_trapped_more_in_sparse_env_iv() {
     let mut cfg = eval_cfg(&[], 40);
-    cfg.scenarios = vec![sparse("sitl/sparse/env-i.toml"), sparse("sitl/sparse/env-iv.toml")];
+    cfg.scenarios = vec![
+        sparse("sitl/sparse/env-i.toml"),
+        sparse("sitl/sparse/env-iv.toml"),
+    ];
     let r = run(&cfg, 2);
     let (one, four) = (&r.envs[0], &r.envs[1]);
     assert!(

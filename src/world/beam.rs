@@ -459,7 +459,7 @@ mod closed_forms_agree_with_parry {
     use super::*;
     use crate::sensing::SensorConfig;
     use crate::world::generate::{generate, Knobs};
-    use crate::world::EnvKind;
+    use crate::world::Scenario;
     use rand::{Rng, SeedableRng};
 
     /// Tolerance of the comparison with parry's GJK answers (m): parry's
@@ -478,13 +478,16 @@ mod closed_forms_agree_with_parry {
         let (mut beams, mut near, mut grazing) = (0usize, 0usize, 0usize);
         let mut worst = 0.0f32;
         let radius = SensorConfig::default().beam_radius_m;
-        for (kind, seed) in [
-            (EnvKind::I, 7),
-            (EnvKind::II, 8),
-            (EnvKind::III, 9),
-            (EnvKind::IV, 10),
+        // The sparse worlds (the built-ins these seeds were committed on,
+        // before issue 8 recalibrated ENV-I..IV).
+        for (text, seed) in [
+            (include_str!("../../sitl/sparse/env-i.toml"), 7),
+            (include_str!("../../sitl/sparse/env-ii.toml"), 8),
+            (include_str!("../../sitl/sparse/env-iii.toml"), 9),
+            (include_str!("../../sitl/sparse/env-iv.toml"), 10),
         ] {
-            let w = generate(&kind.scenario(), seed, Knobs::default());
+            let scenario = Scenario::from_toml_str(text, std::path::Path::new("sparse")).unwrap();
+            let w = generate(&scenario, seed, Knobs::default());
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
             let mut s = Scratch::default();
             let [hx, hy] = w.half_extent;

@@ -453,7 +453,9 @@ mod tests {
             let t = o.pose.translation.vector;
             let q = o.pose.rotation.coords;
             let (a, b) = (o.aabb.mins, o.aabb.maxs);
-            for v in [t.x, t.y, t.z, q.x, q.y, q.z, q.w, a.x, a.y, a.z, b.x, b.y, b.z] {
+            for v in [
+                t.x, t.y, t.z, q.x, q.y, q.z, q.w, a.x, a.y, a.z, b.x, b.y, b.z,
+            ] {
                 h.update(v.to_bits().to_le_bytes());
             }
         }
@@ -543,9 +545,16 @@ mod tests {
         }
     }
 
+    /// The sparse ENV-I (the built-in before issue 8): its families are
+    /// far from saturating the ground, so counts follow the knobs.
+    pub(crate) fn sparse_i() -> Scenario {
+        let text = include_str!("../../sitl/sparse/env-i.toml");
+        Scenario::from_toml_str(text, std::path::Path::new("sitl/sparse/env-i.toml")).unwrap()
+    }
+
     #[test]
     fn density_and_scale_change_counts() {
-        let s = EnvKind::I.scenario();
+        let s = sparse_i();
         let base = generate(&s, 3, Knobs::default()).obstacles().len() as f32;
         let dense = generate(
             &s,

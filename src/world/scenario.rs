@@ -297,7 +297,13 @@ fn fields_of(kind: FamilyKind) -> &'static [&'static str] {
         Block => &["length_m", "thickness_m", "gate_m", "openings"],
         UBlock => &["length_m", "thickness_m", "gate_m", "openings"],
         Thicket => &["thickness_m", "canopy_m", "stems_per_ha"],
-        Bay => &["length_m", "thickness_m", "canopy_m", "stems_per_ha", "gate_m"],
+        Bay => &[
+            "length_m",
+            "thickness_m",
+            "canopy_m",
+            "stems_per_ha",
+            "gate_m",
+        ],
         Slab => &["length_m", "thickness_m"],
         Bridge => &["length_m", "thickness_m"],
     }
@@ -311,7 +317,13 @@ fn required_of(kind: FamilyKind) -> &'static [&'static str] {
         Block => &["length_m", "thickness_m", "gate_m", "openings"],
         UBlock => &["length_m", "thickness_m", "gate_m"],
         Thicket => &["thickness_m", "canopy_m", "stems_per_ha"],
-        Bay => &["length_m", "thickness_m", "canopy_m", "stems_per_ha", "gate_m"],
+        Bay => &[
+            "length_m",
+            "thickness_m",
+            "canopy_m",
+            "stems_per_ha",
+            "gate_m",
+        ],
         Slab | Bridge => &["length_m", "thickness_m"],
         _ => &[],
     }
@@ -523,7 +535,10 @@ impl Scenario {
                 return Err(bad(
                     "mission.ceiling_agl_m".into(),
                     in_mission("ceiling_agl_m"),
-                    format!("{top} m is above the world's ceiling_m = {}", self.ceiling_m),
+                    format!(
+                        "{top} m is above the world's ceiling_m = {}",
+                        self.ceiling_m
+                    ),
                 ));
             }
         }
@@ -678,14 +693,21 @@ mod tests {
         ];
         for (mission, body, field, line) in cases {
             let e = one(mission, &body).expect_err(&body);
-            assert!(e.contains("s.toml") && e.contains(field) && e.contains(line), "{field}: {e}");
+            assert!(
+                e.contains("s.toml") && e.contains(field) && e.contains(line),
+                "{field}: {e}"
+            );
         }
     }
 
     #[test]
     fn band_top_is_the_fence_or_the_ceiling() {
-        let block = "kind = \"cylinder\"\nper_km2 = 10.0\nsize_m = [0.2, 0.3]\nheight_m = [3.0, 6.0]";
-        assert_eq!(one("ceiling_agl_m = 30.0", block).unwrap().band_top_m(), 30.0);
+        let block =
+            "kind = \"cylinder\"\nper_km2 = 10.0\nsize_m = [0.2, 0.3]\nheight_m = [3.0, 6.0]";
+        assert_eq!(
+            one("ceiling_agl_m = 30.0", block).unwrap().band_top_m(),
+            30.0
+        );
         assert_eq!(one("", block).unwrap().band_top_m(), 100.0);
     }
 

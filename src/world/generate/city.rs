@@ -135,7 +135,10 @@ pub(super) fn structure(
         _ => unreachable!("city::structure is called for built kinds only"),
     };
     let half = [0.5 * d.length, 0.5 * d.size];
-    (Footprint::turned(half, d.yaw), builder(parts, d.yaw, kind, id))
+    (
+        Footprint::turned(half, d.yaw),
+        builder(parts, d.yaw, kind, id),
+    )
 }
 
 /// A row `length` long and `size` deep, with `openings` gaps of `gate`.
@@ -223,7 +226,10 @@ mod tests {
             let pieces = cut(&mut rng, -50.0, 50.0, n, 6.0, 3.0);
             assert_eq!(pieces.len(), n + 1);
             let solid: f32 = pieces.iter().map(|[a, b]| b - a).sum();
-            assert!((solid - (100.0 - 6.0 * n as f32)).abs() < 1e-3, "{pieces:?}");
+            assert!(
+                (solid - (100.0 - 6.0 * n as f32)).abs() < 1e-3,
+                "{pieces:?}"
+            );
             for w in pieces.windows(2) {
                 assert!((w[1][0] - w[0][1] - 6.0).abs() < 1e-4, "{pieces:?}");
             }

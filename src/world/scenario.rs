@@ -378,53 +378,54 @@ impl FamilySpec {
         let len = self.length_m.unwrap_or(self.size_m);
         let thick = self.thickness_m.unwrap_or(Interval([0.4, 1.0]));
         let gate = self.gate_m.unwrap_or(Interval([5.0, 8.0]));
-        match self.kind {
-            FamilyKind::Block => {
-                if self.openings.is_some_and(|o| o.lo() < 1.0) {
-                    return Err(("openings", "a block needs at least one opening".into()));
-                }
-                if 2.0 * thick.hi() + gate.hi() + 1.0 > self.size_m.lo().min(len.lo()) {
-                    return Err((
-                        "thickness_m",
-                        "two building depths and a gate do not fit across the smallest block"
-                            .into(),
-                    ));
-                }
+        let kind = self.kind;
+        if kind == FamilyKind::Block {
+            if self.openings.is_some_and(|o| o.lo() < 1.0) {
+                return Err(("openings", "a block needs at least one opening".into()));
             }
-            FamilyKind::UBlock => {
-                if gate.hi() + 2.0 > self.size_m.lo() || thick.hi() + 2.0 > len.lo() {
-                    return Err((
-                        "gate_m",
-                        "the opening and the back must fit inside the smallest block".into(),
-                    ));
-                }
+            if 2.0 * thick.hi() + gate.hi() + 1.0 > self.size_m.lo().min(len.lo()) {
+                return Err((
+                    "thickness_m",
+                    "two building depths and a gate do not fit across the smallest block".into(),
+                ));
             }
-            FamilyKind::Row => {
-                let n = self.openings.map_or(0.0, |o| o.hi());
-                if (n + 1.0) * 2.0 + n * gate.hi() > len.lo() {
-                    return Err(("openings", "the gaps do not fit in the shortest row".into()));
-                }
+        }
+        if kind == FamilyKind::UBlock
+            && (gate.hi() + 2.0 > self.size_m.lo() || thick.hi() + 2.0 > len.lo())
+        {
+            return Err((
+                "gate_m",
+                "the opening and the back must fit inside the smallest block".into(),
+            ));
+        }
+        if kind == FamilyKind::Row {
+            let n = self.openings.map_or(0.0, |o| o.hi());
+            if (n + 1.0) * 2.0 + n * gate.hi() > len.lo() {
+                return Err(("openings", "the gaps do not fit in the shortest row".into()));
             }
-            FamilyKind::Slab | FamilyKind::Bridge => {
-                if self.height_m.lo() < 2.0 * MIN_OPENING_M {
-                    return Err((
-                        "height_m",
-                        format!(
-                            "the underside must be at least {} m up to fly under",
-                            2.0 * MIN_OPENING_M
-                        ),
-                    ));
-                }
-            }
-            FamilyKind::Bay => {
-                if len.hi() >= self.size_m.lo() {
-                    return Err((
-                        "length_m",
-                        "the ring must be narrower than the bay's radius".into(),
-                    ));
-                }
-            }
-            _ => {}
+        }
+        if matches!(kind, FamilyKind::Slab | FamilyKind::Bridge)
+            && self.height_m.lo() < 2.0 * MIN_OPENING_M
+        {
+            return Err((
+                "height_m",
+                format!(
+                    "the underside must be at least {} m up to fly under",
+                    2.0 * MIN_OPENING_M
+                ),
+            ));
+        }
+        if kind == FamilyKind::Bridge && len.lo() < 4.0 + 2.0 * MIN_OPENING_M {
+            return Err((
+                "length_m",
+                "the span must leave room to fly between the piers".into(),
+            ));
+        }
+        if kind == FamilyKind::Bay && len.hi() >= self.size_m.lo() {
+            return Err((
+                "length_m",
+                "the ring must be narrower than the bay's radius".into(),
+            ));
         }
         if let Some(n) = self.stems_per_ha {
             let pitch = (1.0e4 / n).sqrt();

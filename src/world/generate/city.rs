@@ -164,7 +164,7 @@ fn block(spec: &FamilySpec, d: Drawn, rng: &mut ChaCha8Rng, heights: &[f32]) -> 
     let mut parts = Vec::new();
     // Sides 0, 1 run along x at y = ∓(hy - t/2), full length; sides 2, 3
     // along y at x = ∓(hx - t/2), between them.
-    for side in 0..4 {
+    for (side, &height) in heights.iter().enumerate().take(4) {
         let (along_x, fixed, a, b) = match side {
             0 => (true, -hy + 0.5 * t, -hx, hx),
             1 => (true, hy - 0.5 * t, -hx, hx),
@@ -175,7 +175,7 @@ fn block(spec: &FamilySpec, d: Drawn, rng: &mut ChaCha8Rng, heights: &[f32]) -> 
         let margin = if along_x { t + 0.5 } else { 0.5 };
         let gates = usize::from(gated.contains(&side));
         for [p, q] in cut(rng, a, b, gates, d.gate, margin) {
-            parts.push(Part::strip(along_x, fixed, p, q, t, heights[side]));
+            parts.push(Part::strip(along_x, fixed, p, q, t, height));
         }
     }
     parts
@@ -195,7 +195,7 @@ fn u_block(spec: &FamilySpec, d: Drawn, rng: &mut ChaCha8Rng, heights: &[f32]) -
     sides.shuffle(rng);
     let gated = &sides[..n];
     let mut parts = Vec::new();
-    for side in 0..3 {
+    for (side, &height) in heights.iter().enumerate().take(3) {
         let (along_x, fixed, a, b, depth) = match side {
             0 => (false, -hx + 0.5 * t, -hy, hy, t),
             1 => (true, -hy + 0.5 * arm, -hx + t, hx, arm),
@@ -205,7 +205,7 @@ fn u_block(spec: &FamilySpec, d: Drawn, rng: &mut ChaCha8Rng, heights: &[f32]) -
         let margin = if along_x { 0.5 } else { arm + 0.5 };
         let w = MIN_GATE.max(spec.gate_m.map_or(MIN_GATE, |g| g.lo()));
         for [p, q] in cut(rng, a, b, gates, w, margin) {
-            parts.push(Part::strip(along_x, fixed, p, q, depth, heights[side]));
+            parts.push(Part::strip(along_x, fixed, p, q, depth, height));
         }
     }
     parts

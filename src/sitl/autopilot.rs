@@ -620,6 +620,31 @@ mod tests {
     }
 
     #[test]
+    fn climbing_above_the_band_crashes_into_the_fence() {
+        let w = World::empty([100.0, 100.0], 50.0).with_fence(Some(10.0));
+        let mut a = ap(Flavour::ArduPilot);
+        let mut t = 0.0;
+        a.arm(true, false);
+        a.set_mode(Mode::External, t);
+        a.takeoff(3.0, 0.0);
+        fly(&mut a, &w, &mut t, 4.0);
+        assert!(a.crashed.is_none());
+        for _ in 0..100 {
+            a.on_setpoint(
+                VelocityTarget {
+                    velocity: Vector3::new(0.0, 0.0, 2.0),
+                    yaw: Some(0.0),
+                    yaw_rate: None,
+                },
+                t,
+            );
+            fly(&mut a, &w, &mut t, 0.1);
+        }
+        assert_eq!(a.crashed, Some(Contact::Fence));
+        assert!(a.altitude() <= 10.0 + 1e-3, "{}", a.altitude());
+    }
+
+    #[test]
     fn a_climb_cut_short_near_the_ground_is_no_crash() {
         let w = World::empty([100.0, 100.0], 50.0);
         let mut a = ap(Flavour::Px4);

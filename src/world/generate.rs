@@ -521,7 +521,8 @@ mod tests {
             let w = generate(&s, 1, Knobs::default());
             assert!(w.area_m2() >= 1.0e6, "{} is {} m²", w.name, w.area_m2());
             assert_eq!(w.fence(), s.mission.ceiling_agl_m);
-            assert!(w.fence().is_some(), "{} has no operating band", w.name);
+            // ENV-I keeps the 100 m ceiling (docs/worlds.md says why).
+            assert_eq!(w.fence().is_some(), e != EnvKind::I, "{}", w.name);
             let st = WorldStats::of(&w);
             match e {
                 // The median within 8 m errs low at the stands' edges:

@@ -10,6 +10,14 @@
 //! directions. With a signing key (given, or received in SETUP_SIGNING)
 //! frames are signed on the way out and checked on the way in
 //! ([`crate::link::signing`]), on every transport.
+//!
+//! Latency is vehicle time: frames wait on the [`VehicleClock`] the tick
+//! loop advances, not on the wall clock, so `--latency-ms 100` is 100 ms of
+//! the vehicle's time at any `--speed` (and on a loaded machine that slows
+//! the simulation down). It is counted in whole ticks: a frame the vehicle
+//! sends at tick t leaves after tick t + latency; a frame heard between
+//! ticks t and t + dt is handed to the vehicle after tick t + latency, as a
+//! zero-latency one is after tick t.
 
 use std::net::SocketAddr;
 use std::sync::{Arc, Mutex};
@@ -18,8 +26,7 @@ use std::time::Duration;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use tokio::net::UdpSocket;
-use tokio::sync::mpsc;
-use tokio::time::Instant;
+use tokio::sync::{mpsc, watch};
 
 use crate::link::signing::{decode_checked, SigningSlot};
 use crate::link::{Address, AddressKind, LinkError, Msg};
@@ -31,11 +38,41 @@ mod stream;
 pub struct LinkFaults {
     /// Probability that a datagram is dropped, each direction.
     pub loss: f32,
-    /// Added one-way delay, each direction.
+    /// Added one-way delay, each direction, vehicle time.
     pub latency: Duration,
     /// Probability that a datagram is delivered twice.
     pub duplicate: f32,
 }
+
+/// The SITL's vehicle time, s, as the tick loop publishes it after each
+/// tick (wall time would stretch with `--speed`).
+#[derive(Clone)]
+pub struct VehicleClock(watch::Receiver<f64>);
+
+impl VehicleClock {
+    /// The vehicle time of the last tick, s.
+    pub fn now(&self) -> f64 {
+        *self.0.borrow()
+    }
+
+    /// Waits until vehicle time reaches `due`; false once the SITL stopped.
+    pub async fn until(&mut self, due: f64) -> bool {
+        due <= self.now() || self.0.wait_for(|t| *t >= due).await.is_ok()
+    }
+}
+
+/// When a frame sent or heard at vehicle time `now` is due, vehicle time:
+/// at once without latency.
+fn due_at(faults: &LinkFaults, now: f64) -> f64 {
+    if faults.latency.is_zero() {
+        f64::NEG_INFINITY
+    } else {
+        now + faults.latency.as_secs_f64()
+    }
+}
+
+/// A frame and the vehicle time it may leave at.
+type Queued = (f64, Vec<u8>);
 
 /// A received message and where it came from.
 #[derive(Debug, Clone)]
@@ -67,7 +104,7 @@ impl Reach {
 
 struct Endpoint {
     reach: Reach,
-    out: mpsc::UnboundedSender<(Instant, Vec<u8>)>,
+    out: mpsc::UnboundedSender<Queued>,
 }
 
 /// All endpoints of one SITL.
@@ -77,6 +114,7 @@ pub struct Transport {
     rng: Mutex<ChaCha8Rng>,
     local: Vec<SocketAddr>,
     signing: SigningSlot,
+    clock: watch::Sender<f64>,
 }
 
 impl Transport {
@@ -91,15 +129,20 @@ impl Transport {
         let mut endpoints = Vec::new();
         let mut local = Vec::new();
         let rng_rx = Arc::new(Mutex::new(crate::seed::split(&rng)));
+        let (clock_tx, clock_rx) = watch::channel(0.0f64);
+        let clock = VehicleClock(clock_rx);
         for (index, a) in addresses.iter().enumerate() {
             let open = |source| LinkError::Open {
                 address: a.to_string(),
                 source,
             };
             if !matches!(a.kind, AddressKind::UdpIn(_) | AddressKind::UdpOut(_)) {
-                let (tx, rx) = mpsc::unbounded_channel::<(Instant, Vec<u8>)>();
-                let deliver = Deliver::new(index, &faults, &rng_rx, incoming.clone(), &signing);
-                let (connected, addr) = stream::open(a, rx, deliver).await.map_err(open)?;
+                let (tx, rx) = mpsc::unbounded_channel::<Queued>();
+                let deliver =
+                    Deliver::new(index, &faults, &rng_rx, incoming.clone(), &signing, &clock);
+                let (connected, addr) = stream::open(a, rx, deliver, clock.clone())
+                    .await
+                    .map_err(open)?;
                 local.push(addr);
                 endpoints.push(Endpoint {
                     reach: Reach::Stream(connected),
@@ -128,15 +171,18 @@ impl Transport {
                 Arc::clone(&socket),
                 Arc::clone(&peer),
                 fixed,
-                Deliver::new(index, &faults, &rng_rx, incoming.clone(), &signing),
+                Deliver::new(index, &faults, &rng_rx, incoming.clone(), &signing, &clock),
             ));
             // Sender: frames leave in order once due.
-            let (tx, mut rx) = mpsc::unbounded_channel::<(Instant, Vec<u8>)>();
+            let (tx, mut rx) = mpsc::unbounded_channel::<Queued>();
             let s = socket;
             let p = Arc::clone(&peer);
+            let mut clock = clock.clone();
             tokio::spawn(async move {
                 while let Some((due, bytes)) = rx.recv().await {
-                    tokio::time::sleep_until(due).await;
+                    if !clock.until(due).await {
+                        return;
+                    }
                     let dest = *p.lock().expect("peer lock");
                     if let Some(dest) = dest {
                         // A peer that is not (yet) listening is normal for UDP.
@@ -155,7 +201,14 @@ impl Transport {
             rng: Mutex::new(rng),
             local,
             signing,
+            clock: clock_tx,
         })
+    }
+
+    /// Publishes the vehicle time of the tick just run: frames due by then
+    /// leave (and are handed over).
+    pub fn advance(&self, now: f64) {
+        self.clock.send_replace(now);
     }
 
     /// The signing in force (shared with the receive tasks).
@@ -169,15 +222,17 @@ impl Transport {
         &self.local
     }
 
-    /// Sends one frame on every endpoint (subject to faults).
-    pub fn broadcast(&self, frame: &[u8]) {
+    /// Sends one frame on every endpoint (subject to faults), at vehicle
+    /// time `now`.
+    pub fn broadcast(&self, frame: &[u8], now: f64) {
         for i in 0..self.endpoints.len() {
-            self.send(i, frame);
+            self.send(i, frame, now);
         }
     }
 
-    /// Sends one frame on endpoint `i` (subject to faults).
-    pub fn send(&self, i: usize, frame: &[u8]) {
+    /// Sends one frame on endpoint `i` (subject to faults), at vehicle
+    /// time `now`.
+    pub fn send(&self, i: usize, frame: &[u8], now: f64) {
         let Some(ep) = self.endpoints.get(i) else {
             return;
         };
@@ -194,7 +249,7 @@ impl Transport {
                 1
             }
         };
-        let due = Instant::now() + self.faults.latency;
+        let due = due_at(&self.faults, now);
         for _ in 0..copies {
             let _ = ep.out.send((due, frame.to_vec()));
         }
@@ -218,9 +273,10 @@ impl Transport {
 struct Deliver {
     faults: LinkFaults,
     rng: Arc<Mutex<ChaCha8Rng>>,
-    queue: mpsc::UnboundedSender<(Instant, Vec<(mavlink::MavHeader, Msg)>)>,
+    queue: mpsc::UnboundedSender<(f64, Vec<(mavlink::MavHeader, Msg)>)>,
     incoming: mpsc::Sender<Incoming>,
     signing: SigningSlot,
+    clock: VehicleClock,
 }
 
 impl Deliver {
@@ -231,13 +287,16 @@ impl Deliver {
         rng: &Arc<Mutex<ChaCha8Rng>>,
         incoming: mpsc::Sender<Incoming>,
         signing: &SigningSlot,
+        clock: &VehicleClock,
     ) -> Deliver {
-        let (queue, mut drx) =
-            mpsc::unbounded_channel::<(Instant, Vec<(mavlink::MavHeader, Msg)>)>();
+        let (queue, mut drx) = mpsc::unbounded_channel::<(f64, Vec<(mavlink::MavHeader, Msg)>)>();
         let deliver = incoming.clone();
+        let mut wait = clock.clone();
         tokio::spawn(async move {
             while let Some((due, msgs)) = drx.recv().await {
-                tokio::time::sleep_until(due).await;
+                if !wait.until(due).await {
+                    return;
+                }
                 for (header, msg) in msgs {
                     let inc = Incoming {
                         endpoint: index,
@@ -256,6 +315,7 @@ impl Deliver {
             queue,
             incoming,
             signing: signing.clone(),
+            clock: clock.clone(),
         }
     }
 
@@ -277,9 +337,10 @@ impl Deliver {
         (drop, dup)
     }
 
-    /// Queues `msgs` (twice if `dup`) for delivery after the latency.
+    /// Queues `msgs` (twice if `dup`) for delivery after the latency,
+    /// counted from the last tick.
     fn enqueue(&self, msgs: Vec<(mavlink::MavHeader, Msg)>, dup: bool) {
-        let due = Instant::now() + self.faults.latency;
+        let due = due_at(&self.faults, self.clock.now());
         if dup {
             let _ = self.queue.send((due, msgs.clone()));
         }

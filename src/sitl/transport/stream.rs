@@ -11,13 +11,11 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
+use super::{Deliver, Queued, VehicleClock};
+use crate::link::{Address, AddressKind, Msg};
 use tokio::io::{AsyncRead, AsyncWrite, AsyncWriteExt};
 use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::{mpsc, Mutex};
-use tokio::time::Instant;
-
-use super::Deliver;
-use crate::link::{Address, AddressKind, Msg};
 
 type Reader = Box<dyn AsyncRead + Send + Unpin>;
 type Writer = Box<dyn AsyncWrite + Send + Unpin>;
@@ -41,8 +39,9 @@ struct Current {
 /// (`tcpout`: the server's; serial: 0.0.0.0:0).
 pub(super) async fn open(
     a: &Address,
-    out: mpsc::UnboundedReceiver<(Instant, Vec<u8>)>,
+    out: mpsc::UnboundedReceiver<Queued>,
     deliver: Deliver,
+    clock: VehicleClock,
 ) -> io::Result<(Arc<AtomicBool>, SocketAddr)> {
     let current = Current::default();
     let addr = match &a.kind {
@@ -75,7 +74,7 @@ pub(super) async fn open(
             ))
         }
     };
-    tokio::spawn(write_loop(out, current.clone()));
+    tokio::spawn(write_loop(out, current.clone(), clock));
     Ok((current.connected, addr))
 }
 
@@ -92,11 +91,17 @@ fn open_serial(port: &str, baud: u32) -> io::Result<(Reader, Writer)> {
     Ok((Box::new(r), Box::new(w)))
 }
 
-/// Writes each frame when due to the current connection (dropped while
-/// none is connected).
-async fn write_loop(mut out: mpsc::UnboundedReceiver<(Instant, Vec<u8>)>, current: Current) {
+/// Writes each frame when due (vehicle time) to the current connection
+/// (dropped while none is connected).
+async fn write_loop(
+    mut out: mpsc::UnboundedReceiver<Queued>,
+    current: Current,
+    mut clock: VehicleClock,
+) {
     while let Some((due, bytes)) = out.recv().await {
-        tokio::time::sleep_until(due).await;
+        if !clock.until(due).await {
+            return;
+        }
         let mut w = current.writer.lock().await;
         if let Some(writer) = w.as_mut() {
             if let Err(e) = writer.write_all(&bytes).await {

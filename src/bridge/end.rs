@@ -11,10 +11,14 @@ use crate::env::Outcome;
 /// How a flight ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum FlightEnd {
-    /// The mission has its result: success (within the goal radius),
-    /// trapped (no progress: holding) or collision (should the autopilot
-    /// report one).
+    /// The mission has its result, in the harness's words: success (within
+    /// the goal radius), trapped (the time limit, `--max-time`, the env's
+    /// 300 s by default: holding) or collision (the autopilot reported a
+    /// crash: released).
     Mission(Outcome),
+    /// No progress toward the goal for `--no-progress-after`: holding. The
+    /// companion's own rule, which the harness does not have.
+    NoProgress,
     /// No heartbeat: the bridge stopped commanding.
     LinkLost,
     /// Someone else changed the mode: the bridge let go at once.
@@ -30,9 +34,13 @@ impl FlightEnd {
     pub const SUCCESS: FlightEnd = FlightEnd::Mission(Outcome::Success);
 
     /// Whether the bridge may still send commands to leave the vehicle holding
-    /// (not when the link is gone or someone else took over).
+    /// (not when the link is gone, someone else took over, or the autopilot
+    /// took the vehicle after a crash).
     pub fn may_command(&self) -> bool {
-        !matches!(self, FlightEnd::LinkLost | FlightEnd::Released)
+        !matches!(
+            self,
+            FlightEnd::LinkLost | FlightEnd::Released | FlightEnd::Mission(Outcome::Collision)
+        )
     }
 
     /// Whether this is a good end: the goal reached, or an operator's stop.
@@ -47,6 +55,7 @@ impl FlightEnd {
             FlightEnd::Mission(Outcome::Success) => "success",
             FlightEnd::Mission(Outcome::Collision) => "collision",
             FlightEnd::Mission(Outcome::Trapped) => "trapped",
+            FlightEnd::NoProgress => "no_progress",
             FlightEnd::LinkLost => "link_lost",
             FlightEnd::Released => "released",
             FlightEnd::Geofence => "geofence",
@@ -91,5 +100,8 @@ mod tests {
         assert!(!FlightEnd::Geofence.is_ok() && !FlightEnd::Released.is_ok());
         assert!(FlightEnd::Geofence.may_command());
         assert!(!FlightEnd::LinkLost.may_command() && !FlightEnd::Released.may_command());
+        assert!(!FlightEnd::Mission(Outcome::Collision).may_command());
+        assert!(FlightEnd::NoProgress.may_command() && !FlightEnd::NoProgress.is_ok());
+        assert_eq!(FlightEnd::NoProgress.to_string(), "no_progress");
     }
 }

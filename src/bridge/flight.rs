@@ -58,6 +58,10 @@ impl Flight {
     ) -> Self {
         let rules = SafetyConfig {
             goal_radius_m: cfg.env.goal_radius_m,
+            max_time: cfg
+                .safety
+                .max_time
+                .or(Some(Duration::from_secs_f32(cfg.env.max_time_s))),
             ..cfg.safety.clone()
         };
         let goal = match cfg.goal {
@@ -65,7 +69,7 @@ impl Flight {
             Goal::Global { .. } => Point3::origin(),
         };
         Flight {
-            monitor: Monitor::new(rules.scaled(cfg.time_scale)),
+            monitor: Monitor::at_time_scale(rules, cfg.time_scale),
             pilot: std::sync::Mutex::new(Pilot::new(controller, &cfg.env)),
             action: Action::new(Arc::clone(&conn), cfg.time_scale),
             telemetry: conn.telemetry(),

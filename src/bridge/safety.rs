@@ -12,6 +12,7 @@ use tokio::time::Instant;
 use super::end::FlightEnd;
 use super::telemetry::TelemetryCache;
 use crate::env::Outcome;
+use crate::link::dialect::{MavSeverity, MavState};
 
 /// A box the vehicle must stay in (local frame, around home).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -35,7 +36,9 @@ impl Default for Geofence {
     }
 }
 
-/// Timeouts and limits of the safety rules.
+/// Timeouts and limits of the safety rules. Every duration is vehicle
+/// time: with `fly --time-scale k` (a SITL at `--speed k`) the monitor
+/// counts k vehicle seconds per wall second, and says vehicle seconds.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SafetyConfig {
     /// No range message for longer than this: brake until they return.
@@ -44,10 +47,14 @@ pub struct SafetyConfig {
     pub heartbeat_timeout: Duration,
     /// No position or attitude for longer than this: telemetry is bad.
     pub stale_state: Duration,
-    /// No progress toward the goal for this long: trapped.
-    pub trapped_after: Duration,
+    /// No progress toward the goal for this long: "no_progress".
+    pub no_progress_after: Duration,
     /// What counts as progress, m closer than the best so far.
     pub progress_m: f32,
+    /// The goal not reached this long after the engage (or a new goal):
+    /// "trapped", the harness's time limit; `None`: the env's
+    /// `max_time_s` (300 s), set by the flight.
+    pub max_time: Option<Duration>,
     /// The box the vehicle must stay in.
     pub geofence: Geofence,
     /// Arrival radius, m.
@@ -62,8 +69,9 @@ impl Default for SafetyConfig {
             stale_ranges: Duration::from_millis(500),
             heartbeat_timeout: Duration::from_secs(3),
             stale_state: Duration::from_secs(1),
-            trapped_after: Duration::from_secs(60),
+            no_progress_after: Duration::from_secs(60),
             progress_m: 1.0,
+            max_time: None,
             geofence: Geofence::default(),
             goal_radius_m: 2.0,
             absurd_speed_mps: 60.0,
@@ -71,18 +79,9 @@ impl Default for SafetyConfig {
     }
 }
 
-impl SafetyConfig {
-    /// Every duration divided by `k` (for simulations run `k` times faster
-    /// than real time).
-    pub fn scaled(mut self, k: f32) -> Self {
-        let s = |d: Duration| d.div_f32(k);
-        self.stale_ranges = s(self.stale_ranges);
-        self.heartbeat_timeout = s(self.heartbeat_timeout);
-        self.stale_state = s(self.stale_state);
-        self.trapped_after = s(self.trapped_after);
-        self
-    }
-}
+/// How recent an alarm must be to explain a mode change or a disarm as a
+/// crash (vehicle time): the autopilot says it, then acts.
+pub const ALARM_WINDOW: Duration = Duration::from_secs(5);
 
 /// Why the vehicle must brake for now.
 #[derive(Debug, Clone, PartialEq)]
@@ -104,11 +103,15 @@ pub enum Verdict {
     End(FlightEnd, String),
 }
 
-/// The rules' memory: the mode we engaged in and the progress so far.
+/// The rules' memory: the mode we engaged in, when the current goal was
+/// set and the progress so far.
 #[derive(Debug, Clone)]
 pub struct Monitor {
     cfg: SafetyConfig,
+    /// Vehicle seconds per wall second.
+    scale: f32,
     engaged: Option<u32>,
+    goal_since: Option<Instant>,
     best: Option<(f32, Instant)>,
 }
 
@@ -116,12 +119,31 @@ fn finite(p: &Point3<f32>) -> bool {
     p.iter().all(|v| v.is_finite())
 }
 
+/// Whether a heartbeat's MAV_STATE says the autopilot lost the vehicle:
+/// PX4 sends FLIGHT_TERMINATION after a lockdown or termination
+/// (`src/modules/mavlink/streams/HEARTBEAT.hpp`), EMERGENCY when "it lost
+/// control ... and is going down" (common.xml).
+fn lost_vehicle(status: MavState) -> bool {
+    matches!(
+        status,
+        MavState::MAV_STATE_EMERGENCY | MavState::MAV_STATE_FLIGHT_TERMINATION
+    )
+}
+
 impl Monitor {
-    /// A monitor with `cfg`, not yet engaged.
+    /// A monitor with `cfg` on a real vehicle (time scale 1), not yet engaged.
     pub fn new(cfg: SafetyConfig) -> Self {
+        Monitor::at_time_scale(cfg, 1.0)
+    }
+
+    /// A monitor for a vehicle whose time runs `scale` times the wall
+    /// clock (a SITL at `--speed scale`).
+    pub fn at_time_scale(cfg: SafetyConfig, scale: f32) -> Self {
         Monitor {
             cfg,
+            scale,
             engaged: None,
+            goal_since: None,
             best: None,
         }
     }
@@ -131,113 +153,190 @@ impl Monitor {
         &self.cfg
     }
 
-    /// From now on, any other custom mode than `custom_mode` means someone
-    /// else took the vehicle.
-    pub fn engage(&mut self, custom_mode: u32) {
-        self.engaged = Some(custom_mode);
+    /// Vehicle time between `then` and `now` (tokio's wall clock).
+    fn since(&self, now: Instant, then: Instant) -> Duration {
+        now.duration_since(then).mul_f32(self.scale)
     }
 
-    /// Forget the progress so far (a new goal).
+    /// From now on, any other custom mode than `custom_mode` means someone
+    /// else took the vehicle; the time limit counts from here.
+    pub fn engage(&mut self, custom_mode: u32) {
+        self.engaged = Some(custom_mode);
+        self.goal_since = None;
+    }
+
+    /// A new goal: the progress and the time limit start again.
     pub fn reset_progress(&mut self) {
         self.best = None;
+        self.goal_since = None;
     }
 
     /// Decides for `now`, flying to `goal` (local frame).
     pub fn check(&mut self, now: Instant, t: &TelemetryCache, goal: &Point3<f32>) -> Verdict {
-        let c = &self.cfg;
+        if let Some(end) = self.link(now, t).or_else(|| self.autopilot(now, t)) {
+            return end;
+        }
+        let p = match self.state(now, t) {
+            Ok(p) => p,
+            Err(v) => return v,
+        };
+        self.mission(now, &p, goal)
+            .unwrap_or_else(|| self.ranges(now, t))
+    }
+
+    /// The heartbeat's age: the link.
+    fn link(&self, now: Instant, t: &TelemetryCache) -> Option<Verdict> {
         let Some(hb) = t.heartbeat else {
-            return Verdict::End(
+            return Some(Verdict::End(
                 FlightEnd::LinkLost,
                 "link lost: no heartbeat from the vehicle".into(),
-            );
+            ));
         };
-        if now.duration_since(hb.at) > c.heartbeat_timeout {
-            return Verdict::End(
+        let age = self.since(now, hb.at);
+        (age > self.cfg.heartbeat_timeout).then(|| {
+            Verdict::End(
                 FlightEnd::LinkLost,
                 format!(
                     "link lost: no heartbeat for {:.1} s: stopped commanding",
-                    now.duration_since(hb.at).as_secs_f32()
+                    age.as_secs_f32()
                 ),
-            );
-        }
-        if let Some(mode) = self.engaged {
-            if hb.value.custom_mode != mode {
-                return Verdict::End(
-                    FlightEnd::Released,
-                    format!(
-                        "mode changed to {} by someone else: released control",
-                        hb.value
-                            .flavour
-                            .mode_name(hb.value.flavour.decode(hb.value.custom_mode))
-                    ),
-                );
-            }
-            if !hb.value.armed {
-                return Verdict::End(
-                    FlightEnd::Released,
-                    "vehicle disarmed by someone else: released control".into(),
-                );
-            }
-        }
-        let (Some(k), Some(yaw)) = (t.kinematics, t.heading) else {
-            return Verdict::Brake(Hazard::BadTelemetry("no position or attitude yet".into()));
-        };
-        let age = now.duration_since(k.at).max(now.duration_since(yaw.at));
-        if age > c.stale_state {
-            return Verdict::Brake(Hazard::BadTelemetry(format!(
-                "position/attitude {:.1} s old",
-                age.as_secs_f32()
-            )));
-        }
-        let p = k.value.position;
-        let v = k.value.velocity;
-        if !finite(&p) || !v.iter().all(|x| x.is_finite()) || !yaw.value.is_finite() {
-            return Verdict::Brake(Hazard::BadTelemetry(
-                "NaN or infinite position, velocity or yaw".into(),
+            )
+        })
+    }
+
+    /// What the autopilot did once engaged: a crash it reports, or someone
+    /// else's mode change or disarm.
+    fn autopilot(&self, now: Instant, t: &TelemetryCache) -> Option<Verdict> {
+        let mode = self.engaged?;
+        let hb = t.heartbeat?.value;
+        // EMERGENCY only: PX4 and ArduPilot say CRITICAL for failsafes
+        // (an offboard loss) that are no crash.
+        let alarm = t
+            .alarm
+            .as_ref()
+            .filter(|a| a.value.severity == MavSeverity::MAV_SEVERITY_EMERGENCY)
+            .filter(|a| self.since(now, a.at) <= ALARM_WINDOW)
+            .map(|a| a.value.text.clone());
+        let took = hb.custom_mode != mode || !hb.armed;
+        if lost_vehicle(hb.system_status) || (took && alarm.is_some()) {
+            let said = alarm.map_or(String::new(), |a| format!(": \"{a}\""));
+            return Some(Verdict::End(
+                FlightEnd::Mission(Outcome::Collision),
+                format!(
+                    "collision: the autopilot reports a crash (system status {}{said}): released control",
+                    status_name(hb.system_status)
+                ),
             ));
         }
+        if hb.custom_mode != mode {
+            return Some(Verdict::End(
+                FlightEnd::Released,
+                format!(
+                    "mode changed to {} by someone else: released control",
+                    hb.flavour.mode_name(hb.flavour.decode(hb.custom_mode))
+                ),
+            ));
+        }
+        (!hb.armed).then(|| {
+            Verdict::End(
+                FlightEnd::Released,
+                "vehicle disarmed by someone else: released control".into(),
+            )
+        })
+    }
+
+    /// The position, if the state is fresh and sane; otherwise a brake
+    /// (or the geofence's end).
+    #[allow(clippy::result_large_err)]
+    fn state(&self, now: Instant, t: &TelemetryCache) -> Result<Point3<f32>, Verdict> {
+        let c = &self.cfg;
+        let bad = |why: String| Err(Verdict::Brake(Hazard::BadTelemetry(why)));
+        let (Some(k), Some(yaw)) = (t.kinematics, t.heading) else {
+            return bad("no position or attitude yet".into());
+        };
+        let age = self.since(now, k.at).max(self.since(now, yaw.at));
+        if age > c.stale_state {
+            return bad(format!("position/attitude {:.1} s old", age.as_secs_f32()));
+        }
+        let (p, v) = (k.value.position, k.value.velocity);
+        if !finite(&p) || !v.iter().all(|x| x.is_finite()) || !yaw.value.is_finite() {
+            return bad("NaN or infinite position, velocity or yaw".into());
+        }
         if v.norm() > c.absurd_speed_mps || p.coords.norm() > 1.0e5 || yaw.value.abs() > 10.0 {
-            return Verdict::Brake(Hazard::BadTelemetry(format!(
+            return bad(format!(
                 "absurd telemetry: position {:.0} m from home, speed {:.0} m/s, yaw {:.1}",
                 p.coords.norm(),
                 v.norm(),
                 yaw.value
-            )));
+            ));
         }
         let f = &c.geofence;
         let radius = (p.x * p.x + p.y * p.y).sqrt();
         if p.z < f.min_alt_m || p.z > f.max_alt_m || radius > f.max_radius_m {
-            return Verdict::End(
+            return Err(Verdict::End(
                 FlightEnd::Geofence,
                 format!("geofence: altitude {:.1} m, {:.0} m from home (allowed {}..{} m, {} m): holding", p.z, radius, f.min_alt_m, f.max_alt_m, f.max_radius_m),
-            );
+            ));
         }
+        Ok(p)
+    }
+
+    /// The mission's rules at `p`: arrival, the time limit, progress.
+    fn mission(&mut self, now: Instant, p: &Point3<f32>, goal: &Point3<f32>) -> Option<Verdict> {
+        let c = &self.cfg;
         let d = (goal - p).norm();
         if d <= c.goal_radius_m {
-            return Verdict::End(
+            return Some(Verdict::End(
                 FlightEnd::SUCCESS,
                 format!("success: {d:.1} m from the goal"),
-            );
+            ));
+        }
+        let since = *self.goal_since.get_or_insert(now);
+        let limit = c.max_time.unwrap_or(Duration::from_secs(300));
+        let flown = self.since(now, since);
+        if flown >= limit {
+            return Some(Verdict::End(
+                FlightEnd::Mission(Outcome::Trapped),
+                format!(
+                    "trapped: the goal not reached within the time limit of {:.0} s ({d:.0} m from the goal): holding",
+                    limit.as_secs_f32()
+                ),
+            ));
         }
         match self.best {
             Some((best, at)) if d > best - c.progress_m => {
-                if now.duration_since(at) > c.trapped_after {
-                    return Verdict::End(
-                        FlightEnd::Mission(Outcome::Trapped),
+                let stuck = self.since(now, at);
+                (stuck > c.no_progress_after).then(|| {
+                    Verdict::End(
+                        FlightEnd::NoProgress,
                         format!(
-                            "trapped: no progress for {:.0} s ({d:.0} m from the goal): holding",
-                            now.duration_since(at).as_secs_f32()
+                            "no progress for {:.0} s ({d:.0} m from the goal): holding",
+                            stuck.as_secs_f32()
                         ),
-                    );
-                }
+                    )
+                })
             }
-            _ => self.best = Some((d, now)),
+            _ => {
+                self.best = Some((d, now));
+                None
+            }
         }
+    }
+
+    /// Fresh ranges: fly; stale: brake.
+    fn ranges(&self, now: Instant, t: &TelemetryCache) -> Verdict {
         match t.ranges.latest {
-            Some(at) if now.duration_since(at) <= c.stale_ranges => Verdict::Go,
+            Some(at) if self.since(now, at) <= self.cfg.stale_ranges => Verdict::Go,
             _ => Verdict::Brake(Hazard::StaleRanges),
         }
     }
+}
+
+/// MAV_STATE's name without its prefix ("EMERGENCY").
+fn status_name(s: MavState) -> String {
+    format!("{s:?}")
+        .trim_start_matches("MAV_STATE_")
+        .to_string()
 }
 
 #[cfg(test)]
@@ -256,6 +355,7 @@ mod tests {
                 custom_mode: mode,
                 mode: Mode::External,
                 armed: true,
+                system_status: MavState::MAV_STATE_ACTIVE,
             },
             at: now,
         });
@@ -352,17 +452,19 @@ mod tests {
         assert!(FlightEnd::Geofence.may_command());
     }
 
+    /// Everything fresh at the (paused) clock's now.
+    fn tick(t: &mut TelemetryCache) {
+        let now = Instant::now();
+        t.heartbeat.as_mut().unwrap().at = now;
+        t.kinematics.as_mut().unwrap().at = now;
+        t.heading.as_mut().unwrap().at = now;
+        t.ranges.latest = Some(now);
+    }
+
     #[tokio::test(start_paused = true)]
-    async fn no_progress_is_trapped_and_progress_resets_the_clock() {
+    async fn no_progress_ends_the_flight_and_progress_resets_the_clock() {
         let mut m = engaged();
         let mut t = fresh(Instant::now());
-        let tick = |t: &mut TelemetryCache| {
-            let now = Instant::now();
-            t.heartbeat.as_mut().unwrap().at = now;
-            t.kinematics.as_mut().unwrap().at = now;
-            t.heading.as_mut().unwrap().at = now;
-            t.ranges.latest = Some(now);
-        };
         assert_eq!(m.check(Instant::now(), &t, &GOAL), Verdict::Go);
         for _ in 0..50 {
             tokio::time::advance(Duration::from_secs(1)).await;
@@ -379,9 +481,130 @@ mod tests {
         tick(&mut t);
         let v = m.check(Instant::now(), &t, &GOAL);
         assert!(
-            matches!(&v, Verdict::End(FlightEnd::Mission(Outcome::Trapped), s) if s.contains("trapped")),
+            matches!(&v, Verdict::End(FlightEnd::NoProgress, s) if s.contains("no progress for 61 s")),
             "{v:?}"
         );
+    }
+
+    /// At time scale 5, 12 s of wall time are 60 s of the vehicle's: the
+    /// rules count and say vehicle seconds.
+    #[tokio::test(start_paused = true)]
+    async fn watchdogs_count_and_say_vehicle_time() {
+        let mut m = Monitor::at_time_scale(SafetyConfig::default(), 5.0);
+        m.engage(Flavour::Px4.encode(Mode::External));
+        let mut t = fresh(Instant::now());
+        assert_eq!(m.check(Instant::now(), &t, &GOAL), Verdict::Go);
+        tokio::time::advance(Duration::from_millis(11_900)).await;
+        tick(&mut t);
+        assert_eq!(m.check(Instant::now(), &t, &GOAL), Verdict::Go, "59.5 s");
+        tokio::time::advance(Duration::from_millis(300)).await;
+        tick(&mut t);
+        let v = m.check(Instant::now(), &t, &GOAL);
+        assert!(
+            matches!(&v, Verdict::End(FlightEnd::NoProgress, s) if s.contains("for 61 s")),
+            "{v:?}"
+        );
+        // 0.7 s of wall time without a heartbeat is 3.5 s of vehicle time.
+        let mut m = Monitor::at_time_scale(SafetyConfig::default(), 5.0);
+        let t = fresh(Instant::now());
+        tokio::time::advance(Duration::from_millis(700)).await;
+        let v = m.check(Instant::now(), &t, &GOAL);
+        assert!(
+            matches!(&v, Verdict::End(FlightEnd::LinkLost, s) if s.contains("for 3.5 s")),
+            "{v:?}"
+        );
+    }
+
+    /// The harness's time limit: the goal not reached `max_time` after the
+    /// engage is "trapped", however the vehicle moves meanwhile.
+    #[tokio::test(start_paused = true)]
+    async fn the_time_limit_is_trapped_and_a_new_goal_restarts_it() {
+        let cfg = SafetyConfig {
+            max_time: Some(Duration::from_secs(300)),
+            ..SafetyConfig::default()
+        };
+        let mut m = Monitor::at_time_scale(cfg, 2.0);
+        m.engage(Flavour::Px4.encode(Mode::External));
+        let mut t = fresh(Instant::now());
+        let far = Point3::new(5000.0, 0.0, 5.0);
+        for i in 0..149 {
+            tokio::time::advance(Duration::from_secs(1)).await;
+            tick(&mut t);
+            t.kinematics.as_mut().unwrap().value.position.x = 2.0 * i as f32;
+            assert_eq!(m.check(Instant::now(), &t, &far), Verdict::Go, "{i}");
+        }
+        m.reset_progress();
+        for _ in 0..149 {
+            tokio::time::advance(Duration::from_secs(1)).await;
+            tick(&mut t);
+            t.kinematics.as_mut().unwrap().value.position.x += 2.0;
+            assert_eq!(m.check(Instant::now(), &t, &far), Verdict::Go);
+        }
+        // 296 s since the new goal; 2 s of wall time more are 300.
+        tokio::time::advance(Duration::from_secs(2)).await;
+        tick(&mut t);
+        t.kinematics.as_mut().unwrap().value.position.x += 2.0;
+        let v = m.check(Instant::now(), &t, &far);
+        assert!(
+            matches!(&v, Verdict::End(FlightEnd::Mission(Outcome::Trapped), s) if s.contains("time limit of 300 s")),
+            "{v:?}"
+        );
+    }
+
+    fn alarm(t: &mut TelemetryCache, severity: MavSeverity, text: &str) {
+        use crate::bridge::telemetry::Alarm;
+        t.alarm = Some(Stamped {
+            value: Alarm {
+                severity,
+                text: text.into(),
+            },
+            at: Instant::now(),
+        });
+    }
+
+    /// A crash as PX4 reports it (FLIGHT_TERMINATION in the heartbeat) and
+    /// as ArduPilot does (an EMERGENCY text, then a disarm) is a collision;
+    /// a failsafe's CRITICAL text before a mode change is not.
+    #[tokio::test(start_paused = true)]
+    async fn a_crash_the_autopilot_reports_is_a_collision() {
+        let collision =
+            |v: &Verdict| matches!(v, Verdict::End(FlightEnd::Mission(Outcome::Collision), _));
+        let m = engaged();
+        let mut t = fresh(Instant::now());
+        t.heartbeat.as_mut().unwrap().value.system_status = MavState::MAV_STATE_FLIGHT_TERMINATION;
+        let v = m.clone().check(Instant::now(), &t, &GOAL);
+        assert!(
+            collision(&v) && format!("{v:?}").contains("FLIGHT_TERMINATION"),
+            "{v:?}"
+        );
+        let mut t = fresh(Instant::now());
+        alarm(
+            &mut t,
+            MavSeverity::MAV_SEVERITY_EMERGENCY,
+            "Crash: Disarming",
+        );
+        assert_eq!(m.clone().check(Instant::now(), &t, &GOAL), Verdict::Go);
+        t.heartbeat.as_mut().unwrap().value.armed = false;
+        let v = m.clone().check(Instant::now(), &t, &GOAL);
+        assert!(
+            collision(&v) && format!("{v:?}").contains("Crash: Disarming"),
+            "{v:?}"
+        );
+        assert!(!FlightEnd::Mission(Outcome::Collision).may_command());
+        // An old alarm explains nothing.
+        tokio::time::advance(ALARM_WINDOW + Duration::from_millis(100)).await;
+        tick(&mut t);
+        let v = m.clone().check(Instant::now(), &t, &GOAL);
+        assert!(matches!(v, Verdict::End(FlightEnd::Released, _)), "{v:?}");
+        let mut t = fresh(Instant::now());
+        alarm(
+            &mut t,
+            MavSeverity::MAV_SEVERITY_CRITICAL,
+            "Offboard signal lost: holding",
+        );
+        t.heartbeat.as_mut().unwrap().value.custom_mode = Flavour::Px4.encode(Mode::Hold);
+        let v = m.clone().check(Instant::now(), &t, &GOAL);
+        assert!(matches!(v, Verdict::End(FlightEnd::Released, _)), "{v:?}");
     }
 
     #[tokio::test(start_paused = true)]

@@ -45,13 +45,24 @@ pub struct Args {
     /// Record everything sent and received to this .tlog.
     #[arg(long)]
     record: Option<PathBuf>,
-    /// Hold and report "trapped" after this many seconds without progress.
-    #[arg(long, default_value_t = 60.0, allow_negative_numbers = true)]
-    trapped_after: f32,
-    /// Brake when no range message came for this long, ms.
+    /// Hold and report "no_progress" after this many seconds (vehicle time)
+    /// without coming 1 m closer to the goal (`--trapped-after` is the old name).
+    #[arg(
+        long = "no-progress-after",
+        alias = "trapped-after",
+        default_value_t = 60.0,
+        allow_negative_numbers = true
+    )]
+    no_progress_after: f32,
+    /// Hold and report "trapped" when the goal is not reached this many
+    /// seconds (vehicle time) after the engage, as the harness's time limit
+    /// (default: the env's `max_time_s`, 300 s).
+    #[arg(long, allow_negative_numbers = true)]
+    max_time: Option<f32>,
+    /// Brake when no range message came for this long, ms (vehicle time).
     #[arg(long, default_value_t = 500)]
     stale_ranges_ms: u64,
-    /// Stop commanding after this long without a heartbeat, s.
+    /// Stop commanding after this long without a heartbeat, s (vehicle time).
     #[arg(long, default_value_t = 3.0, allow_negative_numbers = true)]
     heartbeat_timeout: f32,
     /// Geofence: lowest altitude, m above home.
@@ -151,8 +162,9 @@ fn config(a: &Args) -> Result<BridgeConfig, InputError> {
     cfg.land = a.land;
     cfg.record = a.record.clone();
     cfg.env = a.env_config.load()?;
-    cfg.safety.trapped_after = secs("--trapped-after", a.trapped_after)?;
+    cfg.safety.no_progress_after = secs("--no-progress-after", a.no_progress_after)?;
     cfg.safety.heartbeat_timeout = secs("--heartbeat-timeout", a.heartbeat_timeout)?;
+    cfg.safety.max_time = a.max_time.map(|t| secs("--max-time", t)).transpose()?;
     if a.stale_ranges_ms == 0 {
         return Err(InputError::invalid("--stale-ranges-ms", "must be positive"));
     }

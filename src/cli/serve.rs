@@ -41,9 +41,15 @@ pub struct Args {
     /// Append the JSON status lines to this file instead of stdout.
     #[arg(long)]
     status_file: Option<PathBuf>,
-    /// Hold and report "trapped" after this many seconds without progress.
-    #[arg(long, default_value_t = 60.0, allow_negative_numbers = true)]
-    trapped_after: f32,
+    /// Hold and report "no_progress" after this many seconds (vehicle time)
+    /// without coming 1 m closer to the goal (`--trapped-after` is the old name).
+    #[arg(
+        long = "no-progress-after",
+        alias = "trapped-after",
+        default_value_t = 60.0,
+        allow_negative_numbers = true
+    )]
+    no_progress_after: f32,
     /// Stop commanding (and reconnect) after this long without a heartbeat, s.
     #[arg(long, default_value_t = 3.0, allow_negative_numbers = true)]
     heartbeat_timeout: f32,
@@ -81,7 +87,7 @@ fn config(a: &Args) -> Result<ServeConfig, InputError> {
     let mut b = BridgeConfig::new(connect, Goal::Local(nalgebra::Point3::origin()));
     b.takeoff_alt_m = Some(a.takeoff_alt);
     b.env = a.env_config.load()?;
-    b.safety.trapped_after = secs("--trapped-after", a.trapped_after)?;
+    b.safety.no_progress_after = secs("--no-progress-after", a.no_progress_after)?;
     b.safety.heartbeat_timeout = secs("--heartbeat-timeout", a.heartbeat_timeout)?;
     if a.stale_ranges_ms == 0 {
         return Err(InputError::invalid("--stale-ranges-ms", "must be positive"));

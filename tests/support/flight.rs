@@ -85,7 +85,7 @@ pub fn loaded_machine_margins(b: &mut BridgeConfig) {
     b.safety.stale_ranges = Duration::from_secs(2);
     b.safety.heartbeat_timeout = Duration::from_secs(8);
     b.safety.stale_state = Duration::from_secs(3);
-    b.safety.trapped_after = Duration::from_secs(180);
+    b.safety.no_progress_after = Duration::from_secs(180);
 }
 
 /// Waits (guarded against hangs) until the SITL's state meets `ready`.

@@ -36,6 +36,21 @@ pub struct Heartbeat {
     pub mode: Mode,
     /// Whether the motors are armed.
     pub armed: bool,
+    /// MAV_STATE: PX4 sends FLIGHT_TERMINATION after a lockdown or flight
+    /// termination, EMERGENCY when it lost control (see [`Alarm`]).
+    pub system_status: dialect::MavState,
+}
+
+/// The autopilot's latest STATUSTEXT of severity CRITICAL or worse: how
+/// PX4 ("Critical failure detected: ...", EMERGENCY) and ArduPilot ("Crash:
+/// Disarming", EMERGENCY) announce a crash before they take the vehicle
+/// (docs/deploy.md, "When the vehicle crashes").
+#[derive(Debug, Clone, PartialEq)]
+pub struct Alarm {
+    /// MAV_SEVERITY_EMERGENCY, _ALERT or _CRITICAL.
+    pub severity: dialect::MavSeverity,
+    /// The text.
+    pub text: String,
 }
 
 /// Position and velocity in the local frame (north, east, up).
@@ -120,6 +135,8 @@ pub struct TelemetryCache {
     pub home: Option<[f64; 3]>,
     /// Landed state from EXTENDED_SYS_STATE.
     pub landed_state: Option<dialect::MavLandedState>,
+    /// The latest alarming STATUSTEXT from the autopilot.
+    pub alarm: Option<Stamped<Alarm>>,
     /// The 35 beams fused from the range messages.
     pub ranges: RangeFusion,
     /// Frames from the vehicle accepted.
@@ -215,6 +232,7 @@ impl TelemetryCache {
                             custom_mode: h.custom_mode,
                             mode: flavour.decode(h.custom_mode),
                             armed: is_armed(h.base_mode),
+                            system_status: h.system_status,
                         },
                         at: now,
                     });
@@ -243,12 +261,32 @@ impl TelemetryCache {
                 ]);
             }
             Msg::EXTENDED_SYS_STATE(e) => self.landed_state = Some(e.landed_state),
+            Msg::STATUSTEXT(t) if from == vehicle => self.alarm(t, now),
             Msg::DISTANCE_SENSOR(d) => self.ranges.distance_sensor(d, now),
             Msg::OBSTACLE_DISTANCE(d) => {
                 let heading = self.heading.map(|h| h.value);
                 self.ranges.obstacle_distance(d, heading, now)
             }
             _ => {}
+        }
+    }
+}
+
+impl TelemetryCache {
+    /// Keeps a STATUSTEXT of severity CRITICAL or worse (lower is worse).
+    fn alarm(&mut self, t: &dialect::STATUSTEXT_DATA, now: Instant) {
+        use dialect::MavSeverity as S;
+        if matches!(
+            t.severity,
+            S::MAV_SEVERITY_EMERGENCY | S::MAV_SEVERITY_ALERT | S::MAV_SEVERITY_CRITICAL
+        ) {
+            self.alarm = Some(Stamped {
+                value: Alarm {
+                    severity: t.severity,
+                    text: crate::link::statustext_str(t),
+                },
+                at: now,
+            });
         }
     }
 }

@@ -471,7 +471,7 @@ impl Runner {
         let signing = self.transport.signing().current();
         let frame = crate::link::signing::encode(signing.as_deref(), header, msg);
         self.seq = self.seq.wrapping_add(1);
-        self.transport.broadcast(&frame);
+        self.transport.broadcast(&frame, self.now);
     }
 
     fn text(&mut self, critical: bool, text: &str) {
@@ -486,6 +486,28 @@ impl Runner {
             MavSeverity::MAV_SEVERITY_INFO
         };
         self.send(&crate::link::statustext(sev, text));
+    }
+
+    /// Says a crash the way the flavour's autopilot does, so that a
+    /// companion can tell it from a pilot's takeover: PX4's failure
+    /// detector says "Critical failure detected: terminate flight"
+    /// (EMERGENCY, `src/modules/commander/Commander.cpp`) and its heartbeat
+    /// says FLIGHT_TERMINATION from then on; ArduPilot's crash check says
+    /// "Crash: Disarming" (EMERGENCY, `ArduCopter/crash_check.cpp`) and
+    /// disarms.
+    fn announce_crash(&mut self) {
+        let text = match self.cfg.flavour {
+            Flavour::Px4 => "Critical failure detected: terminate flight",
+            Flavour::ArduPilot => "Crash: Disarming",
+        };
+        tracing::warn!("{text}");
+        self.send(&crate::link::statustext(
+            MavSeverity::MAV_SEVERITY_EMERGENCY,
+            text,
+        ));
+        if self.cfg.flavour == Flavour::ArduPilot {
+            self.ap.arm(false, true);
+        }
     }
 
     fn tick(&mut self) {
@@ -513,6 +535,7 @@ impl Runner {
         if !was_crashed {
             if let Some(c) = self.ap.crashed {
                 self.report.collision = Some(format!("{c:?}"));
+                self.announce_crash();
             }
         }
         if self.now - self.last_track >= 0.5 && self.ap.armed {
@@ -529,6 +552,8 @@ impl Runner {
         }
         self.missions.tick(self.now, &mut self.replies);
         self.send_replies();
+        // Frames due by now leave; link latency is vehicle time.
+        self.transport.advance(self.now);
     }
 
     fn send_replies(&mut self) {
@@ -569,7 +594,7 @@ impl Runner {
             let signing = self.transport.signing().current();
             let frame = crate::link::signing::encode(signing.as_deref(), header, &inc.msg);
             for i in (0..self.transport.len()).filter(|&i| i != inc.endpoint) {
-                self.transport.send(i, &frame);
+                self.transport.send(i, &frame, self.now);
             }
         }
     }

@@ -169,8 +169,11 @@ impl Emitter {
                 ) {
                     base |= MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED;
                 }
-                let status = if ap.crashed.is_some() {
-                    MavState::MAV_STATE_CRITICAL
+                // After a crash PX4 is in lockdown / termination
+                // (`src/modules/mavlink/streams/HEARTBEAT.hpp`); ArduPilot
+                // has disarmed (see `Runner::announce_crash`).
+                let status = if ap.crashed.is_some() && self.flavour == Flavour::Px4 {
+                    MavState::MAV_STATE_FLIGHT_TERMINATION
                 } else if ap.armed {
                     MavState::MAV_STATE_ACTIVE
                 } else {

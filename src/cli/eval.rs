@@ -51,6 +51,11 @@ pub struct Args {
     /// Where to write the JSON report.
     #[arg(long)]
     json: PathBuf,
+    /// Also write every episode's record here (JSON array: env, index,
+    /// episode seed, outcome, steps, path length), e.g. to fly an episode
+    /// again with `sitl --episode-seed`.
+    #[arg(long)]
+    records: Option<PathBuf>,
     /// Draw the trajectories of the first few episodes per environment here.
     #[arg(long)]
     plot_dir: Option<PathBuf>,
@@ -108,6 +113,10 @@ pub fn run(a: Args) -> Result<ExitCode> {
     print!("{}", report.table());
     fsutil::write_atomic(&a.json, serde_json::to_string_pretty(&report)?.as_bytes())?;
     println!("wrote {}", a.json.display());
+    if let Some(p) = &a.records {
+        fsutil::write_atomic(p, serde_json::to_string_pretty(&records)?.as_bytes())?;
+        println!("wrote {}", p.display());
+    }
     if let Some(dir) = &a.plot_dir {
         draw_trajectories(&plan.cfg, &records, &algo, dir)?;
         println!("wrote trajectory pictures to {}", dir.display());
@@ -146,6 +155,9 @@ fn plan(a: &Args) -> Result<Plan> {
     };
     check_policy_flags(a, &choice, &flier)?;
     fsutil::check_writable(&a.json)?;
+    if let Some(p) = &a.records {
+        fsutil::check_writable(p)?;
+    }
     if let Some(dir) = &a.plot_dir {
         common::create_dir(dir)?;
     }

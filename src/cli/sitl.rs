@@ -19,9 +19,15 @@ use super::security::SigningArgs;
 pub struct Args {
     #[command(flatten)]
     world: WorldArgs,
-    /// Episode seed (world, start, goal as the env draws them).
+    /// Episode seed (world, start, goal as the env draws them); when that
+    /// episode's take-off column is blocked, the next clear seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Fly exactly this episode: an episode seed as `eval --records` lists
+    /// them, so the SITL flies eval's world, start, goal and heading (exit 2
+    /// when its take-off column is blocked, instead of moving on).
+    #[arg(long, conflicts_with = "seed")]
+    episode_seed: Option<u64>,
     /// Autopilot flavour: px4 or ardupilot.
     #[arg(long, value_enum, ignore_case = true, default_value = "px4")]
     autopilot: Autopilot,
@@ -41,7 +47,7 @@ pub struct Args {
     /// Fault: probability of dropping a datagram (each direction).
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     loss: f32,
-    /// Fault: added one-way latency, ms (each direction).
+    /// Fault: added one-way latency, ms (each direction), vehicle time.
     #[arg(long, default_value_t = 0)]
     latency_ms: u64,
     /// Fault: probability of duplicating a datagram.
@@ -68,7 +74,7 @@ pub struct Args {
 
 /// The emulator's configuration from the flags, checked.
 fn config(a: &Args) -> Result<SitlConfig, InputError> {
-    let mut cfg = SitlConfig::new(a.world.scenario()?, a.seed);
+    let mut cfg = SitlConfig::new(a.world.scenario()?, a.episode_seed.unwrap_or(a.seed));
     cfg.knobs = a.world.knobs()?;
     cfg.env = a.env_config.load()?;
     cfg.flavour = a.autopilot.into();
@@ -105,6 +111,19 @@ fn config(a: &Args) -> Result<SitlConfig, InputError> {
     cfg.validated()
 }
 
+/// With `--episode-seed`, the drawn mission must be that episode.
+fn exact_episode(a: &Args, m: &navbridge::sitl::Mission) -> Result<(), InputError> {
+    match a.episode_seed {
+        Some(s) if m.skipped > 0 => Err(InputError::invalid(
+            "--episode-seed",
+            format!(
+                "episode {s}'s take-off column (straight up from the ground to its start) is blocked: the SITL cannot fly it (--seed {s} flies the next clear episode)"
+            ),
+        )),
+        _ => Ok(()),
+    }
+}
+
 /// Serves the vehicle until a signal (or `--duration`), then summarises.
 pub fn run(a: Args) -> Result<ExitCode> {
     let cfg = config(&a)?;
@@ -114,6 +133,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         let flavour = cfg.flavour;
         let endpoints = cfg.endpoints.clone();
         let sitl = Sitl::bind(cfg).await?;
+        exact_episode(&a, sitl.mission())?;
         print!("{}", sitl.mission().describe());
         // UDP sockets as the bound address (what scripts read), a TCP
         // listener with the port it got, the others as given.

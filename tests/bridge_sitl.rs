@@ -196,11 +196,11 @@ async fn mission_survives_20_percent_loss_and_200_ms_latency() {
         latency: Duration::from_millis(200),
         duplicate: 0.0,
     };
-    // Real time, so that 200 ms is 200 ms of vehicle time too. With 20 %
-    // loss, three heartbeats in a row go missing too often for the 3 s
-    // default; the deploy guide recommends 5 s on lossy radios (the test's
-    // margins give 8 s).
-    let r = mission(Flavour::Px4, 1.0, faults, |_| {}).await;
+    // Latency is vehicle time, so 4 times real time is the same flight.
+    // With 20 % loss, three heartbeats in a row go missing too often for
+    // the 3 s default; the deploy guide recommends 5 s on lossy radios (the
+    // test's margins give 8 s).
+    let r = mission(Flavour::Px4, 4.0, faults, |_| {}).await;
     assert_success(&r);
 }
 
@@ -534,4 +534,140 @@ async fn a_pilot_taking_over_during_the_climb_releases_the_bridge() {
     assert_eq!(state.borrow().mode, navbridge::link::Mode::Manual);
     stop.send(()).unwrap();
     let _ = task.await.unwrap();
+}
+
+/// `--latency-ms` is vehicle time: at 10 times real time a command's ack
+/// comes back two latencies of simulated time later (not ten).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn latency_is_vehicle_time_at_any_speed() {
+    let mut cfg = SitlConfig::new(scenario(), 1);
+    cfg.endpoints = vec!["udpin:127.0.0.1:0".parse().unwrap()];
+    cfg.speed = 10.0;
+    cfg.link_faults.latency = Duration::from_millis(500);
+    let sitl = Sitl::bind(cfg.validated().unwrap()).await.unwrap();
+    let port = sitl.local_addrs()[0].port();
+    let mut state = sitl.watch();
+    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+    let task = tokio::spawn(sitl.run(async move {
+        let _ = stopped.await;
+    }));
+    let sock = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    sock.connect(("127.0.0.1", port)).await.unwrap();
+    sim_sleep(&mut state, 1.0).await;
+    let cmd = Msg::COMMAND_LONG(dialect::COMMAND_LONG_DATA {
+        param1: 148.0, // AUTOPILOT_VERSION
+        command: MavCmd::MAV_CMD_REQUEST_MESSAGE,
+        target_system: 1,
+        target_component: 1,
+        ..Default::default()
+    });
+    let sent_at = state.borrow().sim_time_s;
+    sock.send(&encode_v2(255, 190, 0, &cmd)).await.unwrap();
+    let mut buf = [0u8; 2048];
+    let acked_at = tokio::time::timeout(HANG_GUARD, async {
+        loop {
+            let n = sock.recv(&mut buf).await.unwrap();
+            let acked = decode_all(&buf[..n]).iter().any(|(_, m)| {
+                matches!(m, Msg::COMMAND_ACK(a) if a.command == MavCmd::MAV_CMD_REQUEST_MESSAGE)
+            });
+            if acked {
+                return state.borrow().sim_time_s;
+            }
+        }
+    })
+    .await
+    .expect("an ack");
+    let round_trip = acked_at - sent_at;
+    assert!(
+        (0.98..1.6).contains(&round_trip),
+        "round trip {round_trip:.2} s of vehicle time, 2 x 0.5 s expected"
+    );
+    stop.send(()).unwrap();
+    let _ = task.await.unwrap();
+}
+
+/// A controller that climbs at full rate: into the world's ceiling (60 m).
+struct Climb;
+
+impl Controller for Climb {
+    fn reset(&mut self) {}
+    fn act(&mut self, _: &navbridge::observation::Observation) -> navbridge::vehicle::Action {
+        [0.0, -1.0, 1.0]
+    }
+    fn name(&self) -> String {
+        "climb".into()
+    }
+}
+
+/// Flies the mission of `seed` with `controller`, as `tweak` sets the bridge.
+async fn flown_by(
+    controller: fn(&EnvConfig) -> Box<dyn Controller>,
+    flavour: Flavour,
+    seed: u64,
+    tweak: impl FnOnce(&mut BridgeConfig),
+) -> Run {
+    let mut link = support::udp(scenario());
+    link.controller = controller;
+    let sitl_tweak = |cfg: &mut SitlConfig| {
+        cfg.flavour = flavour;
+        cfg.seed = seed;
+        cfg.speed = 8.0;
+    };
+    let run = support::fly(link, sitl_tweak, tweak, |_| {}).await;
+    Run {
+        flight: run.flight.expect("flight"),
+        sitl: run.sitl,
+    }
+}
+
+/// A crash reaches `fly` as the autopilot reports it: PX4's heartbeat says
+/// FLIGHT_TERMINATION, ArduPilot says "Crash: Disarming" and disarms; both
+/// end in "collision", and the simulator agrees there was one.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_crash_reaches_fly_as_a_collision() {
+    for flavour in [Flavour::Px4, Flavour::ArduPilot] {
+        let r = flown_by(|_| Box::new(Climb), flavour, 1, |_| {}).await;
+        let f = &r.flight;
+        assert_eq!(
+            f.outcome,
+            FlightEnd::Mission(navbridge::env::Outcome::Collision),
+            "{flavour:?}: {f:#?}"
+        );
+        assert!(f.message.starts_with("collision"), "{}", f.message);
+        assert!(r.sitl.collision.is_some(), "the simulator saw it");
+        let json = serde_json::to_value(f).unwrap();
+        assert_eq!(json["outcome"], "collision");
+    }
+}
+
+/// The harness and the wire fly the same eval episodes (the SITL drawing
+/// each by its episode seed) to the same outcomes and similar paths.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_wire_agrees_with_the_harness() {
+    use navbridge::env::Env;
+    let env_cfg = EnvConfig::default();
+    let mut env = Env::new(env_cfg.clone(), vec![scenario()], Default::default()).unwrap();
+    for i in 0..3 {
+        let seed = navbridge::seed::eval_episode_seed(0, 0, i);
+        let spec = env.draw(seed).unwrap();
+        let mut c = Reactive::for_env(&env_cfg);
+        let harness = navbridge::eval::run_episode(&mut env, &mut c, spec, false).unwrap();
+        let harness_rules = |b: &mut BridgeConfig| {
+            b.safety.max_time = Some(Duration::from_secs_f32(env_cfg.max_time_s));
+            b.safety.no_progress_after = Duration::from_secs(400);
+        };
+        let wire = flown_by(reactive, Flavour::Px4, seed, harness_rules).await;
+        let word = serde_json::to_value(harness.outcome).unwrap();
+        assert_eq!(
+            word,
+            wire.flight.outcome.word(),
+            "episode {i} (seed {seed}): {:#?}",
+            wire.flight
+        );
+        let ratio = wire.flight.path_length_m / harness.path_length_m;
+        assert!(
+            (0.8..1.25).contains(&ratio),
+            "episode {i}: path ratio {ratio}"
+        );
+    }
 }

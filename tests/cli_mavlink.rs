@@ -68,6 +68,19 @@ fn fly_refuses_bad_input() {
         &["--setpoint-hz"],
     );
     expect_usage_error(
+        &["fly", "--goal", "1,2,3", "--max-time", "0"],
+        &["--max-time"],
+    );
+    expect_usage_error(
+        &["fly", "--goal", "1,2,3", "--no-progress-after", "-5"],
+        &["--no-progress-after"],
+    );
+    // One episode or a seed to start from, not both.
+    expect_usage_error(
+        &["sitl", "--seed", "1", "--episode-seed", "7"],
+        &["--episode-seed", "--seed"],
+    );
+    expect_usage_error(
         &["fly", "--goal", "1,2,3", "--controller", "magic"],
         &["--controller", "magic"],
     );

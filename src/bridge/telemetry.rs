@@ -41,13 +41,13 @@ pub struct Heartbeat {
     pub system_status: dialect::MavState,
 }
 
-/// The autopilot's latest STATUSTEXT of severity CRITICAL or worse: how
+/// The autopilot's latest STATUSTEXT of severity EMERGENCY: how
 /// PX4 ("Critical failure detected: ...", EMERGENCY) and ArduPilot ("Crash:
 /// Disarming", EMERGENCY) announce a crash before they take the vehicle
 /// (docs/deploy.md, "When the vehicle crashes").
 #[derive(Debug, Clone, PartialEq)]
 pub struct Alarm {
-    /// MAV_SEVERITY_EMERGENCY, _ALERT or _CRITICAL.
+    /// MAV_SEVERITY_EMERGENCY (kept for what a caller may check).
     pub severity: dialect::MavSeverity,
     /// The text.
     pub text: String,
@@ -135,7 +135,7 @@ pub struct TelemetryCache {
     pub home: Option<[f64; 3]>,
     /// Landed state from EXTENDED_SYS_STATE.
     pub landed_state: Option<dialect::MavLandedState>,
-    /// The latest alarming STATUSTEXT from the autopilot.
+    /// The latest EMERGENCY STATUSTEXT from the autopilot.
     pub alarm: Option<Stamped<Alarm>>,
     /// The 35 beams fused from the range messages.
     pub ranges: RangeFusion,
@@ -273,13 +273,10 @@ impl TelemetryCache {
 }
 
 impl TelemetryCache {
-    /// Keeps a STATUSTEXT of severity CRITICAL or worse (lower is worse).
+    /// Keeps a STATUSTEXT of severity EMERGENCY (a CRITICAL one after it,
+    /// such as a failsafe's, must not hide it).
     fn alarm(&mut self, t: &dialect::STATUSTEXT_DATA, now: Instant) {
-        use dialect::MavSeverity as S;
-        if matches!(
-            t.severity,
-            S::MAV_SEVERITY_EMERGENCY | S::MAV_SEVERITY_ALERT | S::MAV_SEVERITY_CRITICAL
-        ) {
+        if t.severity == dialect::MavSeverity::MAV_SEVERITY_EMERGENCY {
             self.alarm = Some(Stamped {
                 value: Alarm {
                     severity: t.severity,

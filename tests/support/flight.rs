@@ -13,6 +13,8 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use navbridge::bridge::{self, BridgeConfig, BridgeError, FlightReport, Goal};
+use navbridge::controller::Controller;
+use navbridge::env::EnvConfig;
 use navbridge::link::Address;
 use navbridge::reactive::Reactive;
 use navbridge::sitl::{Sitl, SitlConfig, SitlReport, SitlState};
@@ -134,6 +136,13 @@ pub struct Link<'a, F: FnOnce(SocketAddr) -> Address> {
     pub bridge_at: F,
     /// After the flight, wait until the vehicle disarmed (a landing).
     pub wait_disarmed: bool,
+    /// The controller the bridge flies (the reactive baseline by default).
+    pub controller: fn(&EnvConfig) -> Box<dyn Controller>,
+}
+
+/// The reactive baseline, [`Link`]'s default controller.
+pub fn reactive(env: &EnvConfig) -> Box<dyn Controller> {
+    Box::new(Reactive::for_env(env))
 }
 
 impl<'a, F: FnOnce(SocketAddr) -> Address> Link<'a, F> {
@@ -144,6 +153,7 @@ impl<'a, F: FnOnce(SocketAddr) -> Address> Link<'a, F> {
             sitl_at,
             bridge_at,
             wait_disarmed: false,
+            controller: reactive,
         }
     }
 }
@@ -155,8 +165,8 @@ pub fn udp(scenario: Scenario) -> Link<'static, impl FnOnce(SocketAddr) -> Addre
     })
 }
 
-/// Flies the mission of seed 1 of `link.scenario` with the reactive
-/// controller at speed 4 (or the speed `sitl_tweak` sets; the bridge's time
+/// Flies the mission of seed 1 of `link.scenario` (or the seed
+/// `sitl_tweak` sets) with `link.controller` at speed 4 (or the speed `sitl_tweak` sets; the bridge's time
 /// scale follows it): the SITL on `link.sitl_at`, the bridge on what
 /// `link.bridge_at` makes of the SITL's bound address; `after` as in
 /// [`mission`].
@@ -186,12 +196,7 @@ pub async fn fly<F: FnOnce(SocketAddr) -> Address>(
     loaded_machine_margins(&mut b);
     tweak(&mut b);
     let env = b.env.clone();
-    let flight = bridge::fly(
-        b,
-        Box::new(Reactive::for_env(&env)),
-        tokio::time::sleep(HANG_GUARD),
-    )
-    .await;
+    let flight = bridge::fly(b, (link.controller)(&env), tokio::time::sleep(HANG_GUARD)).await;
     after(sitl_addr);
     if link.wait_disarmed {
         until(&mut state, |s| !s.armed).await;

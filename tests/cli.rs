@@ -255,12 +255,15 @@ fn eval_writes_the_design_json_deterministically() {
             j.to_str().unwrap().into(),
         ]
     };
+    let records = dir.path().join("records.json");
     let mut a1 = args(&j1, "1");
     a1.extend([
         "--plot-dir".to_string(),
         plots.to_str().unwrap().into(),
         "--plots".into(),
         "1".into(),
+        "--records".into(),
+        records.to_str().unwrap().into(),
     ]);
     let o1 = navbridge(&a1.iter().map(String::as_str).collect::<Vec<_>>());
     assert!(o1.status.success(), "{}", stderr(&o1));
@@ -304,6 +307,22 @@ fn eval_writes_the_design_json_deterministically() {
     );
     let pictures: Vec<_> = std::fs::read_dir(&plots).unwrap().collect();
     assert_eq!(pictures.len(), 2, "one picture per environment");
+    // --records: one record per episode, with the seed `sitl --episode-seed`
+    // takes, adding up to the report's rates.
+    let recs: Vec<serde_json::Value> =
+        serde_json::from_str(&std::fs::read_to_string(&records).unwrap()).unwrap();
+    assert_eq!(recs.len(), 12);
+    for r in &recs {
+        let (row, index) = (r["row"].as_u64().unwrap(), r["index"].as_u64().unwrap());
+        let seed = navbridge::seed::eval_episode_seed(42, row as usize, index as usize);
+        assert_eq!(r["seed"], seed, "{r}");
+    }
+    let successes = recs[..6]
+        .iter()
+        .filter(|r| r["outcome"] == "success")
+        .count();
+    let rate = envs[0]["success_rate"].as_f64().unwrap();
+    assert!((successes as f64 / 6.0 - rate).abs() < 1e-9);
 }
 
 #[test]

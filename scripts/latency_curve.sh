@@ -1,6 +1,9 @@
 #!/usr/bin/env bash
 # Success against action latency (docs/results.md, "Realism"): the bundled
 # FRSVG(0) on ENV-IV under px4-like realism with only the latency changed.
+# The committed results are on the sparse ENV-IV (sitl/sparse/env-iv.toml,
+# the built-in of their time); SCENARIO=FILE picks another world, e.g.
+# SCENARIO=sitl/env-iv.toml for the recalibrated one (write to another OUT).
 # One `eval --env-config` per point; writes results/latency/latency-<ms>.json,
 # their table (results/latency/table.md) with Wilson 95 % intervals, and
 # results/latency/latency.png with the crate's plot module (plot::RateChart,
@@ -18,7 +21,8 @@ episodes=${1:-100}
 shift || true
 latencies=("$@")
 [[ ${#latencies[@]} -gt 0 ]] || latencies=(0 50 100 200 300 500)
-out=results/latency
+out=${OUT:-results/latency}
+scenario=${SCENARIO:-sitl/sparse/env-iv.toml}
 mkdir -p "$out"
 if [[ -n ${NAVBRIDGE_BIN:-} ]]; then
   bin=$NAVBRIDGE_BIN # a binary built already
@@ -32,7 +36,7 @@ fi
 for ms in "${latencies[@]}"; do
   cfg="$out/latency-$ms.toml"
   printf '[realism]\npreset = "px4-like"\nlatency_ms = %s\n' "$ms" >"$cfg"
-  "$bin" eval --envs IV --episodes "$episodes" --env-config "$cfg" \
+  "$bin" eval --scenario "$scenario" --episodes "$episodes" --env-config "$cfg" \
     --json "$out/latency-$ms.json" >/dev/null
 done
 python3 - "$out" "${latencies[@]}" <<'PY' | tee "$out/table.md"

@@ -59,10 +59,15 @@ def has_flag(binary: str, sub: str, flag: str) -> bool:
     return flag in out.stdout
 
 
+def world(a, env_flag: str) -> list[str]:
+    """The world flags of both sides: a scenario file, else a built-in."""
+    return ["--scenario", str(a.scenario)] if a.scenario else [env_flag, a.env]
+
+
 def run_eval(a, tmp: Path, realism: list[str]) -> list[dict]:
     """The harness's records for the run."""
     records = tmp / "records.json"
-    cmd = [a.bin, "eval", "--envs", a.env, "--episodes", str(a.episodes),
+    cmd = [a.bin, "eval", *world(a, "--envs"), "--episodes", str(a.episodes),
            "--seed", str(a.eval_seed), "--json", str(tmp / "eval.json"),
            "--records", str(records), *a.controller, *realism]
     print("harness:", " ".join(cmd), flush=True)
@@ -117,7 +122,7 @@ def fly_episode(a, rec: dict, tmp: Path, realism: list[str]) -> dict:
     seed = rec["seed"]
     out = {"index": rec["index"], "seed": seed, "harness": rec["outcome"],
            "harness_path_m": rec["path_length_m"], "harness_steps": rec["steps"]}
-    sitl_cmd = [a.bin, "sitl", "--env", a.env, "--episode-seed", str(seed),
+    sitl_cmd = [a.bin, "sitl", *world(a, "--env"), "--episode-seed", str(seed),
                 "--speed", str(a.speed), "--mavlink", "udpin:127.0.0.1:0", *realism]
     sitl = subprocess.Popen(sitl_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     lines = Lines(sitl)
@@ -193,7 +198,7 @@ def summarise(a, eps: list[dict]) -> dict:
         if e.get("wire") != e["harness"]:
             classes.setdefault(explain(e), []).append(e["index"])
     return {
-        "setup": {"env": a.env, "episodes": a.episodes, "eval_seed": a.eval_seed, "speed": a.speed,
+        "setup": {"env": a.env, "scenario": str(a.scenario) if a.scenario else None, "episodes": a.episodes, "eval_seed": a.eval_seed, "speed": a.speed,
                   "max_time_s": a.max_time, "fly_defaults": a.fly_defaults, "realism": a.realism,
                   "controller": a.controller or ["bundled frsvg0"]},
         "flown": n, "not_flown": len(eps) - n,
@@ -232,6 +237,7 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--bin", default=os.environ.get("NAVBRIDGE_BIN", str(ROOT / "target/release/navbridge")))
     p.add_argument("--env", default="IV")
+    p.add_argument("--scenario", type=Path, help="a scenario file instead of --env (e.g. sitl/sparse/env-iv.toml)")
     p.add_argument("--episodes", type=int, default=50)
     p.add_argument("--eval-seed", type=int, default=0)
     p.add_argument("--speed", type=float, default=5.0, help="SITL --speed = fly --time-scale")

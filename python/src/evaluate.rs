@@ -20,6 +20,10 @@ use crate::arrays;
 use crate::errors::{bad_arg, py_err};
 use crate::options::Setup;
 
+/// What `navbridge eval` measures by default (the oracle's path
+/// efficiency), so that a Python report equals the CLI's.
+const MEASURES: eval::Measures = eval::Measures { efficiency: true };
+
 /// Which Rust controller flies, as the Python side writes it.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
@@ -70,7 +74,8 @@ impl Plan {
 
     fn report(&self, flier: &Flier, records: &[EpisodeRecord]) -> PyResult<String> {
         let (name, algo) = flier.report_names();
-        let report = eval::summarize(&self.cfg, &name, &algo, records);
+        let mut report = eval::summarize(&self.cfg, &name, &algo, records);
+        report.lineage = flier.policy().and_then(|p| p.card().lineage_summary());
         serde_json::to_string(&report).map_err(py_err)
     }
 }
@@ -81,8 +86,13 @@ pub fn evaluate(py: Python<'_>, controller: &str, setup: &str) -> PyResult<Strin
     let plan = Plan::new(setup)?;
     let flier = plan.flier(controller)?;
     let pool = plan.setup.pool()?;
+    let jobs = eval::jobs(&plan.cfg);
     let records = py
-        .detach(|| pool.install(|| eval::evaluate(&plan.cfg, || flier.boxed(), &|| {})))
+        .detach(|| {
+            pool.install(|| {
+                eval::evaluate_measured(&plan.cfg, &jobs, MEASURES, || flier.boxed(), &|| {})
+            })
+        })
         .map_err(py_err)?;
     plan.report(&flier, &records)
 }
@@ -108,7 +118,11 @@ pub fn evaluate_batch(
     }
     let pool = plan.setup.pool()?;
     let records = py
-        .detach(|| pool.install(|| eval::evaluate_jobs(&plan.cfg, &jobs, || flier.boxed(), &|| {})))
+        .detach(|| {
+            pool.install(|| {
+                eval::evaluate_measured(&plan.cfg, &jobs, MEASURES, || flier.boxed(), &|| {})
+            })
+        })
         .map_err(py_err)?;
     serde_json::to_string(&records).map_err(py_err)
 }
@@ -167,7 +181,10 @@ pub fn evaluate_python(
             name: name.to_string(),
         }) as Box<dyn Controller>
     };
-    let records = py.detach(|| one.install(|| eval::evaluate(&plan.cfg, make, &|| {})));
+    let jobs = eval::jobs(&plan.cfg);
+    let records = py.detach(|| {
+        one.install(|| eval::evaluate_measured(&plan.cfg, &jobs, MEASURES, make, &|| {}))
+    });
     if let Some(e) = failure.lock().expect("not poisoned").take() {
         return Err(e);
     }

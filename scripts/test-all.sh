@@ -50,7 +50,7 @@ rm -rf target/wheels
 python_pid=$!
 
 rust=0
-cargo test --all-targets || rust=$?
+cargo test --all-targets --no-fail-fast || rust=$?
 python=0
 wait "$python_pid" || python=$?
 echo "=== Python leg (MAVLink peers, pytest): $logs/python.log"

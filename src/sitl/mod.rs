@@ -229,10 +229,17 @@ impl Mission {
 
     /// The `fly` arguments that fly this mission.
     pub fn fly_args(&self) -> String {
-        format!(
+        let mut args = format!(
             "--goal {:.1},{:.1},{:.1} --takeoff-alt {:.1}",
             self.goal_local.x, self.goal_local.y, self.goal_local.z, self.takeoff_alt_m
-        )
+        );
+        // The world's operating band is its fence: the SITL crashes a
+        // vehicle above it, so the bridge's geofence holds at it too (home
+        // is on the ground, so altitude above home is above ground here).
+        if let Some(top) = self.world.fence() {
+            args.push_str(&format!(" --fence-max-alt {top:.1}"));
+        }
+        args
     }
 
     /// A human description (what `navbridge sitl` prints).
@@ -861,5 +868,24 @@ impl Runner {
 
     fn ack(&mut self, command: MavCmd, result: MavResult, to: SysComp) {
         self.send(&ack(to, command, result));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::world::EnvKind;
+
+    #[test]
+    fn fly_args_carry_the_worlds_band_as_the_fence() {
+        let banded = Mission::draw(&SitlConfig::new(EnvKind::IV.scenario(), 1)).unwrap();
+        let top = banded.world.fence().expect("ENV-IV has an operating band");
+        let args = banded.fly_args();
+        assert!(
+            args.ends_with(&format!(" --fence-max-alt {top:.1}")),
+            "{args}"
+        );
+        let open = Mission::draw(&SitlConfig::new(EnvKind::I.scenario(), 1)).unwrap();
+        assert!(!open.fly_args().contains("--fence-max-alt"));
     }
 }

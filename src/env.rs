@@ -695,6 +695,7 @@ pub fn first_within(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::realism::Preset;
 
     #[test]
     fn config_file_is_read_and_checked() {
@@ -743,24 +744,31 @@ mod tests {
         // No band: the sweep's answer alone.
         let open = World::empty([50.0, 50.0], 100.0);
         assert_eq!(fence_contact(&open, &p(20.0), &p(90.0), None), None);
-        // In an episode: climbing flat out ends in a fence collision.
-        let mut env = Env::paper(EnvConfig::default(), &[EnvKind::I], Knobs::default()).unwrap();
-        let spec = EpisodeSpec {
-            start: p(25.0),
-            goal: Point3::new(40.0, 0.0, 25.0),
-            ..EpisodeSpec::default()
-        };
-        env.reset_in(Arc::new(world), spec);
-        let mut outcome = Outcome::Running;
-        for _ in 0..20 {
-            outcome = env.step([0.0, 0.0, 1.0]).unwrap().outcome;
-            if outcome.is_done() {
-                break;
+        // In an episode, on the ideal vehicle and under each realism
+        // preset (whose sub-stepped flight tests the fence too): climbing
+        // flat out ends in a fence collision.
+        let world = Arc::new(world);
+        for preset in [Preset::Ideal, Preset::Px4Like, Preset::Harsh] {
+            let mut cfg = EnvConfig::default();
+            cfg.realism.preset = Some(preset);
+            let mut env = Env::paper(cfg, &[EnvKind::I], Knobs::default()).unwrap();
+            let spec = EpisodeSpec {
+                start: p(25.0),
+                goal: Point3::new(40.0, 0.0, 25.0),
+                ..EpisodeSpec::default()
+            };
+            env.reset_in(Arc::clone(&world), spec);
+            let mut outcome = Outcome::Running;
+            for _ in 0..20 {
+                outcome = env.step([0.0, 0.0, 1.0]).unwrap().outcome;
+                if outcome.is_done() {
+                    break;
+                }
             }
+            assert_eq!(outcome, Outcome::Collision, "{preset:?}");
+            assert_eq!(env.last_contact(), Some(Contact::Fence), "{preset:?}");
+            assert!(env.state().position.z <= 30.0 + 1e-3, "{preset:?}");
         }
-        assert_eq!(outcome, Outcome::Collision);
-        assert_eq!(env.last_contact(), Some(Contact::Fence));
-        assert!(env.state().position.z <= 30.0 + 1e-3);
     }
 
     #[test]

@@ -91,6 +91,7 @@ def evaluate(
     execution: str | None = None,
     threads: int | None = None,
     name: str | None = None,
+    efficiency: bool = False,
 ) -> dict[str, Any]:
     """Scores a controller with ``navbridge eval``'s harness on its seeds and
     returns the same report as ``navbridge eval --json`` (as a dict).
@@ -103,13 +104,18 @@ def evaluate(
     episode if it has them. Python controllers fly one episode after another
     on one thread; the report names them ``name`` (default: the function's
     or class's name) with ``algo`` "python". ``execution`` ("mean" or
-    "sample") defaults to the Policy's own, else "mean".
+    "sample") defaults to the Policy's own, else "mean". ``efficiency=True``
+    plans every mission with the oracle for the path efficiency, as
+    ``navbridge eval`` does by default (off here: on the dense worlds the
+    planning costs more than the flight; the report then equals
+    ``navbridge eval --no-efficiency``).
     """
     if execution is None:
         execution = controller.execution if isinstance(controller, Policy) else "mean"
     spec = controller_spec(controller)
     s = json.dumps(
         setup(envs, episodes, seed, realism, density, scale, scenario, config, execution, threads)
+        | {"efficiency": bool(efficiency)}
     )
     if spec is not None:
         return json.loads(_navbridge.evaluate(json.dumps(spec), s))

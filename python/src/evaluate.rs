@@ -20,10 +20,6 @@ use crate::arrays;
 use crate::errors::{bad_arg, py_err};
 use crate::options::Setup;
 
-/// What `navbridge eval` measures by default (the oracle's path
-/// efficiency), so that a Python report equals the CLI's.
-const MEASURES: eval::Measures = eval::Measures { efficiency: true };
-
 /// Which Rust controller flies, as the Python side writes it.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
@@ -72,6 +68,16 @@ impl Plan {
         }
     }
 
+    /// What the evaluation measures beyond the rates: the oracle's path
+    /// efficiency only when asked (`efficiency=True`; `navbridge eval`
+    /// plans by default and `--no-efficiency` is the Python default,
+    /// because planning costs more than flying on the dense worlds).
+    fn measures(&self) -> eval::Measures {
+        eval::Measures {
+            efficiency: self.setup.efficiency,
+        }
+    }
+
     fn report(&self, flier: &Flier, records: &[EpisodeRecord]) -> PyResult<String> {
         let (name, algo) = flier.report_names();
         let mut report = eval::summarize(&self.cfg, &name, &algo, records);
@@ -90,7 +96,7 @@ pub fn evaluate(py: Python<'_>, controller: &str, setup: &str) -> PyResult<Strin
     let records = py
         .detach(|| {
             pool.install(|| {
-                eval::evaluate_measured(&plan.cfg, &jobs, MEASURES, || flier.boxed(), &|| {})
+                eval::evaluate_measured(&plan.cfg, &jobs, plan.measures(), || flier.boxed(), &|| {})
             })
         })
         .map_err(py_err)?;
@@ -120,7 +126,7 @@ pub fn evaluate_batch(
     let records = py
         .detach(|| {
             pool.install(|| {
-                eval::evaluate_measured(&plan.cfg, &jobs, MEASURES, || flier.boxed(), &|| {})
+                eval::evaluate_measured(&plan.cfg, &jobs, plan.measures(), || flier.boxed(), &|| {})
             })
         })
         .map_err(py_err)?;
@@ -183,7 +189,7 @@ pub fn evaluate_python(
     };
     let jobs = eval::jobs(&plan.cfg);
     let records = py.detach(|| {
-        one.install(|| eval::evaluate_measured(&plan.cfg, &jobs, MEASURES, make, &|| {}))
+        one.install(|| eval::evaluate_measured(&plan.cfg, &jobs, plan.measures(), make, &|| {}))
     });
     if let Some(e) = failure.lock().expect("not poisoned").take() {
         return Err(e);

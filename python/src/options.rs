@@ -74,6 +74,10 @@ pub struct Setup {
     /// `--threads` (default: all cores).
     #[serde(default)]
     pub threads: Option<usize>,
+    /// Plan each mission with the oracle for the path efficiency (what
+    /// `navbridge eval` does unless `--no-efficiency`); default off.
+    #[serde(default)]
+    pub efficiency: bool,
 }
 
 impl Setup {

@@ -30,10 +30,16 @@ def navbridge_bin() -> Path:
 
 @pytest.fixture(scope="session")
 def cli_eval(navbridge_bin: Path, tmp_path_factory: pytest.TempPathFactory):
-    """Runs `navbridge eval ... --json F` and returns the report."""
+    """Runs `navbridge eval ... --json F` and returns the report (without
+    the oracle's path efficiency unless `--efficiency` is among the args,
+    as `navbridge.evaluate` defaults)."""
 
     def run(*args: str) -> dict:
         out = tmp_path_factory.mktemp("cli") / "report.json"
+        if "--efficiency" in args:
+            args = tuple(a for a in args if a != "--efficiency")
+        else:
+            args = (*args, "--no-efficiency")
         subprocess.run(
             [str(navbridge_bin), "eval", *args, "--json", str(out)],
             cwd=ROOT,

@@ -65,12 +65,16 @@ def test_info_and_unseeded_resets_are_reproducible() -> None:
 
 
 def test_render_draws_the_trajectory_as_it_grows() -> None:
-    env = navbridge.make_env("II", render_mode="rgb_array")
-    env.reset(seed=11)
+    # Flown by the bundled policy on ENV-I (no operating band), so that the
+    # 20 steps are a flight, not a crash into the recalibrated forest.
+    env = navbridge.make_env("I", render_mode="rgb_array")
+    policy = navbridge.Policy.bundled()
+    obs, _ = env.reset(seed=11)
     first = env.render()
     assert first is not None and first.shape == (480, 480, 3) and first.dtype == np.uint8
     for _ in range(20):
-        env.step(np.array([0.0, 1.0, 0.0], np.float32))
+        obs, _, terminated, truncated, _ = env.step(policy.act(obs))
+        assert not (terminated or truncated)
     later = env.render()
     assert later.shape == first.shape
     assert np.count_nonzero(np.any(later != first, axis=2)) > 100, "the track is drawn"

@@ -19,6 +19,12 @@ def test_evaluate_equals_the_cli_json(cli_eval, root) -> None:
     assert navbridge.evaluate(navbridge.Policy.load(policy), **kw) == cli
     assert navbridge.evaluate(policy, threads=1, **kw) == cli
     assert cli["policy"] == policy and cli["algo"] == "frsvg0"
+    # With the oracle's path efficiency, as `navbridge eval` by default.
+    few = dict(envs="I", episodes=2, seed=1)
+    planned = navbridge.evaluate("reactive", efficiency=True, **few)
+    assert planned == cli_eval("--controller", "reactive", "--envs", "I", "--episodes", "2",
+                               "--seed", "1", "--efficiency")
+    assert planned["average"]["path_efficiency"] > 0
 
 
 def test_a_python_controller_is_scored_like_the_same_rust_one() -> None:

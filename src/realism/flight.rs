@@ -127,6 +127,7 @@ impl Realistic {
             let delta = ground * h;
             let from = position;
             let hit = world.sweep_sphere(&from, &(from + delta), vehicle.radius_m, scratch);
+            let hit = crate::env::fence_contact(world, &from, &(from + delta), hit);
             let reach = crate::env::first_within(&from, &delta, goal.0, goal.1);
             match (hit, reach) {
                 (Some((tc, _)), Some(tg)) if tg < tc => {

@@ -53,6 +53,10 @@ pub struct Args {
     /// Network preset: default, small, paper (overrides the config).
     #[arg(long)]
     preset: Option<String>,
+    /// A scenario file (TOML, see sitl/) to train on instead of the built-in
+    /// environments; repeat for several (overrides the config's `scenarios`).
+    #[arg(long, value_name = "FILE")]
+    scenario: Vec<PathBuf>,
     /// Continue from DIR/checkpoint.
     #[arg(long)]
     resume: bool,
@@ -78,6 +82,9 @@ fn config(a: &Args) -> Result<TrainConfig> {
     }
     if let Some(p) = &a.preset {
         cfg.preset = p.clone();
+    }
+    if !a.scenario.is_empty() {
+        cfg.scenarios = a.scenario.clone();
     }
     cfg.env = a.realism.apply(cfg.env)?;
     Ok(cfg.validated()?)

@@ -222,6 +222,11 @@ pub struct TrainConfig {
     pub preset: String,
     /// Environments, comma separated (each episode draws one).
     pub envs: String,
+    /// Scenario files (TOML, see sitl/) trained on instead of `envs`, for
+    /// example the sparse worlds of `sitl/sparse/`; relative paths are
+    /// read from the working directory, as `eval --scenario` reads them.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub scenarios: Vec<std::path::PathBuf>,
     /// Environments stepped in lockstep (one batched actor step for all).
     pub workers: usize,
     /// Threads that step them.
@@ -248,6 +253,11 @@ pub struct TrainConfig {
     /// its own, so that runs of different training seeds are scored alike.
     #[serde(skip_serializing_if = "is_zero_u64")]
     pub validation_seed: u64,
+    /// Domain randomisation: every training episode draws its own realism
+    /// knobs between ideal and harsh around px4-like
+    /// ([`crate::realism::randomised`]); validation flies `env.realism`.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub randomise_realism: bool,
     /// Which weights to ship: "last" or "best-validation".
     #[serde(skip_serializing_if = "Select::is_last")]
     pub select: Select,
@@ -273,6 +283,7 @@ impl Default for TrainConfig {
             episodes: 3000,
             preset: "default".into(),
             envs: "I,II,III,IV".into(),
+            scenarios: vec![],
             workers: 8,
             threads: 2,
             replay_capacity_steps: 200_000,
@@ -282,6 +293,7 @@ impl Default for TrainConfig {
             validate_every_episodes: 0,
             validation_episodes: DEFAULT_VALIDATION_EPISODES,
             validation_seed: 0,
+            randomise_realism: false,
             select: Select::Last,
             curriculum: vec![],
             env: EnvConfig::default(),
@@ -307,6 +319,12 @@ impl TrainConfig {
         })
     }
 
+    /// The worlds an episode draws from: the scenario files when given,
+    /// else the built-in environments of `envs`.
+    pub fn worlds(&self) -> Result<Vec<crate::world::Scenario>, InputError> {
+        crate::eval::scenarios(&self.envs, &self.scenarios)
+    }
+
     /// The algorithm object.
     pub fn algorithm(&self) -> Box<dyn Algorithm> {
         match self.algo {
@@ -320,7 +338,7 @@ impl TrainConfig {
     pub fn validated(self) -> Result<Self, InputError> {
         let env = self.env.clone().validated()?;
         self.net()?;
-        crate::world::EnvKind::parse_list(&self.envs)?;
+        self.worlds()?;
         let pos = |what: &str, v: usize| {
             if v == 0 {
                 Err(InputError::invalid(what, "must be at least 1"))
@@ -429,6 +447,28 @@ mod tests {
         let e = cfg.validated().unwrap_err();
         assert!(e.to_string().contains(field), "{e}");
         assert!(crate::error::Blame::is_input(&e));
+    }
+
+    #[test]
+    fn scenario_files_replace_the_built_in_worlds_and_a_missing_one_is_named() {
+        let sparse = TrainConfig {
+            scenarios: vec!["sitl/sparse/env-iv.toml".into()],
+            ..TrainConfig::default()
+        };
+        let w = sparse.clone().validated().unwrap().worlds().unwrap();
+        assert_eq!(w.len(), 1);
+        assert_ne!(
+            w[0],
+            crate::world::EnvKind::IV.scenario(),
+            "the sparse file"
+        );
+        refused(
+            TrainConfig {
+                scenarios: vec!["sitl/sparse/env-v.toml".into()],
+                ..sparse
+            },
+            "sitl/sparse/env-v.toml",
+        );
     }
 
     #[test]

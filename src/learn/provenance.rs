@@ -40,7 +40,7 @@ pub(crate) fn start_segment(cfg: &TrainConfig, from: u64) -> Segment {
         to_episode: from,
         config: serde_json::to_value(cfg).unwrap_or(serde_json::Value::Null),
         stages: vec![],
-        worlds: worlds(&cfg.envs),
+        worlds: worlds(cfg),
     }
 }
 
@@ -59,7 +59,7 @@ pub(crate) fn legacy_segment(config_toml: &str, to: u64) -> Segment {
             .and_then(|c| serde_json::to_value(c).ok())
             .unwrap_or(serde_json::Value::Null),
         stages: vec![],
-        worlds: cfg.as_ref().map(|c| worlds(&c.envs)).unwrap_or_default(),
+        worlds: cfg.as_ref().map(worlds).unwrap_or_default(),
     };
     if let Some(c) = &cfg {
         s.stages = stage_spans(c, 0, to);
@@ -106,18 +106,30 @@ pub(crate) fn stage_spans(cfg: &TrainConfig, from: u64, to: u64) -> Vec<StageSpa
     out
 }
 
-/// The built-in worlds of an environment list, each with the hash of its
-/// parsed content.
-fn worlds(envs: &str) -> Vec<WorldRecord> {
-    EnvKind::parse_list(envs)
+/// The worlds a config trains on (its scenario files, else its built-in
+/// environments), each with the hash of its parsed content.
+fn worlds(cfg: &TrainConfig) -> Vec<WorldRecord> {
+    let sources: Vec<String> = if cfg.scenarios.is_empty() {
+        EnvKind::parse_list(&cfg.envs)
+            .unwrap_or_default()
+            .into_iter()
+            .map(|k| format!("{} (built in)", k.file_name()))
+            .collect()
+    } else {
+        cfg.scenarios
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect()
+    };
+    cfg.worlds()
         .unwrap_or_default()
         .into_iter()
-        .map(|k| {
-            let s = k.scenario();
+        .zip(sources)
+        .map(|(s, source)| {
             let json = serde_json::to_vec(&s).unwrap_or_default();
             WorldRecord {
                 name: s.name.clone(),
-                source: format!("{} (built in)", k.file_name()),
+                source,
                 content_fnv1a64: format!("{:016x}", file::fnv1a64(&json)),
             }
         })
@@ -150,11 +162,23 @@ mod tests {
 
     #[test]
     fn worlds_are_named_and_hashed_and_a_legacy_checkpoint_gets_a_segment() {
-        let w = worlds("I,IV");
+        let two = TrainConfig {
+            envs: "I,IV".into(),
+            ..TrainConfig::default()
+        };
+        let w = worlds(&two);
         assert_eq!(w.len(), 2);
         assert_eq!(w[0].name, "ENV-I");
         assert_ne!(w[0].content_fnv1a64, w[1].content_fnv1a64);
-        assert_eq!(w, worlds("I,IV"), "the hash is stable");
+        assert_eq!(w, worlds(&two), "the hash is stable");
+        let sparse = TrainConfig {
+            scenarios: vec!["sitl/sparse/env-i.toml".into()],
+            ..two
+        };
+        let f = worlds(&sparse);
+        assert_eq!(f.len(), 1, "the files replace envs");
+        assert_eq!(f[0].source, "sitl/sparse/env-i.toml");
+        assert_ne!(f[0].content_fnv1a64, w[0].content_fnv1a64, "another world");
         let cfg = TrainConfig::default();
         let s = legacy_segment(&toml::to_string(&cfg).unwrap(), 40);
         assert_eq!((s.from_episode, s.to_episode, s.dirty), (0, 40, None));

@@ -35,7 +35,7 @@ use crate::policy::file::{self, PolicyCard, TrainingCard};
 use crate::policy::lineage::Lineage;
 use crate::policy::net::NetConfig;
 use crate::seed;
-use crate::world::{EnvKind, Scenario};
+use crate::world::Scenario;
 
 pub use crate::learn::error::LearnError;
 pub use crate::learn::progress::Progress;
@@ -64,10 +64,7 @@ pub fn train(
     std::fs::create_dir_all(out).map_err(werr(out))?;
     let net = cfg.net()?;
     let (mut learner, mut c) = Learner::prepare(&cfg, &net, out, resume)?;
-    let scenarios: Vec<Scenario> = EnvKind::parse_list(&cfg.envs)?
-        .into_iter()
-        .map(EnvKind::scenario)
-        .collect();
+    let scenarios: Vec<Scenario> = cfg.worlds()?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(cfg.threads)
         .build()

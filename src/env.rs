@@ -262,6 +262,8 @@ pub struct Env {
     scratch: Scratch,
     redraws: usize,
     realism: Option<Realism>,
+    /// Domain randomisation: each episode draws its own realism.
+    randomise: bool,
     realistic: Option<Box<Realistic>>,
 }
 
@@ -300,8 +302,16 @@ impl Env {
             scratch: Scratch::default(),
             redraws: 0,
             realism,
+            randomise: false,
             realistic: None,
         })
+    }
+
+    /// The same environment with every episode's realism drawn from its
+    /// seed ([`crate::realism::randomised`]) instead of the config's.
+    pub fn with_randomised_realism(mut self) -> Self {
+        self.randomise = true;
+        self
     }
 
     /// The four paper environments.
@@ -504,9 +514,12 @@ impl Env {
         self.last_contact = None;
         self.path_length = 0.0;
         self.goal_distance = (self.spec.goal - self.state.position).norm();
-        self.realistic = self
-            .realism
+        let drawn = self
+            .randomise
+            .then(|| crate::realism::randomised(self.spec.seed));
+        self.realistic = drawn
             .as_ref()
+            .or(self.realism.as_ref())
             .map(|r| Box::new(Realistic::new(r, self.spec.seed, &self.state)));
         self.observe(0.0)
     }
@@ -769,6 +782,28 @@ mod tests {
             assert_eq!(env.last_contact(), Some(Contact::Fence), "{preset:?}");
             assert!(env.state().position.z <= 30.0 + 1e-3, "{preset:?}");
         }
+    }
+
+    #[test]
+    fn a_randomised_env_flies_each_episode_under_its_own_seeded_realism() {
+        let fly = |randomise: bool, seed: u64| {
+            let env = Env::paper(EnvConfig::default(), &[EnvKind::II], Knobs::default()).unwrap();
+            let mut env = if randomise {
+                env.with_randomised_realism()
+            } else {
+                env
+            };
+            let mut obs = vec![env.reset(seed).unwrap()];
+            for _ in 0..5 {
+                obs.push(env.step([0.2, 0.8, 0.0]).unwrap().observation);
+            }
+            (obs, env.state().position)
+        };
+        assert_eq!(fly(true, 3), fly(true, 3), "the same seed, the same noise");
+        let (ideal, at) = fly(false, 3);
+        let (noisy, drawn_at) = fly(true, 3);
+        assert_ne!(ideal, noisy, "the ideal config is not what flies");
+        assert_ne!(at, drawn_at, "the drawn response and wind move the vehicle");
     }
 
     #[test]

@@ -56,6 +56,9 @@ pub mod stream {
     /// Realism (`crate::realism`): one sub-stream per part, from the
     /// episode's seed (see [`super::Realism`]).
     pub const REALISM: u64 = NOISE + (2 << 28);
+    /// Domain randomisation: an episode's realism knobs, from its seed
+    /// ([`crate::realism::randomised`]).
+    pub const RANDOMISE: u64 = NOISE + (3 << 28);
 }
 
 /// The parts of the realism model, each with its own generator, so that

@@ -46,7 +46,12 @@ fn make_env(cfg: &TrainConfig, scenarios: &[Scenario], stage: usize) -> Result<E
         }
         None => Knobs::default(),
     };
-    Ok(Env::new(env_cfg, scenarios.to_vec(), knobs)?)
+    let env = Env::new(env_cfg, scenarios.to_vec(), knobs)?;
+    Ok(if cfg.randomise_realism {
+        env.with_randomised_realism()
+    } else {
+        env
+    })
 }
 
 /// One environment slot and the episode it is flying.

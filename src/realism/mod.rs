@@ -131,6 +131,15 @@ macro_rules! knobs {
         }
 
         impl Realism {
+            /// Every knob blended on its own between `a` (level 0), `b`
+            /// (level 1) and `c` (level 2) at the level `level()` draws.
+            fn blend(a: &Realism, b: &Realism, c: &Realism, mut level: impl FnMut() -> f32) -> Realism {
+                Realism {
+                    preset: b.preset,
+                    $($name: Knob::blend(a.$name, b.$name, c.$name, level()),)*
+                }
+            }
+
             /// The knobs that are numbers, by field name (for checks).
             fn numbers(&self) -> Vec<(&'static str, f32)> {
                 let mut v = Vec::new();
@@ -143,14 +152,24 @@ macro_rules! knobs {
     };
 }
 
-/// A knob's value as a number, if it is one (for the checks).
-trait Knob {
+/// A knob's value as a number, if it is one (for the checks), and its
+/// blend between three presets (for domain randomisation).
+trait Knob: Copy {
     fn number(&self) -> Option<f32>;
+    /// The value at `level` on the scale a (0), b (1), c (2).
+    fn blend(a: Self, b: Self, c: Self, level: f32) -> Self;
 }
 
 impl Knob for f32 {
     fn number(&self) -> Option<f32> {
         Some(*self)
+    }
+    fn blend(a: f32, b: f32, c: f32, level: f32) -> f32 {
+        if level <= 1.0 {
+            a + (b - a) * level.max(0.0)
+        } else {
+            b + (c - b) * (level - 1.0).min(1.0)
+        }
     }
 }
 
@@ -158,6 +177,29 @@ impl Knob for ResponseKind {
     fn number(&self) -> Option<f32> {
         None
     }
+    fn blend(a: Self, b: Self, c: Self, level: f32) -> Self {
+        match level {
+            l if l < 0.5 => a,
+            l if l < 1.5 => b,
+            _ => c,
+        }
+    }
+}
+
+/// Domain randomisation (`randomise_realism` in a train config,
+/// docs/realism.md): the knobs of the episode of `episode_seed`, each drawn
+/// on its own, uniformly on a scale where 0 is `ideal`, 1 `px4-like` and
+/// 2 `harsh` (linear in between; the response is eq. 7 below 0.5). The
+/// median episode is px4-like on every knob and harsh is the range's edge.
+pub fn randomised(episode_seed: u64) -> Realism {
+    use rand::Rng;
+    let mut rng = crate::seed::rng(episode_seed, crate::seed::stream::RANDOMISE);
+    Realism::blend(
+        &Realism::preset(Preset::Ideal),
+        &Realism::preset(Preset::Px4Like),
+        &Realism::preset(Preset::Harsh),
+        || rng.random_range(0.0..2.0),
+    )
 }
 
 knobs! {
@@ -397,6 +439,35 @@ mod tests {
         let h = Realism::preset(Preset::Harsh);
         assert!(h.range_sigma_m >= 0.3 && h.beam_dropout >= 0.2);
         assert!(h.action_loss >= 0.05 && h.latency_ms >= 300.0 && h.gust_mps > 0.0);
+    }
+
+    #[test]
+    fn randomised_episodes_span_ideal_to_harsh_around_px4_like() {
+        assert_eq!(randomised(7), randomised(7), "the seed decides");
+        assert_ne!(randomised(7), randomised(8));
+        let draws: Vec<Realism> = (0..2000).map(randomised).collect();
+        for r in &draws {
+            r.clone().validated(3.0, 1.0).unwrap();
+        }
+        let mut lat: Vec<f32> = draws.iter().map(|r| r.latency_ms).collect();
+        lat.sort_unstable_by(f32::total_cmp);
+        let median = lat[lat.len() / 2];
+        assert!((40.0..60.0).contains(&median), "median latency {median}");
+        assert!(
+            lat[0] < 5.0 && lat[lat.len() - 1] > 290.0,
+            "the whole range"
+        );
+        let ideal = draws
+            .iter()
+            .filter(|r| r.response == ResponseKind::Ideal)
+            .count();
+        assert!((400..600).contains(&ideal), "a quarter fly eq. 7: {ideal}");
+        // Knobs are drawn on their own: latency does not decide the noise.
+        let both_high = draws
+            .iter()
+            .filter(|r| r.latency_ms > 175.0 && r.range_sigma_m > 0.2)
+            .count();
+        assert!((60..200).contains(&both_high), "{both_high}");
     }
 
     #[test]

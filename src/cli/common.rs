@@ -6,7 +6,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 
-use navbridge::bridge::{FlightEnd, FlightReport};
+use navbridge::bridge::{BridgeConfig, FlightEnd, FlightReport};
 use navbridge::controller::{Choice, Kind};
 use navbridge::env::EnvConfig;
 use navbridge::error::InputError;
@@ -15,6 +15,55 @@ use navbridge::realism::Preset;
 use navbridge::vehicle::Response;
 use navbridge::world::generate::Knobs;
 use navbridge::world::{EnvKind, Scenario};
+
+/// The watchdogs that `fly` and `serve` share, all in vehicle time (docs/safety.md).
+#[derive(clap::Args, Debug, Clone)]
+pub struct WatchdogArgs {
+    /// Hold and report "no_progress" after this many seconds (vehicle time)
+    /// without coming 1 m closer to the goal (`--trapped-after` is the old name).
+    #[arg(
+        long = "no-progress-after",
+        alias = "trapped-after",
+        default_value_t = 60.0,
+        allow_negative_numbers = true
+    )]
+    no_progress_after: f32,
+    /// Stop commanding after this long without a heartbeat, s (vehicle time).
+    #[arg(long, default_value_t = 3.0, allow_negative_numbers = true)]
+    heartbeat_timeout: f32,
+    /// Brake when no range message came for this long, ms (vehicle time).
+    #[arg(long, default_value_t = 500)]
+    stale_ranges_ms: u64,
+    /// Simulation only: vehicle seconds per wall second (match the SITL's --speed).
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
+    time_scale: f32,
+}
+
+impl WatchdogArgs {
+    /// Writes the watchdogs and the time scale into `b`, checked.
+    pub fn apply(&self, b: &mut BridgeConfig) -> Result<(), InputError> {
+        b.safety.no_progress_after = secs("--no-progress-after", self.no_progress_after)?;
+        b.safety.heartbeat_timeout = secs("--heartbeat-timeout", self.heartbeat_timeout)?;
+        if self.stale_ranges_ms == 0 {
+            return Err(InputError::invalid("--stale-ranges-ms", "must be positive"));
+        }
+        b.safety.stale_ranges = std::time::Duration::from_millis(self.stale_ranges_ms);
+        b.time_scale = self.time_scale;
+        Ok(())
+    }
+}
+
+/// A positive, finite number of seconds given to flag `what`.
+pub fn secs(what: &str, v: f32) -> Result<std::time::Duration, InputError> {
+    if v.is_finite() && v > 0.0 && v < 1e6 {
+        Ok(std::time::Duration::from_secs_f32(v))
+    } else {
+        Err(InputError::invalid(
+            what,
+            format!("{v} is not a positive number of seconds"),
+        ))
+    }
+}
 
 /// Which world to fly in.
 #[derive(clap::Args, Debug, Clone)]

@@ -2,7 +2,6 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::time::Duration;
 
 use anyhow::Result;
 
@@ -13,7 +12,7 @@ use navbridge::fsutil;
 use navbridge::link::Address;
 use navbridge::mission::Mission;
 
-use super::common::{self, ControllerArgs, EnvConfigArg};
+use super::common::{self, secs, ControllerArgs, EnvConfigArg, WatchdogArgs};
 use super::security::TrustArgs;
 
 /// The bridge: fly a vehicle to a goal over MAVLink with a controller.
@@ -45,26 +44,11 @@ pub struct Args {
     /// Record everything sent and received to this .tlog.
     #[arg(long)]
     record: Option<PathBuf>,
-    /// Hold and report "no_progress" after this many seconds (vehicle time)
-    /// without coming 1 m closer to the goal (`--trapped-after` is the old name).
-    #[arg(
-        long = "no-progress-after",
-        alias = "trapped-after",
-        default_value_t = 60.0,
-        allow_negative_numbers = true
-    )]
-    no_progress_after: f32,
     /// Hold and report "trapped" when the goal is not reached this many
     /// seconds (vehicle time) after the engage, as the harness's time limit
     /// (default: the env's `max_time_s`, 300 s).
     #[arg(long, allow_negative_numbers = true)]
     max_time: Option<f32>,
-    /// Brake when no range message came for this long, ms (vehicle time).
-    #[arg(long, default_value_t = 500)]
-    stale_ranges_ms: u64,
-    /// Stop commanding after this long without a heartbeat, s (vehicle time).
-    #[arg(long, default_value_t = 3.0, allow_negative_numbers = true)]
-    heartbeat_timeout: f32,
     /// Geofence: lowest altitude, m above home.
     #[arg(long, default_value_t = 0.3, allow_negative_numbers = true)]
     fence_min_alt: f32,
@@ -77,12 +61,11 @@ pub struct Args {
     /// Setpoint stream rate, Hz.
     #[arg(long, default_value_t = 20.0, allow_negative_numbers = true)]
     setpoint_hz: f32,
-    /// Simulation only: vehicle seconds per wall second (match the SITL's --speed).
-    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
-    time_scale: f32,
     /// Seconds to wait for the autopilot's first heartbeat.
     #[arg(long, default_value_t = 30.0, allow_negative_numbers = true)]
     connect_timeout: f32,
+    #[command(flatten)]
+    watchdogs: WatchdogArgs,
     #[command(flatten)]
     env_config: EnvConfigArg,
     #[command(flatten)]
@@ -140,18 +123,6 @@ fn goal(a: &Args) -> Result<Goal, InputError> {
     }
 }
 
-/// A positive, finite number of seconds given to flag `what`.
-fn secs(what: &str, v: f32) -> Result<Duration, InputError> {
-    if v.is_finite() && v > 0.0 && v < 1e6 {
-        Ok(Duration::from_secs_f32(v))
-    } else {
-        Err(InputError::invalid(
-            what,
-            format!("{v} is not a positive number of seconds"),
-        ))
-    }
-}
-
 /// The bridge's configuration from the flags, checked (outputs included:
 /// a flight must not end in a report that cannot be written).
 fn config(a: &Args) -> Result<BridgeConfig, InputError> {
@@ -162,13 +133,8 @@ fn config(a: &Args) -> Result<BridgeConfig, InputError> {
     cfg.land = a.land;
     cfg.record = a.record.clone();
     cfg.env = a.env_config.load()?;
-    cfg.safety.no_progress_after = secs("--no-progress-after", a.no_progress_after)?;
-    cfg.safety.heartbeat_timeout = secs("--heartbeat-timeout", a.heartbeat_timeout)?;
+    a.watchdogs.apply(&mut cfg)?;
     cfg.safety.max_time = a.max_time.map(|t| secs("--max-time", t)).transpose()?;
-    if a.stale_ranges_ms == 0 {
-        return Err(InputError::invalid("--stale-ranges-ms", "must be positive"));
-    }
-    cfg.safety.stale_ranges = Duration::from_millis(a.stale_ranges_ms);
     cfg.safety.geofence = Geofence {
         min_alt_m: a.fence_min_alt,
         max_alt_m: a.fence_max_alt,
@@ -176,7 +142,6 @@ fn config(a: &Args) -> Result<BridgeConfig, InputError> {
     };
     cfg.setpoint_hz = a.setpoint_hz;
     cfg.forward_obstacles = a.forward_obstacles;
-    cfg.time_scale = a.time_scale;
     cfg.connect_timeout = secs("--connect-timeout", a.connect_timeout)?;
     cfg.trust = a.trust.trust()?;
     if let Some(p) = &a.record {

@@ -2,7 +2,6 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::time::Duration;
 
 use anyhow::Result;
 use tokio::sync::mpsc;
@@ -14,7 +13,7 @@ use navbridge::mission::Mission;
 use navbridge::serve::status::Sink;
 use navbridge::serve::{self, Notifier, ServeConfig};
 
-use super::common::{self, ControllerArgs, EnvConfigArg};
+use super::common::{self, secs, ControllerArgs, EnvConfigArg, WatchdogArgs};
 use super::security::TrustArgs;
 
 /// The daemon: wait for goals and mission starts from the ground station, fly them, reconnect after link loss.
@@ -41,44 +40,16 @@ pub struct Args {
     /// Append the JSON status lines to this file instead of stdout.
     #[arg(long)]
     status_file: Option<PathBuf>,
-    /// Hold and report "no_progress" after this many seconds (vehicle time)
-    /// without coming 1 m closer to the goal (`--trapped-after` is the old name).
-    #[arg(
-        long = "no-progress-after",
-        alias = "trapped-after",
-        default_value_t = 60.0,
-        allow_negative_numbers = true
-    )]
-    no_progress_after: f32,
-    /// Stop commanding (and reconnect) after this long without a heartbeat, s.
-    #[arg(long, default_value_t = 3.0, allow_negative_numbers = true)]
-    heartbeat_timeout: f32,
-    /// Brake when no range message came for this long, ms.
-    #[arg(long, default_value_t = 500)]
-    stale_ranges_ms: u64,
     /// Seconds to wait for the autopilot's heartbeat on each link before reopening it.
     #[arg(long, default_value_t = 30.0, allow_negative_numbers = true)]
     connect_timeout: f32,
     /// The longest wait between two reconnection tries, s.
     #[arg(long, default_value_t = 8.0, allow_negative_numbers = true)]
     backoff_max: f32,
-    /// Simulation only: vehicle seconds per wall second (match the SITL's --speed).
-    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
-    time_scale: f32,
+    #[command(flatten)]
+    watchdogs: WatchdogArgs,
     #[command(flatten)]
     env_config: EnvConfigArg,
-}
-
-/// A positive, finite number of seconds given to flag `what`.
-fn secs(what: &str, v: f32) -> Result<Duration, InputError> {
-    if v.is_finite() && v > 0.0 && v < 1e6 {
-        Ok(Duration::from_secs_f32(v))
-    } else {
-        Err(InputError::invalid(
-            what,
-            format!("{v} is not a positive number of seconds"),
-        ))
-    }
 }
 
 /// The daemon's configuration from the flags, checked.
@@ -87,13 +58,7 @@ fn config(a: &Args) -> Result<ServeConfig, InputError> {
     let mut b = BridgeConfig::new(connect, Goal::Local(nalgebra::Point3::origin()));
     b.takeoff_alt_m = Some(a.takeoff_alt);
     b.env = a.env_config.load()?;
-    b.safety.no_progress_after = secs("--no-progress-after", a.no_progress_after)?;
-    b.safety.heartbeat_timeout = secs("--heartbeat-timeout", a.heartbeat_timeout)?;
-    if a.stale_ranges_ms == 0 {
-        return Err(InputError::invalid("--stale-ranges-ms", "must be positive"));
-    }
-    b.safety.stale_ranges = Duration::from_millis(a.stale_ranges_ms);
-    b.time_scale = a.time_scale;
+    a.watchdogs.apply(&mut b)?;
     // The one allowed-GCS notion (bridge/trust.rs): the link denies the
     // others in flight too; serve's idle loop checks the same list.
     b.trust = a.trust.trust()?;

@@ -129,31 +129,12 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
 
     use super::*;
-    use crate::env::Outcome;
     use crate::learn::agent::UpdateConfig;
-    use crate::learn::replay::Episode;
     use crate::learn::TrainConfig;
-    use crate::observation::OBS_DIM;
     use crate::policy::net::{LstmKernel, NetConfig};
 
     fn replay() -> Replay {
-        let mut rng = ChaCha8Rng::seed_from_u64(1);
-        let mut r = Replay::new(10_000);
-        for len in [30, 45, 60] {
-            let mut ep = Episode::start([0.5; OBS_DIM]);
-            for t in 0..len {
-                let o = std::array::from_fn(|_| rng.random::<f32>());
-                let end = if t + 1 == len {
-                    Outcome::Collision
-                } else {
-                    Outcome::Running
-                };
-                let a = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
-                ep.push(a, rng.random(), o, end);
-            }
-            r.push(ep);
-        }
-        r
+        crate::learn::replay::random_replay(&[30, 45, 60], |rng| rng.random())
     }
 
     fn close(a: f32, b: f32) -> bool {

@@ -380,6 +380,33 @@ fn read_episode(r: &mut impl Read, left: &mut u64) -> std::io::Result<Episode> {
     Ok(ep)
 }
 
+/// A test fixture: random episodes of the given lengths (seed 1), each
+/// ending in a collision, with rewards drawn by `reward`.
+#[cfg(test)]
+pub(crate) fn random_replay(
+    lens: &[usize],
+    reward: fn(&mut rand_chacha::ChaCha8Rng) -> f32,
+) -> Replay {
+    use rand::SeedableRng;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    let mut r = Replay::new(10_000);
+    for &len in lens {
+        let mut ep = Episode::start([0.5; OBS_DIM]);
+        for t in 0..len {
+            let o = std::array::from_fn(|_| rng.random::<f32>());
+            let end = if t + 1 == len {
+                Outcome::Collision
+            } else {
+                Outcome::Running
+            };
+            let a = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
+            ep.push(a, reward(&mut rng), o, end);
+        }
+        r.push(ep);
+    }
+    r
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

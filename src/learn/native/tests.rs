@@ -10,31 +10,13 @@ use candle_core::Tensor;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::env::Outcome;
 use crate::learn::agent::{ActorCritic, Engine, UpdateConfig};
-use crate::learn::replay::{Batch, Episode, Replay};
+use crate::learn::replay::{Batch, Replay};
 use crate::learn::{frsvg0, TrainConfig};
-use crate::observation::OBS_DIM;
 use crate::policy::net::NetConfig;
 
 fn replay() -> Replay {
-    let mut rng = ChaCha8Rng::seed_from_u64(1);
-    let mut r = Replay::new(10_000);
-    for len in [6, 20, 30] {
-        let mut ep = Episode::start([0.5; OBS_DIM]);
-        for t in 0..len {
-            let o = std::array::from_fn(|_| rng.random::<f32>());
-            let end = if t + 1 == len {
-                Outcome::Collision
-            } else {
-                Outcome::Running
-            };
-            let a = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
-            ep.push(a, rng.random_range(-1.0..1.0), o, end);
-        }
-        r.push(ep);
-    }
-    r
+    crate::learn::replay::random_replay(&[6, 20, 30], |rng| rng.random_range(-1.0..1.0))
 }
 
 fn batch(seed: u64) -> Batch {

@@ -20,11 +20,15 @@ over loopback UDP) and compare the outcomes episode by episode.
 
 Standard library only. The realism preset (`--realism`) is passed to both
 sides when the binary has the flag; without it only `ideal` can be run.
+`--link "--latency-ms 50 --loss 0.02"` adds the SITL's link faults (vehicle
+time, each direction) on the wire side only: the harness has no link, so
+those are what the wire adds on top of the same vehicle and sensors.
 """
 
 from __future__ import annotations
 
 import argparse
+import shlex
 import json
 import math
 import os
@@ -123,7 +127,8 @@ def fly_episode(a, rec: dict, tmp: Path, realism: list[str]) -> dict:
     out = {"index": rec["index"], "seed": seed, "harness": rec["outcome"],
            "harness_path_m": rec["path_length_m"], "harness_steps": rec["steps"]}
     sitl_cmd = [a.bin, "sitl", *world(a, "--env"), "--episode-seed", str(seed),
-                "--speed", str(a.speed), "--mavlink", "udpin:127.0.0.1:0", *realism]
+                "--speed", str(a.speed), "--mavlink", "udpin:127.0.0.1:0", *realism,
+                *shlex.split(a.link)]
     sitl = subprocess.Popen(sitl_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     lines = Lines(sitl)
     try:
@@ -199,7 +204,7 @@ def summarise(a, eps: list[dict]) -> dict:
             classes.setdefault(explain(e), []).append(e["index"])
     return {
         "setup": {"env": a.env, "scenario": str(a.scenario) if a.scenario else None, "episodes": a.episodes, "eval_seed": a.eval_seed, "speed": a.speed,
-                  "max_time_s": a.max_time, "fly_defaults": a.fly_defaults, "realism": a.realism,
+                  "max_time_s": a.max_time, "fly_defaults": a.fly_defaults, "realism": a.realism, "link": a.link,
                   "controller": a.controller or ["bundled frsvg0"]},
         "flown": n, "not_flown": len(eps) - n,
         "harness": rows["harness"], "wire": rows["wire"],
@@ -243,6 +248,7 @@ def main() -> int:
     p.add_argument("--speed", type=float, default=5.0, help="SITL --speed = fly --time-scale")
     p.add_argument("--max-time", type=float, default=300.0, help="the harness's time limit, vehicle s")
     p.add_argument("--realism", default="ideal")
+    p.add_argument("--link", default="", help="SITL link fault flags for the wire side, e.g. \"--latency-ms 50 --loss 0.02\"")
     p.add_argument("--fly-defaults", action="store_true", help="keep fly's 60 s no-progress rule")
     p.add_argument("--stale-ranges-ms", type=int, default=2000,
                    help="fly's brake margin (vehicle time; the default, 500, trips on a loaded machine)")

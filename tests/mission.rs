@@ -39,6 +39,18 @@ fn bridge_cfg(sitl: &RunningSitl, mission: MissionSource) -> BridgeConfig {
     b
 }
 
+/// Flies `b` with the reactive controller (a hang guard on top).
+async fn fly_reactive(b: BridgeConfig) -> bridge::FlightReport {
+    let env = b.env.clone();
+    bridge::fly(
+        b,
+        Box::new(Reactive::for_env(&env)),
+        tokio::time::sleep(HANG_GUARD),
+    )
+    .await
+    .expect("flight")
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_plan_file_flies_waypoint_loiter_and_home() {
     let gcs = Gcs::bind().await;
@@ -51,14 +63,7 @@ async fn a_plan_file_flies_waypoint_loiter_and_home() {
     let dir = tempfile::tempdir().unwrap();
     let plan = Mission::load(&write_plan(dir.path(), &sitl.mission, 2.0, 20)).unwrap();
     let b = bridge_cfg(&sitl, MissionSource::Plan(plan));
-    let env = b.env.clone();
-    let r = bridge::fly(
-        b,
-        Box::new(Reactive::for_env(&env)),
-        tokio::time::sleep(HANG_GUARD),
-    )
-    .await
-    .expect("flight");
+    let r = fly_reactive(b).await;
     assert_eq!(r.outcome, FlightEnd::SUCCESS, "{r:#?}");
     let m = r.mission.clone().expect("mission progress in the report");
     assert_eq!(
@@ -117,14 +122,7 @@ async fn a_mission_uploaded_to_the_autopilot_is_downloaded_and_flown() {
         MavMissionResult::MAV_MISSION_ACCEPTED
     );
     let b = bridge_cfg(&sitl, MissionSource::Autopilot);
-    let env = b.env.clone();
-    let r = bridge::fly(
-        b,
-        Box::new(Reactive::for_env(&env)),
-        tokio::time::sleep(HANG_GUARD),
-    )
-    .await
-    .expect("flight");
+    let r = fly_reactive(b).await;
     assert_eq!(r.outcome, FlightEnd::SUCCESS, "{r:#?}");
     let m = r.mission.expect("progress");
     assert_eq!((m.total, m.reached, m.complete), (3, vec![2, 3], true));

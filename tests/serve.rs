@@ -81,10 +81,19 @@ impl Drop for Daemon {
     }
 }
 
+/// `serve ARGS`, with the watchdogs of a SITL at `SPEED` (vehicle time,
+/// and loose enough for a loaded machine).
 fn start_daemon(args: &[String], notify: &std::path::Path) -> Daemon {
     let mut child = Command::new(env!("CARGO_BIN_EXE_navbridge"))
         .arg("serve")
         .args(args)
+        .args([
+            "--time-scale",
+            &SPEED.to_string(),
+            "--heartbeat-timeout",
+            "8",
+        ])
+        .args(["--stale-ranges-ms", "2000", "--trapped-after", "180"])
         .env("NOTIFY_SOCKET", notify)
         .env("WATCHDOG_USEC", "200000")
         .env(
@@ -156,14 +165,6 @@ async fn twenty_missions_with_link_drops_reloads_and_flat_memory() {
         plan.to_str().unwrap(),
         "--policy",
         policy.to_str().unwrap(),
-        "--time-scale",
-        &SPEED.to_string(),
-        "--heartbeat-timeout",
-        "8",
-        "--stale-ranges-ms",
-        "2000",
-        "--trapped-after",
-        "180",
         "--backoff-max",
         "2",
     ]
@@ -274,14 +275,6 @@ async fn serve_flies_an_uploaded_mission_then_a_goal_from_the_ground_station() {
         "255",
         "--status-file",
         status.to_str().unwrap(),
-        "--time-scale",
-        &SPEED.to_string(),
-        "--heartbeat-timeout",
-        "8",
-        "--stale-ranges-ms",
-        "2000",
-        "--trapped-after",
-        "180",
     ]
     .iter()
     .map(|s| s.to_string())

@@ -6,7 +6,9 @@
 //!   next of a fixed list of free start/goal pairs in the same world (no world
 //!   generation inside the loop). `env_step/ENV-*-parry` is the same loop
 //!   with the footprint beams on parry's path (`World::with_parry_footprint`,
-//!   the implementation before the closed forms), measured in the same run.
+//!   the implementation before the closed forms), measured in the same run;
+//!   `env_step/sparse-ENV-{II,IV}` the same on the sparse worlds of
+//!   `sitl/sparse` (the built-ins before issue 8 recalibrated them).
 //! - `rays/ENV-*/{grid_scan,grid_scan_footprint,grid_cast_ray,bvh,brute_force}`:
 //!   the same 35-beam scans from the same free origins (3-20 m altitude) in
 //!   the same world, through the grid (`World::scan`; `World::scan_footprint`
@@ -176,13 +178,14 @@ fn bench_env_steps(c: &mut Criterion) {
     group.sample_size(20);
     group.warm_up_time(Duration::from_millis(500));
     group.measurement_time(Duration::from_secs(2));
-    // The built-ins, and the sparse ENV-IV (the built-in before issue 8)
-    // beside them, so that one run compares the two.
-    let sparse_iv = Scenario::load(std::path::Path::new(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/sitl/sparse/env-iv.toml"
-    )))
-    .expect("sparse ENV-IV");
+    // The built-ins, and the sparse ENV-II and ENV-IV (the built-ins before
+    // issue 8) beside them, so that one run compares the two.
+    let sparse = |file: &str| {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("sitl/sparse")
+            .join(file);
+        Scenario::load(&path).expect("sparse scenario")
+    };
     let runs = EnvKind::ALL
         .into_iter()
         .flat_map(|k| {
@@ -191,7 +194,10 @@ fn bench_env_steps(c: &mut Criterion) {
                 (k.scenario(), parry, name)
             })
         })
-        .chain([(sparse_iv, false, "sparse-ENV-IV".to_string())]);
+        .chain([
+            (sparse("env-ii.toml"), false, "sparse-ENV-II".to_string()),
+            (sparse("env-iv.toml"), false, "sparse-ENV-IV".to_string()),
+        ]);
     for (scenario, parry, name) in runs {
         let mut runner = Runner::new(scenario, parry);
         // Say how long the episodes of this action sequence last, so that

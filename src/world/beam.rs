@@ -468,25 +468,78 @@ mod closed_forms_agree_with_parry {
     /// hand-computed answers in `exact.rs`).
     const TOL_M: f32 = 1e-2;
 
+    /// The footprint beam's reading from the definition of the grown shapes
+    /// (`exact::definition`), parry's answer for cones; `None` where a beam
+    /// only grazes a shape, so either answer is right.
+    fn reading_by_definition(
+        w: &World,
+        origin: &Point3<f32>,
+        dir: &Vector3<f32>,
+        max: f32,
+        radius: f32,
+    ) -> Option<f32> {
+        use super::exact::definition::{box_gap, cylinder_gap, first_touch};
+        let frame = w.frame_exit(origin, dir).min(max);
+        let bound = (frame - radius).max(0.0);
+        let (r, b) = (radius as f64, bound as f64);
+        let mut best = bound;
+        for o in &w.obstacles {
+            let ray = Ray::new(*origin, *dir).inverse_transform_by(&o.pose);
+            let (p, d) = (ray.origin.coords.map(f64::from), ray.dir.map(f64::from));
+            let (p, d) = ([p.x, p.y, p.z], [d.x, d.y, d.z]);
+            let touch = if let Some(c) = o.shape.as_cuboid() {
+                let h = c.half_extents.map(f64::from);
+                first_touch(|t| box_gap(p, d, [h.x, h.y, h.z], t) - r, b)
+            } else if let Some(c) = o.shape.as_cylinder() {
+                let (hh, cr) = (c.half_height as f64, c.radius as f64);
+                first_touch(|t| cylinder_gap(p, d, hh, cr, t) - r, b)
+            } else if let Some(ball) = o.shape.as_ball() {
+                let rb = ball.radius as f64 + r;
+                first_touch(|t| box_gap(p, d, [0.0; 3], t) - rb, b)
+            } else {
+                cast_grown(o, &Ray::new(*origin, *dir), bound, radius).map(|t| Some(t as f64))
+            };
+            match touch {
+                Some(None) => return None,
+                Some(Some(t)) => best = best.min(t as f32),
+                None => {}
+            }
+        }
+        Some((best + radius).min(frame))
+    }
+
     /// 100 k footprint beams (35-beam scans from free origins, the sensor's
-    /// 0.5 m footprint) in ENV-I..IV read the same as parry's path within
-    /// `TOL_M`. Where a reading moves by more, the beam grazes a surface:
-    /// the closed form's readings with the footprint `TOL_M` wider and
-    /// narrower must bracket parry's.
+    /// 0.5 m footprint) in the sparse ENV-I..IV and the recalibrated
+    /// built-ins (rows, blocks, slabs, bridges: long and thin boxes) read
+    /// the same as parry's path within `TOL_M`. Where a reading moves by
+    /// more, the beam grazes a surface: the
+    /// closed form must read what the definition of the grown shapes says
+    /// within 1 mm (parry's GJK is the one off there); where the definition
+    /// cannot decide (a tangent), the closed form's readings with the
+    /// footprint `TOL_M` wider and narrower must bracket parry's (within
+    /// `TOL_M`), and at most one beam in 2 000 may be such a tangent.
     #[test]
     fn footprint_scan_matches_parry_on_100k_beams() {
-        let (mut beams, mut near, mut grazing) = (0usize, 0usize, 0usize);
+        use crate::world::EnvKind;
+        let (mut beams, mut near, mut grazing, mut parry_off) = (0, 0, 0, 0usize);
         let mut worst = 0.0f32;
         let radius = SensorConfig::default().beam_radius_m;
         // The sparse worlds (the built-ins these seeds were committed on,
-        // before issue 8 recalibrated ENV-I..IV).
-        for (text, seed) in [
-            (include_str!("../../sitl/sparse/env-i.toml"), 7),
-            (include_str!("../../sitl/sparse/env-ii.toml"), 8),
-            (include_str!("../../sitl/sparse/env-iii.toml"), 9),
-            (include_str!("../../sitl/sparse/env-iv.toml"), 10),
-        ] {
-            let scenario = Scenario::from_toml_str(text, std::path::Path::new("sparse")).unwrap();
+        // before issue 8 recalibrated ENV-I..IV), then today's built-ins
+        // with the same seeds (ENV-III seed 9 holds the grazing beam of
+        // issue 9 that parry reads 6.6 cm short).
+        let sparse = [
+            include_str!("../../sitl/sparse/env-i.toml"),
+            include_str!("../../sitl/sparse/env-ii.toml"),
+            include_str!("../../sitl/sparse/env-iii.toml"),
+            include_str!("../../sitl/sparse/env-iv.toml"),
+        ]
+        .map(|text| Scenario::from_toml_str(text, std::path::Path::new("sparse")).unwrap());
+        let worlds = sparse
+            .into_iter()
+            .chain(EnvKind::ALL.map(EnvKind::scenario));
+        for (k, scenario) in worlds.enumerate() {
+            let seed = 7 + (k % 4) as u64;
             let w = generate(&scenario, seed, Knobs::default());
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
             let mut s = Scratch::default();
@@ -494,7 +547,7 @@ mod closed_forms_agree_with_parry {
             let (mut new, mut old) = ([0.0f32; 35], [0.0f32; 35]);
             let (mut wide, mut narrow) = ([0.0f32; 35], [0.0f32; 35]);
             let mut scans = 0;
-            while scans < 715 {
+            while scans < 358 {
                 let p = Point3::new(
                     rng.random_range(-hx + 5.0..hx - 5.0),
                     rng.random_range(-hy + 5.0..hy - 5.0),
@@ -515,6 +568,21 @@ mod closed_forms_agree_with_parry {
                         worst = worst.max(diff);
                         continue;
                     }
+                    // Where the definition decides, it decides; parry's GJK
+                    // stops short by up to 7 cm on the long boxes of the
+                    // recalibrated worlds (issue 9).
+                    if let Some(truth) = reading_by_definition(&w, &p, &dirs[k], 10.0, radius) {
+                        assert!(
+                            (new[k] - truth).abs() < 1e-3,
+                            "{}: beam {k} {:?} from {p:?}: closed form {}, by definition {truth}, parry {}",
+                            w.name,
+                            dirs[k],
+                            new[k],
+                            old[k]
+                        );
+                        parry_off += 1;
+                        continue;
+                    }
                     grazing += 1;
                     w.scan_footprint(&p, &dirs, 10.0, radius + TOL_M, &mut wide, &mut s);
                     w.scan_footprint(&p, &dirs, 10.0, radius - TOL_M, &mut narrow, &mut s);
@@ -532,7 +600,8 @@ mod closed_forms_agree_with_parry {
             }
         }
         eprintln!(
-            "{beams} beams, {near} read an obstacle or the frame, {grazing} grazing, worst {worst}"
+            "{beams} beams, {near} read an obstacle or the frame, {parry_off} where parry is \
+             off and the definition agrees, {grazing} grazing, worst {worst}"
         );
         assert!(beams >= 100_000);
         assert!(near > 10_000, "only {near} beams read something");

@@ -10,10 +10,14 @@
 //!
 //! - a rounded box: the slab test of the box grown by the radius gives the
 //!   entry; where that entry point lies on a flat face it is the answer;
-//!   otherwise the answer is on the edge cylinders or the corner sphere of
-//!   the octant the entry point lies in (the ray cannot pass from one
-//!   octant's rounded edge into the flat part of a face without first
-//!   touching that edge, whose disk covers the face's border);
+//!   otherwise the answer is on the edge cylinders or the corner spheres
+//!   (the ray cannot pass from the gap beside a rounded edge into the flat
+//!   part of a face without first touching that edge, whose disk covers the
+//!   face's border). Mirrored into the octant of the entry point, those are
+//!   the features at `+h` and, along each coordinate the ray moves towards
+//!   `-h` in, the ones at `-h` as well: a grazing ray can run beside an edge
+//!   past the middle of a long row or a thin slab and touch the far end's
+//!   corner first;
 //! - a rounded vertical cylinder (parry's axis is local y): the grown
 //!   cylinder (radius and half height both grown) gives the entry; on the
 //!   side or on a cap it is the answer. Where the entry falls on the rim
@@ -123,23 +127,51 @@ pub(super) fn rounded_cuboid(
     if beyond.iter().filter(|&&b| b).count() <= 1 {
         return Cast::Hit(t0);
     }
-    // Edges along each axis k (the corner's two other coordinates), then
-    // the corner sphere; `oc` is the origin seen from the corner.
-    let oc = o - h;
+    Cast::from_t(edges_and_corners(&o, &d, h, r), max)
+}
+
+/// The first touch of the ray (mirrored into the octant of its entry into
+/// the grown box) on the edge cylinders and corner spheres of the box of
+/// half extents `h` rounded by `r`; infinite if none.
+fn edges_and_corners(o: &Vector3<f32>, d: &Vector3<f32>, h: &Vector3<f32>, r: f32) -> f32 {
+    // Edges along each axis k (at the corner's two other coordinates),
+    // then the corner spheres. A grazing ray can run through the gap beside
+    // one edge past the middle of the box (a long row, a thin slab) and
+    // touch an edge or corner on the far side first: along each coordinate
+    // the ray moves towards `-h` in, the features there count too.
     let r2 = r * r;
+    let sides = |k: usize| -> &'static [f32] {
+        if d[k] < 0.0 {
+            &[1.0, -1.0]
+        } else {
+            &[1.0]
+        }
+    };
     let mut best = f32::INFINITY;
     for k in 0..3 {
         let (i, j) = ((k + 1) % 3, (k + 2) % 3);
-        if let Some(t) = entry_root([oc[i], oc[j]], [d[i], d[j]], r2) {
-            if t < best && (o[k] + d[k] * t).abs() <= h[k] {
-                best = t;
+        for &si in sides(i) {
+            for &sj in sides(j) {
+                let oc = [o[i] - si * h[i], o[j] - sj * h[j]];
+                if let Some(t) = entry_root(oc, [d[i], d[j]], r2) {
+                    if t < best && (o[k] + d[k] * t).abs() <= h[k] {
+                        best = t;
+                    }
+                }
             }
         }
     }
-    if let Some(t) = entry_root([oc.x, oc.y, oc.z], [d.x, d.y, d.z], r2) {
-        best = best.min(t);
+    for &sx in sides(0) {
+        for &sy in sides(1) {
+            for &sz in sides(2) {
+                let oc = [o.x - sx * h.x, o.y - sy * h.y, o.z - sz * h.z];
+                if let Some(t) = entry_root(oc, [d.x, d.y, d.z], r2) {
+                    best = best.min(t);
+                }
+            }
+        }
     }
-    Cast::from_t(best, max)
+    best
 }
 
 /// The ray cast against the cylinder of axis y, `half_height` and `radius`,
@@ -197,6 +229,64 @@ pub(super) fn grown_ball(o: &Point3<f32>, d: &Vector3<f32>, radius: f32, r: f32,
     match entry_root([o.x, o.y, o.z], [d.x, d.y, d.z], rg * rg) {
         Some(t) => Cast::from_t(t, max),
         None => Cast::Miss,
+    }
+}
+
+/// The first touch from the definition of a grown shape (the points within
+/// the footprint's radius of it), for the tests: independent of the closed
+/// forms above and of parry.
+#[cfg(test)]
+pub(super) mod definition {
+    /// Distance to the box of half extents `h` from the ray's point at `t`.
+    pub fn box_gap(o: [f64; 3], d: [f64; 3], h: [f64; 3], t: f64) -> f64 {
+        (0..3)
+            .map(|k| ((o[k] + t * d[k]).abs() - h[k]).max(0.0).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    }
+
+    /// Distance to the cylinder of axis y from the ray's point at `t`.
+    pub fn cylinder_gap(o: [f64; 3], d: [f64; 3], half: f64, radius: f64, t: f64) -> f64 {
+        let p = [0, 1, 2].map(|k| o[k] + t * d[k]);
+        let across = (p[0].hypot(p[2]) - radius).max(0.0);
+        across.hypot((p[1].abs() - half).max(0.0))
+    }
+
+    /// The first `t` in `[0, max]` where `gap(t) <= 0`, for a `gap` convex
+    /// in `t` (the distance to a convex shape, less the radius): the
+    /// minimum by ternary search, the first touch before it by bisection.
+    /// `None` for a miss; `Some(None)` where the ray only grazes (the
+    /// minimum is within 0.1 mm of zero, so either answer is right).
+    pub fn first_touch(gap: impl Fn(f64) -> f64, max: f64) -> Option<Option<f64>> {
+        if gap(0.0) <= 0.0 {
+            return Some(Some(0.0));
+        }
+        let (mut a, mut b) = (0.0, max);
+        for _ in 0..200 {
+            let (m1, m2) = (a + (b - a) / 3.0, b - (b - a) / 3.0);
+            if gap(m1) <= gap(m2) {
+                b = m2;
+            } else {
+                a = m1;
+            }
+        }
+        let low = gap(a);
+        if low.abs() < 1e-4 {
+            return Some(None);
+        }
+        if low > 0.0 {
+            return None;
+        }
+        let (mut lo, mut hi) = (0.0, a);
+        for _ in 0..100 {
+            let mid = 0.5 * (lo + hi);
+            if gap(mid) <= 0.0 {
+                hi = mid;
+            } else {
+                lo = mid;
+            }
+        }
+        Some(Some(hi))
     }
 }
 
@@ -304,5 +394,57 @@ mod tests {
             grown_ball(&Point3::new(0.0, 0.0, 5.0), &Vector3::z(), 1.0, 0.5, 10.0),
             Cast::Miss
         );
+    }
+
+    /// 200 k rays aimed at random points beside the edges and corners of
+    /// long, thin and flat boxes (rows, slabs, decks) read what the
+    /// definition of the rounded box says, within 1 mm. Independent of
+    /// parry.
+    #[test]
+    fn rounded_box_matches_its_definition_on_grazing_rays() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let (mut checked, mut hits) = (0usize, 0usize);
+        for _ in 0..200_000 {
+            let h = Vector3::new(
+                rng.random_range(0.05..30.0f32),
+                rng.random_range(0.05..8.0f32),
+                rng.random_range(0.05..15.0f32),
+            );
+            let r = rng.random_range(0.1..0.8f32);
+            // A target just outside or inside the rounded surface near an
+            // edge or a corner, and an origin up to 12 m away.
+            let target = Vector3::from_fn(|k, _| {
+                let s = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+                let along = rng.random_range(-1.0..1.0f32) * h[k];
+                let off = h[k] + rng.random_range(0.0..1.2f32) * r;
+                s * if rng.random_bool(0.3) { along } else { off }
+            });
+            let d = Vector3::from_fn(|_, _| rng.random_range(-1.0..1.0f32));
+            let Some(d) = d.try_normalize(1e-3) else {
+                continue;
+            };
+            let o = Point3::from(target - d * rng.random_range(0.5..12.0f32));
+            let max = 15.0f32;
+            let f = |v: &Vector3<f32>| [v.x as f64, v.y as f64, v.z as f64];
+            let (o64, d64, h64) = (f(&o.coords), f(&d), f(&h));
+            let gap = |t: f64| definition::box_gap(o64, d64, h64, t) - r as f64;
+            let want = definition::first_touch(gap, max as f64);
+            let got = rounded_cuboid(&o, &d, &h, r, max);
+            match (want, got) {
+                (Some(None), _) => continue,
+                (None, Cast::Miss) => {}
+                (Some(Some(t)), Cast::Hit(g)) => {
+                    assert!(
+                        (t - g as f64).abs() < 1e-3,
+                        "{o:?} {d:?} h {h:?} r {r}: {g} vs {t}"
+                    );
+                    hits += 1;
+                }
+                _ => panic!("{o:?} {d:?} h {h:?} r {r}: {got:?} vs {want:?}"),
+            }
+            checked += 1;
+        }
+        assert!(checked > 150_000 && hits > 50_000, "{checked} {hits}");
     }
 }

@@ -398,8 +398,9 @@ mod tests {
 
     /// 200 k rays aimed at random points beside the edges and corners of
     /// long, thin and flat boxes (rows, slabs, decks) read what the
-    /// definition of the rounded box says, within 1 mm. Independent of
-    /// parry.
+    /// definition of the rounded box says, within 1 mm (or, for a ray all
+    /// but parallel to the surface, a point on it within 0.1 mm). Independent
+    /// of parry.
     #[test]
     fn rounded_box_matches_its_definition_on_grazing_rays() {
         use rand::{Rng, SeedableRng};
@@ -435,8 +436,15 @@ mod tests {
                 (Some(None), _) => continue,
                 (None, Cast::Miss) => {}
                 (Some(Some(t)), Cast::Hit(g)) => {
+                    // A ray all but parallel to the surface: f32 rounding
+                    // (~1e-6 m at 20 m) moves the touch along it by that
+                    // over the sine of the angle; then the reading is right
+                    // if it lies on the surface and the ray stays at its
+                    // skin in between (not the exit root).
+                    let g = g as f64;
+                    let grazing = gap(g).abs() < 1e-4 && gap(0.5 * (t + g)) > -1e-4;
                     assert!(
-                        (t - g as f64).abs() < 1e-3,
+                        (t - g).abs() < 1e-3 || grazing,
                         "{o:?} {d:?} h {h:?} r {r}: {g} vs {t}"
                     );
                     hits += 1;

@@ -4,16 +4,19 @@
 # Trains configs/speed-ENGINE.toml into runs/speed-ENGINE and stops it there
 # (or lets it end), then copies its validation.json to results/speed/.
 #   scripts/time_to_success.sh candle|native
+#   SEED=1 scripts/time_to_success.sh native    # another training seed
 # Run one engine after the other on an otherwise idle machine (each uses
 # both cores); docs/benchmarks.md has the numbers.
 set -euo pipefail
 K=${1:?usage: time_to_success.sh candle|native}
 BIN=${NAVBRIDGE_BIN:-target/release/navbridge}
 TARGET=${TARGET:-0.95}
-OUT=runs/speed-$K
+SEED=${SEED:-0}
+TAG=$K$([ "$SEED" = 0 ] || echo "-s$SEED")
+OUT=runs/speed-$TAG
 rm -rf "$OUT"
 mkdir -p runs results/speed
-"$BIN" train --algo frsvg0 --config "configs/speed-$K.toml" --out "$OUT" --quiet \
+"$BIN" train --algo frsvg0 --config "configs/speed-$K.toml" --seed "$SEED" --out "$OUT" --quiet \
   > "$OUT.log" 2>&1 &
 PID=$!
 reached() {
@@ -41,5 +44,5 @@ while kill -0 "$PID" 2>/dev/null; do
   fi
 done
 wait "$PID" || true
-cp "$OUT/validation.json" "results/speed/$K-validation.json"
+cp "$OUT/validation.json" "results/speed/$TAG-validation.json"
 reached || echo "$K: never reached $TARGET"

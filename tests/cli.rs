@@ -694,16 +694,34 @@ fn train_flags_are_typed() {
     }
     // A scenario file to train on that is not there, or not a scenario.
     expect_usage_error(
-        &["train", "--algo", "frsvg0", "--scenario", "no/such.toml", "--out", out],
+        &[
+            "train",
+            "--algo",
+            "frsvg0",
+            "--scenario",
+            "no/such.toml",
+            "--out",
+            out,
+        ],
         &["no/such.toml"],
     );
     let listed = write(dir.path(), "s.toml", "scenarios = [\"no/such.toml\"]\n");
     expect_usage_error(
-        &["train", "--algo", "frsvg0", "--config", &listed, "--out", out],
+        &[
+            "train", "--algo", "frsvg0", "--config", &listed, "--out", out,
+        ],
         &["no/such.toml"],
     );
     expect_usage_error(
-        &["train", "--algo", "frsvg0", "--scenario", &typo, "--out", out],
+        &[
+            "train",
+            "--algo",
+            "frsvg0",
+            "--scenario",
+            &typo,
+            "--out",
+            out,
+        ],
         &["t.toml"],
     );
 }

@@ -7,7 +7,7 @@
 use crate::learn::{Stage, TrainConfig};
 use crate::policy::file;
 use crate::policy::lineage::{Segment, StageSpan, WorldRecord};
-use crate::world::EnvKind;
+use crate::world::{EnvKind, Scenario};
 
 /// The commit of the checkout in the working directory ("unknown" outside
 /// one) and whether its tracked files differ from it (None: unknown).
@@ -30,8 +30,9 @@ pub(crate) fn checkout() -> (String, Option<bool>) {
     }
 }
 
-/// A segment that starts at episode `from` under `cfg`.
-pub(crate) fn start_segment(cfg: &TrainConfig, from: u64) -> Segment {
+/// A segment that starts at episode `from` under `cfg`, on `scenarios` (the
+/// worlds the run loaded from it, so the hashes are of what trains).
+pub(crate) fn start_segment(cfg: &TrainConfig, scenarios: &[Scenario], from: u64) -> Segment {
     let (commit, dirty) = checkout();
     Segment {
         commit,
@@ -40,7 +41,7 @@ pub(crate) fn start_segment(cfg: &TrainConfig, from: u64) -> Segment {
         to_episode: from,
         config: serde_json::to_value(cfg).unwrap_or(serde_json::Value::Null),
         stages: vec![],
-        worlds: worlds(cfg),
+        worlds: worlds(cfg, scenarios),
     }
 }
 
@@ -59,7 +60,10 @@ pub(crate) fn legacy_segment(config_toml: &str, to: u64) -> Segment {
             .and_then(|c| serde_json::to_value(c).ok())
             .unwrap_or(serde_json::Value::Null),
         stages: vec![],
-        worlds: cfg.as_ref().map(worlds).unwrap_or_default(),
+        worlds: cfg
+            .as_ref()
+            .map(|c| worlds(c, &c.worlds().unwrap_or_default()))
+            .unwrap_or_default(),
     };
     if let Some(c) = &cfg {
         s.stages = stage_spans(c, 0, to);
@@ -106,9 +110,10 @@ pub(crate) fn stage_spans(cfg: &TrainConfig, from: u64, to: u64) -> Vec<StageSpa
     out
 }
 
-/// The worlds a config trains on (its scenario files, else its built-in
-/// environments), each with the hash of its parsed content.
-fn worlds(cfg: &TrainConfig) -> Vec<WorldRecord> {
+/// The worlds a config trains on (`scenarios`, loaded from its scenario
+/// files, else its built-in environments), each named by its source and
+/// with the hash of its parsed content.
+fn worlds(cfg: &TrainConfig, scenarios: &[Scenario]) -> Vec<WorldRecord> {
     let sources: Vec<String> = if cfg.scenarios.is_empty() {
         EnvKind::parse_list(&cfg.envs)
             .unwrap_or_default()
@@ -121,9 +126,8 @@ fn worlds(cfg: &TrainConfig) -> Vec<WorldRecord> {
             .map(|p| p.display().to_string())
             .collect()
     };
-    cfg.worlds()
-        .unwrap_or_default()
-        .into_iter()
+    scenarios
+        .iter()
         .zip(sources)
         .map(|(s, source)| {
             let json = serde_json::to_vec(&s).unwrap_or_default();
@@ -166,16 +170,20 @@ mod tests {
             envs: "I,IV".into(),
             ..TrainConfig::default()
         };
-        let w = worlds(&two);
+        let w = worlds(&two, &two.worlds().unwrap());
         assert_eq!(w.len(), 2);
         assert_eq!(w[0].name, "ENV-I");
         assert_ne!(w[0].content_fnv1a64, w[1].content_fnv1a64);
-        assert_eq!(w, worlds(&two), "the hash is stable");
+        assert_eq!(
+            w,
+            worlds(&two, &two.worlds().unwrap()),
+            "the hash is stable"
+        );
         let sparse = TrainConfig {
             scenarios: vec!["sitl/sparse/env-i.toml".into()],
             ..two
         };
-        let f = worlds(&sparse);
+        let f = worlds(&sparse, &sparse.worlds().unwrap());
         assert_eq!(f.len(), 1, "the files replace envs");
         assert_eq!(f[0].source, "sitl/sparse/env-i.toml");
         assert_ne!(f[0].content_fnv1a64, w[0].content_fnv1a64, "another world");

@@ -63,8 +63,8 @@ pub fn train(
     let cfg = cfg.validated()?;
     std::fs::create_dir_all(out).map_err(werr(out))?;
     let net = cfg.net()?;
-    let (mut learner, mut c) = Learner::prepare(&cfg, &net, out, resume)?;
     let scenarios: Vec<Scenario> = cfg.worlds()?;
+    let (mut learner, mut c) = Learner::prepare(&cfg, &net, &scenarios, out, resume)?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(cfg.threads)
         .build()
@@ -173,6 +173,7 @@ impl Learner {
     fn prepare(
         cfg: &TrainConfig,
         net: &NetConfig,
+        scenarios: &[Scenario],
         out: &Path,
         resume: bool,
     ) -> Result<(Self, Counters), LearnError> {
@@ -204,7 +205,8 @@ impl Learner {
             (Replay::new(cfg.replay_capacity_steps), Counters::default())
         };
         c.config_toml = config_toml.clone();
-        c.segments.push(provenance::start_segment(cfg, c.episodes));
+        c.segments
+            .push(provenance::start_segment(cfg, scenarios, c.episodes));
         let path = out.join("config.toml");
         std::fs::write(&path, &config_toml).map_err(werr(&path))?;
         let learner = Learner {

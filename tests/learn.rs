@@ -410,3 +410,73 @@ fn a_fused_lstm_run_is_reproducible_from_its_seed() {
     let written = std::fs::read_to_string(da.join("config.toml")).unwrap();
     assert!(written.contains("lstm = \"fused\""), "{written}");
 }
+
+/// `init_policy` starts the actor from a policy file: with the actor held
+/// (`actor_delay_updates` beyond the run) the shipped weights are the
+/// parent's, by either engine, while the critic updates; the card names
+/// the parent; a parent of another network size is refused, naming the
+/// field.
+#[test]
+fn a_fine_tuning_run_starts_from_its_parent() {
+    use navbridge::learn::agent::Engine;
+    use navbridge::learn::{Stage, TrainConfig};
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        std::env::set_var("RAYON_NUM_THREADS", "1");
+    }
+    let mut base = TrainConfig {
+        envs: "I".into(),
+        preset: "small".into(),
+        workers: 2,
+        threads: 1,
+        episodes: 4,
+        warmup_steps: 16,
+        curriculum: vec![Stage {
+            until_episode: u64::MAX,
+            density: 0.0,
+            scale: 0.05,
+            max_time_s: Some(15.0),
+        }],
+        ..TrainConfig::default()
+    };
+    base.frsvg0.batch = 4;
+    base.frsvg0.window = 4;
+    base.frsvg0.burn_in = 2;
+    base.frsvg0.update_every = 4;
+    let tmp = tempfile::tempdir().unwrap();
+    let parent =
+        navbridge::learn::train(base.clone(), &tmp.path().join("p"), false, &mut |_| {}).unwrap();
+    let child = |name: &str, engine: Engine, delay: u64| {
+        let mut cfg = TrainConfig {
+            seed: 9,
+            init_policy: Some(parent.policy.clone()),
+            ..base.clone()
+        };
+        cfg.update.engine = engine;
+        cfg.update.actor_delay_updates = delay;
+        navbridge::learn::train(cfg, &tmp.path().join(name), false, &mut |_| {})
+    };
+    for engine in [Engine::Candle, Engine::Native] {
+        let held = child(&format!("held-{engine:?}"), engine, u64::MAX).unwrap();
+        assert!(
+            held.card.training.updates > 5,
+            "{engine:?}: too few updates"
+        );
+        assert_eq!(
+            held.card.weights_fnv1a64, parent.card.weights_fnv1a64,
+            "{engine:?}"
+        );
+        let p = held.card.lineage.as_ref().unwrap().parent.as_ref().unwrap();
+        assert_eq!(p.weights_fnv1a64, parent.card.weights_fnv1a64);
+        assert_eq!(p.card["training"]["seed"], 0);
+    }
+    let moved = child("moved", Engine::Native, 0).unwrap();
+    assert_ne!(moved.card.weights_fnv1a64, parent.card.weights_fnv1a64);
+    let wrong = TrainConfig {
+        preset: "default".into(),
+        init_policy: Some(parent.policy.clone()),
+        ..base.clone()
+    };
+    let e = navbridge::learn::train(wrong, &tmp.path().join("w"), false, &mut |_| {}).unwrap_err();
+    assert!(e.to_string().contains("init_policy"), "{e}");
+    assert!(navbridge::error::Blame::is_input(&e), "{e}");
+}

@@ -50,6 +50,16 @@ pub struct UpdateConfig {
     /// cards when `candle`.
     #[serde(skip_serializing_if = "Engine::is_candle")]
     pub engine: Engine,
+    /// The actor does not step for the first this many updates (the critic
+    /// and the targets do), so that a fresh critic beside a loaded actor
+    /// (`init_policy`) learns its values before its gradient moves it.
+    /// 0 = off; left out of configs and cards when 0.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub actor_delay_updates: u64,
+}
+
+fn is_zero(n: &u64) -> bool {
+    *n == 0
 }
 
 /// What runs an update (`[update] engine`).
@@ -86,6 +96,7 @@ impl Default for UpdateConfig {
             reward_scale: 1.0,
             lstm: LstmKernel::Candle,
             engine: Engine::Candle,
+            actor_delay_updates: 0,
         }
     }
 }
@@ -417,10 +428,11 @@ impl ActorCritic {
         batch: &Batch,
         rng: &mut impl Rng,
     ) -> candle_core::Result<Option<Losses>> {
+        let step_actor = self.actor_steps();
         let Some(n) = &mut self.native else {
             return Ok(None);
         };
-        let losses = n.update(batch, rng)?;
+        let losses = n.update(batch, rng, step_actor)?;
         n.write_back([
             &named_vars(&self.actor_vars),
             &named_vars(&self.critic_vars),
@@ -429,6 +441,31 @@ impl ActorCritic {
         ])?;
         self.updates += 1;
         Ok(Some(losses))
+    }
+
+    /// Whether this update steps the actor (after `actor_delay_updates`).
+    fn actor_steps(&self) -> bool {
+        self.updates >= self.cfg.actor_delay_updates
+    }
+
+    /// Starts the actor and its target from a policy file's weights
+    /// (fine-tuning); the critic keeps its fresh weights.
+    pub fn load_actor(&mut self, t: &HashMap<String, Tensor>) -> candle_core::Result<()> {
+        let names: Vec<String> = named_vars(&self.actor_vars)
+            .into_iter()
+            .map(|(k, _)| k)
+            .collect();
+        if let Some(extra) = t.keys().find(|k| !names.contains(k)) {
+            candle_core::bail!("the actor has no tensor {extra}");
+        }
+        set_all(&self.actor_vars, t, "")?;
+        set_all(&self.target_actor_vars, t, "")?;
+        let threads = self.native.as_ref().map(Native::threads);
+        self.native = self.build_native()?;
+        if let Some(t) = threads {
+            self.set_native_threads(t);
+        }
+        Ok(())
     }
 
     /// The actor's current weights (what a policy file stores).
@@ -582,8 +619,10 @@ impl ActorCritic {
         rng: &mut impl Rng,
     ) -> candle_core::Result<(f32, f32)> {
         let (loss, log_std) = self.actor_loss(batch, &critic.features, rng)?;
-        let g = loss.backward()?;
-        self.opt_actor.apply(&g, self.cfg.grad_clip)?;
+        if self.actor_steps() {
+            let g = loss.backward()?;
+            self.opt_actor.apply(&g, self.cfg.grad_clip)?;
+        }
         Ok((loss.to_scalar()?, log_std))
     }
 

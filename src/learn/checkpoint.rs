@@ -23,7 +23,7 @@ use crate::learn::agent::{ActorCritic, Losses};
 use crate::learn::error::LearnError;
 use crate::learn::replay::Replay;
 use crate::policy::file;
-use crate::policy::lineage::Segment;
+use crate::policy::lineage::{Parent, Segment};
 
 /// The commit record.
 const COUNTERS: &str = "counters.json";
@@ -58,6 +58,9 @@ pub(crate) struct Counters {
     /// `config_toml` on resume).
     #[serde(default)]
     pub segments: Vec<Segment>,
+    /// The policy the actor started from (`init_policy`), for the lineage.
+    #[serde(default)]
+    pub parent: Option<Parent>,
 }
 
 fn state_file(generation: u64) -> String {

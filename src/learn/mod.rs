@@ -258,6 +258,13 @@ pub struct TrainConfig {
     /// ([`crate::realism::randomised`]); validation flies `env.realism`.
     #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub randomise_realism: bool,
+    /// Fine-tuning: the actor (and its target) start from this policy
+    /// file's weights instead of fresh ones, the critic from fresh ones
+    /// (see `update.actor_delay_updates`); the file's card becomes the
+    /// lineage's parent. Read from the working directory; a resumed run
+    /// keeps its checkpoint's weights.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub init_policy: Option<std::path::PathBuf>,
     /// Which weights to ship: "last" or "best-validation".
     #[serde(skip_serializing_if = "Select::is_last")]
     pub select: Select,
@@ -294,6 +301,7 @@ impl Default for TrainConfig {
             validation_episodes: DEFAULT_VALIDATION_EPISODES,
             validation_seed: 0,
             randomise_realism: false,
+            init_policy: None,
             select: Select::Last,
             curriculum: vec![],
             env: EnvConfig::default(),

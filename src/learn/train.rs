@@ -32,7 +32,7 @@ use crate::learn::validation::{self, At, Validator};
 use crate::learn::workers::{stage_of, Workers};
 use crate::learn::{Algorithm, Select, TrainConfig};
 use crate::policy::file::{self, PolicyCard, TrainingCard};
-use crate::policy::lineage::Lineage;
+use crate::policy::lineage::{Lineage, Parent};
 use crate::policy::net::NetConfig;
 use crate::seed;
 use crate::world::Scenario;
@@ -202,7 +202,11 @@ impl Learner {
             (r, c)
         } else {
             let _ = std::fs::remove_file(out.join("metrics.csv"));
-            (Replay::new(cfg.replay_capacity_steps), Counters::default())
+            let mut c = Counters::default();
+            if let Some(path) = &cfg.init_policy {
+                c.parent = Some(start_from_policy(&mut ac, path, algo.stochastic())?);
+            }
+            (Replay::new(cfg.replay_capacity_steps), c)
         };
         c.config_toml = config_toml.clone();
         c.segments
@@ -349,10 +353,50 @@ fn write_policy(
         segments: c.segments.clone(),
         validation: validator.map(Validator::record).transpose()?,
         selection: validation::selection(cfg.select, c.episodes, validator),
+        parent: c.parent.clone(),
     });
     let path = out.join(format!("{name}.safetensors"));
     let card = file::save(&path, &tensors, &card)?;
     Ok((path, card))
+}
+
+/// Loads the actor of the policy file at `path` into `ac` (`init_policy`)
+/// and returns the lineage's record of it; a file whose network or kind of
+/// actor differs from the run's is refused, naming the field.
+fn start_from_policy(
+    ac: &mut ActorCritic,
+    path: &Path,
+    stochastic: bool,
+) -> Result<Parent, LearnError> {
+    let (card, tensors) = file::load(path)?;
+    let refuse =
+        |why: String| InputError::invalid("init_policy", format!("{}: {why}", path.display()));
+    if card.network != ac.net {
+        return Err(refuse(format!(
+            "its network {:?} is not this run's {:?} (set `preset` to match)",
+            card.network, ac.net
+        ))
+        .into());
+    }
+    if (card.algorithm != "ddpg") != stochastic {
+        return Err(refuse(format!(
+            "a {} actor cannot start a {} run",
+            card.algorithm,
+            if stochastic {
+                "stochastic"
+            } else {
+                "deterministic"
+            }
+        ))
+        .into());
+    }
+    ac.load_actor(&tensors).map_err(|e| refuse(e.to_string()))?;
+    tracing::info!(policy = %path.display(), "actor starts from a policy file");
+    Ok(Parent {
+        path: path.display().to_string(),
+        weights_fnv1a64: card.weights_fnv1a64.clone(),
+        card: serde_json::to_value(&card).unwrap_or(serde_json::Value::Null),
+    })
 }
 
 fn werr(path: &Path) -> impl Fn(std::io::Error) -> InputError + '_ {

@@ -22,6 +22,23 @@ pub struct Lineage {
     pub validation: Option<ValidationRecord>,
     /// How the shipped weights were chosen.
     pub selection: Selection,
+    /// The policy the actor started from (`init_policy`), when the run
+    /// fine-tuned one instead of starting from fresh weights.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub parent: Option<Parent>,
+}
+
+/// The policy a fine-tuning run's actor started from: its file, the hash of
+/// its weights and its whole card (with the parent's own lineage).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Parent {
+    /// The weights file as the config named it.
+    pub path: String,
+    /// FNV-1a 64 (hex) of the weights the actor was loaded from.
+    pub weights_fnv1a64: String,
+    /// The parent's card as it was read.
+    pub card: serde_json::Value,
 }
 
 /// One stretch of training run by one process: a fresh run or a resume.

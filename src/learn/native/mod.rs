@@ -278,11 +278,13 @@ impl Native {
         self.threads
     }
 
-    /// One whole update (TD target, critic step, actor step, targets).
+    /// One whole update (TD target, critic step, actor step unless
+    /// `step_actor` is false, targets).
     pub(crate) fn update(
         &mut self,
         batch: &Batch,
         rng: &mut impl Rng,
+        step_actor: bool,
     ) -> candle_core::Result<Losses> {
         let d = Data::of(&self.nets.net, batch)?;
         let act = self.nets.net.act_dim;
@@ -313,8 +315,10 @@ impl Native {
         self.opt_critic
             .apply(&mut self.critic, &cg.grad, &self.critic_layout, clip);
         let (actor_loss, g) = self.actor_grad(&d, &cg.features.z, &nu, &pass);
-        self.opt_actor
-            .apply(&mut self.actor, &g, &self.actor_layout, clip);
+        if step_actor {
+            self.opt_actor
+                .apply(&mut self.actor, &g, &self.actor_layout, clip);
+        }
         soft_update(&self.actor, &mut self.target_actor, self.cfg.tau);
         soft_update(&self.critic, &mut self.target_critic, self.cfg.tau);
         let log_std = pass.log_std.iter().sum::<f32>() / pass.log_std.len().max(1) as f32;

@@ -4,6 +4,8 @@
 //! on the evaluation seed, its environment and its index, and results are
 //! gathered in index order, so the numbers do not depend on thread count.
 
+use std::collections::BTreeMap;
+
 use nalgebra::Point3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -16,7 +18,7 @@ use crate::policy::file::LineageSummary;
 use crate::seed;
 use crate::stats::{self, Interval};
 use crate::world::generate::Knobs;
-use crate::world::{EnvKind, Scenario};
+use crate::world::{Contact, EnvKind, Scenario};
 
 /// Most episodes per environment one evaluation accepts.
 pub const MAX_EPISODES: usize = 1_000_000;
@@ -104,6 +106,9 @@ pub struct EpisodeRecord {
     /// Missions redrawn before this one because the oracle could not solve them.
     #[serde(default)]
     pub redraws: usize,
+    /// What a collision touched ([`hit_name`]); absent for other outcomes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hit: Option<String>,
     /// Positions, start first (only for the first few episodes).
     #[serde(skip)]
     pub trajectory: Option<Vec<Point3<f32>>>,
@@ -155,10 +160,45 @@ pub struct EnvSummary {
     /// Missions redrawn because the oracle could not solve them.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub redraws: usize,
+    /// Collisions by what they touched ([`hit_name`]), most first in the
+    /// table; absent when nothing collided.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub collisions_by: BTreeMap<String, usize>,
 }
 
 fn is_zero(n: &usize) -> bool {
     *n == 0
+}
+
+/// What a collision touched: "ground", "ceiling", "boundary", "fence" (the
+/// operating band's top), or an obstacle as "FAMILY/SHAPE" ("tree/ball" is
+/// a crown, "tree/cylinder" a trunk, "block/cuboid" a building).
+pub fn hit_name(world: &crate::world::World, contact: Contact) -> String {
+    match contact {
+        Contact::Ground => "ground".into(),
+        Contact::Ceiling => "ceiling".into(),
+        Contact::Boundary => "boundary".into(),
+        Contact::Fence => "fence".into(),
+        Contact::Obstacle(i) => match world.obstacles().get(i) {
+            Some(o) => {
+                let family = serde_json::to_value(o.family)
+                    .ok()
+                    .and_then(|v| v.as_str().map(str::to_string))
+                    .unwrap_or_else(|| "obstacle".into());
+                let shape = format!("{:?}", o.shape.shape_type()).to_lowercase();
+                format!("{family}/{shape}")
+            }
+            None => "obstacle".into(),
+        },
+    }
+}
+
+fn count_hits<'a>(hits: impl Iterator<Item = &'a str>) -> BTreeMap<String, usize> {
+    let mut out = BTreeMap::new();
+    for h in hits {
+        *out.entry(h.to_string()).or_default() += 1;
+    }
+    out
 }
 
 /// The nearest-rank `q` quantile of sorted values (`None` if empty).
@@ -193,6 +233,7 @@ impl EnvSummary {
             altitude_median_m: q(0.5),
             altitude_p95_m: q(0.95),
             redraws: records.iter().map(|r| r.redraws).sum(),
+            collisions_by: count_hits(records.iter().filter_map(|r| r.hit.as_deref())),
             success_ci: None,
             collision_ci: None,
             trapped_ci: None,
@@ -290,6 +331,9 @@ pub fn run_episode(
                 altitude_p95_m: quantile(&sorted, 0.95).unwrap_or(0.0),
                 altitudes_m: altitudes,
                 redraws: 0,
+                hit: (step.outcome == Outcome::Collision)
+                    .then(|| env.last_contact().map(|c| hit_name(env.world(), c)))
+                    .flatten(),
                 trajectory,
                 spec,
             });
@@ -467,6 +511,12 @@ pub fn summarize(cfg: &EvalConfig, policy: &str, algo: &str, records: &[EpisodeR
         altitude_median_m: mean_of(rows.iter().map(|r| r.altitude_median_m)),
         altitude_p95_m: mean_of(rows.iter().map(|r| r.altitude_p95_m)),
         redraws: rows.iter().map(|r| r.redraws).sum(),
+        collisions_by: rows.iter().fold(BTreeMap::new(), |mut all, r| {
+            for (k, n) in &r.collisions_by {
+                *all.entry(k.clone()).or_default() += n;
+            }
+            all
+        }),
         success_ci: None,
         collision_ci: None,
         trapped_ci: None,
@@ -526,8 +576,27 @@ impl Report {
             s.push_str(&row(&r.env, r));
         }
         s.push_str(&row("average", &self.average));
+        for r in &self.envs {
+            if !r.collisions_by.is_empty() {
+                s.push_str(&format!(
+                    "collisions in {}: {}\n",
+                    r.env,
+                    hits_line(&r.collisions_by)
+                ));
+            }
+        }
         s
     }
+}
+
+/// "tree/ball 12, fence 3": collisions by what they touched, most first.
+fn hits_line(by: &BTreeMap<String, usize>) -> String {
+    let mut v: Vec<(&String, &usize)> = by.iter().collect();
+    v.sort_by(|a, b| b.1.cmp(a.1).then(a.0.cmp(b.0)));
+    v.iter()
+        .map(|(k, n)| format!("{k} {n}"))
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// "98.25% [97.6, 98.7]": a rate and its interval, in percent.
@@ -611,6 +680,47 @@ mod tests {
         v["average"].as_object_mut().unwrap().remove("success_ci");
         let back: Report = serde_json::from_value(v).unwrap();
         assert!(back.average.success_ci.is_none() && back.lineage.is_none());
+    }
+
+    /// Climbs at full rate: in a banded world it meets the fence.
+    struct Climber;
+    impl Controller for Climber {
+        fn reset(&mut self) {}
+        fn act(&mut self, _o: &crate::observation::Observation) -> crate::vehicle::Action {
+            [0.0, 0.0, 1.0]
+        }
+        fn name(&self) -> String {
+            "climber".into()
+        }
+    }
+
+    /// Each collision names what it touched, the rows count them, and the
+    /// table prints them: a climber in the banded ENV-IV meets the fence.
+    #[test]
+    fn collisions_are_broken_down_by_what_they_touched() {
+        let cfg = EvalConfig {
+            scenarios: scenarios("IV", &[]).unwrap(),
+            episodes: 6,
+            ..config()
+        };
+        let records = evaluate(&cfg, || Box::new(Climber) as Box<dyn Controller>, &|| {}).unwrap();
+        for r in &records {
+            assert_eq!(r.hit.is_some(), r.outcome == Outcome::Collision, "{r:?}");
+        }
+        let report = summarize(&cfg, "climber", "climber", &records);
+        let row = &report.envs[0];
+        let counted: usize = row.collisions_by.values().sum();
+        assert_eq!(counted as f64, row.collision_rate * row.episodes as f64);
+        assert!(
+            row.collisions_by.get("fence").copied().unwrap_or(0) > 0,
+            "{row:?}"
+        );
+        assert_eq!(report.average.collisions_by, row.collisions_by);
+        assert!(
+            report.table().contains("collisions in IV: fence"),
+            "{}",
+            report.table()
+        );
     }
 
     #[test]

@@ -56,6 +56,18 @@ pub struct UpdateConfig {
     /// 0 = off; left out of configs and cards when 0.
     #[serde(skip_serializing_if = "is_zero")]
     pub actor_delay_updates: u64,
+    /// Weight beta of a behaviour-cloning anchor on the actor, as in
+    /// TD3+BC (Fujimoto and Gu, 2021): beta times the masked mean of
+    /// ||pi(h_t, nu) - a_t||^2 over the replayed actions a_t is added to the
+    /// actor's loss, so that it moves only where its critic has data (a
+    /// fine-tuned actor otherwise follows the critic's extrapolation).
+    /// 0 = off; left out of configs and cards when 0.
+    #[serde(skip_serializing_if = "is_zero_f32")]
+    pub bc_coef: f32,
+}
+
+fn is_zero_f32(x: &f32) -> bool {
+    *x == 0.0
 }
 
 fn is_zero(n: &u64) -> bool {
@@ -97,6 +109,7 @@ impl Default for UpdateConfig {
             lstm: LstmKernel::Candle,
             engine: Engine::Candle,
             actor_delay_updates: 0,
+            bc_coef: 0.0,
         }
     }
 }
@@ -579,6 +592,10 @@ impl ActorCritic {
         };
         let q = self.critic.q(z, &a)?;
         let mut loss = Self::masked_mean(&q.neg()?, &batch.mask)?;
+        if self.cfg.bc_coef > 0.0 {
+            let bc = (&a - &batch.actions)?.sqr()?.sum(2)?;
+            loss = (loss + (Self::masked_mean(&bc, &batch.mask)? * self.cfg.bc_coef as f64)?)?;
+        }
         if let Some(lp) = logp {
             loss = (loss + (Self::masked_mean(&lp, &batch.mask)? * self.cfg.entropy_coef as f64)?)?;
         }

@@ -377,6 +377,12 @@ impl TrainConfig {
                 "gamma and tau must be in [0, 1], learning rates positive",
             ));
         }
+        if !(u.bc_coef.is_finite() && u.bc_coef >= 0.0) {
+            return Err(InputError::invalid(
+                "update.bc_coef",
+                format!("{} is not a finite non-negative weight", u.bc_coef),
+            ));
+        }
         self.check_validation()?;
         if u.engine == agent::Engine::Native && self.algo == Algo::Ddpg {
             return Err(InputError::invalid(
@@ -537,5 +543,22 @@ mod tests {
         assert_eq!(cfg.select, Select::BestValidation);
         let e = toml::from_str::<TrainConfig>("select = \"best\"").unwrap_err();
         assert!(e.to_string().contains("best-validation"), "{e}");
+    }
+
+    /// The fine-tuning knobs stay out of default configs and cards, and a
+    /// negative or non-finite anchor weight is refused, naming the field.
+    #[test]
+    fn fine_tuning_knobs_are_checked_and_stay_out_by_default() {
+        let text = toml::to_string(&TrainConfig::default()).unwrap();
+        for k in ["init_policy", "actor_delay_updates", "bc_coef"] {
+            assert!(!text.contains(k), "{k} in {text}");
+        }
+        for bad in [-1.0, f32::NAN, f32::INFINITY] {
+            let mut cfg = TrainConfig::default();
+            cfg.update.bc_coef = bad;
+            let e = cfg.validated().unwrap_err();
+            assert!(e.to_string().contains("update.bc_coef"), "{e}");
+            assert!(crate::error::Blame::is_input(&e), "{e}");
+        }
     }
 }

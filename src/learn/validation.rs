@@ -412,6 +412,7 @@ mod tests {
                 altitude_median_m: None,
                 altitude_p95_m: None,
                 redraws: 0,
+                collisions_by: Default::default(),
             },
             successes: 0,
             collisions: 0,

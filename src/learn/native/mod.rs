@@ -442,6 +442,7 @@ impl Native {
         if !pass.logp.is_empty() {
             loss += lp_sum / d.count * alpha;
         }
+        let beta = self.cfg.bc_coef;
         let dq: Vec<f32> = d.mask.iter().map(|m| -m / d.count).collect();
         let dlogp: Vec<f32> = if pass.logp.is_empty() {
             Vec::new()
@@ -456,10 +457,13 @@ impl Native {
         };
         let mut dza = Vec::new();
         nets.critic_head_backward(&self.critic, &head, &dq, None, &mut dza);
-        let da: Vec<f32> = dza
+        let mut da: Vec<f32> = dza
             .chunks_exact(h + act)
             .flat_map(|r| r[h..].iter().copied())
             .collect();
+        if beta > 0.0 {
+            loss += behaviour_cloning(d, &pass.a, beta, &mut da);
+        }
         let mut g = vec![0.0; self.actor_layout.len()];
         let p = &self.actor;
         nets.actor_backward(p, &d.x_win, nu, pass, &da, &dlogp, d.burn_in, &mut g);
@@ -483,4 +487,20 @@ impl Native {
         c.tensors("adam_critic.m.", &self.opt_critic.m, out)?;
         c.tensors("adam_critic.v.", &self.opt_critic.v, out)
     }
+}
+
+/// The behaviour-cloning anchor (`bc_coef` = beta): returns beta times the
+/// masked mean of ||a - a_replay||^2 and adds its gradient with respect to
+/// the actions `a` (rows of the window, `act` wide) to `da`.
+fn behaviour_cloning(d: &Data, a: &[f32], beta: f32, da: &mut [f32]) -> f32 {
+    let act = a.len() / d.mask.len().max(1);
+    let mut sum = 0.0;
+    for (r, m) in d.mask.iter().enumerate() {
+        for j in r * act..(r + 1) * act {
+            let diff = a[j] - d.actions[j];
+            sum += diff * diff * m;
+            da[j] += 2.0 * beta * diff * m / d.count;
+        }
+    }
+    beta * sum / d.count
 }

@@ -25,12 +25,14 @@ fn batch(seed: u64) -> Batch {
         .unwrap()
 }
 
-/// A small-preset agent with an entropy term (so every path is used).
+/// A small-preset agent with an entropy term and the behaviour-cloning
+/// anchor (so every path is used).
 fn agent(engine: Engine) -> ActorCritic {
     let net = NetConfig::preset("small", true).unwrap();
     let cfg = UpdateConfig {
         engine,
         entropy_coef: 0.2,
+        bc_coef: 1.5,
         ..UpdateConfig::default()
     };
     ActorCritic::new(&net, true, cfg, 4).unwrap()

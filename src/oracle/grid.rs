@@ -5,8 +5,9 @@
 //! between two free neighbours (at most one diagonal long) is clear for a
 //! ball of the inflated radius, so every grid path is flyable.
 //!
-//! Cells are tested lazily, the first time the search asks, and cached: a
-//! search touches a thin tube around the path, not the whole region.
+//! Cells are tested lazily, a column at a time, the first time the search
+//! asks about one of its cells, and cached: a search touches a thin tube
+//! around the path, not the whole region.
 
 use nalgebra::Point3;
 
@@ -26,6 +27,9 @@ pub(super) struct Occupancy<'w> {
     /// Per cell: 0 untested, 1 free, 2 blocked.
     state: Vec<u8>,
     scratch: Scratch,
+    /// One column's answers (a reused buffer).
+    column: Vec<bool>,
+    tested: usize,
 }
 
 impl<'w> Occupancy<'w> {
@@ -63,6 +67,8 @@ impl<'w> Occupancy<'w> {
             probe_m,
             state: vec![0; cells],
             scratch: Scratch::default(),
+            column: Vec::new(),
+            tested: 0,
         })
     }
 
@@ -82,21 +88,39 @@ impl<'w> Occupancy<'w> {
         )
     }
 
-    /// Whether a cell lies in the grid and is free (tested once, then cached).
+    /// Whether a cell lies in the grid and is free. The first question
+    /// about a cell tests its whole column ([`World::column_is_free`]: one
+    /// candidate lookup for every layer), then the answers are cached.
     pub(super) fn is_free(&mut self, c: Cell) -> bool {
         let [nx, ny, nz] = self.dims;
         if c.0 < 0 || c.1 < 0 || c.2 < 0 || c.0 >= nx || c.1 >= ny || c.2 >= nz {
             return false;
         }
-        let i = ((c.0 * ny + c.1) * nz + c.2) as usize;
-        if self.state[i] == 0 {
-            let p = self.centre(c);
-            let free = self
-                .world
-                .sphere_is_free(&p, self.probe_m, &mut self.scratch);
-            self.state[i] = if free { 1 } else { 2 };
+        let column = ((c.0 * ny + c.1) * nz) as usize;
+        if self.state[column + c.2 as usize] == 0 {
+            let p = self.centre((c.0, c.1, 0));
+            self.column.clear();
+            self.world.column_is_free(
+                p.x,
+                p.y,
+                p.z,
+                self.cell_m,
+                nz as usize,
+                self.probe_m,
+                &mut self.scratch,
+                &mut self.column,
+            );
+            for (k, &free) in self.column.iter().enumerate() {
+                self.state[column + k] = if free { 1 } else { 2 };
+            }
+            self.tested += 1;
         }
-        self.state[i] == 1
+        self.state[column + c.2 as usize] == 1
+    }
+
+    /// Columns tested so far.
+    pub(super) fn tested(&self) -> usize {
+        self.tested
     }
 
     /// The world and a scratch buffer for the exact tests of the caller.

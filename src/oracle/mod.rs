@@ -24,6 +24,10 @@ use serde::{Deserialize, Serialize};
 pub struct OracleConfig {
     /// Side of the occupancy grid's cubic cells, m.
     pub cell_m: f32,
+    /// Side of the cells of the coarse grid searched first in each region,
+    /// m; the `cell_m` grid is searched only where it finds nothing. At or
+    /// below `cell_m`: no coarse grid (the fine one alone, as before).
+    pub coarse_cell_m: f32,
     /// Clearance kept beyond the vehicle's collision radius, m.
     pub margin_m: f32,
     /// Margin around the start-goal bounding box of the first region, m.
@@ -39,6 +43,7 @@ impl Default for OracleConfig {
     fn default() -> Self {
         OracleConfig {
             cell_m: 1.0,
+            coarse_cell_m: 2.0,
             margin_m: 0.3,
             region_margin_m: 25.0,
             regions: 3,

@@ -33,6 +33,10 @@ pub struct Plan {
     pub region: usize,
     /// Cells A* expanded in that region.
     pub expanded: usize,
+    /// Side of the grid cells that found it, m (0 for a straight path).
+    pub cell_m: f32,
+    /// Grid columns tested by the world's exact test in that search.
+    pub columns: usize,
 }
 
 impl Plan {
@@ -76,9 +80,19 @@ pub fn plan(
             points: vec![*start, *goal],
             region: 0,
             expanded: 0,
+            cell_m: 0.0,
+            columns: 0,
         });
     }
     let whole = 2.0 * world.half_extent[0].max(world.half_extent[1]);
+    // Coarse cells first (a fraction of the cells and expansions); the
+    // fine grid only where the coarse one finds nothing in that region
+    // (its larger inflation closes gaps the fine one keeps open).
+    let cells: &[f32] = if cfg.coarse_cell_m > cfg.cell_m {
+        &[cfg.coarse_cell_m, cfg.cell_m]
+    } else {
+        &[cfg.cell_m]
+    };
     let mut margin = cfg.region_margin_m;
     for region in 0..cfg.regions {
         if region + 1 == cfg.regions || margin >= whole {
@@ -86,10 +100,13 @@ pub fn plan(
         }
         let lo = [start.x.min(goal.x) - margin, start.y.min(goal.y) - margin];
         let hi = [start.x.max(goal.x) + margin, start.y.max(goal.y) + margin];
-        let occ = Occupancy::new(world, lo, hi, band, cfg.cell_m, inflated, cfg.max_cells);
-        if let Some(mut p) = occ.and_then(|mut o| search(&mut o, start, goal, inflated)) {
-            p.region = region;
-            return Some(p);
+        for &cell_m in cells {
+            let occ = Occupancy::new(world, lo, hi, band, cell_m, inflated, cfg.max_cells);
+            if let Some(mut p) = occ.and_then(|mut o| search(&mut o, start, goal, inflated)) {
+                p.region = region;
+                p.cell_m = cell_m;
+                return Some(p);
+            }
         }
         if margin >= whole {
             break;
@@ -122,11 +139,14 @@ fn search(
     points.push(*start);
     points.extend(cells.iter().map(|&c| occ.centre(c)));
     points.push(*goal);
+    let columns = occ.tested();
     let (world, scratch) = occ.world();
     Some(Plan {
         points: shorten(world, scratch, &points, inflated),
         region: 0,
         expanded,
+        cell_m: 0.0,
+        columns,
     })
 }
 

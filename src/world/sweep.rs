@@ -177,6 +177,54 @@ impl World {
                 && query::intersection_test(&pose, &ball, &o.pose, &*o.shape).unwrap_or(true)
         })
     }
+    /// [`World::sphere_is_free`] for a column of spheres: centres
+    /// `(x, y, z0 + k dz)` for `k` in `0..n`, the answers appended to `out`
+    /// in that order. The same exact tests, answer for answer, but the
+    /// candidates are looked up once for the whole column.
+    #[allow(clippy::too_many_arguments)]
+    pub fn column_is_free(
+        &self,
+        x: f32,
+        y: f32,
+        z0: f32,
+        dz: f32,
+        n: usize,
+        radius: f32,
+        scratch: &mut Scratch,
+        out: &mut Vec<bool>,
+    ) {
+        let inside =
+            x.abs() <= self.half_extent[0] - radius && y.abs() <= self.half_extent[1] - radius;
+        scratch.candidates.clear();
+        if inside {
+            self.grid.query_rect(
+                x - radius,
+                y - radius,
+                x + radius,
+                y + radius,
+                &mut scratch.candidates,
+            );
+        }
+        let ball = Ball::new(radius);
+        for k in 0..n {
+            let z = z0 + k as f32 * dz;
+            if !inside || z < radius || z > self.ceiling - radius {
+                out.push(false);
+                continue;
+            }
+            let center = Point3::new(x, y, z);
+            let pose = Isometry3::translation(x, y, z);
+            let probe = Aabb::new(
+                center - Vector3::repeat(radius),
+                center + Vector3::repeat(radius),
+            );
+            out.push(!scratch.candidates.iter().any(|&i| {
+                let o = &self.obstacles[i as usize];
+                o.aabb.intersects(&probe)
+                    && query::intersection_test(&pose, &ball, &o.pose, &*o.shape).unwrap_or(true)
+            }));
+        }
+    }
 }
 
 #[cfg(test)]
@@ -203,6 +251,21 @@ mod tests {
         let a2 = Point3::new(0.0, 1.0, 5.0);
         let b2 = Point3::new(3.0, 1.0, 5.0);
         assert!(w.sweep_sphere(&a2, &b2, 0.3, &mut s).is_none());
+    }
+
+    #[test]
+    fn a_column_answers_as_its_spheres_do() {
+        let trunk = Obstacle::vertical_cylinder(1.5, 0.0, 0.0, 0.2, 8.0, FamilyKind::Cylinder, 0);
+        let w = World::new("trunk", [50.0, 50.0], 30.0, vec![trunk]);
+        let mut s = Scratch::default();
+        for (x, y) in [(0.0, 0.0), (1.0, 0.3), (1.5, 0.0), (49.5, 0.0), (-3.0, 2.0)] {
+            let mut col = Vec::new();
+            w.column_is_free(x, y, -1.0, 0.7, 50, 0.6, &mut s, &mut col);
+            for (k, free) in col.into_iter().enumerate() {
+                let c = Point3::new(x, y, -1.0 + k as f32 * 0.7);
+                assert_eq!(free, w.sphere_is_free(&c, 0.6, &mut s), "{c:?}");
+            }
+        }
     }
 
     #[test]

@@ -7,6 +7,7 @@
 //! [`Controller::see_state`]). [`Choice`] is how a command picks one.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use crate::env::{EnvConfig, EpisodeSpec};
 use crate::error::InputError;
@@ -28,7 +29,7 @@ pub trait Controller: Send {
     /// Shows the whole map and the mission before the episode flies (after
     /// `seed_episode`): only the oracle looks; controllers that fly blind
     /// ignore it, so nothing they do depends on the map.
-    fn plan_episode(&mut self, _world: &World, _spec: &EpisodeSpec, _band: Band) {}
+    fn plan_episode(&mut self, _world: &Arc<World>, _spec: &EpisodeSpec, _band: Band) {}
     /// Shows the vehicle's true state before each `act`: only the oracle's
     /// path follower looks; the others act on the observation alone.
     fn see_state(&mut self, _state: &VehicleState) {}

@@ -12,10 +12,13 @@
 //! It reads the vehicle's true state through
 //! [`Controller::see_state`](crate::controller::Controller::see_state).
 
+use std::sync::Arc;
+
 use nalgebra::Point3;
 
 use super::band::Band;
 use super::search::plan;
+use super::track::Tracker;
 use super::OracleConfig;
 use crate::controller::Controller;
 use crate::env::{EnvConfig, EpisodeSpec};
@@ -38,6 +41,9 @@ pub struct Follower {
     gentle: Vec<bool>,
     next: usize,
     state: Option<VehicleState>,
+    /// Under realism (anything but the ideal vehicle): the closed-loop
+    /// tracker flies instead (`track.rs`).
+    tracker: Option<Tracker>,
 }
 
 impl Follower {
@@ -46,17 +52,21 @@ impl Follower {
         Follower {
             vehicle: env.vehicle.clone(),
             dt_s: env.dt_s,
-            config,
             path: Vec::new(),
             gentle: Vec::new(),
             next: 1,
             state: None,
+            tracker: (!env.realism().is_ideal()).then(|| Tracker::for_env(env, config.clone())),
+            config,
         }
     }
 
     /// The path of the current episode (empty before the first plan).
     pub fn path(&self) -> &[Point3<f32>] {
-        &self.path
+        match &self.tracker {
+            Some(t) => t.path(),
+            None => &self.path,
+        }
     }
 
     /// Marks each vertex gentle or sharp.
@@ -184,9 +194,16 @@ impl Controller for Follower {
         self.gentle.clear();
         self.next = 1;
         self.state = None;
+        if let Some(t) = self.tracker.as_mut() {
+            t.reset();
+        }
     }
 
-    fn plan_episode(&mut self, world: &World, spec: &EpisodeSpec, band: Band) {
+    fn plan_episode(&mut self, world: &Arc<World>, spec: &EpisodeSpec, band: Band) {
+        if let Some(t) = self.tracker.as_mut() {
+            t.start(Arc::clone(world), spec.start, spec.goal, band);
+            return;
+        }
         let radius = self.vehicle.radius_m;
         self.path = match plan(world, &spec.start, &spec.goal, band, radius, &self.config) {
             Some(p) => p.points,
@@ -204,9 +221,16 @@ impl Controller for Follower {
     }
 
     fn act(&mut self, _observation: &Observation) -> Action {
-        match self.state {
-            Some(s) if self.path.len() >= 2 => self.action(&s),
-            _ => [0.0, -1.0, 0.0],
+        let Some(s) = self.state else {
+            return [0.0, -1.0, 0.0];
+        };
+        if let Some(t) = self.tracker.as_mut() {
+            return t.act(&s);
+        }
+        if self.path.len() >= 2 {
+            self.action(&s)
+        } else {
+            [0.0, -1.0, 0.0]
         }
     }
 

@@ -5,12 +5,14 @@
 //! The files: `band.rs` (the altitudes a path may use), `grid.rs` (the
 //! lazily tested occupancy grid over a region), `search.rs` (A* on it and
 //! the any-angle shortening), `follow.rs` (the path follower, a
-//! [`crate::controller::Controller`]).
+//! [`crate::controller::Controller`]), `track.rs` (its closed-loop
+//! tracker for a vehicle under realism).
 
 mod band;
 mod follow;
 mod grid;
 mod search;
+mod track;
 
 pub use band::Band;
 pub use follow::Follower;

@@ -73,6 +73,20 @@ pub fn plan(
     radius_m: f32,
     cfg: &OracleConfig,
 ) -> Option<Plan> {
+    plan_in(world, start, goal, band, radius_m, cfg, cfg.regions)
+}
+
+/// [`plan`], trying only the first `tries` of its regions (the last
+/// region, the whole world, only when `tries` reaches it).
+pub(super) fn plan_in(
+    world: &World,
+    start: &Point3<f32>,
+    goal: &Point3<f32>,
+    band: Band,
+    radius_m: f32,
+    cfg: &OracleConfig,
+    tries: usize,
+) -> Option<Plan> {
     let inflated = radius_m + cfg.margin_m;
     let mut scratch = Scratch::default();
     if clear(world, &mut scratch, start, goal, inflated) {
@@ -94,7 +108,7 @@ pub fn plan(
         &[cfg.cell_m]
     };
     let mut margin = cfg.region_margin_m;
-    for region in 0..cfg.regions {
+    for region in 0..cfg.regions.min(tries) {
         if region + 1 == cfg.regions || margin >= whole {
             margin = whole;
         }

@@ -5,12 +5,14 @@
 //! The files: `band.rs` (the altitudes a path may use), `grid.rs` (the
 //! lazily tested occupancy grid over a region), `search.rs` (A* on it and
 //! the any-angle shortening), `follow.rs` (the path follower, a
-//! [`crate::controller::Controller`]).
+//! [`crate::controller::Controller`]), `track.rs` (its closed-loop
+//! tracker for a vehicle under realism).
 
 mod band;
 mod follow;
 mod grid;
 mod search;
+mod track;
 
 pub use band::Band;
 pub use follow::Follower;
@@ -24,6 +26,10 @@ use serde::{Deserialize, Serialize};
 pub struct OracleConfig {
     /// Side of the occupancy grid's cubic cells, m.
     pub cell_m: f32,
+    /// Side of the cells of the coarse grid searched first in each region,
+    /// m; the `cell_m` grid is searched only where it finds nothing. At or
+    /// below `cell_m`: no coarse grid (the fine one alone, as before).
+    pub coarse_cell_m: f32,
     /// Clearance kept beyond the vehicle's collision radius, m.
     pub margin_m: f32,
     /// Margin around the start-goal bounding box of the first region, m.
@@ -39,6 +45,7 @@ impl Default for OracleConfig {
     fn default() -> Self {
         OracleConfig {
             cell_m: 1.0,
+            coarse_cell_m: 2.0,
             margin_m: 0.3,
             region_margin_m: 25.0,
             regions: 3,

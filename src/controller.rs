@@ -72,8 +72,9 @@ pub enum Choice {
 pub enum Flier {
     /// The reactive baseline.
     Reactive(Reactive),
-    /// The oracle's planner and path follower.
-    Oracle(oracle::Follower),
+    /// The oracle's planner and path follower (boxed: its tracker's state
+    /// is large beside the reactive controller).
+    Oracle(Box<oracle::Follower>),
     /// A policy and the file it came from.
     Policy {
         /// Its weights file.
@@ -117,7 +118,7 @@ impl Choice {
             Choice::Reactive => return Ok(Flier::Reactive(Reactive::for_env(env))),
             Choice::Oracle => {
                 let f = oracle::Follower::for_env(env, OracleConfig::default());
-                return Ok(Flier::Oracle(f));
+                return Ok(Flier::Oracle(Box::new(f)));
             }
             Choice::Policy(p) => (p.as_path(), Policy::load(p)?),
             Choice::Bundled => (Path::new(BUNDLED_POLICY), Policy::bundled()?),
@@ -152,7 +153,7 @@ impl Flier {
     pub fn boxed(&self) -> Box<dyn Controller> {
         match self {
             Flier::Reactive(r) => Box::new(r.clone()),
-            Flier::Oracle(o) => Box::new(o.clone()),
+            Flier::Oracle(o) => o.clone(),
             Flier::Policy { policy, .. } => Box::new(Policy::clone(policy)),
         }
     }

@@ -297,36 +297,46 @@ fn curve_without_wall_time(dir: &std::path::Path) -> Vec<String> {
         .collect()
 }
 
-#[test]
-fn a_resumed_run_repeats_the_uninterrupted_one() {
-    use navbridge::learn::{Algo, Stage, TrainConfig};
+/// A training run small enough for a test: ENV-I shrunk to 5 % of its
+/// area with no obstacles, the small network, one thread, short windows.
+fn small_run() -> navbridge::learn::TrainConfig {
+    use navbridge::learn::{Stage, TrainConfig};
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {
         std::env::set_var("RAYON_NUM_THREADS", "1");
     }
+    let mut cfg = TrainConfig {
+        envs: "I".into(),
+        preset: "small".into(),
+        threads: 1,
+        warmup_steps: 16,
+        checkpoint_every_episodes: 1_000,
+        curriculum: vec![Stage {
+            until_episode: u64::MAX,
+            density: 0.0,
+            scale: 0.05,
+            max_time_s: Some(15.0),
+        }],
+        ..TrainConfig::default()
+    };
+    cfg.frsvg0.batch = 4;
+    cfg.frsvg0.window = 4;
+    cfg.frsvg0.burn_in = 2;
+    cfg.frsvg0.update_every = 4;
+    cfg
+}
+
+#[test]
+fn a_resumed_run_repeats_the_uninterrupted_one() {
+    use navbridge::learn::{Algo, TrainConfig};
     for algo in [Algo::Frsvg0, Algo::Ddpg] {
         // One worker, so that the checkpoint falls on an episode start;
         // update periods that leave steps pending at the checkpoint.
         let mut cfg = TrainConfig {
             algo,
-            envs: "I".into(),
-            preset: "small".into(),
             workers: 1,
-            threads: 1,
             seed: 7,
-            warmup_steps: 16,
-            checkpoint_every_episodes: 1_000,
-            curriculum: vec![Stage {
-                until_episode: u64::MAX,
-                density: 0.0,
-                scale: 0.05,
-                max_time_s: Some(15.0),
-            }],
-            ..TrainConfig::default()
+            ..small_run()
         };
-        cfg.frsvg0.batch = 4;
-        cfg.frsvg0.window = 4;
-        cfg.frsvg0.burn_in = 2;
-        cfg.frsvg0.update_every = 4;
         cfg.ddpg.batch = 8;
         cfg.ddpg.update_every = 7;
         let tmp = tempfile::tempdir().unwrap();
@@ -363,31 +373,17 @@ fn a_resumed_run_repeats_the_uninterrupted_one() {
 /// and the same policy bytes; and the config written records the kernel.
 #[test]
 fn a_fused_lstm_run_is_reproducible_from_its_seed() {
-    use navbridge::learn::{Stage, TrainConfig};
+    use navbridge::learn::TrainConfig;
     use navbridge::policy::net::LstmKernel;
-    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
-        std::env::set_var("RAYON_NUM_THREADS", "1");
-    }
     let mut cfg = TrainConfig {
-        envs: "I".into(),
-        preset: "small".into(),
         episodes: 8,
         workers: 4,
         threads: 2,
         seed: 11,
         warmup_steps: 32,
-        checkpoint_every_episodes: 1_000,
-        curriculum: vec![Stage {
-            until_episode: u64::MAX,
-            density: 0.0,
-            scale: 0.05,
-            max_time_s: Some(15.0),
-        }],
-        ..TrainConfig::default()
+        ..small_run()
     };
     cfg.frsvg0.batch = 8;
-    cfg.frsvg0.window = 4;
-    cfg.frsvg0.burn_in = 2;
     cfg.frsvg0.update_every = 2;
     cfg.update.lstm = LstmKernel::Fused;
     let tmp = tempfile::tempdir().unwrap();
@@ -419,29 +415,12 @@ fn a_fused_lstm_run_is_reproducible_from_its_seed() {
 #[test]
 fn a_fine_tuning_run_starts_from_its_parent() {
     use navbridge::learn::agent::Engine;
-    use navbridge::learn::{Stage, TrainConfig};
-    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
-        std::env::set_var("RAYON_NUM_THREADS", "1");
-    }
-    let mut base = TrainConfig {
-        envs: "I".into(),
-        preset: "small".into(),
+    use navbridge::learn::TrainConfig;
+    let base = TrainConfig {
         workers: 2,
-        threads: 1,
         episodes: 4,
-        warmup_steps: 16,
-        curriculum: vec![Stage {
-            until_episode: u64::MAX,
-            density: 0.0,
-            scale: 0.05,
-            max_time_s: Some(15.0),
-        }],
-        ..TrainConfig::default()
+        ..small_run()
     };
-    base.frsvg0.batch = 4;
-    base.frsvg0.window = 4;
-    base.frsvg0.burn_in = 2;
-    base.frsvg0.update_every = 4;
     let tmp = tempfile::tempdir().unwrap();
     let parent =
         navbridge::learn::train(base.clone(), &tmp.path().join("p"), false, &mut |_| {}).unwrap();

@@ -269,25 +269,54 @@ mod tests {
         (Arc::new(world), spec)
     }
 
+    /// Flies `c` through `spec` in `world` (run_episode would reload the
+    /// spec's world): the outcome and the distance flown.
+    fn fly(
+        env: &mut Env,
+        c: &mut dyn Controller,
+        world: &Arc<World>,
+        spec: &EpisodeSpec,
+    ) -> (Outcome, f32) {
+        c.reset();
+        c.seed_episode(spec.seed);
+        c.plan_episode(world, spec, Band { lo: 3.0, hi: 20.0 });
+        let mut obs = env.reset_in(Arc::clone(world), spec.clone());
+        loop {
+            c.see_state(env.state());
+            let step = env.step(c.act(&obs)).unwrap();
+            obs = step.observation;
+            if step.outcome.is_done() {
+                return (step.outcome, env.path_length_m());
+            }
+        }
+    }
+
+    /// Under px4-like (lag, latency, noise, wind) the closed-loop tracker
+    /// still goes round the U to the goal, on several episode seeds.
+    #[test]
+    fn the_tracker_escapes_the_u_trap_under_px4_like() {
+        let (world, spec) = u_trap();
+        let cfg = EnvConfig::default()
+            .with_realism_preset(Some(crate::realism::Preset::Px4Like))
+            .unwrap();
+        let mut env = Env::paper(cfg.clone(), &[EnvKind::I], Knobs::default()).unwrap();
+        for seed in [1, 3, 5] {
+            let spec = EpisodeSpec {
+                seed,
+                ..spec.clone()
+            };
+            let mut oracle = Follower::for_env(&cfg, OracleConfig::default());
+            let (o, _) = fly(&mut env, &mut oracle, &world, &spec);
+            assert_eq!(o, Outcome::Success, "episode seed {seed}");
+        }
+    }
+
     #[test]
     fn oracle_escapes_the_u_trap_the_reactive_controller_cannot() {
         let (world, spec) = u_trap();
         let cfg = EnvConfig::default();
         let mut env = Env::paper(cfg.clone(), &[EnvKind::I], Knobs::default()).unwrap();
-        let fly = |env: &mut Env, c: &mut dyn Controller| {
-            // run_episode reloads the spec's world; fly by hand in this one.
-            c.reset();
-            c.plan_episode(&world, &spec, Band { lo: 3.0, hi: 20.0 });
-            let mut obs = env.reset_in(Arc::clone(&world), spec.clone());
-            loop {
-                c.see_state(env.state());
-                let step = env.step(c.act(&obs)).unwrap();
-                obs = step.observation;
-                if step.outcome.is_done() {
-                    return (step.outcome, env.path_length_m());
-                }
-            }
-        };
+        let fly = |env: &mut Env, c: &mut dyn Controller| fly(env, c, &world, &spec);
         let mut reactive = Reactive::for_env(&cfg);
         let (r, _) = fly(&mut env, &mut reactive);
         assert_ne!(

@@ -20,10 +20,12 @@ def test_evaluate_equals_the_cli_json(cli_eval, root) -> None:
     assert navbridge.evaluate(policy, threads=1, **kw) == cli
     assert cli["policy"] == policy and cli["algo"] == "frsvg0"
     # With the oracle's path efficiency, as `navbridge eval` by default.
-    few = dict(envs="I", episodes=2, seed=1)
+    # (Seed 2: one of its two ENV-I missions succeeds, so there is an
+    # efficiency to compare; seed 1's both fail on today's ENV-I.)
+    few = dict(envs="I", episodes=2, seed=2)
     planned = navbridge.evaluate("reactive", efficiency=True, **few)
     assert planned == cli_eval("--controller", "reactive", "--envs", "I", "--episodes", "2",
-                               "--seed", "1", "--efficiency")
+                               "--seed", "2", "--efficiency")
     assert planned["average"]["path_efficiency"] > 0
 
 

@@ -511,12 +511,7 @@ pub fn summarize(cfg: &EvalConfig, policy: &str, algo: &str, records: &[EpisodeR
         altitude_median_m: mean_of(rows.iter().map(|r| r.altitude_median_m)),
         altitude_p95_m: mean_of(rows.iter().map(|r| r.altitude_p95_m)),
         redraws: rows.iter().map(|r| r.redraws).sum(),
-        collisions_by: rows.iter().fold(BTreeMap::new(), |mut all, r| {
-            for (k, n) in &r.collisions_by {
-                *all.entry(k.clone()).or_default() += n;
-            }
-            all
-        }),
+        collisions_by: count_hits(records.iter().filter_map(|r| r.hit.as_deref())),
         success_ci: None,
         collision_ci: None,
         trapped_ci: None,

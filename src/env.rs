@@ -514,14 +514,20 @@ impl Env {
         self.last_contact = None;
         self.path_length = 0.0;
         self.goal_distance = (self.spec.goal - self.state.position).norm();
-        let drawn = self
-            .randomise
-            .then(|| crate::realism::randomised(self.spec.seed));
-        self.realistic = drawn
-            .as_ref()
-            .or(self.realism.as_ref())
-            .map(|r| Box::new(Realistic::new(r, self.spec.seed, &self.state)));
+        self.realistic = self
+            .episode_realism()
+            .map(|r| Box::new(Realistic::new(&r, self.spec.seed, &self.state)));
         self.observe(0.0)
+    }
+
+    /// The realism the current episode flies under: its own draw under
+    /// domain randomisation, else the config's (None: the ideal vehicle).
+    pub fn episode_realism(&self) -> Option<Realism> {
+        if self.randomise {
+            Some(crate::realism::randomised(self.spec.seed))
+        } else {
+            self.realism.clone()
+        }
     }
 
     /// Scans and builds the observation at the current state, `dt` s after

@@ -459,3 +459,47 @@ fn a_fine_tuning_run_starts_from_its_parent() {
     assert!(e.to_string().contains("init_policy"), "{e}");
     assert!(navbridge::error::Blame::is_input(&e), "{e}");
 }
+
+#[test]
+fn demonstrations_alternate_with_the_actor_and_reach_the_goal() {
+    use navbridge::learn::{Demos, TrainConfig};
+    // One worker: episodes finish in their numbered order, so rows
+    // alternate oracle (even episode numbers), actor (odd). An empty world
+    // with 60 s to fly 34-89 m: the oracle's path is the straight line.
+    let mut cfg = TrainConfig {
+        workers: 1,
+        episodes: 8,
+        seed: 3,
+        demos: Demos {
+            every: 2,
+            until_episode: 0,
+        },
+        ..small_run()
+    };
+    cfg.curriculum[0].max_time_s = Some(60.0);
+    cfg.update.bc_coef = 5.0;
+    let tmp = tempfile::tempdir().unwrap();
+    let run = |name: &str| {
+        let out = tmp.path().join(name);
+        navbridge::learn::train(cfg.clone(), &out, false, &mut |_| {}).unwrap();
+        curve_without_wall_time(&out)
+    };
+    let rows = run("a");
+    assert!(rows[0].ends_with(",flier"), "{}", rows[0]);
+    let fields: Vec<Vec<&str>> = rows[1..].iter().map(|l| l.split(',').collect()).collect();
+    assert_eq!(fields.len(), 8);
+    for (i, f) in fields.iter().enumerate() {
+        let want = if i % 2 == 0 { "oracle" } else { "actor" };
+        assert_eq!(f[12], want, "row {i}: {f:?}");
+    }
+    let oracle_arrived = fields
+        .iter()
+        .filter(|f| f[12] == "oracle" && f[5] == "success")
+        .count();
+    assert_eq!(oracle_arrived, 4, "{rows:?}");
+    assert_eq!(
+        run("b"),
+        rows,
+        "the same seed flies the same demonstrations"
+    );
+}

@@ -594,7 +594,7 @@ impl ActorCritic {
         let mut loss = Self::masked_mean(&q.neg()?, &batch.mask)?;
         if self.cfg.bc_coef > 0.0 {
             let bc = (&a - &batch.actions)?.sqr()?.sum(2)?;
-            loss = (loss + (Self::masked_mean(&bc, &batch.mask)? * self.cfg.bc_coef as f64)?)?;
+            loss = (loss + (Self::masked_mean(&bc, &batch.anchor)? * self.cfg.bc_coef as f64)?)?;
         }
         if let Some(lp) = logp {
             loss = (loss + (Self::masked_mean(&lp, &batch.mask)? * self.cfg.entropy_coef as f64)?)?;

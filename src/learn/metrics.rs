@@ -33,16 +33,18 @@ pub struct EpisodeRow {
     pub return_: f32,
     /// Latest losses.
     pub losses: Losses,
+    /// Flown by the oracle (a demonstration, `[demos]`), not the actor.
+    pub demo: bool,
 }
 
 /// CSV header.
-pub const HEADER: &str = "episode,env_steps,updates,wall_s,stage,env,outcome,steps,return,critic_loss,actor_loss,q_mean,log_std";
+pub const HEADER: &str = "episode,env_steps,updates,wall_s,stage,env,outcome,steps,return,critic_loss,actor_loss,q_mean,log_std,flier";
 
 impl EpisodeRow {
     /// As a CSV line.
     pub fn csv(&self) -> String {
         format!(
-            "{},{},{},{:.2},{},{},{},{},{:.4},{:.6},{:.6},{:.4},{:.4}",
+            "{},{},{},{:.2},{},{},{},{},{:.4},{:.6},{:.6},{:.4},{:.4},{}",
             self.episode,
             self.env_steps,
             self.updates,
@@ -60,7 +62,8 @@ impl EpisodeRow {
             self.losses.critic,
             self.losses.actor,
             self.losses.q_mean,
-            self.losses.log_std
+            self.losses.log_std,
+            if self.demo { "oracle" } else { "actor" }
         )
     }
 }
@@ -110,7 +113,8 @@ pub fn truncate(path: &Path, upto: u64) -> Result<(), InputError> {
     std::fs::write(path, kept.join("\n") + "\n").map_err(werr(path))
 }
 
-/// (episode, return, success) read back from `metrics.csv`.
+/// (episode, return, success) read back from `metrics.csv`, the actor's
+/// episodes only (demonstrations left out).
 pub fn read_curve(path: &Path) -> Vec<(u64, f32, bool)> {
     let Ok(text) = std::fs::read_to_string(path) else {
         return vec![];
@@ -119,6 +123,9 @@ pub fn read_curve(path: &Path) -> Vec<(u64, f32, bool)> {
         .skip(1)
         .filter_map(|l| {
             let f: Vec<&str> = l.split(',').collect();
+            if f.get(13) == Some(&"oracle") {
+                return None;
+            }
             Some((
                 f.first()?.parse().ok()?,
                 f.get(8)?.parse().ok()?,

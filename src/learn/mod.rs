@@ -187,6 +187,35 @@ fn is_default_validation_episodes(v: &usize) -> bool {
 /// Validation episodes per environment per candidate unless configured.
 pub const DEFAULT_VALIDATION_EPISODES: usize = 100;
 
+/// Demonstrations (the `[demos]` table, docs/learning.md): some training
+/// episodes are flown by the oracle ([`crate::oracle`]), which sees the
+/// map, instead of the actor. They go to the replay like every episode;
+/// those that reach the goal are the ones `update.bc_coef` anchors the
+/// actor to (with demonstrations on, the anchor covers only them).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Demos {
+    /// Training episode k is a demonstration when k is a multiple of this
+    /// (0: none).
+    pub every: u64,
+    /// No demonstrations from this episode number on (0: no end).
+    #[serde(skip_serializing_if = "is_zero_u64")]
+    pub until_episode: u64,
+}
+
+impl Demos {
+    fn is_off(&self) -> bool {
+        self.every == 0
+    }
+
+    /// Whether training episode `index` is flown by the oracle.
+    pub fn flies(&self, index: u64) -> bool {
+        self.every > 0
+            && index % self.every == 0
+            && (self.until_episode == 0 || index < self.until_episode)
+    }
+}
+
 /// A curriculum stage: easier worlds until an episode count.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -265,6 +294,9 @@ pub struct TrainConfig {
     /// keeps its checkpoint's weights.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub init_policy: Option<std::path::PathBuf>,
+    /// Oracle demonstrations mixed into the training episodes.
+    #[serde(skip_serializing_if = "Demos::is_off")]
+    pub demos: Demos,
     /// Which weights to ship: "last" or "best-validation".
     #[serde(skip_serializing_if = "Select::is_last")]
     pub select: Select,
@@ -302,6 +334,7 @@ impl Default for TrainConfig {
             validation_seed: 0,
             randomise_realism: false,
             init_policy: None,
+            demos: Demos::default(),
             select: Select::Last,
             curriculum: vec![],
             env: EnvConfig::default(),

@@ -99,6 +99,7 @@ impl Reporter {
             steps: flown.steps,
             return_: flown.ret,
             losses,
+            demo: flown.demo,
         });
     }
 

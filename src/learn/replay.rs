@@ -35,6 +35,9 @@ pub struct Episode {
     /// Whether the last step was terminal (success, collision): no
     /// bootstrapping past it. A time limit is a truncation: false.
     pub terminal: bool,
+    /// A demonstration that reached the goal (`[demos]`): with
+    /// demonstrations on, the behaviour-cloning anchor covers only these.
+    pub expert: bool,
 }
 
 impl Episode {
@@ -45,6 +48,7 @@ impl Episode {
             actions: vec![],
             rewards: vec![],
             terminal: false,
+            expert: false,
         }
     }
 
@@ -94,6 +98,10 @@ pub struct Batch {
     pub terminal: Tensor,
     /// `[b, s]`: 1 where the loss counts.
     pub mask: Tensor,
+    /// `[b, s]`: 1 where the behaviour-cloning anchor counts (`mask`, or
+    /// only its expert episodes' positions when the replay anchors to
+    /// experts alone).
+    pub anchor: Tensor,
     /// Steps at the front of every sequence after which gradients may flow
     /// (the longest burn-in in the batch; shorter ones are masked).
     pub burn_in: usize,
@@ -105,6 +113,7 @@ fn assemble(
     picks: &[(usize, usize, usize)],
     burn_in: usize,
     window: usize,
+    experts_only: bool,
 ) -> candle_core::Result<Batch> {
     let b = picks.len();
     let s = burn_in + window;
@@ -114,8 +123,10 @@ fn assemble(
     let mut rew = vec![0.0f32; b * s];
     let mut term = vec![0.0f32; b * s];
     let mut mask = vec![0.0f32; b * s];
+    let mut anchor = vec![0.0f32; b * s];
     for (i, &(e, first, burn)) in picks.iter().enumerate() {
         let ep = eps[e];
+        let anchored = !experts_only || ep.expert;
         for k in 0..=s {
             let t = first + k;
             if t > ep.len() {
@@ -141,6 +152,7 @@ fn assemble(
                 } else {
                     0.0
                 };
+                anchor[j] = if anchored { mask[j] } else { 0.0 };
             }
         }
     }
@@ -152,6 +164,7 @@ fn assemble(
         rewards: Tensor::from_vec(rew, (b, s), &d)?,
         terminal: Tensor::from_vec(term, (b, s), &d)?,
         mask: Tensor::from_vec(mask, (b, s), &d)?,
+        anchor: Tensor::from_vec(anchor, (b, s), &d)?,
         burn_in,
     })
 }
@@ -162,6 +175,8 @@ pub struct Replay {
     episodes: VecDeque<Episode>,
     steps: usize,
     capacity_steps: usize,
+    /// The anchor covers only expert episodes (demonstrations on).
+    experts_only: bool,
 }
 
 impl Replay {
@@ -171,7 +186,14 @@ impl Replay {
             episodes: VecDeque::new(),
             steps: 0,
             capacity_steps: capacity_steps.max(1),
+            experts_only: false,
         }
+    }
+
+    /// Makes the behaviour-cloning anchor cover only expert episodes
+    /// (true) or every episode (false, the default).
+    pub fn anchor_experts_only(&mut self, on: bool) {
+        self.experts_only = on;
     }
 
     /// Stores a finished episode, dropping the oldest ones beyond capacity.
@@ -236,7 +258,7 @@ impl Replay {
         // The batch shares one sequence length: the longest burn-in plus the
         // window; shorter burn-ins (windows near an episode start) are masked.
         let longest = picks.iter().map(|p| p.2).max().unwrap_or(0);
-        assemble(&eps, &picks, longest, window)
+        assemble(&eps, &picks, longest, window, self.experts_only)
     }
 
     /// `n` whole episodes drawn uniformly (RSVG(0)): sequences as long as
@@ -248,7 +270,7 @@ impl Replay {
             .map(|_| (rng.random_range(0..eps.len()), 0, 0))
             .collect();
         let longest = picks.iter().map(|p| eps[p.0].len()).max().unwrap_or(1);
-        assemble(&eps, &picks, 0, longest)
+        assemble(&eps, &picks, 0, longest, self.experts_only)
     }
 
     /// Writes the memory (little-endian binary).
@@ -260,7 +282,7 @@ impl Replay {
         for ep in &self.episodes {
             buf.clear();
             buf.extend_from_slice(&(ep.len() as u64).to_le_bytes());
-            buf.push(ep.terminal as u8);
+            buf.push(ep.terminal as u8 | (ep.expert as u8) << 1);
             for o in &ep.obs {
                 o.iter()
                     .for_each(|v| buf.extend_from_slice(&v.to_le_bytes()));
@@ -361,14 +383,15 @@ fn read_episode(r: &mut impl Read, left: &mut u64) -> std::io::Result<Episode> {
     let len = len as usize;
     let mut t = [0u8; 1];
     read_bytes(r, left, &mut t)?;
-    if t[0] > 1 {
-        return Err(corrupt(format!("terminal flag {}", t[0])));
+    if t[0] > 3 {
+        return Err(corrupt(format!("episode flags {}", t[0])));
     }
     let mut ep = Episode {
         obs: vec![[0.0; OBS_DIM]; len + 1],
         actions: vec![[0.0; ACT_DIM]; len],
         rewards: vec![0.0; len],
-        terminal: t[0] == 1,
+        terminal: t[0] & 1 == 1,
+        expert: t[0] & 2 == 2,
     };
     for o in ep.obs.iter_mut() {
         read_f32s(r, left, o)?;
@@ -381,7 +404,8 @@ fn read_episode(r: &mut impl Read, left: &mut u64) -> std::io::Result<Episode> {
 }
 
 /// A test fixture: random episodes of the given lengths (seed 1), each
-/// ending in a collision, with rewards drawn by `reward`.
+/// ending in a collision, with rewards drawn by `reward`; every second one
+/// is marked expert (it matters only to an experts-only anchor).
 #[cfg(test)]
 pub(crate) fn random_replay(
     lens: &[usize],
@@ -390,8 +414,9 @@ pub(crate) fn random_replay(
     use rand::SeedableRng;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     let mut r = Replay::new(10_000);
-    for &len in lens {
+    for (i, &len) in lens.iter().enumerate() {
         let mut ep = Episode::start([0.5; OBS_DIM]);
+        ep.expert = i % 2 == 1;
         for t in 0..len {
             let o = std::array::from_fn(|_| rng.random::<f32>());
             let end = if t + 1 == len {
@@ -475,6 +500,46 @@ mod tests {
         r.write_to(&mut bytes).unwrap();
         let back = Replay::read_from(&mut bytes.as_slice(), bytes.len() as u64).unwrap();
         assert_eq!(back.episodes, r.episodes);
+    }
+
+    #[test]
+    fn the_anchor_covers_experts_alone_when_asked_and_the_flag_is_kept() {
+        let mut r = Replay::new(10_000);
+        r.push(episode(30, 1.0, Outcome::Collision));
+        let mut expert = episode(30, 2.0, Outcome::Success);
+        expert.expert = true;
+        r.push(expert);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for experts_only in [false, true] {
+            r.anchor_experts_only(experts_only);
+            let b = r.sample_windows(16, 6, 4, &mut rng).unwrap();
+            let act: Vec<Vec<Vec<f32>>> = b.actions.to_vec3().unwrap();
+            let mask: Vec<Vec<f32>> = b.mask.to_vec2().unwrap();
+            let anchor: Vec<Vec<f32>> = b.anchor.to_vec2().unwrap();
+            let mut tags = std::collections::HashSet::new();
+            for i in 0..16 {
+                let tag = act[i][0][0];
+                tags.insert(tag as i32);
+                let want: Vec<f32> = if experts_only && tag != 2.0 {
+                    vec![0.0; mask[i].len()]
+                } else {
+                    mask[i].clone()
+                };
+                assert_eq!(anchor[i], want, "window {i} of episode {tag}");
+            }
+            assert_eq!(tags.len(), 2, "both episodes drawn");
+        }
+        let mut bytes = Vec::new();
+        r.write_to(&mut bytes).unwrap();
+        let back = Replay::read_from(&mut bytes.as_slice(), bytes.len() as u64).unwrap();
+        assert_eq!(back.episodes, r.episodes);
+        assert!(back.episodes[1].expert && !back.episodes[0].expert);
+        // A flag byte beyond terminal and expert is corrupt.
+        let at = 16 + 8;
+        assert_eq!(bytes[at], 1, "the first episode's flags: terminal");
+        bytes[at] = 4;
+        let e = Replay::read_from(&mut bytes.as_slice(), bytes.len() as u64).unwrap_err();
+        assert!(e.to_string().contains("episode flags 4"), "{e}");
     }
 
     /// The bytes of a replay holding two short episodes.

@@ -113,7 +113,9 @@ pub fn train(
             let (episode, flown) = workers.take(f.slot);
             learner.store(episode)?;
             c.episodes += 1;
-            remember(&mut c.recent, f.outcome, flown.ret);
+            if !flown.demo {
+                remember(&mut c.recent, f.outcome, flown.ret);
+            }
             report.row(&c, learner.ac.updates, &flown, f.outcome, learner.losses);
         }
         learner.check_finite()?;
@@ -186,7 +188,7 @@ impl Learner {
             cfg.update.clone(),
             seed::network_seed(cfg.seed),
         )?;
-        let (replay, mut c) = if resume {
+        let (mut replay, mut c) = if resume {
             let (r, mut c) = checkpoint::load(out, &mut ac)?;
             if c.segments.is_empty() {
                 c.segments
@@ -208,6 +210,7 @@ impl Learner {
             }
             (Replay::new(cfg.replay_capacity_steps), c)
         };
+        replay.anchor_experts_only(cfg.demos.every > 0);
         c.config_toml = config_toml.clone();
         c.segments
             .push(provenance::start_segment(cfg, scenarios, c.episodes));

@@ -9,14 +9,17 @@
 use candle_core::{Device, Tensor};
 use rayon::prelude::*;
 
+use crate::controller::Controller;
 use crate::env::{Env, EnvError, Outcome, StepResult};
 use crate::eval::row_name;
 use crate::learn::agent::{normal, ActorCritic};
 use crate::learn::error::LearnError;
 use crate::learn::replay::Episode;
-use crate::learn::{Stage, TrainConfig};
+use crate::learn::{Demos, Stage, TrainConfig};
 use crate::observation::{Observation, OBS_DIM};
+use crate::oracle::{Band, Follower, OracleConfig};
 use crate::policy::net::{LstmState, ACT_DIM};
+use crate::realism::RealismSpec;
 use crate::seed;
 use crate::vehicle::Action;
 use crate::world::generate::Knobs;
@@ -66,6 +69,8 @@ struct Slot {
     noise: rand_chacha::ChaCha8Rng,
     /// No step taken yet: the recurrent state starts from zero.
     fresh: bool,
+    /// The oracle flying this episode instead of the actor (`[demos]`).
+    oracle: Option<Box<Follower>>,
 }
 
 impl Slot {
@@ -80,12 +85,14 @@ impl Slot {
             ret: 0.0,
             noise: seed::training_action_noise(0),
             fresh: true,
+            oracle: None,
         }
     }
 
-    fn start(&mut self, index: u64, train_seed: u64) -> Result<(), EnvError> {
+    fn start(&mut self, index: u64, train_seed: u64, demos: &Demos) -> Result<(), EnvError> {
         let s = seed::training_episode_seed(train_seed, index);
         self.obs = self.env.reset(s)?;
+        self.oracle = demos.flies(index).then(|| self.demonstrator());
         self.index = index;
         self.episode = Episode::start(self.obs.0);
         self.prev = [0.0; ACT_DIM];
@@ -93,6 +100,29 @@ impl Slot {
         self.noise = seed::training_action_noise(s);
         self.fresh = true;
         Ok(())
+    }
+
+    /// The oracle for the episode just started, under the realism it
+    /// flies (its tracker models the vehicle it flies), its path planned.
+    fn demonstrator(&self) -> Box<Follower> {
+        let env = &self.env;
+        let mut cfg = env.config().clone();
+        if let Some(r) = env.episode_realism() {
+            cfg.realism = RealismSpec::pinned(&r);
+        }
+        let mut oracle = Box::new(Follower::for_env(&cfg, OracleConfig::default()));
+        let spec = env.spec();
+        oracle.reset();
+        oracle.seed_episode(spec.seed);
+        oracle.plan_episode(env.world(), spec, Band::of(&env.scenarios()[spec.scenario]));
+        oracle
+    }
+
+    /// The oracle's action for this step, when it flies the episode.
+    fn demonstration(&mut self) -> Option<Action> {
+        let oracle = self.oracle.as_mut()?;
+        oracle.see_state(self.env.state());
+        Some(oracle.act(&self.obs))
     }
 
     fn record(&mut self, a: Action, r: &StepResult) {
@@ -119,6 +149,8 @@ pub(crate) struct Flown {
     pub stage: usize,
     /// Environment row ("I".."IV").
     pub env: String,
+    /// Flown by the oracle (a demonstration).
+    pub demo: bool,
 }
 
 /// The environment slots, their thread pool and the actor's carried state.
@@ -151,7 +183,7 @@ impl<'a> Workers<'a> {
                 *next_episode += 1;
                 *next_episode - 1
             });
-            s.start(index, cfg.seed)?;
+            s.start(index, cfg.seed, &cfg.demos)?;
         }
         Ok(Workers {
             cfg,
@@ -181,17 +213,20 @@ impl<'a> Workers<'a> {
         noise_std: f32,
     ) -> Result<Vec<Finished>, LearnError> {
         let actions = act(ac, stochastic, noise_std, &mut self.slots, &mut self.state)?;
-        let results: Vec<Result<StepResult, EnvError>> = self.pool.install(|| {
+        let results: Vec<(Action, Result<StepResult, EnvError>)> = self.pool.install(|| {
             self.slots
                 .par_iter_mut()
                 .zip(actions.par_iter())
-                .map(|(s, a)| s.env.step(*a))
+                .map(|(s, a)| {
+                    let a = s.demonstration().unwrap_or(*a);
+                    (a, s.env.step(a))
+                })
                 .collect()
         });
         let mut finished = Vec::new();
-        for (i, (s, r)) in self.slots.iter_mut().zip(results).enumerate() {
+        for (i, (s, (a, r))) in self.slots.iter_mut().zip(results).enumerate() {
             let r = r?;
-            s.record(actions[i], &r);
+            s.record(a, &r);
             if r.outcome.is_done() {
                 finished.push(Finished {
                     slot: i,
@@ -205,12 +240,15 @@ impl<'a> Workers<'a> {
     /// Takes the finished episode out of `slot`.
     pub fn take(&mut self, slot: usize) -> (Episode, Flown) {
         let s = &mut self.slots[slot];
-        let episode = std::mem::replace(&mut s.episode, Episode::start(s.obs.0));
+        let mut episode = std::mem::replace(&mut s.episode, Episode::start(s.obs.0));
+        let demo = s.oracle.is_some();
+        episode.expert = demo && s.env.outcome() == Outcome::Success;
         let flown = Flown {
             steps: episode.len(),
             ret: s.ret,
             stage: s.stage,
             env: row_name(&s.env.scenarios()[s.env.spec().scenario]),
+            demo,
         };
         (episode, flown)
     }
@@ -233,7 +271,7 @@ impl<'a> Workers<'a> {
             s.index = *next_episode;
             *next_episode += 1;
         }
-        let train_seed = self.cfg.seed;
+        let (train_seed, demos) = (self.cfg.seed, &self.cfg.demos);
         let restarted: Vec<usize> = finished.iter().map(|f| f.slot).collect();
         self.pool.install(|| {
             self.slots
@@ -242,7 +280,7 @@ impl<'a> Workers<'a> {
                 .filter(|(i, _)| restarted.contains(i))
                 .try_for_each(|(_, s)| {
                     let idx = s.index;
-                    s.start(idx, train_seed)
+                    s.start(idx, train_seed, demos)
                 })
         })?;
         Ok(())

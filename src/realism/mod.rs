@@ -124,6 +124,14 @@ macro_rules! knobs {
                 r
             }
 
+            /// A table that resolves to exactly `r` (every knob pinned).
+            pub fn pinned(r: &Realism) -> RealismSpec {
+                RealismSpec {
+                    preset: Some(r.preset),
+                    $($name: Some(r.$name),)*
+                }
+            }
+
             /// Whether nothing is set (an absent table).
             pub fn is_empty(&self) -> bool {
                 self.preset.is_none() $(&& self.$name.is_none())*

@@ -145,6 +145,10 @@ struct Data {
     mask: Vec<f32>,
     /// max(sum of the mask, 1).
     count: f32,
+    /// Where the behaviour-cloning anchor counts (`Batch::anchor`).
+    anchor: Vec<f32>,
+    /// max(sum of the anchor, 1).
+    anchor_count: f32,
     burn_in: usize,
 }
 
@@ -170,6 +174,7 @@ impl Data {
             x_win.extend_from_slice(&x_full[i * s1 * inp..(i * s1 + s) * inp]);
         }
         let mask = flat(&batch.mask)?;
+        let anchor = flat(&batch.anchor)?;
         Ok(Data {
             b,
             s,
@@ -180,6 +185,8 @@ impl Data {
             terminal: flat(&batch.terminal)?,
             count: mask.iter().sum::<f32>().max(1.0),
             mask,
+            anchor_count: anchor.iter().sum::<f32>().max(1.0),
+            anchor,
             burn_in: batch.burn_in,
         })
     }
@@ -490,17 +497,18 @@ impl Native {
 }
 
 /// The behaviour-cloning anchor (`bc_coef` = beta): returns beta times the
-/// masked mean of ||a - a_replay||^2 and adds its gradient with respect to
-/// the actions `a` (rows of the window, `act` wide) to `da`.
+/// mean of ||a - a_replay||^2 over the anchor's positions and adds its
+/// gradient with respect to the actions `a` (rows of the window, `act`
+/// wide) to `da`.
 fn behaviour_cloning(d: &Data, a: &[f32], beta: f32, da: &mut [f32]) -> f32 {
-    let act = a.len() / d.mask.len().max(1);
+    let act = a.len() / d.anchor.len().max(1);
     let mut sum = 0.0;
-    for (r, m) in d.mask.iter().enumerate() {
+    for (r, m) in d.anchor.iter().enumerate() {
         for j in r * act..(r + 1) * act {
             let diff = a[j] - d.actions[j];
             sum += diff * diff * m;
-            da[j] += 2.0 * beta * diff * m / d.count;
+            da[j] += 2.0 * beta * diff * m / d.anchor_count;
         }
     }
-    beta * sum / d.count
+    beta * sum / d.anchor_count
 }

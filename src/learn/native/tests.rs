@@ -15,8 +15,13 @@ use crate::learn::replay::{Batch, Replay};
 use crate::learn::{frsvg0, TrainConfig};
 use crate::policy::net::NetConfig;
 
+/// Its middle episode is an expert's, and the anchor covers experts alone,
+/// so that the anchor's positions differ from the loss mask's.
 fn replay() -> Replay {
-    crate::learn::replay::random_replay(&[6, 20, 30], |rng| rng.random_range(-1.0..1.0))
+    let mut r =
+        crate::learn::replay::random_replay(&[6, 20, 30], |rng| rng.random_range(-1.0..1.0));
+    r.anchor_experts_only(true);
+    r
 }
 
 fn batch(seed: u64) -> Batch {

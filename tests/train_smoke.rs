@@ -62,6 +62,10 @@ fn a_short_run_on_an_easy_world_beats_a_random_policy() {
     cfg.update.tau = 0.01;
     cfg.update.critic_weight_decay = 0.0;
     cfg.update.entropy_coef = 0.2;
+    // The native engine: the candle path's update costs twice its time
+    // (docs/benchmarks.md), and this is CI's longest test; the candle path
+    // learns in tests/learn.rs and the native one matches its gradients.
+    cfg.update.engine = navbridge::learn::agent::Engine::Native;
     let dir = tempfile::tempdir().unwrap();
     let summary = navbridge::learn::train(cfg, dir.path(), false, &mut |_| {}).unwrap();
     let policy = Policy::load(&summary.policy).unwrap();
@@ -98,8 +102,10 @@ fn a_short_run_on_an_easy_world_beats_a_random_policy() {
         random.average.mean_return
     );
     // Measured on the development machine (after the core's missions grew
-    // to 150-400 m): learned 1.00 success, return 144; random 0.00, return
-    // -74. The margins leave room for other CPUs' floating-point paths.
+    // to 150-400 m): learned 1.00 success, return 144 with the candle
+    // engine, 0.88 and 130.1 with the native one (2026-12-16); random 0.00,
+    // return -74. The margins leave room for other CPUs' floating-point
+    // paths.
     assert!(
         learned.average.success_rate >= random.average.success_rate + 0.1,
         "learned {:?} vs random {:?}",

@@ -201,11 +201,35 @@ pub struct Demos {
     /// No demonstrations from this episode number on (0: no end).
     #[serde(skip_serializing_if = "is_zero_u64")]
     pub until_episode: u64,
+    /// The clearance the oracle's paths keep beyond the vehicle's radius,
+    /// m (default: the oracle's own, `OracleConfig::margin_m`). A wider
+    /// one shows the actor flights it can copy with its rangefinders.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub margin_m: Option<f32>,
 }
 
 impl Demos {
     fn is_off(&self) -> bool {
         self.every == 0
+    }
+
+    /// How the demonstrating oracle plans.
+    pub fn oracle(&self) -> crate::oracle::OracleConfig {
+        let mut c = crate::oracle::OracleConfig::default();
+        if let Some(m) = self.margin_m {
+            c.margin_m = m;
+        }
+        c
+    }
+
+    fn validated(&self) -> Result<(), InputError> {
+        match self.margin_m {
+            Some(m) if !(m.is_finite() && (0.0..=5.0).contains(&m)) => Err(InputError::invalid(
+                "demos.margin_m",
+                format!("{m} m is not a clearance in [0, 5] m"),
+            )),
+            _ => Ok(()),
+        }
     }
 
     /// Whether training episode `index` is flown by the oracle.
@@ -417,6 +441,7 @@ impl TrainConfig {
             ));
         }
         self.check_validation()?;
+        self.demos.validated()?;
         if u.engine == agent::Engine::Native && self.algo == Algo::Ddpg {
             return Err(InputError::invalid(
                 "update.engine",
@@ -583,7 +608,7 @@ mod tests {
     #[test]
     fn fine_tuning_knobs_are_checked_and_stay_out_by_default() {
         let text = toml::to_string(&TrainConfig::default()).unwrap();
-        for k in ["init_policy", "actor_delay_updates", "bc_coef"] {
+        for k in ["init_policy", "actor_delay_updates", "bc_coef", "demos"] {
             assert!(!text.contains(k), "{k} in {text}");
         }
         for bad in [-1.0, f32::NAN, f32::INFINITY] {
@@ -593,5 +618,16 @@ mod tests {
             assert!(e.to_string().contains("update.bc_coef"), "{e}");
             assert!(crate::error::Blame::is_input(&e), "{e}");
         }
+        for bad in [-0.5, 6.0, f32::NAN] {
+            let mut cfg = TrainConfig::default();
+            cfg.demos.margin_m = Some(bad);
+            let e = cfg.validated().unwrap_err();
+            assert!(e.to_string().contains("demos.margin_m"), "{e}");
+        }
+        let cfg: TrainConfig = toml::from_str("[demos]\nevery = 3\nmargin_m = 1.5\n").unwrap();
+        assert_eq!(cfg.demos.oracle().margin_m, 1.5);
+        assert!(cfg.demos.flies(0) && !cfg.demos.flies(1) && cfg.demos.flies(3));
+        let e = toml::from_str::<TrainConfig>("[demos]\nevry = 3\n").unwrap_err();
+        assert!(e.to_string().contains("evry"), "{e}");
     }
 }

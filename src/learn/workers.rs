@@ -17,7 +17,7 @@ use crate::learn::error::LearnError;
 use crate::learn::replay::Episode;
 use crate::learn::{Demos, Stage, TrainConfig};
 use crate::observation::{Observation, OBS_DIM};
-use crate::oracle::{Band, Follower, OracleConfig};
+use crate::oracle::{Band, Follower};
 use crate::policy::net::{LstmState, ACT_DIM};
 use crate::realism::RealismSpec;
 use crate::seed;
@@ -92,7 +92,7 @@ impl Slot {
     fn start(&mut self, index: u64, train_seed: u64, demos: &Demos) -> Result<(), EnvError> {
         let s = seed::training_episode_seed(train_seed, index);
         self.obs = self.env.reset(s)?;
-        self.oracle = demos.flies(index).then(|| self.demonstrator());
+        self.oracle = demos.flies(index).then(|| self.demonstrator(demos));
         self.index = index;
         self.episode = Episode::start(self.obs.0);
         self.prev = [0.0; ACT_DIM];
@@ -104,13 +104,13 @@ impl Slot {
 
     /// The oracle for the episode just started, under the realism it
     /// flies (its tracker models the vehicle it flies), its path planned.
-    fn demonstrator(&self) -> Box<Follower> {
+    fn demonstrator(&self, demos: &Demos) -> Box<Follower> {
         let env = &self.env;
         let mut cfg = env.config().clone();
         if let Some(r) = env.episode_realism() {
             cfg.realism = RealismSpec::pinned(&r);
         }
-        let mut oracle = Box::new(Follower::for_env(&cfg, OracleConfig::default()));
+        let mut oracle = Box::new(Follower::for_env(&cfg, demos.oracle()));
         let spec = env.spec();
         oracle.reset();
         oracle.seed_episode(spec.seed);

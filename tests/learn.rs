@@ -472,7 +472,7 @@ fn demonstrations_alternate_with_the_actor_and_reach_the_goal() {
         seed: 3,
         demos: Demos {
             every: 2,
-            until_episode: 0,
+            ..Demos::default()
         },
         ..small_run()
     };

@@ -155,7 +155,7 @@ def fly_episode(a, rec: dict, tmp: Path, realism: list[str]) -> dict:
             out.update(wire="fly_failed", why=(fly.stderr or fly.stdout).strip()[-300:])
             return out
         r = json.loads(report.read_text())
-        out.update(wire=r["outcome"], wire_path_m=r["path_length_m"],
+        out["steps"]=r.get("controller_steps"); out.update(wire=r["outcome"], wire_path_m=r["path_length_m"],
                    wire_duration_s=r["duration_s"], wire_message=r["message"],
                    braked=sum("braking" in e for e in r["events"]), fly_exit=fly.returncode,
                    fly_wall_s=round(wall, 1))
@@ -170,7 +170,8 @@ def fly_episode(a, rec: dict, tmp: Path, realism: list[str]) -> dict:
     m = re.search(r"stopped after ([\d.]+) s simulated: ([\d.]+) m flown, goal (reached|not reached), (.*)$",
                   lines.text(), re.M)
     if m:
-        out.update(sitl_sim_s=float(m.group(1)), sitl_goal=m.group(3) == "reached",
+        out.update(sitl_sim_s=float(m.group(1)), sitl_path_m=float(m.group(2)),
+                   sitl_goal=m.group(3) == "reached",
                    sitl_collision=m.group(4) != "no collision")
     return out
 
@@ -197,7 +198,10 @@ def summarise(a, eps: list[dict]) -> dict:
                       "outcomes": {o: sum(e[side] == o for e in flown) for o in sorted({e[side] for e in flown})}}
     agree = [e for e in flown if e["harness"] == e["wire"]]
     both = [e for e in agree if e["harness"] == "success"]
-    ratio = [e["wire_path_m"] / e["harness_path_m"] for e in both if e["harness_path_m"] > 0]
+    # The SITL's path is the truth's; fly's is summed over the position
+    # estimate, which under realism noise jitters (tens of percent longer).
+    ratio = [e.get("sitl_path_m", e["wire_path_m"]) / e["harness_path_m"]
+             for e in both if e["harness_path_m"] > 0]
     classes: dict[str, list[int]] = {}
     for e in eps:
         if e.get("wire") != e["harness"]:
@@ -231,7 +235,7 @@ def table(s: dict) -> str:
     ]
     p = s["path_ratio_wire_over_harness"]
     if p["episodes"]:
-        lines.append(f"path length wire/harness over {p['episodes']} common successes: mean {p['mean']:.3f} "
+        lines.append(f"path length wire (the SITL's, true)/harness over {p['episodes']} common successes: mean {p['mean']:.3f} "
                      f"(min {p['min']:.3f}, max {p['max']:.3f})")
     for why, idx in s["disagreements"].items():
         lines.append(f"  {why}: episodes {idx}")

@@ -93,8 +93,9 @@ pub struct Autopilot {
     /// Action latency (realism): a setpoint takes effect this long after it
     /// arrives, vehicle time, s.
     pub latency_s: f64,
-    /// Setpoints received but not yet in effect (latency), oldest first.
-    pending: std::collections::VecDeque<(f64, VelocityTarget)>,
+    /// Setpoints received but not yet in effect (latency), oldest first:
+    /// when each takes effect, when it arrived, the setpoint.
+    pending: std::collections::VecDeque<(f64, f64, VelocityTarget)>,
     /// Default takeoff altitude (NaN in the command), m above home.
     pub default_takeoff_alt: f32,
     /// PX4's lowest takeoff altitude (MIS_TAKEOFF_ALT), m above home;
@@ -255,13 +256,34 @@ impl Autopilot {
         MavResult::MAV_RESULT_ACCEPTED
     }
 
-    /// A velocity setpoint arrived at sim time `now`.
+    /// A velocity setpoint arrived at sim time `now`; it takes effect
+    /// `latency_s` later.
     pub fn on_setpoint(&mut self, target: VelocityTarget, now: f64) {
-        if self.latency_s > 0.0 {
-            self.pending.push_back((now + self.latency_s, target));
-        } else {
+        self.on_setpoint_observed(target, now, None);
+    }
+
+    /// A velocity setpoint arrived at sim time `now`, decided on the
+    /// sensor data of sim time `observed` (if known). The realism's latency
+    /// is the env's: from the observation to the effect. So it takes effect
+    /// `latency_s` after `observed`, or at once if the wire (the sensor's
+    /// sample age, the companion, the link) took longer than that; without
+    /// `observed`, `latency_s` after it arrived. Setpoints take effect in
+    /// the order they came.
+    pub fn on_setpoint_observed(
+        &mut self,
+        target: VelocityTarget,
+        now: f64,
+        observed: Option<f64>,
+    ) {
+        if self.latency_s <= 0.0 {
             self.setpoint = Some((now, target));
+            return;
         }
+        let due = observed
+            .filter(|t| t.is_finite() && *t <= now)
+            .map_or(now + self.latency_s, |t| (t + self.latency_s).max(now));
+        let due = self.pending.back().map_or(due, |&(d, _, _)| due.max(d));
+        self.pending.push_back((due, now, target));
     }
 
     /// When the latest setpoint arrived (sim s), in effect or still
@@ -269,19 +291,20 @@ impl Autopilot {
     /// latency.
     fn last_heard(&self) -> Option<f64> {
         match self.pending.back() {
-            Some((t, _)) => Some(t - self.latency_s),
+            Some(&(_, arrived, _)) => Some(arrived),
             None => self.setpoint.map(|(t, _)| t),
         }
     }
 
-    /// Puts the delayed setpoints that are due at `now` into effect.
+    /// Puts the delayed setpoints that are due at `now` into effect (each
+    /// as arrived at its due time, for the setpoint timeouts).
     fn apply_due(&mut self, now: f64) {
-        while let Some(&(t, sp)) = self.pending.front() {
-            if t > now {
+        while let Some(&(due, _, sp)) = self.pending.front() {
+            if due > now {
                 break;
             }
             self.pending.pop_front();
-            self.setpoint = Some((t, sp));
+            self.setpoint = Some((due, sp));
         }
     }
 
@@ -609,6 +632,67 @@ mod tests {
         assert_eq!(a.velocity, Vector3::zeros(), "not yet in effect");
         fly(&mut a, &w, &mut t, 0.2);
         assert_eq!(a.velocity.x, 2.0, "in effect after 0.3 s");
+    }
+
+    /// The realism's latency counts from the observation, as in the env
+    /// (100 ms here): a setpoint decided on 30 ms old ranges takes effect
+    /// 70 ms after it arrives, one decided on 200 ms old ranges at once,
+    /// one without a known observation 100 ms after it arrives; and a
+    /// setpoint never overtakes an earlier one.
+    #[test]
+    fn latency_counts_from_the_observation() {
+        let w = World::empty([100.0, 100.0], 50.0);
+        let sp = |vx| VelocityTarget {
+            velocity: Vector3::new(vx, 0.0, 0.0),
+            yaw: Some(0.0),
+            yaw_rate: None,
+        };
+        let airborne = || {
+            let mut a = ap(Flavour::Px4);
+            a.latency_s = 0.1;
+            let mut t = 0.0;
+            a.arm(true, false);
+            a.takeoff(f32::NAN, 0.0);
+            fly(&mut a, &w, &mut t, 6.0);
+            a.on_setpoint(sp(0.0), t);
+            assert_eq!(
+                a.set_mode(Mode::External, t),
+                MavResult::MAV_RESULT_ACCEPTED
+            );
+            fly(&mut a, &w, &mut t, 0.3);
+            (a, t)
+        };
+        // Two ticks of 20 ms each call.
+        let two = |a: &mut Autopilot, t: &mut f64| fly(a, &w, t, 0.03);
+        // Observed 30 ms before it arrived: due 70 ms after.
+        let (mut a, mut t) = airborne();
+        a.on_setpoint_observed(sp(2.0), t, Some(t - 0.03));
+        two(&mut a, &mut t);
+        assert_eq!(a.velocity, Vector3::zeros(), "40 ms: not yet");
+        two(&mut a, &mut t);
+        assert_eq!(a.velocity.x, 2.0, "80 ms: in effect");
+        // Observed 200 ms before: the wire took longer, at the next tick.
+        let (mut a, mut t) = airborne();
+        a.on_setpoint_observed(sp(2.0), t, Some(t - 0.2));
+        fly(&mut a, &w, &mut t, 0.01);
+        assert_eq!(a.velocity.x, 2.0, "20 ms: in effect");
+        // Unknown observation: 100 ms after it arrived.
+        let (mut a, mut t) = airborne();
+        a.on_setpoint_observed(sp(2.0), t, None);
+        two(&mut a, &mut t);
+        two(&mut a, &mut t);
+        assert_eq!(a.velocity, Vector3::zeros(), "80 ms: not yet");
+        two(&mut a, &mut t);
+        assert_eq!(a.velocity.x, 2.0, "120 ms: in effect");
+        // Behind an earlier setpoint, a stale one waits its turn.
+        let (mut a, mut t) = airborne();
+        a.on_setpoint_observed(sp(1.0), t, None);
+        a.on_setpoint_observed(sp(2.0), t, Some(t - 0.2));
+        two(&mut a, &mut t);
+        two(&mut a, &mut t);
+        assert_eq!(a.velocity, Vector3::zeros(), "80 ms: held behind the first");
+        two(&mut a, &mut t);
+        assert_eq!(a.velocity.x, 2.0, "120 ms: both due, the latest in force");
     }
 
     #[test]

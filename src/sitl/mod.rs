@@ -3,8 +3,9 @@
 //! or ArduPilot copter would. Time is simulated and advances in fixed ticks
 //! of `physics_dt_s` (20 ms by default), one every `physics_dt_s / speed` of
 //! wall time, so tests can fly faster than real time. A tick is never
-//! skipped: when the machine falls behind, the simulation runs slower than
-//! `speed`, it never jumps.
+//! skipped: when the machine falls behind, the missed ticks run back to
+//! back (up to [`MAX_CATCH_UP_TICKS`]; a longer stall makes the simulation
+//! slower than `speed`), it never jumps ([`Schedule`]).
 //!
 //! Pieces: [`autopilot`] (modes, setpoint rules, response, collisions; pure),
 //! [`telemetry`] (what goes on the wire, the [`Emitter`]), [`transport`] (UDP, TCP and serial
@@ -375,17 +376,15 @@ impl Sitl {
         } = self;
         let mut sim = Runner::new(cfg, mission, transport);
         let wall_tick = Duration::from_secs_f32(sim.cfg.physics_dt_s / sim.cfg.speed);
-        let mut tick = tokio::time::interval(wall_tick);
-        // Behind schedule, every tick still runs (each one `physics_dt_s` of
-        // vehicle time) and the next waits a full period: slower, never a jump.
-        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        let mut schedule = Schedule::new(tokio::time::Instant::now(), wall_tick);
         tokio::pin!(shutdown);
         loop {
             tokio::select! {
                 _ = &mut shutdown => break,
-                _ = tick.tick() => {
+                _ = tokio::time::sleep_until(schedule.next()) => {
                     sim.tick();
                     state_tx.send_replace(sim.snapshot());
+                    schedule.ticked(tokio::time::Instant::now());
                 }
                 Some(inc) = incoming.recv() => sim.handle(inc),
             }
@@ -394,6 +393,56 @@ impl Sitl {
             sim.report.signing_refused = s.refused();
         }
         sim.report
+    }
+}
+
+/// Ticks a late schedule may catch up on, back to back (200 ms of vehicle
+/// time at the 20 ms tick); a longer stall is not made up (vehicle time then
+/// runs slower than `speed`). Far under PX4's 1 s offboard-loss timeout: a
+/// SITL that makes up a long stall of the machine in one burst, while the
+/// bridge beside it is stalled too, would see a silent setpoint stream and
+/// leave OFFBOARD (it did with 50 ticks, on a machine stalled for 1.3 s).
+pub const MAX_CATCH_UP_TICKS: u32 = 10;
+
+/// When the ticks are due in wall time: tick `n` at `start + n · period`,
+/// so that vehicle time keeps `speed` times wall time on average. A tick that
+/// runs late does not push the later ones back (the timer's wake-up is late
+/// by up to a millisecond each time, which at 2 ms per tick cost a few
+/// percent of vehicle time and made `fly`'s time limit, counted in wall time
+/// times the time scale, shorter in vehicle time than the harness's); the
+/// ticks missed are run back to back, each one still `physics_dt_s` of
+/// vehicle time, so the simulation never jumps. Behind by more than
+/// [`MAX_CATCH_UP_TICKS`], it starts the schedule again from now.
+#[derive(Debug, Clone, Copy)]
+pub struct Schedule {
+    start: tokio::time::Instant,
+    period: Duration,
+    done: u32,
+}
+
+impl Schedule {
+    /// Ticks every `period` from `start`, the first one a period after it.
+    pub fn new(start: tokio::time::Instant, period: Duration) -> Self {
+        Schedule {
+            start,
+            period,
+            done: 0,
+        }
+    }
+
+    /// When the next tick is due.
+    pub fn next(&self) -> tokio::time::Instant {
+        self.start + self.period * (self.done + 1)
+    }
+
+    /// A tick ran; `now` is when it finished.
+    pub fn ticked(&mut self, now: tokio::time::Instant) {
+        self.done += 1;
+        let behind = now.saturating_duration_since(self.next());
+        if behind > self.period * MAX_CATCH_UP_TICKS || self.done >= u32::MAX / 2 {
+            self.start = now;
+            self.done = 0;
+        }
     }
 }
 
@@ -406,6 +455,9 @@ struct SensedRealism {
     loss_rng: rand_chacha::ChaCha8Rng,
     last_scan_s: f64,
     last_nav_s: f64,
+    /// When range messages were sent (sim s), the latest last, the last
+    /// second or so: what a setpoint arriving now was decided on.
+    ranges_sent: std::collections::VecDeque<f64>,
 }
 
 impl SensedRealism {
@@ -432,7 +484,27 @@ impl SensedRealism {
             loss_rng: part(seed, Part::ActionLoss),
             last_scan_s: 0.0,
             last_nav_s: 0.0,
+            ranges_sent: Default::default(),
         }
+    }
+
+    /// Range messages went out at `now`.
+    fn sent_ranges(&mut self, now: f64) {
+        if self.ranges_sent.back() != Some(&now) {
+            self.ranges_sent.push_back(now);
+        }
+        while self.ranges_sent.len() > 64 {
+            self.ranges_sent.pop_front();
+        }
+    }
+
+    /// The sensor data a setpoint arriving at `now` was decided on: the
+    /// latest ranges sent that could have reached the companion and its
+    /// setpoint come back, `round_trip` s of link latency (the link
+    /// faults'), before `now`.
+    fn observed(&self, now: f64, round_trip: f64) -> Option<f64> {
+        let by = now - round_trip + 1e-9;
+        self.ranges_sent.iter().rev().find(|&&t| t <= by).copied()
     }
 
     /// Whether the realism's link loses this setpoint.
@@ -664,6 +736,7 @@ impl Runner {
         match id {
             ids::DISTANCE_SENSOR => {
                 let ranges = self.scan();
+                self.realism.sent_ranges(now);
                 let ms = (now * 1000.0) as u32;
                 for (i, &r) in ranges.iter().enumerate() {
                     let dropout = self.cfg.sensor_faults.beam_dropout;
@@ -677,6 +750,7 @@ impl Runner {
             }
             ids::OBSTACLE_DISTANCE => {
                 let ranges = self.scan();
+                self.realism.sent_ranges(now);
                 let msg = crate::link::ranges::obstacle_distance(
                     (now * 1e6) as u64,
                     &ranges,
@@ -751,7 +825,9 @@ impl Runner {
                 if let Some(t) = telemetry::velocity_target(&sp, self.ap.heading) {
                     self.report.setpoints += 1;
                     if !self.realism.loses_action() {
-                        self.ap.on_setpoint(t, self.now);
+                        let round_trip = 2.0 * self.cfg.link_faults.latency.as_secs_f64();
+                        let seen = self.realism.observed(self.now, round_trip);
+                        self.ap.on_setpoint_observed(t, self.now, seen);
                     }
                 }
             }
@@ -875,6 +951,60 @@ impl Runner {
 mod tests {
     use super::*;
     use crate::world::EnvKind;
+
+    /// A setpoint was decided on the latest ranges sent that a round trip
+    /// of the link could have brought to the companion and back.
+    #[test]
+    fn the_observation_of_a_setpoint_is_the_latest_ranges_before_the_round_trip() {
+        let cfg = SitlConfig::new(crate::world::EnvKind::I.scenario(), 1);
+        let mut ap = Autopilot::new(
+            cfg.flavour,
+            Point3::origin(),
+            0.0,
+            cfg.env.vehicle.clone(),
+            Response::Ideal,
+            5.0,
+        );
+        let mut r = SensedRealism::new(&cfg, 1, &mut ap);
+        assert_eq!(r.observed(1.0, 0.0), None, "no ranges sent yet");
+        for k in 0..100 {
+            // Two range messages in the same tick count once.
+            r.sent_ranges(f64::from(k) * 0.1);
+            r.sent_ranges(f64::from(k) * 0.1);
+        }
+        assert_eq!(r.ranges_sent.len(), 64, "only the last few seconds kept");
+        let near = |a: Option<f64>, b: f64| a.is_some_and(|a| (a - b).abs() < 1e-9);
+        assert!(near(r.observed(9.95, 0.0), 9.9));
+        assert!(near(r.observed(9.9, 0.0), 9.9), "sent in the same tick");
+        assert!(near(r.observed(9.95, 0.2), 9.7), "100 ms each way");
+        assert_eq!(r.observed(9.95, 20.0), None, "older than what is kept");
+    }
+
+    /// Late ticks do not push the schedule back: the ticks stay on the
+    /// grid `start + n · period` (each one late by a fraction of a period
+    /// still leaves tick 100 due at 101 periods), the missed ones are due at
+    /// once, and a stall longer than the catch-up restarts the grid.
+    #[test]
+    fn the_schedule_keeps_its_rate_and_bounds_the_catch_up() {
+        let start = tokio::time::Instant::now();
+        let p = Duration::from_millis(2);
+        let mut s = Schedule::new(start, p);
+        for _ in 0..100 {
+            // Woken 0.9 ms late, every time.
+            let woke = s.next() + Duration::from_micros(900);
+            s.ticked(woke);
+        }
+        assert_eq!(s.next(), start + p * 101);
+        // A stall of 5 periods: the next ticks are due already, back to back.
+        let late = s.next() + p * 5;
+        s.ticked(late);
+        assert!(s.next() < late);
+        assert_eq!(s.next(), start + p * 102);
+        // A stall over the catch-up bound: the grid starts again from then.
+        let stalled = s.next() + p * (MAX_CATCH_UP_TICKS + 5);
+        s.ticked(stalled);
+        assert_eq!(s.next(), stalled + p);
+    }
 
     #[test]
     fn fly_args_carry_the_worlds_band_as_the_fence() {

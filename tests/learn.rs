@@ -462,16 +462,24 @@ fn a_fine_tuning_run_starts_from_its_parent() {
 
 #[test]
 fn demonstrations_alternate_with_the_actor_and_reach_the_goal() {
+    use navbridge::learn::Demonstrator;
+    for by in [Demonstrator::Oracle, Demonstrator::Reactive] {
+        demonstrations_by(by);
+    }
+}
+
+fn demonstrations_by(by: navbridge::learn::Demonstrator) {
     use navbridge::learn::{Demos, TrainConfig};
     // One worker: episodes finish in their numbered order, so rows
-    // alternate oracle (even episode numbers), actor (odd). An empty world
-    // with 60 s to fly 34-89 m: the oracle's path is the straight line.
+    // alternate demonstrator (even episode numbers), actor (odd). An empty
+    // world with 60 s to fly 34-89 m: both demonstrators fly it straight.
     let mut cfg = TrainConfig {
         workers: 1,
         episodes: 8,
         seed: 3,
         demos: Demos {
             every: 2,
+            by,
             ..Demos::default()
         },
         ..small_run()
@@ -489,14 +497,14 @@ fn demonstrations_alternate_with_the_actor_and_reach_the_goal() {
     let fields: Vec<Vec<&str>> = rows[1..].iter().map(|l| l.split(',').collect()).collect();
     assert_eq!(fields.len(), 8);
     for (i, f) in fields.iter().enumerate() {
-        let want = if i % 2 == 0 { "oracle" } else { "actor" };
+        let want = if i % 2 == 0 { by.name() } else { "actor" };
         assert_eq!(f[12], want, "row {i}: {f:?}");
     }
-    let oracle_arrived = fields
+    let arrived = fields
         .iter()
-        .filter(|f| f[12] == "oracle" && f[5] == "success")
+        .filter(|f| f[12] == by.name() && f[5] == "success")
         .count();
-    assert_eq!(oracle_arrived, 4, "{rows:?}");
+    assert_eq!(arrived, 4, "{by:?}: {rows:?}");
     assert_eq!(
         run("b"),
         rows,

@@ -9,6 +9,7 @@ use plotters::prelude::*;
 use crate::env::Outcome;
 use crate::error::InputError;
 use crate::learn::agent::Losses;
+use crate::learn::Demonstrator;
 
 /// One finished training episode.
 #[derive(Debug, Clone, PartialEq)]
@@ -33,8 +34,8 @@ pub struct EpisodeRow {
     pub return_: f32,
     /// Latest losses.
     pub losses: Losses,
-    /// Flown by the oracle (a demonstration, `[demos]`), not the actor.
-    pub demo: bool,
+    /// The demonstrator that flew it (`[demos]`), or none: the actor.
+    pub demo: Option<Demonstrator>,
 }
 
 /// CSV header.
@@ -63,7 +64,7 @@ impl EpisodeRow {
             self.losses.actor,
             self.losses.q_mean,
             self.losses.log_std,
-            if self.demo { "oracle" } else { "actor" }
+            self.demo.map_or("actor", Demonstrator::name)
         )
     }
 }
@@ -123,7 +124,7 @@ pub fn read_curve(path: &Path) -> Vec<(u64, f32, bool)> {
         .skip(1)
         .filter_map(|l| {
             let f: Vec<&str> = l.split(',').collect();
-            if f.get(13) == Some(&"oracle") {
+            if f.get(13).is_some_and(|flier| *flier != "actor") {
                 return None;
             }
             Some((

@@ -188,8 +188,9 @@ fn is_default_validation_episodes(v: &usize) -> bool {
 pub const DEFAULT_VALIDATION_EPISODES: usize = 100;
 
 /// Demonstrations (the `[demos]` table, docs/learning.md): some training
-/// episodes are flown by the oracle ([`crate::oracle`]), which sees the
-/// map, instead of the actor. They go to the replay like every episode;
+/// episodes are flown by a demonstrator instead of the actor: the oracle
+/// ([`crate::oracle`]), which sees the map, or the reactive baseline,
+/// which sees what the actor sees. They go to the replay like every episode;
 /// those that reach the goal are the ones `update.bc_coef` anchors the
 /// actor to (with demonstrations on, the anchor covers only them).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -198,6 +199,9 @@ pub struct Demos {
     /// Training episode k is a demonstration when k is a multiple of this
     /// (0: none).
     pub every: u64,
+    /// Who flies the demonstrations.
+    #[serde(skip_serializing_if = "Demonstrator::is_oracle")]
+    pub by: Demonstrator,
     /// No demonstrations from this episode number on (0: no end).
     #[serde(skip_serializing_if = "is_zero_u64")]
     pub until_episode: u64,
@@ -206,6 +210,32 @@ pub struct Demos {
     /// one shows the actor flights it can copy with its rangefinders.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub margin_m: Option<f32>,
+}
+
+/// Who flies a demonstration (`demos.by`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Demonstrator {
+    /// The oracle: plans on the whole map, tracks its path.
+    #[default]
+    Oracle,
+    /// The reactive baseline: acts on the observation alone, so the actor
+    /// can imitate it exactly.
+    Reactive,
+}
+
+impl Demonstrator {
+    fn is_oracle(&self) -> bool {
+        *self == Demonstrator::Oracle
+    }
+
+    /// Its name in `metrics.csv`'s `flier` column.
+    pub fn name(self) -> &'static str {
+        match self {
+            Demonstrator::Oracle => "oracle",
+            Demonstrator::Reactive => "reactive",
+        }
+    }
 }
 
 impl Demos {
@@ -232,7 +262,7 @@ impl Demos {
         }
     }
 
-    /// Whether training episode `index` is flown by the oracle.
+    /// Whether training episode `index` is flown by the demonstrator.
     pub fn flies(&self, index: u64) -> bool {
         self.every > 0
             && index % self.every == 0
@@ -627,6 +657,11 @@ mod tests {
         let cfg: TrainConfig = toml::from_str("[demos]\nevery = 3\nmargin_m = 1.5\n").unwrap();
         assert_eq!(cfg.demos.oracle().margin_m, 1.5);
         assert!(cfg.demos.flies(0) && !cfg.demos.flies(1) && cfg.demos.flies(3));
+        assert_eq!(cfg.demos.by, Demonstrator::Oracle);
+        let cfg: TrainConfig = toml::from_str("[demos]\nevery = 2\nby = \"reactive\"\n").unwrap();
+        assert_eq!(cfg.demos.by, Demonstrator::Reactive);
+        let e = toml::from_str::<TrainConfig>("[demos]\nby = \"pilot\"\n").unwrap_err();
+        assert!(e.to_string().contains("unknown variant `pilot`"), "{e}");
         let e = toml::from_str::<TrainConfig>("[demos]\nevry = 3\n").unwrap_err();
         assert!(e.to_string().contains("evry"), "{e}");
     }

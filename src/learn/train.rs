@@ -113,7 +113,7 @@ pub fn train(
             let (episode, flown) = workers.take(f.slot);
             learner.store(episode)?;
             c.episodes += 1;
-            if !flown.demo {
+            if flown.demo.is_none() {
                 remember(&mut c.recent, f.outcome, flown.ret);
             }
             report.row(&c, learner.ac.updates, &flown, f.outcome, learner.losses);

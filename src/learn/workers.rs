@@ -15,10 +15,11 @@ use crate::eval::row_name;
 use crate::learn::agent::{normal, ActorCritic};
 use crate::learn::error::LearnError;
 use crate::learn::replay::Episode;
-use crate::learn::{Demos, Stage, TrainConfig};
+use crate::learn::{Demonstrator, Demos, Stage, TrainConfig};
 use crate::observation::{Observation, OBS_DIM};
 use crate::oracle::{Band, Follower};
 use crate::policy::net::{LstmState, ACT_DIM};
+use crate::reactive::Reactive;
 use crate::realism::RealismSpec;
 use crate::seed;
 use crate::vehicle::Action;
@@ -69,8 +70,9 @@ struct Slot {
     noise: rand_chacha::ChaCha8Rng,
     /// No step taken yet: the recurrent state starts from zero.
     fresh: bool,
-    /// The oracle flying this episode instead of the actor (`[demos]`).
-    oracle: Option<Box<Follower>>,
+    /// The demonstrator flying this episode instead of the actor
+    /// (`[demos]`).
+    demonstrator: Option<Box<dyn Controller>>,
 }
 
 impl Slot {
@@ -85,14 +87,14 @@ impl Slot {
             ret: 0.0,
             noise: seed::training_action_noise(0),
             fresh: true,
-            oracle: None,
+            demonstrator: None,
         }
     }
 
     fn start(&mut self, index: u64, train_seed: u64, demos: &Demos) -> Result<(), EnvError> {
         let s = seed::training_episode_seed(train_seed, index);
         self.obs = self.env.reset(s)?;
-        self.oracle = demos.flies(index).then(|| self.demonstrator(demos));
+        self.demonstrator = demos.flies(index).then(|| self.demonstrator_for(demos));
         self.index = index;
         self.episode = Episode::start(self.obs.0);
         self.prev = [0.0; ACT_DIM];
@@ -102,27 +104,31 @@ impl Slot {
         Ok(())
     }
 
-    /// The oracle for the episode just started, under the realism it
-    /// flies (its tracker models the vehicle it flies), its path planned.
-    fn demonstrator(&self, demos: &Demos) -> Box<Follower> {
+    /// The demonstrator for the episode just started, under the realism
+    /// it flies (the oracle's tracker models the vehicle it flies), shown
+    /// the map (only the oracle looks).
+    fn demonstrator_for(&self, demos: &Demos) -> Box<dyn Controller> {
         let env = &self.env;
         let mut cfg = env.config().clone();
         if let Some(r) = env.episode_realism() {
             cfg.realism = RealismSpec::pinned(&r);
         }
-        let mut oracle = Box::new(Follower::for_env(&cfg, demos.oracle()));
+        let mut d: Box<dyn Controller> = match demos.by {
+            Demonstrator::Oracle => Box::new(Follower::for_env(&cfg, demos.oracle())),
+            Demonstrator::Reactive => Box::new(Reactive::for_env(&cfg)),
+        };
         let spec = env.spec();
-        oracle.reset();
-        oracle.seed_episode(spec.seed);
-        oracle.plan_episode(env.world(), spec, Band::of(&env.scenarios()[spec.scenario]));
-        oracle
+        d.reset();
+        d.seed_episode(spec.seed);
+        d.plan_episode(env.world(), spec, Band::of(&env.scenarios()[spec.scenario]));
+        d
     }
 
-    /// The oracle's action for this step, when it flies the episode.
+    /// The demonstrator's action for this step, when it flies the episode.
     fn demonstration(&mut self) -> Option<Action> {
-        let oracle = self.oracle.as_mut()?;
-        oracle.see_state(self.env.state());
-        Some(oracle.act(&self.obs))
+        let d = self.demonstrator.as_mut()?;
+        d.see_state(self.env.state());
+        Some(d.act(&self.obs))
     }
 
     fn record(&mut self, a: Action, r: &StepResult) {
@@ -149,8 +155,8 @@ pub(crate) struct Flown {
     pub stage: usize,
     /// Environment row ("I".."IV").
     pub env: String,
-    /// Flown by the oracle (a demonstration).
-    pub demo: bool,
+    /// The demonstrator that flew it (a demonstration), or none: the actor.
+    pub demo: Option<Demonstrator>,
 }
 
 /// The environment slots, their thread pool and the actor's carried state.
@@ -241,8 +247,8 @@ impl<'a> Workers<'a> {
     pub fn take(&mut self, slot: usize) -> (Episode, Flown) {
         let s = &mut self.slots[slot];
         let mut episode = std::mem::replace(&mut s.episode, Episode::start(s.obs.0));
-        let demo = s.oracle.is_some();
-        episode.expert = demo && s.env.outcome() == Outcome::Success;
+        let demo = s.demonstrator.is_some().then_some(self.cfg.demos.by);
+        episode.expert = demo.is_some() && s.env.outcome() == Outcome::Success;
         let flown = Flown {
             steps: episode.len(),
             ret: s.ret,

@@ -17,7 +17,7 @@
 //!   batches of 100 000 frames; at least 1 M frames are measured, and a
 //!   timed run of exactly 1 M frames is printed as frames/s.
 
-#[path = "../tests/hostile/mod.rs"]
+#[path = "../tests/integration/hostile/mod.rs"]
 mod hostile;
 
 use std::time::Instant;

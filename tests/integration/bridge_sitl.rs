@@ -9,7 +9,7 @@
 //! ([`loaded_machine_margins`]). Async tests use tokio sockets; blocking
 //! floods run in `spawn_blocking`.
 
-mod support;
+use crate::support;
 
 use std::net::UdpSocket;
 use std::time::Duration;

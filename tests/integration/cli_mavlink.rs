@@ -149,7 +149,7 @@ fn fly_checks_its_controller_and_outputs_before_connecting() {
 #[test]
 fn sitl_and_demo_refuse_bad_input() {
     expect_usage_error(&["sitl", "--autopilot", "inav"], &["--autopilot", "inav"]);
-    // Every transport is an endpoint now (tests/tcp_serial.rs); a bad one
+    // Every transport is an endpoint now (tests/integration/tcp_serial.rs); a bad one
     // is still named.
     expect_usage_error(
         &["sitl", "--mavlink", "serial:/dev/ttyUSB0:fast"],

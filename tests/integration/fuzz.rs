@@ -10,7 +10,7 @@
 //! a vehicle that streams hostile frames over UDP at a running `fly`, which
 //! must reject them, count them and warn at most once a second.
 
-mod hostile;
+use crate::hostile;
 
 use std::net::UdpSocket;
 use std::time::{Duration, Instant as WallInstant};

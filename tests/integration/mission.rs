@@ -6,7 +6,7 @@
 //! bridge; and malformed mission files refused with exit code 2 naming the
 //! line and field.
 
-mod support;
+use crate::support;
 
 use std::process::Command;
 use std::time::Duration;
@@ -22,7 +22,7 @@ use support::{item, write_plan, Gcs, RunningSitl, HANG_GUARD};
 const SPEED: f32 = 10.0;
 
 /// A bridge on `udpout` to the SITL's first endpoint, with margins for a
-/// loaded machine (as tests/bridge_sitl.rs).
+/// loaded machine (as tests/integration/bridge_sitl.rs).
 fn bridge_cfg(sitl: &RunningSitl, mission: MissionSource) -> BridgeConfig {
     let port = sitl.local[0].port();
     let mut b = BridgeConfig::new(

@@ -5,7 +5,7 @@
 //! second before OFFBOARD was asked for. Deadlines only guard against
 //! hangs; waits for the vehicle are in its simulated time.
 
-mod support;
+use crate::support;
 
 use std::path::Path;
 

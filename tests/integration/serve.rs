@@ -11,7 +11,7 @@
 //! uploaded to the SITL and started by a second allowed ground station, and
 //! a goal (DO_REPOSITION) flown from the ground, status lines in a file.
 
-mod support;
+use crate::support;
 
 use std::io::{BufRead, BufReader};
 use std::os::unix::net::UnixDatagram;

@@ -4,7 +4,7 @@
 //! wrong key refused; and the command line's bad-input cases (exit 2).
 //! pymavlink interop is tests/peers/signing_peer.py.
 
-mod support;
+use crate::support;
 
 use std::net::UdpSocket;
 use std::process::Command;

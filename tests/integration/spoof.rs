@@ -7,8 +7,8 @@
 //! same path within the SITL's run-to-run spread; the spoofer's commands
 //! are acked DENIED. An unknown `--target-system` is bad input.
 
-mod hostile;
-mod support;
+use crate::hostile;
+use crate::support;
 
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};

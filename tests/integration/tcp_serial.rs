@@ -7,7 +7,7 @@
 //! goal: every command round trip of the bridge over that transport.
 //! Deadlines only guard against hangs.
 
-mod support;
+use crate::support;
 
 use std::fs::File;
 use std::io::{Read, Write};

@@ -1,5 +1,5 @@
 //! Hostile but well-formed frames of every message type `fly` reads, for
-//! tests/fuzz.rs and benches/bridge.rs: proptest draws a [`Spec`] per frame
+//! tests/integration/fuzz.rs and benches/bridge.rs: proptest draws a [`Spec`] per frame
 //! (kind, sender, field, extreme value, time step); [`Builder`] turns specs
 //! into messages in order, keeping each stream's clock so that "time going
 //! backwards" really steps back, and says whether the frame must be

@@ -1,5 +1,5 @@
 //! One mission of the bridge against an in-process SITL over a real
-//! transport (loopback UDP by default; TCP and serial in tests/tcp_serial.rs):
+//! transport (loopback UDP by default; TCP and serial in tests/integration/tcp_serial.rs):
 //! the SITL and the bridge are set up by closures, and [`Hub`] can stand
 //! between them as a shared radio link (every datagram to every other
 //! member) that a spoofer can join. Deadlines only guard against hangs;

@@ -9,13 +9,16 @@
 #      while `cargo test --no-run` compiles everything once;
 #   2. maturin builds the Python package's wheel from that same target dir
 #      (dev profile, the same features, so no dependency is compiled again);
-#   3. the Rust tests and the Python leg (MAVLink peers, then pytest) run
-#      side by side; both must pass. Every test is written to pass on a
-#      loaded machine (simulated time, no wall-clock thresholds) and picks
-#      free ports, so running the two legs together changes no outcome.
+#   3. the Rust tests, the learning smoke test and the Python leg (MAVLink
+#      peers, then pytest) run side by side; all must pass. Every test is
+#      written to pass on a loaded machine (simulated time, no wall-clock
+#      thresholds) and picks free ports, so running the three together
+#      changes no outcome.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 logs=target/test-logs
+started=$SECONDS
+phase() { echo "=== $1 done at $((SECONDS - started)) s"; }
 mkdir -p "$logs"
 
 # Real peers: pymavlink and MAVSDK (tests/peers), gymnasium, ray and pytest
@@ -30,6 +33,7 @@ pip_pid=$!
 # One build, one feature set: `cargo test` builds the binary the
 # integration tests and the Python peers run (target/debug/navbridge).
 cargo test --all-targets --no-run
+phase "building the tests"
 
 if ! wait "$pip_pid"; then
   cat "$logs/pip.log"
@@ -40,6 +44,7 @@ rm -rf target/wheels
 .venv/bin/maturin build --quiet --manifest-path python/Cargo.toml --out target/wheels
 .venv/bin/python -m pip install --quiet --disable-pip-version-check \
   --force-reinstall --no-deps target/wheels/navbridge-*.whl
+phase "building the Python wheel"
 
 (
   # Real MAVLink peers (pymavlink ground station and scripted PX4, MAVSDK).
@@ -49,13 +54,40 @@ rm -rf target/wheels
 ) >"$logs/python.log" 2>&1 &
 python_pid=$!
 
+# The learning smoke test (tests/train_smoke.rs, one core for 4-5 min,
+# the longest) runs as its own process beside the other Rust tests, which
+# wait on simulated flights much of the time; every other test target of
+# the package runs in the `cargo test` below (listed from cargo metadata,
+# so a new one is never left out).
+smoke=$(cargo test --test train_smoke --no-run --message-format=json 2>/dev/null |
+  python3 -c 'import json, sys
+for line in sys.stdin:
+    m = json.loads(line)
+    if m.get("reason") == "compiler-artifact" and m.get("executable") and m["target"]["name"] == "train_smoke":
+        print(m["executable"])')
+others=$(cargo metadata --no-deps --format-version 1 |
+  python3 -c 'import json, sys
+pkg = next(p for p in json.load(sys.stdin)["packages"] if p["name"] == "navbridge")
+print(" ".join("--test " + t["name"] for t in pkg["targets"] if "test" in t["kind"] and t["name"] != "train_smoke"))')
+"$smoke" >"$logs/train_smoke.log" 2>&1 &
+smoke_pid=$!
+
 rust=0
-cargo test --all-targets --no-fail-fast || rust=$?
+# shellcheck disable=SC2086 # $others is a list of flags
+cargo test --lib --bins $others --benches --examples --no-fail-fast || rust=$?
+phase "the Rust tests"
+smoke_rc=0
+wait "$smoke_pid" || smoke_rc=$?
+phase "tests/train_smoke.rs"
+echo "=== tests/train_smoke.rs: $logs/train_smoke.log"
+cat "$logs/train_smoke.log"
 python=0
 wait "$python_pid" || python=$?
+phase "the Python leg"
 echo "=== Python leg (MAVLink peers, pytest): $logs/python.log"
 cat "$logs/python.log"
 if [[ $rust -ne 0 ]]; then echo "Rust tests FAILED"; fi
+if [[ $smoke_rc -ne 0 ]]; then echo "tests/train_smoke.rs FAILED"; fi
 if [[ $python -ne 0 ]]; then echo "Python leg FAILED"; fi
-if [[ $rust -ne 0 || $python -ne 0 ]]; then exit 1; fi
+if [[ $rust -ne 0 || $smoke_rc -ne 0 || $python -ne 0 ]]; then exit 1; fi
 echo "all tests passed"

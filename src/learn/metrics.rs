@@ -38,6 +38,10 @@ pub struct EpisodeRow {
     pub demo: Option<Demonstrator>,
 }
 
+/// The `flier` of the actor's own episodes (demonstrations name their
+/// demonstrator, [`Demonstrator::name`]).
+const ACTOR_FLIER: &str = "actor";
+
 /// CSV header.
 pub const HEADER: &str = "episode,env_steps,updates,wall_s,stage,env,outcome,steps,return,critic_loss,actor_loss,q_mean,log_std,flier";
 
@@ -64,7 +68,7 @@ impl EpisodeRow {
             self.losses.actor,
             self.losses.q_mean,
             self.losses.log_std,
-            self.demo.map_or("actor", Demonstrator::name)
+            self.demo.map_or(ACTOR_FLIER, Demonstrator::name)
         )
     }
 }
@@ -124,7 +128,7 @@ pub fn read_curve(path: &Path) -> Vec<(u64, f32, bool)> {
         .skip(1)
         .filter_map(|l| {
             let f: Vec<&str> = l.split(',').collect();
-            if f.get(13).is_some_and(|flier| *flier != "actor") {
+            if f.get(13).is_some_and(|flier| *flier != ACTOR_FLIER) {
                 return None;
             }
             Some((

@@ -7,19 +7,25 @@
 # one long test binary:
 #   1. the Python peers install into .venv in the background (network)
 #      while `cargo test --no-run` compiles everything once;
-#   2. maturin builds the Python package's wheel from that same target dir
-#      (dev profile, the same features, so no dependency is compiled again);
-#   3. the Rust tests, the learning smoke test and the Python leg (MAVLink
-#      peers, then pytest) run side by side; all must pass. Every test is
+#   2. the learning smoke test (tests/train_smoke.rs, one core, the
+#      longest) starts as its own process, and the MAVLink peers start
+#      beside it once .venv is ready (they wait on real-time flights);
+#   3. meanwhile maturin builds the Python package's wheel from that same
+#      target dir (dev profile, the same features, so no dependency is
+#      compiled again);
+#   4. then pytest (the wheel) and the other Rust tests run, beside the
+#      smoke test if it is still running. All must pass. Every test is
 #      written to pass on a loaded machine (simulated time, no wall-clock
-#      thresholds) and picks free ports, so running the three together
-#      changes no outcome.
+#      thresholds) and picks free ports, so running them together changes
+#      no outcome.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 logs=target/test-logs
 started=$SECONDS
 phase() { echo "=== $1 done at $((SECONDS - started)) s"; }
 mkdir -p "$logs"
+# A leg left running when the script stops early is stopped with it.
+trap 'jobs -pr | xargs -r kill 2>/dev/null || true' EXIT
 
 # Real peers: pymavlink and MAVSDK (tests/peers), gymnasium, ray and pytest
 # (python/tests), maturin to build the wheel.
@@ -35,30 +41,9 @@ pip_pid=$!
 cargo test --all-targets --no-run
 phase "building the tests"
 
-if ! wait "$pip_pid"; then
-  cat "$logs/pip.log"
-  echo "installing the Python peers FAILED"
-  exit 1
-fi
-rm -rf target/wheels
-.venv/bin/maturin build --quiet --manifest-path python/Cargo.toml --out target/wheels
-.venv/bin/python -m pip install --quiet --disable-pip-version-check \
-  --force-reinstall --no-deps target/wheels/navbridge-*.whl
-phase "building the Python wheel"
-
-(
-  # Real MAVLink peers (pymavlink ground station and scripted PX4, MAVSDK).
-  NAVBRIDGE_BIN=target/debug/navbridge bash tests/peers/run.sh
-  # The Python package against the same binary.
-  NAVBRIDGE_BIN=target/debug/navbridge .venv/bin/python -m pytest -q -p no:cacheprovider python/tests
-) >"$logs/python.log" 2>&1 &
-python_pid=$!
-
-# The learning smoke test (tests/train_smoke.rs, one core for 4-5 min,
-# the longest) runs as its own process beside the other Rust tests, which
-# wait on simulated flights much of the time; every other test target of
-# the package runs in the `cargo test` below (listed from cargo metadata,
-# so a new one is never left out).
+# The smoke test's executable, and every other test target of the
+# package for the `cargo test` below (listed from cargo metadata, so a new
+# one is never left out).
 smoke=$(cargo test --test train_smoke --no-run --message-format=json 2>/dev/null |
   python3 -c 'import json, sys
 for line in sys.stdin:
@@ -72,22 +57,49 @@ print(" ".join("--test " + t["name"] for t in pkg["targets"] if "test" in t["kin
 "$smoke" >"$logs/train_smoke.log" 2>&1 &
 smoke_pid=$!
 
+if ! wait "$pip_pid"; then
+  cat "$logs/pip.log"
+  echo "installing the Python peers FAILED"
+  exit 1
+fi
+# Real MAVLink peers (pymavlink ground station and scripted PX4, MAVSDK),
+# against the binary `cargo test` built.
+NAVBRIDGE_BIN=target/debug/navbridge bash tests/peers/run.sh >"$logs/peers.log" 2>&1 &
+peers_pid=$!
+
+rm -rf target/wheels
+.venv/bin/maturin build --quiet --manifest-path python/Cargo.toml --out target/wheels
+.venv/bin/python -m pip install --quiet --disable-pip-version-check \
+  --force-reinstall --no-deps target/wheels/navbridge-*.whl
+phase "building the Python wheel"
+
+# The Python package against the same binary.
+NAVBRIDGE_BIN=target/debug/navbridge .venv/bin/python -m pytest -q -p no:cacheprovider \
+  python/tests >"$logs/pytest.log" 2>&1 &
+pytest_pid=$!
+
 rust=0
 # shellcheck disable=SC2086 # $others is a list of flags
 cargo test --lib --bins $others --benches --examples --no-fail-fast || rust=$?
 phase "the Rust tests"
-smoke_rc=0
-wait "$smoke_pid" || smoke_rc=$?
-phase "tests/train_smoke.rs"
-echo "=== tests/train_smoke.rs: $logs/train_smoke.log"
-cat "$logs/train_smoke.log"
-python=0
-wait "$python_pid" || python=$?
-phase "the Python leg"
-echo "=== Python leg (MAVLink peers, pytest): $logs/python.log"
-cat "$logs/python.log"
-if [[ $rust -ne 0 ]]; then echo "Rust tests FAILED"; fi
-if [[ $smoke_rc -ne 0 ]]; then echo "tests/train_smoke.rs FAILED"; fi
-if [[ $python -ne 0 ]]; then echo "Python leg FAILED"; fi
-if [[ $rust -ne 0 || $smoke_rc -ne 0 || $python -ne 0 ]]; then exit 1; fi
+
+# Waits for a background leg, prints its log and records a failure.
+failed=()
+finish() {
+  local name=$1 pid=$2 log=$3
+  local rc=0
+  wait "$pid" || rc=$?
+  phase "$name"
+  echo "=== $name: $log"
+  cat "$log"
+  if [[ $rc -ne 0 ]]; then failed+=("$name"); fi
+}
+finish "tests/train_smoke.rs" "$smoke_pid" "$logs/train_smoke.log"
+finish "the MAVLink peers" "$peers_pid" "$logs/peers.log"
+finish "pytest" "$pytest_pid" "$logs/pytest.log"
+if [[ $rust -ne 0 ]]; then failed+=("the Rust tests"); fi
+if [[ ${#failed[@]} -ne 0 ]]; then
+  printf '%s FAILED\n' "${failed[@]}"
+  exit 1
+fi
 echo "all tests passed"

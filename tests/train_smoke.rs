@@ -102,10 +102,11 @@ fn a_short_run_on_an_easy_world_beats_a_random_policy() {
         random.average.mean_return
     );
     // Measured on the development machine (after the core's missions grew
-    // to 150-400 m): learned 1.00 success, return 144 with the candle
-    // engine, 0.88 and 130.1 with the native one (2026-12-16); random 0.00,
-    // return -74. The margins leave room for other CPUs' floating-point
-    // paths.
+    // to 150-400 m): at 300 episodes learned 1.00 success, return 144 with
+    // the candle engine, 0.88 and 130.1 with the native one; at 200
+    // episodes (today's length, a third less of CI's longest test) 0.53 and
+    // 87.1 with the native one (2026-12-16); random 0.00, return -74. The
+    // margins leave room for other CPUs' floating-point paths.
     assert!(
         learned.average.success_rate >= random.average.success_rate + 0.1,
         "learned {:?} vs random {:?}",
@@ -115,4 +116,4 @@ fn a_short_run_on_an_easy_world_beats_a_random_policy() {
     assert!(learned.average.mean_return > random.average.mean_return + 30.0);
 }
 
-const SMOKE_EPISODES: u64 = 300;
+const SMOKE_EPISODES: u64 = 200;

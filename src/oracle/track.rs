@@ -13,8 +13,9 @@
 //!    be and where it is) gives the air velocity to command.
 //! 4. **Safety filter**: its model of the vehicle (the env's response
 //!    model, latency and sub-step, plus the wind estimate) flies the
-//!    action, then two full-brake steps, and the world's swept test must
-//!    find them clear with a buffer; else the nearest action that is.
+//!    action, then full brake until it stops, and the world's swept test
+//!    must find it all clear with a buffer; else the nearest action that
+//!    is, else the one whose contact comes latest.
 //! 5. **Re-planning** from where it is when it strays too far from the
 //!    path or stops making progress along it.
 
@@ -38,8 +39,16 @@ const SWITCH_M: f32 = 1.5;
 /// Deceleration the speed profile plans with, m/s² (the lag brakes at
 /// about 0.86 m/s per step on full throttle down).
 const BRAKE_MPS2: f32 = 0.45;
-/// Extra clearance the safety filter asks of the predicted flight, m.
-const BUFFER_M: f32 = 0.1;
+/// Extra clearance the safety filter asks of the predicted flight, m:
+/// room for px4-like's gusts (0.3 m/s over a 1 s step), which its model
+/// cannot predict. (Sized from each realism's gusts instead, 1.05 m on
+/// harsh, it changed nothing there: docs/oracle.md.)
+const BUFFER_M: f32 = 0.35;
+/// The safety filter brakes its prediction for at most this many steps
+/// after the action (from full speed the lag needs about four to stop).
+const MAX_BRAKE_STEPS: usize = 6;
+/// Below this speed (m/s) the brake is done.
+const STOPPED_MPS: f32 = 0.05;
 /// Re-plan when farther than this from the path, m.
 const STRAY_M: f32 = 2.5;
 /// Re-plan after this many steps without 0.5 m of progress.
@@ -47,8 +56,12 @@ const STALL_STEPS: usize = 15;
 /// At most this many re-plans per episode.
 const MAX_REPLANS: usize = 20;
 /// The follower's own plans keep these margins (m), the first that
-/// solves: room for tracking errors where the streets allow it.
-pub(super) const TRACK_MARGINS_M: [f32; 3] = [1.2, 0.6, 0.3];
+/// solves: room for tracking errors where the streets allow it. First
+/// each of `TRACK_MARGINS_M` once on the coarse grid over the first
+/// region, then each of `FINE_MARGINS_M` with the planner's full search.
+pub(super) const TRACK_MARGINS_M: [f32; 2] = [1.2, 0.6];
+/// The fine searches, the last one the planner's own margin.
+pub(super) const FINE_MARGINS_M: [f32; 2] = [0.5, 0.3];
 
 /// The env's vehicle response, as the env flies it (`Realistic::fly`).
 #[derive(Debug, Clone)]
@@ -148,6 +161,8 @@ pub(super) struct Tracker {
     replans: usize,
     scratch: Scratch,
     buf: Vec<Point3<f32>>,
+    /// This step's clearance asked of the safety filter's prediction, m.
+    buffer: f32,
 }
 
 impl Tracker {
@@ -173,6 +188,7 @@ impl Tracker {
             replans: 0,
             scratch: Scratch::default(),
             buf: Vec::new(),
+            buffer: BUFFER_M,
         }
     }
 
@@ -192,26 +208,27 @@ impl Tracker {
     /// over the first region only); the last is the planner's full search.
     fn plan_from(&self, world: &World, start: &Point3<f32>) -> Option<Vec<Point3<f32>>> {
         let r = self.vehicle.radius_m;
-        let last = TRACK_MARGINS_M.len() - 1;
-        TRACK_MARGINS_M.iter().enumerate().find_map(|(i, &m)| {
-            let (cfg, tries) = if i == last {
-                let cfg = OracleConfig {
-                    margin_m: m,
-                    ..self.config.clone()
-                };
-                (cfg, self.config.regions)
-            } else {
-                let cell = self.config.coarse_cell_m.max(self.config.cell_m);
-                let cfg = OracleConfig {
-                    margin_m: m,
-                    cell_m: cell,
-                    coarse_cell_m: cell,
-                    ..self.config.clone()
-                };
-                (cfg, 1)
+        let coarse = TRACK_MARGINS_M.iter().map(|&m| {
+            let cell = self.config.coarse_cell_m.max(self.config.cell_m);
+            let cfg = OracleConfig {
+                margin_m: m,
+                cell_m: cell,
+                coarse_cell_m: cell,
+                ..self.config.clone()
             };
-            plan_in(world, start, &self.goal, self.band, r, &cfg, tries).map(|p| p.points)
-        })
+            (cfg, 1)
+        });
+        let fine = FINE_MARGINS_M.iter().map(|&m| {
+            let cfg = OracleConfig {
+                margin_m: m,
+                ..self.config.clone()
+            };
+            (cfg, self.config.regions)
+        });
+        coarse
+            .chain(fine)
+            .find_map(|(cfg, tries)| plan_in(world, start, &self.goal, self.band, r, &cfg, tries))
+            .map(|p| p.points)
     }
 
     /// A new episode: plans from its start.
@@ -302,10 +319,14 @@ impl Tracker {
         best
     }
 
-    /// The speed the path allows at arc length `s`: low enough to come
-    /// down to each sharp vertex's turning speed.
-    fn speed_limit(&self, s: f32) -> f32 {
+    /// The speed the path allows at arc length `s` for a vehicle now at
+    /// `speed`: low enough to come down to each sharp vertex's turning
+    /// speed in time. The speed commanded now takes effect only over the
+    /// coming step, during which the vehicle goes on at about `speed`, so
+    /// the braking distance left is what remains after that step.
+    fn speed_limit(&self, s: f32, speed: f32) -> f32 {
         let vmax = self.vehicle.max_speed_mps;
+        let ahead = speed * self.model.dt;
         let mut v = vmax;
         for k in (self.seg + 1)..self.path.len() - 1 {
             let d = self.cum[k] - s;
@@ -317,7 +338,7 @@ impl Tracker {
                 continue;
             }
             let turning = (vmax * (1.0 - th / std::f32::consts::FRAC_PI_2)).max(0.9);
-            v = v.min(turning + (2.0 * BRAKE_MPS2 * d.max(0.0)).sqrt());
+            v = v.min(turning + (2.0 * BRAKE_MPS2 * (d - ahead).max(0.0)).sqrt());
         }
         v
     }
@@ -378,8 +399,25 @@ impl Tracker {
                 self.stall = 0;
             }
         }
+        // The filter's clearance: the buffer, or, where the vehicle is
+        // already closer than that to something, no closer than it is
+        // (less 2 cm), so that a tight street still has actions it accepts.
+        self.buffer = (self.clearance(&world, &p, BUFFER_M) - 0.02).clamp(0.0, BUFFER_M);
         let nominal = self.nominal(s);
         let action = self.safe(&world, s, &motion, &command, nominal);
+        let verdict = if tracing::enabled!(tracing::Level::TRACE) {
+            self.clear_steps(&world, s, &motion, &command, action)
+        } else {
+            None
+        };
+        tracing::trace!(
+            buffer = self.buffer, ?verdict,
+            x = p.x, y = p.y, z = p.z, speed = s.speed, heading = s.heading,
+            sigma = self.sigma, seg = self.seg, segs = self.path.len() - 1, off,
+            limit = self.speed_limit(self.sigma, s.speed), ?nominal, ?action,
+            wind = ?(self.wind.x, self.wind.y), miss = ?self.predicted.map(|q| (p - q).norm()),
+            "oracle tracker step"
+        );
         self.buf.clear();
         let (next, m, c) = self.model.fly(
             &self.vehicle,
@@ -416,7 +454,7 @@ impl Tracker {
         let carrot = self.at(target);
         let to = Vector3::new(carrot.x - p.x, carrot.y - p.y, 0.0);
         let dist = to.norm();
-        let mut speed = self.speed_limit(self.sigma);
+        let mut speed = self.speed_limit(self.sigma, s.speed);
         if self.seg + 1 >= last {
             speed = v.max_speed_mps;
         }
@@ -442,9 +480,10 @@ impl Tracker {
         ]
     }
 
-    /// `nominal` if the model flies it and two full-brake steps after it
-    /// clear of the world (with a buffer), else the nearest action that
-    /// does, else full brake towards `nominal`'s side.
+    /// `nominal` if the model flies it and then brakes to a stop clear of
+    /// the world (with a buffer), else the nearest action that does, else
+    /// the one whose predicted contact comes latest (a collision put off
+    /// is one the next steps may still avoid).
     fn safe(
         &mut self,
         world: &World,
@@ -462,28 +501,53 @@ impl Tracker {
         candidates.push([nominal[0], -1.0, 0.0]);
         let cost = |a: &Action| (a[0] - nominal[0]).abs() + (a[1] - nominal[1]).abs();
         candidates[1..].sort_by(|a, b| cost(a).total_cmp(&cost(b)));
+        let mut best = ([nominal[0], -1.0, 0.0], 0);
         for a in &candidates {
-            if self.flies_clear(world, s, motion, command, *a) {
-                return *a;
+            match self.clear_steps(world, s, motion, command, *a) {
+                None => return *a,
+                Some(n) if n > best.1 => best = (*a, n),
+                Some(_) => {}
             }
         }
-        [nominal[0], -1.0, 0.0]
+        best.0
     }
 
-    /// Whether the model's flight of `action` and two brake steps after it
-    /// stays clear by the world's swept test, radius plus buffer.
-    fn flies_clear(
+    /// How far the vehicle's sphere at `p` is from touching anything, m,
+    /// up to `cap` (bisection on the world's sphere test, 2 cm).
+    fn clearance(&mut self, world: &World, p: &Point3<f32>, cap: f32) -> f32 {
+        let r = self.vehicle.radius_m;
+        if world.sphere_is_free(p, r + cap, &mut self.scratch) {
+            return cap;
+        }
+        let (mut lo, mut hi) = (0.0f32, cap);
+        while hi - lo > 0.02 {
+            let mid = 0.5 * (lo + hi);
+            if world.sphere_is_free(p, r + mid, &mut self.scratch) {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        lo
+    }
+
+    /// Flies `action` in the model, then full brake until the model has
+    /// stopped (at most [`MAX_BRAKE_STEPS`]), each step swept through the
+    /// world with the radius plus buffer: `None` if all of it is clear (or
+    /// it reaches the goal first), else how many steps were clear before
+    /// the first contact.
+    fn clear_steps(
         &mut self,
         world: &World,
         s: &VehicleState,
         motion: &Motion,
         command: &Command,
         action: Action,
-    ) -> bool {
-        let r = self.vehicle.radius_m + BUFFER_M;
+    ) -> Option<usize> {
+        let r = self.vehicle.radius_m + self.buffer;
         let (mut st, mut m, mut c) = (*s, *motion, *command);
         let goal_r = 2.0;
-        for step in 0..3 {
+        for step in 0..=MAX_BRAKE_STEPS {
             let a = if step == 0 { action } else { [0.0, -1.0, 0.0] };
             let from = st.position;
             self.buf.clear();
@@ -510,13 +574,20 @@ impl Tracker {
                 .sweep_sphere(&from, &to, r + bow, &mut self.scratch)
                 .is_some()
             {
-                return false;
+                return Some(step);
             }
             if (to - self.goal).norm() < goal_r {
-                return true;
+                return None;
+            }
+            let v = nm.velocity;
+            if step > 0
+                && v.norm() < STOPPED_MPS
+                && (ns.position - from).norm() < STOPPED_MPS * self.model.dt
+            {
+                return None;
             }
             (st, m, c) = (ns, nm, nc);
         }
-        true
+        None
     }
 }

@@ -8,13 +8,12 @@
 #   1. the Python peers install into .venv in the background (network)
 #      while `cargo test --no-run` compiles everything once;
 #   2. the learning smoke test (tests/train_smoke.rs, one core, the
-#      longest) starts as its own process, and the MAVLink peers start
-#      beside it once .venv is ready (they wait on real-time flights);
+#      longest) starts as its own process;
 #   3. meanwhile maturin builds the Python package's wheel from that same
 #      target dir (dev profile, the same features, so no dependency is
 #      compiled again);
-#   4. then pytest (the wheel) and the other Rust tests run, beside the
-#      smoke test if it is still running. All must pass. Every test is
+#   4. then the MAVLink peers, pytest (the wheel) and the other Rust tests
+#      run, beside the smoke test if it is still running. All must pass. Every test is
 #      written to pass on a loaded machine (simulated time, no wall-clock
 #      thresholds) and picks free ports, so running them together changes
 #      no outcome.
@@ -62,17 +61,19 @@ if ! wait "$pip_pid"; then
   echo "installing the Python peers FAILED"
   exit 1
 fi
-# Real MAVLink peers (pymavlink ground station and scripted PX4, MAVSDK),
-# against the binary `cargo test` built.
-NAVBRIDGE_BIN=target/debug/navbridge bash tests/peers/run.sh >"$logs/peers.log" 2>&1 &
-peers_pid=$!
-
 rm -rf target/wheels
 .venv/bin/maturin build --quiet --manifest-path python/Cargo.toml --out target/wheels
 .venv/bin/python -m pip install --quiet --disable-pip-version-check \
   --force-reinstall --no-deps target/wheels/navbridge-*.whl
 phase "building the Python wheel"
 
+# Real MAVLink peers (pymavlink ground station and scripted PX4, MAVSDK),
+# against the binary `cargo test` built; they start after the wheel, not
+# beside its compile: a peer's SITL runs in real time, and with the wheel's
+# rustc on both cores beside the smoke test it was starved once
+# (mavsdk_peer.py: "moved 4 m north in offboard not within 30 s").
+NAVBRIDGE_BIN=target/debug/navbridge bash tests/peers/run.sh >"$logs/peers.log" 2>&1 &
+peers_pid=$!
 # The Python package against the same binary.
 NAVBRIDGE_BIN=target/debug/navbridge .venv/bin/python -m pytest -q -p no:cacheprovider \
   python/tests >"$logs/pytest.log" 2>&1 &

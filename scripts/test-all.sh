@@ -13,10 +13,10 @@
 #      target dir (dev profile, the same features, so no dependency is
 #      compiled again);
 #   4. then the MAVLink peers, pytest (the wheel) and the other Rust tests
-#      run, beside the smoke test if it is still running. All must pass. Every test is
-#      written to pass on a loaded machine (simulated time, no wall-clock
-#      thresholds) and picks free ports, so running them together changes
-#      no outcome.
+#      run, beside the smoke test if it is still running. All must pass.
+#      Every test is written to pass on a loaded machine (simulated time,
+#      no wall-clock thresholds) and picks free ports, so running them
+#      together changes no outcome.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 logs=target/test-logs

@@ -205,7 +205,8 @@ impl Tracker {
 
     /// Plans from `start` with the widest margin that solves; `None` when
     /// none does. The wider margins get one cheap try (the coarse grid
-    /// over the first region only); the last is the planner's full search.
+    /// over the first region only); the narrower ones the planner's full
+    /// search.
     fn plan_from(&self, world: &World, start: &Point3<f32>) -> Option<Vec<Point3<f32>>> {
         let r = self.vehicle.radius_m;
         let coarse = TRACK_MARGINS_M.iter().map(|&m| {
@@ -404,12 +405,7 @@ impl Tracker {
         // (less 2 cm), so that a tight street still has actions it accepts.
         self.buffer = (self.clearance(&world, &p, BUFFER_M) - 0.02).clamp(0.0, BUFFER_M);
         let nominal = self.nominal(s);
-        let action = self.safe(&world, s, &motion, &command, nominal);
-        let verdict = if tracing::enabled!(tracing::Level::TRACE) {
-            self.clear_steps(&world, s, &motion, &command, action)
-        } else {
-            None
-        };
+        let (action, verdict) = self.safe(&world, s, &motion, &command, nominal);
         tracing::trace!(
             buffer = self.buffer, ?verdict,
             x = p.x, y = p.y, z = p.z, speed = s.speed, heading = s.heading,
@@ -483,7 +479,8 @@ impl Tracker {
     /// `nominal` if the model flies it and then brakes to a stop clear of
     /// the world (with a buffer), else the nearest action that does, else
     /// the one whose predicted contact comes latest (a collision put off
-    /// is one the next steps may still avoid).
+    /// is one the next steps may still avoid). With it, the filter's
+    /// verdict on it ([`Tracker::clear_steps`]).
     fn safe(
         &mut self,
         world: &World,
@@ -491,7 +488,7 @@ impl Tracker {
         motion: &Motion,
         command: &Command,
         nominal: Action,
-    ) -> Action {
+    ) -> (Action, Option<usize>) {
         let mut candidates = vec![nominal];
         for st in [-1.0f32, -0.5, 0.0, 0.5, 1.0] {
             for th in [-1.0f32, -0.5, 0.0, 0.5, 1.0] {
@@ -504,12 +501,12 @@ impl Tracker {
         let mut best = ([nominal[0], -1.0, 0.0], 0);
         for a in &candidates {
             match self.clear_steps(world, s, motion, command, *a) {
-                None => return *a,
+                None => return (*a, None),
                 Some(n) if n > best.1 => best = (*a, n),
                 Some(_) => {}
             }
         }
-        best.0
+        (best.0, Some(best.1))
     }
 
     /// How far the vehicle's sphere at `p` is from touching anything, m,

@@ -528,6 +528,31 @@ mod floor {
     }
 }
 
+/// The LSTM kernel's tanh against `f32::tanh` (glibc's `tanhf`) on one
+/// update's worth of gate values for one pass (B 32, 16 steps, 64 wide, two
+/// tanh per unit), side by side in one run.
+fn lstm_activation(c: &mut Criterion) {
+    let mut g = c.benchmark_group("lstm_activation");
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let x: Vec<f32> = (0..32 * 16 * 64 * 2)
+        .map(|_| rng.random_range(-4.0f32..4.0))
+        .collect();
+    let mut y = vec![0.0f32; x.len()];
+    g.bench_function("std_tanhf", |b| {
+        b.iter(|| {
+            y.iter_mut().zip(&x).for_each(|(y, x)| *y = x.tanh());
+            std::hint::black_box(&y);
+        })
+    });
+    g.bench_function("lstm_kernel_tanh", |b| {
+        b.iter(|| {
+            (y.iter_mut().zip(&x)).for_each(|(y, x)| *y = navbridge::policy::lstm_kernel::tanh(*x));
+            std::hint::black_box(&y);
+        })
+    });
+    g.finish();
+}
+
 fn config() -> Criterion {
     // candle follows RAYON_NUM_THREADS; navbridge runs it on one thread.
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {
@@ -541,6 +566,6 @@ fn config() -> Criterion {
 criterion_group! {
     name = benches;
     config = config();
-    targets = policy_step, update, update_phases, update_floor, train_throughput
+    targets = policy_step, update, update_phases, update_floor, train_throughput, lstm_activation
 }
 criterion_main!(benches);

@@ -95,6 +95,27 @@ fn sigmoid(x: f32) -> f32 {
     1.0 / (1.0 + (-x).exp())
 }
 
+/// tanh through one `exp`, `1 - 2 / (e^{2x} + 1)`, and below |x| = 1/4
+/// (where that form loses digits to cancellation) its odd series to x^9,
+/// whose next term is under 3e-9 there. Within 2e-7 (6e-7 relative) of
+/// `f32::tanh`, exactly ±1 in the tails (an infinite `e^{2x}` gives 1).
+/// Why: glibc's `tanhf` goes through `expm1f` and took 43 % of a training
+/// run's CPU (perf, 2026-12-17); this costs about what a sigmoid does
+/// (benches/learn.rs, `lstm_activation`).
+#[inline]
+pub fn tanh(x: f32) -> f32 {
+    if x.abs() < 0.25 {
+        let x2 = x * x;
+        let p = 62.0 / 2835.0;
+        let p = p * x2 - 17.0 / 315.0;
+        let p = p * x2 + 2.0 / 15.0;
+        let p = p * x2 - 1.0 / 3.0;
+        x + x * x2 * p
+    } else {
+        1.0 - 2.0 / ((2.0 * x).exp() + 1.0)
+    }
+}
+
 /// Runs the window from a zero state.
 pub fn forward(d: Dims, xw: &[f32], w_hh: &[f32]) -> Tape {
     let (b, t, h, g) = (d.batch, d.steps, d.hidden, d.gates());
@@ -138,12 +159,12 @@ pub fn forward(d: Dims, xw: &[f32], w_hh: &[f32]) -> Tape {
             for j in 0..h {
                 let i = sigmoid(a[j]);
                 let f = sigmoid(a[h + j]);
-                let gg = a[2 * h + j].tanh();
+                let gg = tanh(a[2 * h + j]);
                 let o = sigmoid(a[3 * h + j]);
                 (a[j], a[h + j], a[2 * h + j], a[3 * h + j]) = (i, f, gg, o);
                 let cp = c_prev.as_ref().map_or(0.0, |c| c[s * h + j]);
                 let cn = f * cp + i * gg;
-                let tc = cn.tanh();
+                let tc = tanh(cn);
                 c[s * h + j] = cn;
                 tanh_c[s * h + j] = tc;
                 h_now[s * h + j] = o * tc;
@@ -265,5 +286,33 @@ pub(crate) fn rows(data: &[f32], cols: usize) -> Mat<'_> {
         data,
         rs: cols,
         cs: 1,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tanh_is_within_2e7_of_std_and_saturates_cleanly() {
+        let (mut abs, mut rel) = (0.0f32, 0.0f32);
+        for k in -200_000..=200_000 {
+            let x = k as f32 * 1e-4 + 1e-5;
+            let e = (tanh(x) - x.tanh()).abs();
+            (abs, rel) = (abs.max(e), rel.max(e / x.tanh().abs()));
+        }
+        assert!(
+            abs <= 2e-7 && rel <= 6e-7,
+            "worst error {abs}, relative {rel}"
+        );
+        for (x, want) in [
+            (100.0, 1.0),
+            (-100.0, -1.0),
+            (f32::INFINITY, 1.0),
+            (f32::NEG_INFINITY, -1.0),
+        ] {
+            assert_eq!(tanh(x), want, "tanh({x})");
+        }
+        assert_eq!(tanh(0.0), 0.0);
     }
 }

@@ -45,7 +45,8 @@ pub enum Event {
     Text(bool, String),
 }
 
-/// Seconds without setpoints after which PX4 leaves OFFBOARD.
+/// Seconds without setpoints after which PX4 leaves OFFBOARD, unless
+/// COM_OF_LOSS_T says otherwise ([`Autopilot::offboard_loss_s`]).
 pub const PX4_OFFBOARD_LOSS_S: f64 = 1.0;
 /// Seconds without velocity commands after which ArduPilot GUIDED stops.
 pub const ARDUPILOT_GUIDED_TIMEOUT_S: f64 = 3.0;
@@ -103,6 +104,9 @@ pub struct Autopilot {
     pub min_takeoff_alt: f32,
     /// What the last takeoff has to say (PX4's minimum-altitude notice).
     pub takeoff_note: Option<Event>,
+    /// PX4's offboard-loss timeout (COM_OF_LOSS_T), s of vehicle time;
+    /// [`PX4_OFFBOARD_LOSS_S`] until the SITL sets it from its parameters.
+    pub offboard_loss_s: f64,
     scratch: Scratch,
 }
 
@@ -141,6 +145,7 @@ impl Autopilot {
             default_takeoff_alt,
             min_takeoff_alt: default_takeoff_alt,
             takeoff_note: None,
+            offboard_loss_s: PX4_OFFBOARD_LOSS_S,
             scratch: Scratch::default(),
         }
     }
@@ -314,7 +319,7 @@ impl Autopilot {
         if self.flavour == Flavour::Px4 && self.mode == Mode::External {
             let lost = self
                 .last_heard()
-                .is_none_or(|t| now - t > PX4_OFFBOARD_LOSS_S);
+                .is_none_or(|t| now - t > self.offboard_loss_s);
             if lost {
                 self.mode = Mode::Hold;
                 events.push(Event::Text(true, "Offboard signal lost: holding".into()));
@@ -357,7 +362,7 @@ impl Autopilot {
             }
             Mode::External => {
                 let timeout = match self.flavour {
-                    Flavour::Px4 => PX4_OFFBOARD_LOSS_S,
+                    Flavour::Px4 => self.offboard_loss_s,
                     Flavour::ArduPilot => ARDUPILOT_GUIDED_TIMEOUT_S,
                 };
                 match self.setpoint {
@@ -575,6 +580,38 @@ mod tests {
         assert_eq!(a.mode, Mode::Hold);
         assert!(ev.iter().any(|Event::Text(_, s)| s.contains("Offboard")));
         assert_eq!(a.velocity, Vector3::zeros());
+    }
+
+    /// COM_OF_LOSS_T sets how long a silent stream keeps OFFBOARD.
+    #[test]
+    fn px4_offboard_loss_follows_com_of_loss_t() {
+        let w = World::empty([100.0, 100.0], 50.0);
+        let mut a = ap(Flavour::Px4);
+        a.offboard_loss_s = 3.0;
+        let mut t = 0.0;
+        a.arm(true, false);
+        a.takeoff(f32::NAN, 0.0);
+        fly(&mut a, &w, &mut t, 6.0);
+        let sp = VelocityTarget {
+            velocity: Vector3::new(2.0, 0.0, 0.0),
+            yaw: Some(0.0),
+            yaw_rate: None,
+        };
+        a.on_setpoint(sp, t);
+        assert_eq!(
+            a.set_mode(Mode::External, t),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
+        let x0 = a.position.x;
+        fly(&mut a, &w, &mut t, 2.5);
+        assert_eq!(
+            a.mode,
+            Mode::External,
+            "2.5 s of silence under a 3 s timeout"
+        );
+        assert!(a.position.x - x0 > 3.0, "still flying the last setpoint");
+        fly(&mut a, &w, &mut t, 1.0);
+        assert_eq!(a.mode, Mode::Hold);
     }
 
     #[test]

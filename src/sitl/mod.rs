@@ -580,6 +580,9 @@ impl Runner {
         if let Some(alt) = self.params.get("MIS_TAKEOFF_ALT") {
             self.ap.min_takeoff_alt = alt as f32;
         }
+        if let Some(t) = self.params.get("COM_OF_LOSS_T") {
+            self.ap.offboard_loss_s = t;
+        }
     }
 
     fn snapshot(&self) -> SitlState {

@@ -8,6 +8,7 @@ import asyncio
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw
+from mavsdk.asyncio.plugins.param import ParamAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
 from common import check, fail, free_udp_port, start, stop
@@ -48,6 +49,17 @@ async def main():
             await action.set_takeoff_altitude(7.0)
             alt = await action.get_takeoff_altitude()
             check(abs(alt - 7.0) < 1e-3, f"takeoff altitude reads back {alt}")
+            # MAVSDK streams offboard setpoints at 20 Hz of wall time, the
+            # SITL counts PX4's offboard-loss timeout (COM_OF_LOSS_T, 1 s)
+            # in vehicle time: at --speed 4 that is 250 ms of wall time, and
+            # on CI's loaded 2 cores a starved peer once lost OFFBOARD
+            # ("moved 4 m north in offboard not within 30 s"). 8 s of
+            # vehicle time is 2 s of wall time: a stall, not a slow machine,
+            # is what could still break it.
+            param = ParamAsync(system)
+            await param.set_param_float("COM_OF_LOSS_T", 8.0)
+            loss = await param.get_param_float("COM_OF_LOSS_T")
+            check(abs(loss - 8.0) < 1e-6, f"COM_OF_LOSS_T reads back {loss}")
             await action.arm()
             await until("armed", 20, telemetry.armed)
             print("ok: armed", flush=True)

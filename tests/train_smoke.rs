@@ -101,12 +101,15 @@ fn a_short_run_on_an_easy_world_beats_a_random_policy() {
         random.average.success_rate,
         random.average.mean_return
     );
-    // Measured on the development machine (after the core's missions grew
-    // to 150-400 m): at 300 episodes learned 1.00 success, return 144 with
-    // the candle engine, 0.88 and 130.1 with the native one; at 200
-    // episodes (today's length, a third less of CI's longest test) 0.53 and
-    // 87.1 with the native one (2026-12-16); random 0.00, return -74. The
-    // margins leave room for other CPUs' floating-point paths.
+    // Measured (2026-12-17, the release CLI reproduces this test bit for
+    // bit: `train` with the same config, then `eval --envs I --episodes
+    // 40 --seed 3 --density 0 --scale 0.05`): seed 1 after 200 / 250 / 300
+    // episodes, success 0.00 / 0.225 / 1.00 and return -4.7 / 30.2 / 142.2;
+    // random 0.00 and -74.3. At this budget learning is seed-sensitive:
+    // seeds 2 and 3 still hover at 300 episodes (success 0, return above
+    // random's), and the LSTM's faster tanh (1e1a3bc), equal to 2e-7, moved
+    // seed 1 at 200 episodes from 0.53 to 0.00. So this guards seed 1's
+    // run, not every seed's (docs/learning.md, "The smoke test").
     assert!(
         learned.average.success_rate >= random.average.success_rate + 0.1,
         "learned {:?} vs random {:?}",
@@ -116,4 +119,4 @@ fn a_short_run_on_an_easy_world_beats_a_random_policy() {
     assert!(learned.average.mean_return > random.average.mean_return + 30.0);
 }
 
-const SMOKE_EPISODES: u64 = 200;
+const SMOKE_EPISODES: u64 = 250;

@@ -533,6 +533,30 @@ mod tests {
         )
     }
 
+    /// 2 m/s north, heading north.
+    const NORTH: VelocityTarget = VelocityTarget {
+        velocity: Vector3::new(2.0, 0.0, 0.0),
+        yaw: Some(0.0),
+        yaw_rate: None,
+    };
+
+    /// A PX4 set up by `setup`, armed, 5 m up after its takeoff, switched to
+    /// OFFBOARD on one [`NORTH`] setpoint: the autopilot and the time.
+    fn px4_in_offboard(w: &World, setup: impl FnOnce(&mut Autopilot)) -> (Autopilot, f64) {
+        let mut a = ap(Flavour::Px4);
+        setup(&mut a);
+        let mut t = 0.0;
+        a.arm(true, false);
+        a.takeoff(f32::NAN, 0.0);
+        fly(&mut a, w, &mut t, 6.0);
+        a.on_setpoint(NORTH, t);
+        assert_eq!(
+            a.set_mode(Mode::External, t),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
+        (a, t)
+    }
+
     fn fly(a: &mut Autopilot, w: &World, t: &mut f64, secs: f64) -> Vec<Event> {
         let mut ev = Vec::new();
         let h = 0.02;
@@ -586,22 +610,7 @@ mod tests {
     #[test]
     fn px4_offboard_loss_follows_com_of_loss_t() {
         let w = World::empty([100.0, 100.0], 50.0);
-        let mut a = ap(Flavour::Px4);
-        a.offboard_loss_s = 3.0;
-        let mut t = 0.0;
-        a.arm(true, false);
-        a.takeoff(f32::NAN, 0.0);
-        fly(&mut a, &w, &mut t, 6.0);
-        let sp = VelocityTarget {
-            velocity: Vector3::new(2.0, 0.0, 0.0),
-            yaw: Some(0.0),
-            yaw_rate: None,
-        };
-        a.on_setpoint(sp, t);
-        assert_eq!(
-            a.set_mode(Mode::External, t),
-            MavResult::MAV_RESULT_ACCEPTED
-        );
+        let (mut a, mut t) = px4_in_offboard(&w, |a| a.offboard_loss_s = 3.0);
         let x0 = a.position.x;
         fly(&mut a, &w, &mut t, 2.5);
         assert_eq!(
@@ -649,22 +658,7 @@ mod tests {
     #[test]
     fn latency_delays_setpoints_in_vehicle_time() {
         let w = World::empty([100.0, 100.0], 50.0);
-        let mut a = ap(Flavour::Px4);
-        a.latency_s = 0.3;
-        let mut t = 0.0;
-        a.arm(true, false);
-        a.takeoff(f32::NAN, 0.0);
-        fly(&mut a, &w, &mut t, 6.0);
-        let sp = VelocityTarget {
-            velocity: Vector3::new(2.0, 0.0, 0.0),
-            yaw: Some(0.0),
-            yaw_rate: None,
-        };
-        a.on_setpoint(sp, t);
-        assert_eq!(
-            a.set_mode(Mode::External, t),
-            MavResult::MAV_RESULT_ACCEPTED
-        );
+        let (mut a, mut t) = px4_in_offboard(&w, |a| a.latency_s = 0.3);
         fly(&mut a, &w, &mut t, 0.2);
         assert_eq!(a.velocity, Vector3::zeros(), "not yet in effect");
         fly(&mut a, &w, &mut t, 0.2);

@@ -15,6 +15,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+use super::autopilot::PX4_OFFBOARD_LOSS_S;
 use crate::error::InputError;
 use crate::link::dialect::{self, MavParamType};
 use crate::link::{Flavour, Msg, SysComp};
@@ -65,7 +66,7 @@ pub const PX4: &[ParamDef] = &[
         2.5,
         "PX4-Autopilot src/modules/navigator/mission_params.c",
     ),
-    def("COM_OF_LOSS_T", REAL32, 1.0, PX4_COMMANDER),
+    def("COM_OF_LOSS_T", REAL32, PX4_OFFBOARD_LOSS_S, PX4_COMMANDER),
     def("COM_OBL_RC_ACT", INT32, 0.0, PX4_COMMANDER),
     def("COM_FAIL_ACT_T", REAL32, 5.0, PX4_COMMANDER),
     def("COM_RC_OVERRIDE", INT32, 1.0, PX4_COMMANDER),

@@ -19,21 +19,9 @@ navbridge Python package (scripts/test-all.sh installs it in .venv).
 """
 import argparse
 import json
-import math
-
-import numpy as np
 
 import navbridge
-
-
-def wilson(k, n, z=1.959964):
-    if n == 0:
-        return (0.0, 0.0)
-    p = k / n
-    d = 1 + z * z / n
-    c = (p + z * z / (2 * n)) / d
-    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return (c - h, c + h)
+from wire_vs_harness import wilson  # the one Wilson interval of scripts/
 
 
 def fly(env, policy, seed, every):

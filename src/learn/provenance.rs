@@ -9,31 +9,22 @@ use crate::policy::file;
 use crate::policy::lineage::{Segment, StageSpan, WorldRecord};
 use crate::world::{EnvKind, Scenario};
 
-/// The commit of the checkout in the working directory ("unknown" outside
-/// one) and whether its tracked files differ from it (None: unknown).
-pub(crate) fn checkout() -> (String, Option<bool>) {
-    let git = |args: &[&str]| {
-        std::process::Command::new("git")
-            .args(args)
-            .output()
-            .ok()
-            .filter(|o| o.status.success())
-            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+/// The commit this binary was built from ("unknown" when built outside a
+/// git checkout) and whether its tracked files differed from it at build
+/// time (None: unknown); embedded by build.rs.
+pub(crate) fn build_commit() -> (String, Option<bool>) {
+    let dirty = match env!("NAVBRIDGE_BUILD_DIRTY") {
+        "true" => Some(true),
+        "false" => Some(false),
+        _ => None,
     };
-    match git(&["rev-parse", "--short=12", "HEAD"]) {
-        Some(commit) => {
-            let dirty =
-                git(&["status", "--porcelain", "--untracked-files=no"]).map(|s| !s.is_empty());
-            (commit, dirty)
-        }
-        None => ("unknown".into(), None),
-    }
+    (env!("NAVBRIDGE_BUILD_COMMIT").to_string(), dirty)
 }
 
 /// A segment that starts at episode `from` under `cfg`, on `scenarios` (the
 /// worlds the run loaded from it, so the hashes are of what trains).
 pub(crate) fn start_segment(cfg: &TrainConfig, scenarios: &[Scenario], from: u64) -> Segment {
-    let (commit, dirty) = checkout();
+    let (commit, dirty) = build_commit();
     Segment {
         commit,
         dirty,
@@ -196,5 +187,22 @@ mod tests {
             legacy_segment("not toml [", 3).config,
             serde_json::Value::Null
         );
+    }
+
+    /// The card's commit is the one the binary was built from: a commit of
+    /// this repository (the tests run from a checkout; CI's is clean).
+    #[test]
+    fn the_build_commit_is_a_commit_of_this_repository() {
+        let (commit, dirty) = build_commit();
+        let out = std::process::Command::new("git")
+            .args(["cat-file", "-t", &commit])
+            .output()
+            .expect("git runs");
+        assert_eq!(
+            String::from_utf8_lossy(&out.stdout).trim(),
+            "commit",
+            "{commit} is not a commit here"
+        );
+        assert!(dirty.is_some(), "built in a checkout, so dirty is known");
     }
 }

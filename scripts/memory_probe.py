@@ -41,6 +41,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--policy", required=True)
     ap.add_argument("--envs", default="I,II,III,IV")
+    ap.add_argument("--scenario", action="append", default=[],
+                    help="a scenario file instead of the built-in envs, as eval --scenario; repeat for several")
     ap.add_argument("--episodes", type=int, default=100, help="per environment")
     ap.add_argument("--seed", type=int, default=0, help="evaluation seed, as eval --seed")
     ap.add_argument("--realism", default="px4-like")
@@ -49,13 +51,14 @@ def main():
     ap.add_argument("--check-against", help="an eval --json of the same episodes: K = 0 must match it")
     ap.add_argument("--json")
     a = ap.parse_args()
-    envs = a.envs.split(",")
+    envs = a.scenario or a.envs.split(",")
     policy = navbridge.Policy.load(a.policy)
     out = {"policy": a.policy, "seed": a.seed, "realism": a.realism, "episodes_per_env": a.episodes, "rows": []}
     for k in [int(x) for x in a.every.split(",")]:
         counts = {}
         for row, e in enumerate(envs):
-            env = navbridge.make_env(e, realism=a.realism)
+            env = (navbridge.make_env(scenario=e, realism=a.realism) if a.scenario
+                   else navbridge.make_env(e, realism=a.realism))
             oc = [fly(env, policy, navbridge.eval_episode_seed(a.seed, row, i), k) for i in range(a.episodes)]
             counts[e] = {o: oc.count(o) for o in ("success", "collision", "trapped")}
             env.close()
@@ -70,8 +73,8 @@ def main():
         if k == 0 and a.check_against:
             with open(a.check_against) as f:
                 ref = json.load(f)
-            for row in ref["envs"]:
-                got = counts[row["env"]]["success"] / a.episodes
+            for e, row in zip(envs, ref["envs"]):
+                got = counts[e]["success"] / a.episodes
                 assert abs(got - row["success_rate"]) < 1e-9, (row["env"], got, row["success_rate"])
             print("K=0 matches", a.check_against)
     if a.json:

@@ -33,11 +33,19 @@ fn main() {
     println!("cargo:rustc-env=NAVBRIDGE_BUILD_DIRTY={dirty}");
     // Again when the commit moves (HEAD, its branch, the index a commit
     // rewrites) or the sources change (dirty); not for docs or results.
-    if let Some(dir) = git(&["rev-parse", "--git-dir"]) {
-        println!("cargo:rerun-if-changed={dir}/HEAD");
-        println!("cargo:rerun-if-changed={dir}/index");
-        if let Some(head) = git(&["symbolic-ref", "-q", "HEAD"]) {
-            println!("cargo:rerun-if-changed={dir}/{head}");
+    // `--git-path` finds them in a worktree too; only files that exist are
+    // named, since cargo reruns a build script for a missing one every time
+    // (a branch whose ref is packed has no file of its own).
+    let head_ref = git(&["symbolic-ref", "-q", "HEAD"]);
+    let names = ["HEAD", "index", "packed-refs"]
+        .into_iter()
+        .map(str::to_string)
+        .chain(head_ref);
+    for name in names {
+        if let Some(path) = git(&["rev-parse", "--git-path", &name]) {
+            if std::path::Path::new(&path).exists() {
+                println!("cargo:rerun-if-changed={path}");
+            }
         }
     }
     for p in ["src", "Cargo.toml", "Cargo.lock", "build.rs"] {

@@ -21,7 +21,7 @@ import argparse
 import json
 
 import navbridge
-from wire_vs_harness import wilson  # the one Wilson interval of scripts/
+from wire_vs_harness import OUTCOMES, wilson
 
 
 def fly(env, policy, seed, every):
@@ -60,7 +60,7 @@ def main():
             env = (navbridge.make_env(scenario=e, realism=a.realism) if a.scenario
                    else navbridge.make_env(e, realism=a.realism))
             oc = [fly(env, policy, navbridge.eval_episode_seed(a.seed, row, i), k) for i in range(a.episodes)]
-            counts[e] = {o: oc.count(o) for o in ("success", "collision", "trapped")}
+            counts[e] = {o: oc.count(o) for o in OUTCOMES}
             env.close()
         n = a.episodes * len(envs)
         s = sum(c["success"] for c in counts.values())

@@ -9,6 +9,7 @@ Reports written before the intervals existed carry rates and episode
 counts; rates are counts / episodes, so the counts are recovered exactly.
 
     python3 scripts/results_ci.py table1     # Table I (sparse worlds), ours beside the paper's
+    python3 scripts/results_ci.py table1 "ours FRSVG(0)=results/x.json" ...   # the same from any eval reports
     python3 scripts/results_ci.py reactive   # the reactive baseline, per environment
     python3 scripts/results_ci.py sweeps     # density and scale (Fig. 10 / 11)
     python3 scripts/results_ci.py ablation   # Table II and the entropy bonus
@@ -80,8 +81,10 @@ PAPER = {
 }
 
 
-def table1() -> str:
-    ours = [
+def table1(ours: list[tuple[str, dict]] | None = None) -> str:
+    """Table I, the paper's columns beside `ours` ((header, report) pairs);
+    by default the sparse worlds' columns."""
+    ours = ours or [
         ("our DDPG", load("main-env/ddpg.json")),
         ("our RSVG(0)", load("main-env/rsvg0.json")),
         ("our FRSVG(0)", load("main-env/frsvg0.json")),
@@ -180,6 +183,13 @@ def main(argv: list[str]) -> int:
         return 0
     if len(argv) == 3 and argv[0] == "ci":
         print(cell({"episodes": int(argv[2]), "x_rate": float(argv[1])}, "x"))
+        return 0
+    if len(argv) > 1 and argv[0] == "table1":
+        cols = [c.partition("=") for c in argv[1:]]
+        if any(not sep for _, sep, _ in cols):
+            print("table1 NAME=REPORT.json ...: each column as its header, '=', an eval --json file", file=sys.stderr)
+            return 2
+        print(table1([(name, json.loads(Path(path).read_text())) for name, _, path in cols]))
         return 0
     if len(argv) != 1 or argv[0] not in what:
         print(__doc__, file=sys.stderr)

@@ -9,6 +9,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+use crate::bug::Bug;
 use crate::env::{EnvConfig, EpisodeSpec};
 use crate::error::InputError;
 use crate::observation::Observation;
@@ -48,6 +49,9 @@ pub const BUNDLED_POLICY: &str = crate::policy::BUNDLED_PATH;
 pub enum Kind {
     /// The reactive baseline (no learning, no memory).
     Reactive,
+    /// The Bug baseline: the reactive rule plus boundary following, with
+    /// four numbers of memory (no learning).
+    Bug,
     /// A learned policy from --policy FILE.
     Policy,
     /// The oracle: plans on the whole map, follows its path (`eval` only).
@@ -59,6 +63,8 @@ pub enum Kind {
 pub enum Choice {
     /// The reactive baseline.
     Reactive,
+    /// The Bug baseline.
+    Bug,
     /// A policy file the user named.
     Policy(PathBuf),
     /// [`BUNDLED_POLICY`], built into the binary.
@@ -72,6 +78,8 @@ pub enum Choice {
 pub enum Flier {
     /// The reactive baseline.
     Reactive(Reactive),
+    /// The Bug baseline.
+    Bug(Bug),
     /// The oracle's planner and path follower (boxed: its tracker's state
     /// is large beside the reactive controller).
     Oracle(Box<oracle::Follower>),
@@ -91,23 +99,24 @@ impl Choice {
         match (kind, policy) {
             (None, None) => Ok(Choice::Bundled),
             (Some(Kind::Reactive), None) => Ok(Choice::Reactive),
+            (Some(Kind::Bug), None) => Ok(Choice::Bug),
             (Some(Kind::Oracle), None) => Ok(Choice::Oracle),
             (Some(Kind::Policy) | None, Some(p)) => Ok(Choice::Policy(p)),
             (Some(Kind::Policy), None) => Err(InputError::invalid(
                 "--controller",
                 "`policy` needs --policy FILE",
             )),
-            (Some(k @ (Kind::Reactive | Kind::Oracle)), Some(_)) => Err(InputError::invalid(
-                "--policy",
-                format!(
-                    "given with --controller {}",
-                    if k == Kind::Oracle {
-                        "oracle"
-                    } else {
-                        "reactive"
-                    }
-                ),
-            )),
+            (Some(k @ (Kind::Reactive | Kind::Bug | Kind::Oracle)), Some(_)) => {
+                let name = match k {
+                    Kind::Oracle => "oracle",
+                    Kind::Bug => "bug",
+                    _ => "reactive",
+                };
+                Err(InputError::invalid(
+                    "--policy",
+                    format!("given with --controller {name}"),
+                ))
+            }
         }
     }
 
@@ -116,6 +125,7 @@ impl Choice {
     pub fn load(&self, env: &EnvConfig) -> Result<Flier, PolicyError> {
         let (path, policy) = match self {
             Choice::Reactive => return Ok(Flier::Reactive(Reactive::for_env(env))),
+            Choice::Bug => return Ok(Flier::Bug(Bug::for_env(env))),
             Choice::Oracle => {
                 let f = oracle::Follower::for_env(env, OracleConfig::default());
                 return Ok(Flier::Oracle(Box::new(f)));
@@ -153,6 +163,7 @@ impl Flier {
     pub fn boxed(&self) -> Box<dyn Controller> {
         match self {
             Flier::Reactive(r) => Box::new(r.clone()),
+            Flier::Bug(b) => Box::new(b.clone()),
             Flier::Oracle(o) => o.clone(),
             Flier::Policy { policy, .. } => Box::new(Policy::clone(policy)),
         }
@@ -166,6 +177,7 @@ impl Flier {
                 (path.display().to_string(), policy.card().algorithm.clone())
             }
             Flier::Reactive(_) => ("reactive".to_string(), "reactive".to_string()),
+            Flier::Bug(_) => ("bug".to_string(), "bug".to_string()),
             Flier::Oracle(_) => ("oracle".to_string(), "oracle".to_string()),
         }
     }
@@ -173,7 +185,7 @@ impl Flier {
     /// The policy, if this is one.
     pub fn policy(&self) -> Option<&Policy> {
         match self {
-            Flier::Reactive(_) | Flier::Oracle(_) => None,
+            Flier::Reactive(_) | Flier::Bug(_) | Flier::Oracle(_) => None,
             Flier::Policy { policy, .. } => Some(&**policy),
         }
     }

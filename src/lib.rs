@@ -16,6 +16,7 @@
 #![warn(missing_docs)]
 
 pub mod bridge;
+pub mod bug;
 pub mod controller;
 pub mod demo;
 pub mod env;

@@ -97,32 +97,31 @@ impl Reactive {
         };
         level.min(band(r(1))).min(band(r(3)))
     }
-}
 
-impl Controller for Reactive {
-    fn reset(&mut self) {
-        self.speed_mps = 0.0;
+    /// The clearance of each azimuth plane, m ([`Reactive::clearance`]).
+    pub(crate) fn clearances(&self, obs: &Observation) -> [f32; AZIMUTHS_DEG.len()] {
+        std::array::from_fn(|a| self.clearance(obs, a))
     }
 
-    fn act(&mut self, obs: &Observation) -> Action {
+    /// Whether azimuth plane `i` is free: clear, with room for the body
+    /// beside it while turning into it (obstacle enlargement).
+    pub(crate) fn free(&self, clear: &[f32; AZIMUTHS_DEG.len()], i: usize) -> bool {
+        let n = clear.len();
+        let side = |j: Option<usize>| j.map_or(f32::INFINITY, |j| clear[j]);
+        clear[i] >= self.tuning.free_range_m
+            && side(i.checked_sub(1)).min(side((i + 1 < n).then_some(i + 1)))
+                >= self.tuning.side_range_m
+    }
+
+    /// Where to head, rad from the heading, and the clearance that way:
+    /// the free sector closest to the goal bearing.
+    fn choose(&self, obs: &Observation, clear: &[f32; AZIMUTHS_DEG.len()]) -> (f32, f32) {
         let goal = self.normalisation.goal(obs);
-        let turn_per_step = self.vehicle.max_turn_rate_rps * self.dt_s;
-        let clear: Vec<f32> = (0..AZIMUTHS_DEG.len())
-            .map(|a| self.clearance(obs, a))
-            .collect();
         let az: Vec<f32> = AZIMUTHS_DEG.iter().map(|d| d.to_radians()).collect();
         // Free sector closest to the goal bearing; the goal bearing itself if
         // the sectors on both sides of it are free.
         let bearing = goal.horizontal_rad;
-        // A sector is free when it is clear and its neighbours leave room
-        // for the body while turning into it (obstacle enlargement).
-        let n = az.len();
-        let side = |j: Option<usize>| j.map_or(f32::INFINITY, |j| clear[j]);
-        let free = |i: usize| {
-            clear[i] >= self.tuning.free_range_m
-                && side(i.checked_sub(1)).min(side((i + 1 < n).then_some(i + 1)))
-                    >= self.tuning.side_range_m
-        };
+        let free = |i: usize| self.free(clear, i);
         let mut best: Option<(f32, usize)> = None;
         for (i, &a) in az.iter().enumerate() {
             if free(i) {
@@ -132,7 +131,7 @@ impl Controller for Reactive {
                 }
             }
         }
-        let (steer_to, ahead_clear) = match best {
+        match best {
             Some((_, i)) => {
                 let lo = (0..az.len()).rev().find(|&j| az[j] <= bearing);
                 let hi = (0..az.len()).find(|&j| az[j] >= bearing);
@@ -155,7 +154,21 @@ impl Controller for Reactive {
                     0.0,
                 )
             }
-        };
+        }
+    }
+
+    /// The action that turns towards `steer_to` (rad from the heading) at
+    /// the fastest speed that can still stop inside `ahead_clear` (m),
+    /// climbing towards the goal's altitude, away from ground and ceiling.
+    pub(crate) fn drive(
+        &mut self,
+        obs: &Observation,
+        clear: &[f32; AZIMUTHS_DEG.len()],
+        steer_to: f32,
+        ahead_clear: f32,
+    ) -> Action {
+        let goal = self.normalisation.goal(obs);
+        let turn_per_step = self.vehicle.max_turn_rate_rps * self.dt_s;
         let steer = (steer_to / turn_per_step).clamp(-1.0, 1.0);
         // Speed: the fastest speed from which we can still stop inside the
         // clearance of where we are heading (and of what is straight ahead),
@@ -197,6 +210,18 @@ impl Controller for Reactive {
             climb = 0.0;
         }
         [steer, throttle, climb]
+    }
+}
+
+impl Controller for Reactive {
+    fn reset(&mut self) {
+        self.speed_mps = 0.0;
+    }
+
+    fn act(&mut self, obs: &Observation) -> Action {
+        let clear = self.clearances(obs);
+        let (steer_to, ahead_clear) = self.choose(obs, &clear);
+        self.drive(obs, &clear, steer_to, ahead_clear)
     }
 
     fn name(&self) -> String {

@@ -19,11 +19,11 @@ ControllerLike = Any
 def controller_spec(controller: ControllerLike) -> dict[str, Any] | None:
     """The Rust controller a value names, as the core's JSON spec, or None
     for a Python callable: None or "bundled" (the bundled FRSVG(0)),
-    "reactive", a :class:`navbridge.Policy`, or a policy file path."""
+    "reactive", "bug", a :class:`navbridge.Policy`, or a policy file path."""
     if controller is None or controller == "bundled":
         return {"kind": "bundled"}
-    if controller == "reactive":
-        return {"kind": "reactive"}
+    if controller in ("reactive", "bug"):
+        return {"kind": controller}
     if isinstance(controller, Policy):
         if controller.is_bundled:
             return {"kind": "bundled"}
@@ -33,7 +33,7 @@ def controller_spec(controller: ControllerLike) -> dict[str, Any] | None:
     if callable(controller) or callable(getattr(controller, "act", None)):
         return None
     raise TypeError(
-        f"invalid controller: {controller!r}: expected None, 'bundled', 'reactive', "
+        f"invalid controller: {controller!r}: expected None, 'bundled', 'reactive', 'bug', "
         "a navbridge.Policy, a policy file, or a callable obs -> action"
     )
 
@@ -96,7 +96,7 @@ def evaluate(
     """Scores a controller with ``navbridge eval``'s harness on its seeds and
     returns the same report as ``navbridge eval --json`` (as a dict).
 
-    ``controller``: None / "bundled" (the bundled FRSVG(0)), "reactive", a
+    ``controller``: None / "bundled" (the bundled FRSVG(0)), "reactive", "bug", a
     :class:`navbridge.Policy` or a policy file (these run in Rust on all
     cores, or ``threads``), or any Python object that maps a (38,) float32
     observation to 3 actions: a callable, or an object with ``act(obs)``;

@@ -182,7 +182,7 @@ def draw(out: Path, results: list[dict[str, Any]]) -> list[Path]:
 def arguments(argv: Sequence[str] | None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(prog="python -m navbridge.sweep", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", required=True, type=Path, help="output directory (resumed if it holds this sweep)")
-    ap.add_argument("--controller", default="bundled", help="bundled (default), reactive, or a policy file")
+    ap.add_argument("--controller", default="bundled", help="bundled (default), reactive, bug, or a policy file")
     ap.add_argument("--envs", default="I,II,III,IV", help="environments, comma separated")
     ap.add_argument("--scenario", action="append", default=[], help="scenario file instead of --envs (repeatable)")
     ap.add_argument("--episodes", type=int, default=100, help="episodes per environment and point")

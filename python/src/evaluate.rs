@@ -25,6 +25,7 @@ use crate::options::Setup;
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 enum ControllerSpec {
     Reactive,
+    Bug,
     Bundled,
     Policy { path: PathBuf },
 }
@@ -49,6 +50,7 @@ impl Plan {
             serde_json::from_str(spec_json).map_err(|e| bad_arg("controller", e))?;
         let choice = match spec {
             ControllerSpec::Reactive => Choice::Reactive,
+            ControllerSpec::Bug => Choice::Bug,
             ControllerSpec::Bundled => Choice::Bundled,
             ControllerSpec::Policy { path } => Choice::Policy(path),
         };
@@ -58,13 +60,13 @@ impl Plan {
                 path,
                 policy: Box::new(policy.with_execution(execution)),
             }),
-            Flier::Reactive(_) if execution != Execution::Mean => Err(bad_arg(
+            Flier::Reactive(_) | Flier::Bug(_) if execution != Execution::Mean => Err(bad_arg(
                 "execution",
                 format!(
-                    "`{execution}` needs a policy: the reactive controller has no distribution"
+                    "`{execution}` needs a policy: the reactive and bug controllers have no distribution"
                 ),
             )),
-            reactive => Ok(reactive),
+            rule => Ok(rule),
         }
     }
 

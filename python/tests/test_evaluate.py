@@ -13,6 +13,7 @@ def test_evaluate_equals_the_cli_json(cli_eval, root) -> None:
     args = ("--envs", "I,IV", "--episodes", "4", "--seed", "9", "--density", "1.5")
     kw = dict(envs="I,IV", episodes=4, seed=9, density=1.5)
     assert navbridge.evaluate("reactive", **kw) == cli_eval("--controller", "reactive", *args)
+    assert navbridge.evaluate("bug", **kw) == cli_eval("--controller", "bug", *args)
     assert navbridge.evaluate(None, **kw) == cli_eval(*args)
     policy = str(root / "policies" / "frsvg0.safetensors")
     cli = cli_eval("--policy", policy, *args)
@@ -85,6 +86,8 @@ def test_bad_evaluations_raise(tmp_path) -> None:
         navbridge.evaluate("reactive", episodes=0)
     with pytest.raises(ValueError, match="execution"):
         navbridge.evaluate("reactive", episodes=1, execution="sample")
+    with pytest.raises(ValueError, match="execution"):
+        navbridge.evaluate("bug", episodes=1, execution="sample")
     with pytest.raises(ValueError, match="realism"):
         navbridge.evaluate("reactive", episodes=1, realism="noisy")
     with pytest.raises(FileNotFoundError, match="nope"):

@@ -240,7 +240,7 @@ impl Controller for Follower {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use std::sync::Arc;
 
     use super::*;
@@ -251,7 +251,7 @@ mod tests {
 
     /// A U of 40 m tall walls, open towards the start, the goal behind its
     /// bottom: a dead end 40 m wide and 30 m deep, taller than the band.
-    fn u_trap() -> (Arc<World>, EpisodeSpec) {
+    pub(crate) fn u_trap() -> (Arc<World>, EpisodeSpec) {
         let wall = |x, y, hx, hy| {
             Obstacle::cuboid_on_ground(x, y, 0.0, [hx, hy, 20.0], FamilyKind::Wall, 0)
         };
@@ -271,7 +271,7 @@ mod tests {
 
     /// Flies `c` through `spec` in `world` (run_episode would reload the
     /// spec's world): the outcome and the distance flown.
-    fn fly(
+    pub(crate) fn fly(
         env: &mut Env,
         c: &mut dyn Controller,
         world: &Arc<World>,

@@ -9,7 +9,7 @@
 //! tracker for a vehicle under realism).
 
 mod band;
-mod follow;
+pub(crate) mod follow;
 mod grid;
 mod search;
 mod track;

@@ -21,7 +21,8 @@ import argparse
 import json
 
 import navbridge
-from wire_vs_harness import OUTCOMES, wilson
+from results_ci import wilson95
+from wire_vs_harness import OUTCOMES
 
 
 def fly(env, policy, seed, every):
@@ -65,7 +66,7 @@ def main():
         n = a.episodes * len(envs)
         s = sum(c["success"] for c in counts.values())
         coll = sum(c["collision"] for c in counts.values())
-        lo, hi = wilson(s, n)
+        lo, hi = wilson95(s, n)
         out["rows"].append({"every": k, "envs": counts, "success": s, "collision": coll, "episodes": n})
         per = " ".join(f"{e} {100 * counts[e]['success'] / a.episodes:.0f}%" for e in envs)
         print(f"K={k:>3}: success {100 * s / n:.2f} % [{100 * lo:.1f}, {100 * hi:.1f}], "

@@ -30,7 +30,6 @@ from __future__ import annotations
 import argparse
 import shlex
 import json
-import math
 import os
 import re
 import signal
@@ -42,19 +41,10 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from results_ci import wilson95
+
 ROOT = Path(__file__).resolve().parent.parent
 OUTCOMES = ("success", "collision", "trapped")
-
-
-def wilson(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
-    """Wilson score interval of k successes in n trials."""
-    if n == 0:
-        return (0.0, 1.0)
-    p = k / n
-    d = 1 + z * z / n
-    c = (p + z * z / (2 * n)) / d
-    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return (max(0.0, c - h), min(1.0, c + h))
 
 
 def has_flag(binary: str, sub: str, flag: str) -> bool:
@@ -192,7 +182,7 @@ def summarise(a, eps: list[dict]) -> dict:
     rows = {}
     for side in ("harness", "wire"):
         k = sum(e[side] == "success" for e in flown)
-        lo, hi = wilson(k, n)
+        lo, hi = wilson95(k, n)
         rows[side] = {"episodes": n, "success": k, "success_rate": k / n if n else 0.0,
                       "wilson95": [lo, hi],
                       "outcomes": {o: sum(e[side] == o for e in flown) for o in sorted({e[side] for e in flown})}}

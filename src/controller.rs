@@ -215,6 +215,13 @@ mod tests {
         assert!(e.to_string().contains("--controller"), "{e}");
         let e = Choice::from_flags(Some(Kind::Reactive), p()).unwrap_err();
         assert!(e.to_string().contains("--policy"), "{e}");
+        assert_eq!(
+            Choice::from_flags(Some(Kind::Bug), None).unwrap(),
+            Choice::Bug
+        );
+        let e = Choice::from_flags(Some(Kind::Bug), p()).unwrap_err();
+        assert!(e.to_string().contains("--controller bug"), "{e}");
+        assert!(Choice::Bug.check_flies_blind().is_ok());
     }
 
     #[test]
@@ -224,6 +231,8 @@ mod tests {
         assert_eq!(c.name(), "reactive");
         let names = Choice::Reactive.load(&env).unwrap().report_names();
         assert_eq!(names, ("reactive".into(), "reactive".into()));
+        let names = Choice::Bug.load(&env).unwrap().report_names();
+        assert_eq!(names, ("bug".into(), "bug".into()));
         let names = Choice::Bundled.load(&env).unwrap().report_names();
         assert_eq!(names, (BUNDLED_POLICY.into(), "frsvg0".into()));
     }

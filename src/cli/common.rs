@@ -142,7 +142,7 @@ impl RealismArg {
 /// Which controller flies (default: the bundled FRSVG(0) policy).
 #[derive(clap::Args, Debug, Clone)]
 pub struct ControllerArgs {
-    /// Controller: reactive, policy or oracle (`eval` only) (default: the
+    /// Controller: reactive, bug, policy or oracle (`eval` only) (default: the
     /// bundled FRSVG(0), policies/frsvg0.safetensors as built into this binary).
     #[arg(long, value_enum)]
     pub controller: Option<Kind>,

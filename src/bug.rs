@@ -3,9 +3,10 @@
 //! progress, and when it stops making progress, follows the obstacle's
 //! boundary with the obstacle on one side until the goal is nearer than
 //! where it started following and the way to the goal is open. It sees
-//! exactly what the policies see (the observation), and remembers four
-//! numbers: its mode, the side it follows, the distance to the goal where
-//! it began following, and its best distance so far. It is the
+//! exactly what the policies see (the observation), and remembers five
+//! numbers: its mode and how many steps it has been in it, the side it
+//! follows, the distance to the goal where it began following, and its
+//! best distance so far. It is the
 //! memory-using counterpart of [`Reactive`]: what a few numbers of memory
 //! buy on the same observation, so the gap between the two is the value
 //! of memory that a recurrent policy can aim for.

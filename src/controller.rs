@@ -50,7 +50,7 @@ pub enum Kind {
     /// The reactive baseline (no learning, no memory).
     Reactive,
     /// The Bug baseline: the reactive rule plus boundary following, with
-    /// four numbers of memory (no learning).
+    /// five numbers of memory (no learning).
     Bug,
     /// A learned policy from --policy FILE.
     Policy,

@@ -13,8 +13,8 @@
 
 use crate::controller::Controller;
 use crate::env::EnvConfig;
-use crate::observation::{Normalisation, Observation};
-use crate::reactive::Reactive;
+use crate::observation::Observation;
+use crate::reactive::{right_is_more_open, Reactive};
 use crate::sensing::AZIMUTHS_DEG;
 use crate::vehicle::Action;
 
@@ -74,7 +74,6 @@ enum Mode {
 #[derive(Debug, Clone)]
 pub struct Bug {
     reactive: Reactive,
-    normalisation: Normalisation,
     mode: Mode,
     best_m: f32,
 }
@@ -84,7 +83,6 @@ impl Bug {
     pub fn for_env(env: &EnvConfig) -> Self {
         Bug {
             reactive: Reactive::for_env(env),
-            normalisation: env.normalisation.clone(),
             mode: Mode::ToGoal { stalled: 0 },
             best_m: f32::INFINITY,
         }
@@ -133,7 +131,8 @@ impl Bug {
 
     /// Moves between modes on this step's observation.
     fn update_mode(&mut self, obs: &Observation, clear: &[f32; AZIMUTHS_DEG.len()]) {
-        let d = self.normalisation.goal(obs).distance_m;
+        let goal = self.reactive.goal(obs);
+        let d = goal.distance_m;
         let progressed = d < self.best_m - PROGRESS_M;
         if progressed {
             self.best_m = d;
@@ -144,9 +143,7 @@ impl Bug {
                 if stalled >= STALL_STEPS {
                     // Follow the side that is more open, as the reactive rule
                     // turns when boxed in.
-                    let left: f32 = clear[..3].iter().sum();
-                    let right: f32 = clear[4..].iter().sum();
-                    let side = if right >= left {
+                    let side = if right_is_more_open(clear) {
                         Side::Left
                     } else {
                         Side::Right
@@ -161,7 +158,6 @@ impl Bug {
                 }
             }
             Mode::Follow { side, hit_m, steps } => {
-                let goal = self.normalisation.goal(obs);
                 let free = Bug::free_towards_goal(goal.horizontal_rad, clear);
                 let nearer = d - free.min(d) < self.best_m.min(hit_m) - LEAVE_GAIN_M;
                 if nearer && (free >= 7.0 || free >= d) {

@@ -107,14 +107,10 @@ impl Choice {
                 "`policy` needs --policy FILE",
             )),
             (Some(k @ (Kind::Reactive | Kind::Bug | Kind::Oracle)), Some(_)) => {
-                let name = match k {
-                    Kind::Oracle => "oracle",
-                    Kind::Bug => "bug",
-                    _ => "reactive",
-                };
+                let name = clap::ValueEnum::to_possible_value(&k).map(|v| v.get_name().to_owned());
                 Err(InputError::invalid(
                     "--policy",
-                    format!("given with --controller {name}"),
+                    format!("given with --controller {}", name.unwrap_or_default()),
                 ))
             }
         }

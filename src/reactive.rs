@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::controller::Controller;
 use crate::env::EnvConfig;
-use crate::observation::{Normalisation, Observation};
+use crate::observation::{GoalVector, Normalisation, Observation};
 use crate::sensing::{beam_index, AZIMUTHS_DEG};
 use crate::vehicle::{wrap_angle, Action, VehicleConfig};
 
@@ -98,6 +98,11 @@ impl Reactive {
         level.min(band(r(1))).min(band(r(3)))
     }
 
+    /// The goal vector read back from an observation.
+    pub(crate) fn goal(&self, obs: &Observation) -> GoalVector {
+        self.normalisation.goal(obs)
+    }
+
     /// The clearance of each azimuth plane, m ([`Reactive::clearance`]).
     pub(crate) fn clearances(&self, obs: &Observation) -> [f32; AZIMUTHS_DEG.len()] {
         std::array::from_fn(|a| self.clearance(obs, a))
@@ -147,10 +152,9 @@ impl Reactive {
             }
             None => {
                 // Boxed in: turn hard towards the more open side and stop.
-                let left: f32 = clear[..3].iter().sum();
-                let right: f32 = clear[4..].iter().sum();
                 (
-                    if right >= left { 1.0 } else { -1.0 } * std::f32::consts::FRAC_PI_2,
+                    if right_is_more_open(clear) { 1.0 } else { -1.0 }
+                        * std::f32::consts::FRAC_PI_2,
                     0.0,
                 )
             }
@@ -211,6 +215,14 @@ impl Reactive {
         }
         [steer, throttle, climb]
     }
+}
+
+/// Whether the planes right of straight ahead are, together, at least as
+/// clear as those left of it: the side to turn to when boxed in.
+pub(crate) fn right_is_more_open(clear: &[f32; AZIMUTHS_DEG.len()]) -> bool {
+    let left: f32 = clear[..3].iter().sum();
+    let right: f32 = clear[4..].iter().sum();
+    right >= left
 }
 
 impl Controller for Reactive {

@@ -10,7 +10,7 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::error::InputError;
-use crate::observation::{GoalVector, Normalisation, Observation, RangeScan};
+use crate::observation::{BodyVelocity, GoalVector, Layout, Normalisation, Observation, RangeScan};
 use crate::realism::flight::Realistic;
 use crate::realism::{Preset, Realism, RealismSpec};
 use crate::reward::{RewardConfig, RewardTerms, StepFacts};
@@ -36,6 +36,11 @@ pub struct EnvConfig {
     pub sensor: SensorConfig,
     /// How ranges and the goal vector are scaled into the policy's input.
     pub normalisation: Normalisation,
+    /// Which prefix of the observation a network trained here reads (1:
+    /// ranges and goal, 2: and the velocity; `observation.rs`). Layout 1
+    /// unless asked, so that every committed config trains what it did.
+    #[serde(skip_serializing_if = "is_layout_1")]
+    pub observation_layout: Layout,
     /// Weights of the reward's terms (paper, eq. 8-11; docs/reward.md).
     pub reward: RewardConfig,
     /// The `[realism]` table: a preset and overrides (docs/realism.md);
@@ -53,6 +58,7 @@ impl Default for EnvConfig {
             vehicle: VehicleConfig::default(),
             sensor: SensorConfig::default(),
             normalisation: Normalisation::default(),
+            observation_layout: Layout::default(),
             reward: RewardConfig::default(),
             realism: RealismSpec::default(),
         }
@@ -115,6 +121,10 @@ impl EnvConfig {
             "env.normalisation.distance_scale_m",
             self.normalisation.distance_scale_m,
         )?;
+        pos(
+            "env.normalisation.velocity_scale_mps",
+            self.normalisation.velocity_scale_mps,
+        )?;
         self.realism()
             .validated(self.vehicle.max_speed_mps, self.dt_s)?;
         if self.max_time_s / self.dt_s > 1e6 {
@@ -125,6 +135,10 @@ impl EnvConfig {
         }
         Ok(self)
     }
+}
+
+fn is_layout_1(l: &Layout) -> bool {
+    *l == Layout::Goal
 }
 
 /// How an episode stands after a step.
@@ -540,13 +554,22 @@ impl Env {
             self.state.heading,
             &mut self.scratch,
         );
-        let (scan, position, heading) = match self.realistic.as_mut() {
+        let (scan, position, heading, velocity) = match self.realistic.as_mut() {
             Some(r) => r.sense(&self.last_scan, &self.state, dt),
-            None => (self.last_scan, self.state.position, self.state.heading),
+            None => (
+                self.last_scan,
+                self.state.position,
+                self.state.heading,
+                BodyVelocity {
+                    forward_mps: self.state.speed,
+                    right_mps: 0.0,
+                    up_mps: self.state.climb,
+                },
+            ),
         };
         let goal = GoalVector::new(&position, heading, &self.spec.goal)
             .expect("simulated state is finite");
-        self.config.normalisation.observe(&scan, &goal)
+        self.config.normalisation.observe(&scan, &goal, &velocity)
     }
 
     /// Flies one action for one time step: moves the vehicle, checks the swept
@@ -726,10 +749,58 @@ mod tests {
         std::fs::write(&p, "dt_s = -1.0\n").unwrap();
         let e = EnvConfig::load(Some(&p)).unwrap_err().to_string();
         assert!(e.contains("env.dt_s"), "{e}");
+        std::fs::write(&p, "observation_layout = 3\n").unwrap();
+        let e = EnvConfig::load(Some(&p)).unwrap_err().to_string();
+        assert!(
+            e.contains("observation_layout") && e.contains("layout 3"),
+            "{e}"
+        );
+        std::fs::write(&p, "observation_layout = 2\n").unwrap();
+        let c = EnvConfig::load(Some(&p)).unwrap();
+        assert_eq!(c.observation_layout, Layout::Velocity);
+        std::fs::write(&p, "[normalisation]\nvelocity_scale_mps = 0.0\n").unwrap();
+        let e = EnvConfig::load(Some(&p)).unwrap_err().to_string();
+        assert!(e.contains("env.normalisation.velocity_scale_mps"), "{e}");
         let e = EnvConfig::load(Some(&dir.path().join("missing.toml")))
             .unwrap_err()
             .to_string();
         assert!(e.contains("missing.toml"), "{e}");
+    }
+
+    /// Layout 2's velocity is the vehicle's own: ideal, the commanded speed
+    /// at once; with px4-like's lag, behind it; in both, straight ahead.
+    #[test]
+    fn the_observation_carries_the_vehicle_velocity() {
+        let world = Arc::new(World::empty([500.0, 500.0], 100.0));
+        let spec = EpisodeSpec {
+            start: Point3::new(0.0, 0.0, 10.0),
+            goal: Point3::new(200.0, 0.0, 10.0),
+            ..EpisodeSpec::default()
+        };
+        let forward = |preset: Preset| {
+            let mut cfg = EnvConfig::default();
+            cfg.realism.preset = Some(preset);
+            cfg.realism.wind_mps = Some(0.0);
+            cfg.realism.gust_mps = Some(0.0);
+            let mut env = Env::paper(cfg, &[EnvKind::I], Knobs::default()).unwrap();
+            let o = env.reset_in(Arc::clone(&world), spec.clone());
+            assert_eq!(o.0[Layout::Goal.width()..], [0.0; 3], "{preset:?}: at rest");
+            let o = env.step([0.0, 1.0, 0.0]).unwrap().observation;
+            let v = env.config().normalisation.velocity_scale_mps;
+            (o.0[38] * v, o.0[39] * v, env.state().speed)
+        };
+        let (ideal, right, speed) = forward(Preset::Ideal);
+        assert!(
+            (ideal - speed).abs() < 1e-5 && ideal > 0.5,
+            "{ideal} {speed}"
+        );
+        assert_eq!(right, 0.0);
+        let (lagged, right, speed) = forward(Preset::Px4Like);
+        assert!(lagged > 0.1 && lagged < ideal, "{lagged} against {ideal}");
+        assert!(
+            (lagged - speed).abs() < 0.3 && right.abs() < 0.3,
+            "{lagged} {right} {speed}"
+        );
     }
 
     #[test]

@@ -2,26 +2,93 @@
 //! geometry into the normalised vector a controller sees, whether the ranges
 //! came from the simulator's ray casts or from DISTANCE_SENSOR messages.
 //!
-//! Layout (version [`LAYOUT_VERSION`], [`OBS_DIM`] = 38 floats):
+//! The vector ([`OBS_DIM`] = 41 floats) is the newest layout; layouts only
+//! ever append, so a policy of an older [`Layout`] reads the first
+//! [`Layout::width`] floats of it and flies unchanged:
 //!
-//! | index  | value                                   | normalised to              |
-//! |--------|-----------------------------------------|----------------------------|
-//! | 0..35  | beam ranges psi (sensing.rs order)      | range / range_max in [0, 1]|
-//! | 35     | d7, distance to the goal                | d / (d + distance_scale) in [0, 1) |
-//! | 36     | phi_v, vertical angle to the goal       | phi_v / π in [-0.5, 0.5]   |
-//! | 37     | phi_h, goal bearing minus heading       | phi_h / π in [-1, 1]       |
+//! | index  | value                                   | normalised to              | layout |
+//! |--------|-----------------------------------------|----------------------------|--------|
+//! | 0..35  | beam ranges psi (sensing.rs order)      | range / range_max in [0, 1]| 1 |
+//! | 35     | d7, distance to the goal                | d / (d + distance_scale) in [0, 1) | 1 |
+//! | 36     | phi_v, vertical angle to the goal       | phi_v / π in [-0.5, 0.5]   | 1 |
+//! | 37     | phi_h, goal bearing minus heading       | phi_h / π in [-1, 1]       | 1 |
+//! | 38     | velocity forward (along the heading)    | v / velocity_scale in [-2, 2] | 2 |
+//! | 39     | velocity to the right                   | v / velocity_scale in [-2, 2] | 2 |
+//! | 40     | velocity up                             | v / velocity_scale in [-2, 2] | 2 |
+//!
+//! Layout 2 exists because under a velocity loop's lag (px4-like) the
+//! vehicle's motion is not what the policy last asked for, and every
+//! autopilot reports it (LOCAL_POSITION_NED); docs/learning.md.
 
-use nalgebra::Point3;
+use nalgebra::{Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::vehicle::wrap_angle;
 
 /// Range beams per scan: 7 azimuths x 5 elevations (see `sensing`).
 pub const NUM_BEAMS: usize = 35;
-/// Width of the observation vector.
-pub const OBS_DIM: usize = NUM_BEAMS + 3;
-/// Version of the layout above; recorded in policy cards.
-pub const LAYOUT_VERSION: u32 = 1;
+/// Width of the observation vector: the newest layout's.
+pub const OBS_DIM: usize = NUM_BEAMS + 6;
+
+/// Which prefix of the observation a network reads; recorded in policy
+/// cards as `layout_version` and chosen for training by
+/// `env.observation_layout`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(try_from = "u32", into = "u32")]
+pub enum Layout {
+    /// Ranges and the goal vector (38 floats): every policy before layout 2.
+    #[default]
+    Goal,
+    /// Layout 1 and the vehicle's body-frame velocity (41 floats).
+    Velocity,
+}
+
+impl Layout {
+    /// The newest layout: the one [`Observation`] holds in full.
+    pub const NEWEST: Layout = Layout::Velocity;
+
+    /// The number recorded in cards and configs.
+    pub fn version(self) -> u32 {
+        match self {
+            Layout::Goal => 1,
+            Layout::Velocity => 2,
+        }
+    }
+
+    /// Floats of the observation that this layout reads.
+    pub fn width(self) -> usize {
+        match self {
+            Layout::Goal => NUM_BEAMS + 3,
+            Layout::Velocity => NUM_BEAMS + 6,
+        }
+    }
+
+    /// The layout of `version`, if this build knows it.
+    pub fn from_version(version: u32) -> Option<Layout> {
+        [Layout::Goal, Layout::Velocity]
+            .into_iter()
+            .find(|l| l.version() == version)
+    }
+}
+
+impl TryFrom<u32> for Layout {
+    type Error = String;
+
+    fn try_from(v: u32) -> Result<Self, Self::Error> {
+        Layout::from_version(v).ok_or_else(|| {
+            format!(
+                "observation layout {v} is not one this build knows (1 or {})",
+                Layout::NEWEST.version()
+            )
+        })
+    }
+}
+
+impl From<Layout> for u32 {
+    fn from(l: Layout) -> u32 {
+        l.version()
+    }
+}
 
 /// Why a reading cannot become an observation.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -146,6 +213,32 @@ impl GoalVector {
     }
 }
 
+/// The vehicle's velocity in its own frame: what layout 2 appends.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct BodyVelocity {
+    /// Along the heading, m/s.
+    pub forward_mps: f32,
+    /// To the right of the heading, m/s.
+    pub right_mps: f32,
+    /// Up, m/s.
+    pub up_mps: f32,
+}
+
+impl BodyVelocity {
+    /// The world-frame velocity `v` (north, east, up) seen from `heading`.
+    pub fn from_world(v: &Vector3<f32>, heading: f32) -> Result<Self, ObservationError> {
+        if !(v.iter().all(|x| x.is_finite()) && heading.is_finite()) {
+            return Err(ObservationError::NotFinite { what: "velocity" });
+        }
+        let (s, c) = heading.sin_cos();
+        Ok(BodyVelocity {
+            forward_mps: v.x * c + v.y * s,
+            right_mps: -v.x * s + v.y * c,
+            up_mps: v.z,
+        })
+    }
+}
+
 /// How observations are normalised; recorded in every policy card.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -154,6 +247,9 @@ pub struct Normalisation {
     pub range_max_m: f32,
     /// The goal distance d maps to d / (d + distance_scale_m).
     pub distance_scale_m: f32,
+    /// Layout 2's velocities are divided by this, m/s (the vehicle's top
+    /// speed by default); absent in cards from before layout 2.
+    pub velocity_scale_mps: f32,
 }
 
 impl Default for Normalisation {
@@ -161,6 +257,7 @@ impl Default for Normalisation {
         Normalisation {
             range_max_m: 10.0,
             distance_scale_m: 100.0,
+            velocity_scale_mps: 3.0,
         }
     }
 }
@@ -171,7 +268,12 @@ pub struct Observation(pub [f32; OBS_DIM]);
 
 impl Normalisation {
     /// Builds the observation: the one place where normalisation happens.
-    pub fn observe(&self, scan: &RangeScan, goal: &GoalVector) -> Observation {
+    pub fn observe(
+        &self,
+        scan: &RangeScan,
+        goal: &GoalVector,
+        velocity: &BodyVelocity,
+    ) -> Observation {
         let mut o = [0.0f32; OBS_DIM];
         for (dst, r) in o.iter_mut().zip(scan.ranges_m()) {
             *dst = (r / self.range_max_m).clamp(0.0, 1.0);
@@ -180,6 +282,10 @@ impl Normalisation {
         o[NUM_BEAMS] = d / (d + self.distance_scale_m);
         o[NUM_BEAMS + 1] = (goal.vertical_rad / std::f32::consts::PI).clamp(-0.5, 0.5);
         o[NUM_BEAMS + 2] = (goal.horizontal_rad / std::f32::consts::PI).clamp(-1.0, 1.0);
+        let v = [velocity.forward_mps, velocity.right_mps, velocity.up_mps];
+        for (dst, v) in o[NUM_BEAMS + 3..].iter_mut().zip(v) {
+            *dst = (v / self.velocity_scale_mps).clamp(-2.0, 2.0);
+        }
         Observation(o)
     }
 
@@ -239,11 +345,49 @@ mod tests {
             vertical_rad: 0.3,
             horizontal_rad: -2.0,
         };
-        let o = n.observe(&scan, &g);
+        let o = n.observe(&scan, &g, &BodyVelocity::default());
         let back = n.goal(&o);
         assert!((back.distance_m - 250.0).abs() < 0.01);
         assert!((back.horizontal_rad + 2.0).abs() < 1e-5);
         assert!((n.range_m(&o, 3) - 4.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn velocity_is_in_the_vehicle_frame_and_appended_after_layout_1() {
+        // Facing east, flying north-east and climbing: forward and to the left.
+        let v = BodyVelocity::from_world(&Vector3::new(3.0, 3.0, 1.0), std::f32::consts::FRAC_PI_2)
+            .unwrap();
+        assert!((v.forward_mps - 3.0).abs() < 1e-5, "{v:?}");
+        assert!((v.right_mps + 3.0).abs() < 1e-5, "{v:?}");
+        assert_eq!(v.up_mps, 1.0);
+        let e = BodyVelocity::from_world(&Vector3::new(f32::NAN, 0.0, 0.0), 0.0).unwrap_err();
+        assert_eq!(e, ObservationError::NotFinite { what: "velocity" });
+        let n = Normalisation::default();
+        let scan = RangeScan::from_measurements([4.0; NUM_BEAMS], 10.0).unwrap();
+        let g = GoalVector::new(&Point3::origin(), 0.0, &Point3::new(50.0, 0.0, 0.0)).unwrap();
+        let still = n.observe(&scan, &g, &BodyVelocity::default());
+        let moving = n.observe(&scan, &g, &v);
+        let w1 = Layout::Goal.width();
+        assert_eq!(
+            still.0[..w1],
+            moving.0[..w1],
+            "layout 1 does not see the velocity"
+        );
+        let want = [1.0, -1.0, 1.0 / 3.0];
+        for (got, want) in moving.0[w1..].iter().zip(want) {
+            assert!((got - want).abs() < 1e-6, "{:?}", &moving.0[w1..]);
+        }
+        assert_eq!(Layout::NEWEST.width(), OBS_DIM);
+    }
+
+    #[test]
+    fn layouts_round_trip_and_unknown_ones_are_named() {
+        for l in [Layout::Goal, Layout::Velocity] {
+            assert_eq!(Layout::try_from(l.version()), Ok(l));
+        }
+        assert_eq!(Layout::default(), Layout::Goal);
+        let e = Layout::try_from(3).unwrap_err();
+        assert!(e.contains("observation layout 3"), "{e}");
     }
 
     proptest! {
@@ -260,11 +404,13 @@ mod tests {
             r[32..].copy_from_slice(&extra);
             let scan = RangeScan::from_measurements(r, 10.0).unwrap();
             let g = GoalVector::new(&Point3::new(px, py, pz), heading, &Point3::new(gx, gy, gz)).unwrap();
-            let o = Normalisation::default().observe(&scan, &g);
+            let v = BodyVelocity::from_world(&Vector3::new(px, py, pz), heading).unwrap();
+            let o = Normalisation::default().observe(&scan, &g, &v);
             for v in &o.0[..NUM_BEAMS] { prop_assert!((0.0..=1.0).contains(v)); }
             prop_assert!((0.0..1.0).contains(&o.0[NUM_BEAMS]));
             prop_assert!((-0.5..=0.5).contains(&o.0[NUM_BEAMS + 1]));
             prop_assert!((-1.0..=1.0).contains(&o.0[NUM_BEAMS + 2]));
+            for v in &o.0[NUM_BEAMS + 3..] { prop_assert!((-2.0..=2.0).contains(v)); }
             prop_assert!(o.0.iter().all(|v| v.is_finite()));
         }
     }

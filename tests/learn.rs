@@ -219,7 +219,7 @@ fn policy_file_round_trip_gives_bit_identical_actions() {
                 y.map(f32::to_bits),
                 "loaded policy differs"
             );
-            let mut inp = o.0.to_vec();
+            let mut inp = o.0[..net.obs_dim].to_vec();
             if recurrent {
                 inp.extend_from_slice(&prev);
             }
@@ -510,4 +510,60 @@ fn demonstrations_by(by: navbridge::learn::Demonstrator) {
         rows,
         "the same seed flies the same demonstrations"
     );
+}
+
+/// `env.observation_layout = 2` trains a network that reads the velocity:
+/// the card says layout 2 and 41 floats, the loaded policy's action moves
+/// with the velocity alone, and a layout-1 parent cannot start such a run.
+#[test]
+fn a_layout_2_run_reads_the_velocity_and_refuses_a_layout_1_parent() {
+    use navbridge::controller::Controller;
+    use navbridge::learn::TrainConfig;
+    use navbridge::observation::Layout;
+    let mut cfg = TrainConfig {
+        workers: 2,
+        episodes: 4,
+        ..small_run()
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let parent =
+        navbridge::learn::train(cfg.clone(), &tmp.path().join("l1"), false, &mut |_| {}).unwrap();
+    assert_eq!(parent.card.observation.layout_version, 1);
+    cfg.env.observation_layout = Layout::Velocity;
+    let run =
+        navbridge::learn::train(cfg.clone(), &tmp.path().join("l2"), false, &mut |_| {}).unwrap();
+    let card = &run.card;
+    assert_eq!(
+        (
+            card.observation.layout_version,
+            card.observation.obs_dim,
+            card.network.obs_dim
+        ),
+        (2, OBS_DIM, OBS_DIM)
+    );
+    let written = std::fs::read_to_string(tmp.path().join("l2/config.toml")).unwrap();
+    assert!(written.contains("observation_layout = 2"), "{written}");
+    let mut p = Policy::load(&run.policy).unwrap();
+    let act = |p: &mut Policy, v: f32| {
+        let mut o = Observation([0.5; OBS_DIM]);
+        o.0[Layout::Goal.width()..].fill(v);
+        p.reset();
+        p.act(&o)
+    };
+    assert_ne!(
+        act(&mut p, 0.0),
+        act(&mut p, 1.5),
+        "layout 2 ignores the velocity"
+    );
+    let mut old = Policy::load(&parent.policy).unwrap();
+    assert_eq!(
+        act(&mut old, 0.0),
+        act(&mut old, 1.5),
+        "layout 1 reads only its prefix"
+    );
+    cfg.init_policy = Some(parent.policy.clone());
+    let e =
+        navbridge::learn::train(cfg, &tmp.path().join("mixed"), false, &mut |_| {}).unwrap_err();
+    assert!(e.to_string().contains("init_policy"), "{e}");
+    assert!(e.to_string().contains("observation_layout"), "{e}");
 }

@@ -10,6 +10,7 @@ import numpy as np
 import numpy.typing as npt
 
 OBS_DIM: int
+OBS_DIM_NEWEST: int
 ACT_DIM: int
 BUNDLED_POLICY: str
 
@@ -33,6 +34,8 @@ class Env:
     def render(self, width: int = 480, height: int = 480) -> bytearray: ...
     @property
     def max_steps(self) -> int: ...
+    @property
+    def observation_width(self) -> int: ...
     @property
     def name(self) -> str: ...
 
@@ -60,6 +63,8 @@ class VectorEnv:
     def num_envs(self) -> int: ...
     @property
     def max_steps(self) -> int: ...
+    @property
+    def observation_width(self) -> int: ...
 
 class Policy:
     """A frozen learned policy; recurrent state and previous action are kept
@@ -75,9 +80,12 @@ class Policy:
     def reset(self) -> None: ...
     def seed_episode(self, seed: int) -> None: ...
     def act(self, obs: npt.NDArray[np.float32]) -> bytearray:
-        """The 3 float32 of the action for a (38,) float32 observation."""
+        """The 3 float32 of the action for a (observation_width,) or (41,)
+        float32 observation."""
     @property
     def path(self) -> str: ...
+    @property
+    def observation_width(self) -> int: ...
     @property
     def is_bundled(self) -> bool: ...
     @property

@@ -17,16 +17,22 @@ from ._checks import check_realism, check_seed, number, path_or_none
 ENV_IDS = {k: f"navbridge/ENV-{k}-v0" for k in ("I", "II", "III", "IV")}
 
 
-def observation_space() -> spaces.Box:
+def observation_space(width: int = _navbridge.OBS_DIM) -> spaces.Box:
     """``Box(38,)`` float32, exactly the policy's input (src/observation.rs):
     35 ranges / range_max in [0, 1], the goal distance d / (d + scale) in
     [0, 1], its elevation / pi in [-0.5, 0.5] and its bearing relative to the
-    heading / pi in [-1, 1]. The previous action, which our policies also
-    take, is not in it: a policy keeps its own (``Policy.act``)."""
-    low = np.zeros(_navbridge.OBS_DIM, dtype=np.float32)
-    high = np.ones(_navbridge.OBS_DIM, dtype=np.float32)
+    heading / pi in [-1, 1]. With ``observation_layout = 2`` in the env's
+    config, ``Box(41,)``: then the vehicle's velocity forward, right and up
+    over the velocity scale, in [-2, 2]. The previous action, which our
+    policies also take, is not in it: a policy keeps its own
+    (``Policy.act``)."""
+    if width not in (_navbridge.OBS_DIM, _navbridge.OBS_DIM_NEWEST):
+        raise ValueError(f"invalid observation width: {width} (38 or 41)")
+    low = np.zeros(width, dtype=np.float32)
+    high = np.ones(width, dtype=np.float32)
     low[36], high[36] = -0.5, 0.5
     low[37] = -1.0
+    low[38:], high[38:] = -2.0, 2.0
     return spaces.Box(low, high, dtype=np.float32)
 
 
@@ -77,7 +83,7 @@ class NavbridgeEnv(gym.Env[np.ndarray, np.ndarray]):
             seed=check_seed(seed),
             realism=realism,
         )
-        self.observation_space = observation_space()
+        self.observation_space = observation_space(self._core.observation_width)
         self.action_space = action_space()
         self.render_mode = render_mode
         self.render_size = (int(render_size[0]), int(render_size[1]))

@@ -14,7 +14,10 @@ class Policy:
     """A learned policy (``NAME.safetensors`` + its ``NAME.json`` card, or the
     bundled FRSVG(0)). It keeps its recurrent (LSTM) state and its previous
     action, which is part of its input, from one ``act`` to the next until
-    ``reset``; ``act`` takes the environment's (38,) observation as is.
+    ``reset``; ``act`` takes the environment's observation as is: (38,) for
+    a layout-1 policy (the bundled one), (41,) for layout 2
+    (``observation_width``); a layout-1 policy also reads the first 38 of a
+    (41,) observation, as it does in ``fly``.
     ``execution`` is "mean" (tanh(mu), the default) or "sample" (noise
     seeded by ``seed_episode``), as ``navbridge eval --execution``.
     """
@@ -42,10 +45,13 @@ class Policy:
         self._core.seed_episode(int(seed))
 
     def act(self, obs: np.ndarray) -> np.ndarray:
-        """The (3,) float32 action for a (38,) observation."""
+        """The (3,) float32 action for an observation (``observation_width``,
+        or the newest layout's 41 of which it reads its own prefix)."""
         o = np.ascontiguousarray(obs, dtype=np.float32)
-        if o.shape != (_navbridge.OBS_DIM,):
-            raise ValueError(f"invalid observation: expected shape (38,), got {o.shape}")
+        widths = sorted({self.observation_width, _navbridge.OBS_DIM_NEWEST})
+        if o.ndim != 1 or o.shape[0] not in widths:
+            want = " or ".join(f"({w},)" for w in widths)
+            raise ValueError(f"invalid observation: expected shape {want}, got {o.shape}")
         return np.frombuffer(self._core.act(o), dtype=np.float32)
 
     __call__ = act
@@ -54,6 +60,11 @@ class Policy:
     def path(self) -> str:
         """The file (the bundled one's repository path); reports name it so."""
         return self._core.path
+
+    @property
+    def observation_width(self) -> int:
+        """Floats of the observation it reads: 38 (layout 1) or 41 (layout 2)."""
+        return self._core.observation_width
 
     @property
     def is_bundled(self) -> bool:

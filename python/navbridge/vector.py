@@ -59,7 +59,7 @@ class VectorEnv(gym.vector.VectorEnv):
             realism=realism,
         )
         self.num_envs = num_envs
-        self.single_observation_space = observation_space()
+        self.single_observation_space = observation_space(self._core.observation_width)
         self.single_action_space = action_space()
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
@@ -110,7 +110,7 @@ class VectorEnv(gym.vector.VectorEnv):
         )
 
     def _obs(self, raw: bytearray) -> np.ndarray:
-        return np.frombuffer(raw, np.float32).reshape(self.num_envs, _navbridge.OBS_DIM)
+        return np.frombuffer(raw, np.float32).reshape(self.num_envs, self._core.observation_width)
 
     @property
     def core_seconds(self) -> float:

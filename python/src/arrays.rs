@@ -16,12 +16,23 @@ use crate::errors::bad_arg;
 /// The float32 values of a C-contiguous buffer (a numpy array), checked to
 /// hold `len` values.
 pub fn f32s_in(obj: &Bound<'_, PyAny>, what: &str, len: usize) -> PyResult<Vec<f32>> {
+    f32s_in_any(obj, what, &[len])
+}
+
+/// [`f32s_in`] where any of `lens` values will do.
+pub fn f32s_in_any(obj: &Bound<'_, PyAny>, what: &str, lens: &[usize]) -> PyResult<Vec<f32>> {
     let buf = PyBuffer::<f32>::get(obj).map_err(|e| bad_arg(what, e))?;
     let v = buf.to_vec(obj.py())?;
-    if v.len() != len {
+    if !lens.contains(&v.len()) {
+        let mut want: Vec<String> = lens.iter().map(usize::to_string).collect();
+        want.dedup();
         return Err(bad_arg(
             what,
-            format!("expected {len} float32 values, got {}", v.len()),
+            format!(
+                "expected {} float32 values, got {}",
+                want.join(" or "),
+                v.len()
+            ),
         ));
     }
     Ok(v)

@@ -113,7 +113,10 @@ impl Env {
         let obs = self.slot.reset(seed).map_err(py_err)?;
         self.trajectory = vec![self.slot.env.state().position];
         let info = self.info(py, None)?;
-        Ok((arrays::out(py, obs.0), info))
+        Ok((
+            arrays::out(py, obs.0[..self.observation_width()].iter().copied()),
+            info,
+        ))
     }
 
     /// Flies one action (a float32 buffer of 3): (observation bytes,
@@ -129,7 +132,10 @@ impl Env {
         self.trajectory.push(self.slot.env.state().position);
         let info = self.info(py, Some(&r))?;
         Ok((
-            arrays::out(py, r.observation.0),
+            arrays::out(
+                py,
+                r.observation.0[..self.observation_width()].iter().copied(),
+            ),
             r.reward as f64,
             r.outcome.is_terminal(),
             r.outcome == Outcome::Trapped,
@@ -176,6 +182,13 @@ impl Env {
     #[getter]
     fn max_steps(&self) -> usize {
         self.slot.env.config().max_steps()
+    }
+
+    /// Floats per observation: the config's `observation_layout` (38 for
+    /// layout 1, the default; 41 with the velocity).
+    #[getter]
+    fn observation_width(&self) -> usize {
+        self.slot.env.config().observation_layout.width()
     }
 
     /// The scenario's name ("ENV-IV", ...).

@@ -29,7 +29,10 @@ fn _navbridge(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(evaluate::summarize, m)?)?;
     m.add_function(wrap_pyfunction!(evaluate::eval_episode_seed, m)?)?;
     m.add_function(wrap_pyfunction!(evaluate::render_rate_chart, m)?)?;
-    m.add("OBS_DIM", navbridge::observation::OBS_DIM)?;
+    // The default layout's width (what `Env` gives without
+    // `observation_layout = 2` in its config) and the newest's.
+    m.add("OBS_DIM", navbridge::observation::Layout::default().width())?;
+    m.add("OBS_DIM_NEWEST", navbridge::observation::OBS_DIM)?;
     m.add("ACT_DIM", navbridge::policy::net::ACT_DIM)?;
     m.add("BUNDLED_POLICY", navbridge::controller::BUNDLED_POLICY)?;
     Ok(())

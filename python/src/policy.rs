@@ -62,19 +62,21 @@ impl Policy {
         self.inner.seed_episode(seed);
     }
 
-    /// The action (3 float32, as bytes) for a (38,) float32 observation
-    /// buffer, history carried.
+    /// The action (3 float32, as bytes) for a float32 observation buffer,
+    /// history carried: the policy's layout's width (`observation_width`),
+    /// or a newer layout's, of which it reads its own prefix.
     fn act<'py>(
         &mut self,
         py: Python<'py>,
         obs: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyByteArray>> {
-        let v = arrays::f32s_in(obs, "observation", OBS_DIM)?;
+        let own = self.observation_width();
+        let v = arrays::f32s_in_any(obs, "observation", &[own, OBS_DIM])?;
         if !v.iter().all(|x| x.is_finite()) {
             return Err(bad_arg("observation", "a value is not finite"));
         }
         let mut o = [0.0f32; OBS_DIM];
-        o.copy_from_slice(&v);
+        o[..v.len()].copy_from_slice(&v);
         let a = self.inner.try_act(&Observation(o)).map_err(py_err)?;
         Ok(arrays::out(py, a))
     }
@@ -85,6 +87,13 @@ impl Policy {
         self.file
             .as_ref()
             .map_or(BUNDLED_POLICY.to_string(), |p| p.display().to_string())
+    }
+
+    /// Floats of the observation it reads (its card's layout: 38 for
+    /// layout 1, 41 for layout 2).
+    #[getter]
+    fn observation_width(&self) -> usize {
+        self.inner.network().obs_dim
     }
 
     /// Whether this is the bundled policy.

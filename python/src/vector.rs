@@ -92,7 +92,7 @@ impl VectorEnv {
     }
 
     /// Resets every slot (slot i to `seeds[i]` where given, else its next
-    /// episode): observations (n, 38) float32 and episode seeds (n,) uint64,
+    /// episode): observations (n, observation_width) float32 and episode seeds (n,) uint64,
     /// as bytes.
     #[pyo3(signature = (seeds = None))]
     fn reset<'py>(
@@ -118,14 +118,15 @@ impl VectorEnv {
         });
         let obs = obs.map_err(py_err)?;
         let seeds = self.slots.iter().map(Slot::episode_seed);
+        let w = self.observation_width();
         Ok((
-            arrays::out(py, obs.into_iter().flatten()),
+            arrays::out(py, obs.iter().flat_map(|o| o[..w].iter().copied())),
             arrays::out(py, seeds),
         ))
     }
 
     /// Steps every slot with its row of `actions` (a C-contiguous float32
-    /// (n, 3) buffer); returns observations (n, 38) float32, rewards (n,)
+    /// (n, 3) buffer); returns observations (n, observation_width) float32, rewards (n,)
     /// float64, terminated and truncated (n,) bool as bytes, and a dict of
     /// info values.
     #[allow(clippy::type_complexity)]
@@ -154,8 +155,9 @@ impl VectorEnv {
         });
         self.core_s += secs;
         let steps = steps.map_err(py_err)?;
+        let w = self.observation_width();
         Ok((
-            arrays::out(py, steps.iter().flat_map(|s| s.obs)),
+            arrays::out(py, steps.iter().flat_map(|s| s.obs[..w].iter().copied())),
             arrays::out(py, steps.iter().map(|s| s.reward as f64)),
             arrays::out(py, steps.iter().map(|s| s.outcome.is_terminal())),
             arrays::out(py, steps.iter().map(|s| s.outcome == Outcome::Trapped)),
@@ -180,6 +182,12 @@ impl VectorEnv {
     #[getter]
     fn max_steps(&self) -> usize {
         self.slots[0].env.config().max_steps()
+    }
+
+    /// Floats per observation row: the config's `observation_layout`.
+    #[getter]
+    fn observation_width(&self) -> usize {
+        self.slots[0].env.config().observation_layout.width()
     }
 }
 

@@ -139,3 +139,30 @@ def test_realism_presets_change_what_the_policy_sees_and_are_seeded() -> None:
         b = noisy.step(np.array([0.0, 1.0, 0.0], dtype=np.float32))[0]
         c = again.step(np.array([0.0, 1.0, 0.0], dtype=np.float32))[0]
     assert np.array_equal(b, c)
+
+
+def test_layout_2_appends_the_velocity_and_layout_1_policies_read_its_prefix(tmp_path) -> None:
+    """``observation_layout = 2`` in the config gives Box(41,) whose last
+    three values are the vehicle's velocity (0 at rest, forward after a full
+    throttle step); the bundled layout-1 policy acts the same on the 41
+    floats as on their first 38, and refuses any other width by name."""
+    cfg = tmp_path / "layout2.toml"
+    cfg.write_text("observation_layout = 2\n")
+    env = navbridge.make_env("I", config=cfg)
+    check_env(env.unwrapped)
+    assert env.observation_space.shape == (41,)
+    obs, _ = env.reset(seed=3)
+    assert obs.shape == (41,) and np.all(obs[38:] == 0.0)
+    obs, *_ = env.step(np.array([0.0, 1.0, 0.0], np.float32))
+    assert obs[38] > 0.1, obs[38:]
+    plain, _ = navbridge.make_env("I").reset(seed=3)
+    assert np.array_equal(plain, env.reset(seed=3)[0][:38])
+    policy = navbridge.Policy.bundled()
+    assert policy.observation_width == 38
+    wide, _ = env.reset(seed=5)
+    policy.reset()
+    a = policy.act(wide)
+    policy.reset()
+    assert np.array_equal(a, policy.act(wide[:38]))
+    with pytest.raises(ValueError, match=r"expected shape \(38,\) or \(41,\)"):
+        policy.act(wide[:40])

@@ -7,7 +7,7 @@ use super::offboard::Setpoint;
 use super::telemetry::TelemetryCache;
 use crate::controller::Controller;
 use crate::env::EnvConfig;
-use crate::observation::{GoalVector, Normalisation, ObservationError, RangeScan};
+use crate::observation::{BodyVelocity, GoalVector, Normalisation, ObservationError, RangeScan};
 use crate::vehicle::{sanitize, VehicleConfig, VehicleState};
 
 /// The pure part of a control step: telemetry → observation → controller →
@@ -58,9 +58,10 @@ impl Pilot {
             RangeScan::from_measurements(t.ranges.clipped(self.range_max_m), self.range_max_m)?;
         let p = k.value.position;
         let goal_vec = GoalVector::new(&p, yaw.value, goal)?;
-        let obs = self.normalisation.observe(&scan, &goal_vec);
-        let action = sanitize(self.controller.act(&obs)).unwrap_or([0.0, -1.0, 0.0]);
         let v = k.value.velocity;
+        let velocity = BodyVelocity::from_world(&v, yaw.value)?;
+        let obs = self.normalisation.observe(&scan, &goal_vec, &velocity);
+        let action = sanitize(self.controller.act(&obs)).unwrap_or([0.0, -1.0, 0.0]);
         let state = VehicleState {
             position: p,
             heading: crate::vehicle::wrap_angle(yaw.value),

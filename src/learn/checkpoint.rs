@@ -61,6 +61,14 @@ pub(crate) struct Counters {
     /// The policy the actor started from (`init_policy`), for the lineage.
     #[serde(default)]
     pub parent: Option<Parent>,
+    /// Floats per observation in the replay file (absent in checkpoints
+    /// from before layout 2: 38; every save writes today's `OBS_DIM`).
+    #[serde(default = "layout_1_width")]
+    pub replay_obs_width: usize,
+}
+
+fn layout_1_width() -> usize {
+    crate::observation::Layout::Goal.width()
 }
 
 fn state_file(generation: u64) -> String {
@@ -139,7 +147,11 @@ fn write_files(
 /// The commit: `counters.json` now names generation `c.generation`.
 fn commit(dir: &Path, c: &Counters) -> Result<(), LearnError> {
     let path = dir.join(COUNTERS);
-    let json = serde_json::to_string_pretty(c).map_err(|source| LearnError::Json {
+    let c = Counters {
+        replay_obs_width: crate::observation::OBS_DIM,
+        ..c.clone()
+    };
+    let json = serde_json::to_string_pretty(&c).map_err(|source| LearnError::Json {
         what: "checkpoint counters",
         path: path.clone(),
         source,
@@ -206,7 +218,7 @@ pub(crate) fn load(out: &Path, ac: &mut ActorCritic) -> Result<(Replay, Counters
     let path = dir.join(replay_file(c.generation));
     let f = std::fs::File::open(&path).map_err(rerr(&path))?;
     let size = f.metadata().map_err(rerr(&path))?.len();
-    let replay = Replay::read_from(&mut std::io::BufReader::new(f), size)
+    let replay = Replay::read_from(&mut std::io::BufReader::new(f), size, c.replay_obs_width)
         .map_err(|e| bad(&path, format!("replay: {e}")))?;
     Ok((replay, c))
 }

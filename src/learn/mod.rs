@@ -403,15 +403,17 @@ impl Default for TrainConfig {
 impl TrainConfig {
     /// The network sizes for this algorithm.
     pub fn net(&self) -> Result<NetConfig, InputError> {
-        NetConfig::preset(&self.preset, self.algo != Algo::Ddpg).ok_or_else(|| {
-            InputError::invalid(
-                "preset",
-                format!(
-                    "unknown preset {:?}: expected default, small or paper",
-                    self.preset
-                ),
-            )
-        })
+        NetConfig::preset(&self.preset, self.algo != Algo::Ddpg)
+            .map(|n| n.reading(self.env.observation_layout))
+            .ok_or_else(|| {
+                InputError::invalid(
+                    "preset",
+                    format!(
+                        "unknown preset {:?}: expected default, small or paper",
+                        self.preset
+                    ),
+                )
+            })
     }
 
     /// The worlds an episode draws from: the scenario files when given,

@@ -10,8 +10,8 @@
 //! forward pass over the prefix (no backward) and is exact at episode starts.
 //!
 //! Memory is bounded by `capacity_steps`: when full, the oldest episodes are
-//! dropped whole. One step costs (38 + 3 + 2) * 4 = 172 bytes, so the default
-//! 200 000 steps hold about 34 MB.
+//! dropped whole. One step costs (41 + 3 + 2) * 4 = 184 bytes, so the default
+//! 200 000 steps hold about 37 MB.
 
 use std::collections::VecDeque;
 use std::io::{Read, Write};
@@ -20,7 +20,7 @@ use candle_core::{Device, Tensor};
 use rand::Rng;
 
 use crate::env::Outcome;
-use crate::observation::OBS_DIM;
+use crate::observation::{Layout, OBS_DIM};
 use crate::policy::net::ACT_DIM;
 
 /// One finished episode: n actions, n + 1 observations.
@@ -86,7 +86,8 @@ impl Episode {
 /// position's loss counts (in the window, inside the episode).
 #[derive(Debug, Clone)]
 pub struct Batch {
-    /// `[b, s + 1, OBS_DIM]`.
+    /// `[b, s + 1, width]`: the first `width` floats of each observation
+    /// (the run's layout, [`Replay::batch_width`]).
     pub obs: Tensor,
     /// `[b, s + 1, ACT_DIM]`: the action before each observation.
     pub prev: Tensor,
@@ -114,10 +115,11 @@ fn assemble(
     burn_in: usize,
     window: usize,
     experts_only: bool,
+    width: usize,
 ) -> candle_core::Result<Batch> {
     let b = picks.len();
     let s = burn_in + window;
-    let mut obs = vec![0.0f32; b * (s + 1) * OBS_DIM];
+    let mut obs = vec![0.0f32; b * (s + 1) * width];
     let mut prev = vec![0.0f32; b * (s + 1) * ACT_DIM];
     let mut act = vec![0.0f32; b * s * ACT_DIM];
     let mut rew = vec![0.0f32; b * s];
@@ -132,8 +134,8 @@ fn assemble(
             if t > ep.len() {
                 break;
             }
-            let o = (i * (s + 1) + k) * OBS_DIM;
-            obs[o..o + OBS_DIM].copy_from_slice(&ep.obs[t]);
+            let o = (i * (s + 1) + k) * width;
+            obs[o..o + width].copy_from_slice(&ep.obs[t][..width]);
             if t > 0 {
                 let p = (i * (s + 1) + k) * ACT_DIM;
                 prev[p..p + ACT_DIM].copy_from_slice(&ep.actions[t - 1]);
@@ -158,7 +160,7 @@ fn assemble(
     }
     let d = Device::Cpu;
     Ok(Batch {
-        obs: Tensor::from_vec(obs, (b, s + 1, OBS_DIM), &d)?,
+        obs: Tensor::from_vec(obs, (b, s + 1, width), &d)?,
         prev: Tensor::from_vec(prev, (b, s + 1, ACT_DIM), &d)?,
         actions: Tensor::from_vec(act, (b, s, ACT_DIM), &d)?,
         rewards: Tensor::from_vec(rew, (b, s), &d)?,
@@ -177,6 +179,8 @@ pub struct Replay {
     capacity_steps: usize,
     /// The anchor covers only expert episodes (demonstrations on).
     experts_only: bool,
+    /// Floats of each observation that batches carry.
+    width: usize,
 }
 
 impl Replay {
@@ -187,7 +191,15 @@ impl Replay {
             steps: 0,
             capacity_steps: capacity_steps.max(1),
             experts_only: false,
+            width: Layout::default().width(),
         }
+    }
+
+    /// Makes batches carry the first `width` floats of each stored
+    /// observation: the run's layout ([`Layout::width`]; the default
+    /// layout's until told). Episodes always store the whole vector.
+    pub fn batch_width(&mut self, width: usize) {
+        self.width = width.clamp(1, OBS_DIM);
     }
 
     /// Makes the behaviour-cloning anchor cover only expert episodes
@@ -258,7 +270,7 @@ impl Replay {
         // The batch shares one sequence length: the longest burn-in plus the
         // window; shorter burn-ins (windows near an episode start) are masked.
         let longest = picks.iter().map(|p| p.2).max().unwrap_or(0);
-        assemble(&eps, &picks, longest, window, self.experts_only)
+        assemble(&eps, &picks, longest, window, self.experts_only, self.width)
     }
 
     /// `n` whole episodes drawn uniformly (RSVG(0)): sequences as long as
@@ -270,7 +282,7 @@ impl Replay {
             .map(|_| (rng.random_range(0..eps.len()), 0, 0))
             .collect();
         let longest = picks.iter().map(|p| eps[p.0].len()).max().unwrap_or(1);
-        assemble(&eps, &picks, 0, longest, self.experts_only)
+        assemble(&eps, &picks, 0, longest, self.experts_only, self.width)
     }
 
     /// Writes the memory (little-endian binary).
@@ -300,22 +312,29 @@ impl Replay {
     }
 
     /// Reads what [`Replay::write_to`] wrote, `size` bytes in all (the
-    /// file's length). Every count is checked against the bytes left before
-    /// anything is allocated, so a corrupt file is an error, never a huge
-    /// allocation.
-    pub fn read_from(r: &mut impl Read, size: u64) -> std::io::Result<Self> {
+    /// file's length), its observations `stored_width` floats wide (what
+    /// the checkpoint's counters record: 38 before layout 2; the missing
+    /// floats read as 0). Every count is checked against the bytes left
+    /// before anything is allocated, so a corrupt file is an error, never a
+    /// huge allocation.
+    pub fn read_from(r: &mut impl Read, size: u64, stored_width: usize) -> std::io::Result<Self> {
+        if stored_width == 0 || stored_width > OBS_DIM {
+            return Err(corrupt(format!(
+                "observations {stored_width} floats wide (this build stores {OBS_DIM})"
+            )));
+        }
         let mut left = size;
         let capacity = read_u64(r, &mut left)? as usize;
         let n = read_u64(r, &mut left)?;
         if capacity == 0 {
             return Err(corrupt("a capacity of 0 steps".into()));
         }
-        if n > left / episode_bytes(1) {
+        if n > left / episode_bytes(1, stored_width) {
             return Err(corrupt(format!("{n} episodes in {left} bytes")));
         }
         let mut replay = Replay::new(capacity);
         for i in 0..n {
-            let ep = read_episode(r, &mut left)?;
+            let ep = read_episode(r, &mut left, stored_width)?;
             // Only a lone episode can outgrow the capacity (push drops the
             // older ones, then this one when the next arrives).
             if ep.len() > capacity && n > 1 {
@@ -333,11 +352,12 @@ impl Replay {
     }
 }
 
-/// Bytes one stored episode of `len` steps takes.
-fn episode_bytes(len: u64) -> u64 {
-    let per_step = 4 * (OBS_DIM + ACT_DIM + 1) as u64;
+/// Bytes one stored episode of `len` steps takes, its observations
+/// `width` floats wide.
+fn episode_bytes(len: u64, width: usize) -> u64 {
+    let per_step = 4 * (width + ACT_DIM + 1) as u64;
     len.saturating_mul(per_step)
-        .saturating_add(9 + 4 * OBS_DIM as u64)
+        .saturating_add(9 + 4 * width as u64)
 }
 
 fn corrupt(why: String) -> std::io::Error {
@@ -373,9 +393,9 @@ fn read_f32s(r: &mut impl Read, left: &mut u64, out: &mut [f32]) -> std::io::Res
 }
 
 /// One episode, its length checked against the bytes left.
-fn read_episode(r: &mut impl Read, left: &mut u64) -> std::io::Result<Episode> {
+fn read_episode(r: &mut impl Read, left: &mut u64, width: usize) -> std::io::Result<Episode> {
     let len = read_u64(r, left)?;
-    if len == 0 || episode_bytes(len).saturating_sub(8) > *left {
+    if len == 0 || episode_bytes(len, width).saturating_sub(8) > *left {
         return Err(corrupt(format!(
             "an episode of {len} steps with {left} bytes left"
         )));
@@ -394,7 +414,7 @@ fn read_episode(r: &mut impl Read, left: &mut u64) -> std::io::Result<Episode> {
         expert: t[0] & 2 == 2,
     };
     for o in ep.obs.iter_mut() {
-        read_f32s(r, left, o)?;
+        read_f32s(r, left, &mut o[..width])?;
     }
     for a in ep.actions.iter_mut() {
         read_f32s(r, left, a)?;
@@ -498,7 +518,7 @@ mod tests {
         assert_eq!(r.len(), 2);
         let mut bytes = Vec::new();
         r.write_to(&mut bytes).unwrap();
-        let back = Replay::read_from(&mut bytes.as_slice(), bytes.len() as u64).unwrap();
+        let back = Replay::read_from(&mut bytes.as_slice(), bytes.len() as u64, OBS_DIM).unwrap();
         assert_eq!(back.episodes, r.episodes);
     }
 
@@ -531,15 +551,49 @@ mod tests {
         }
         let mut bytes = Vec::new();
         r.write_to(&mut bytes).unwrap();
-        let back = Replay::read_from(&mut bytes.as_slice(), bytes.len() as u64).unwrap();
+        let back = Replay::read_from(&mut bytes.as_slice(), bytes.len() as u64, OBS_DIM).unwrap();
         assert_eq!(back.episodes, r.episodes);
         assert!(back.episodes[1].expert && !back.episodes[0].expert);
         // A flag byte beyond terminal and expert is corrupt.
         let at = 16 + 8;
         assert_eq!(bytes[at], 1, "the first episode's flags: terminal");
         bytes[at] = 4;
-        let e = Replay::read_from(&mut bytes.as_slice(), bytes.len() as u64).unwrap_err();
+        let e = Replay::read_from(&mut bytes.as_slice(), bytes.len() as u64, OBS_DIM).unwrap_err();
         assert!(e.to_string().contains("episode flags 4"), "{e}");
+    }
+
+    /// A replay written before layout 2 (38-float observations) reads with
+    /// the velocity at 0, and batches carry the run's layout's prefix.
+    #[test]
+    fn older_narrower_replays_read_and_batches_take_the_layout_prefix() {
+        let old = 38;
+        let mut bytes = Vec::new();
+        for v in [100u64, 1, 1] {
+            bytes.extend_from_slice(&v.to_le_bytes());
+        }
+        bytes.push(1);
+        let floats = (0..2 * old).map(|i| i as f32).chain([0.1, 0.2, 0.3, -1.0]);
+        floats.for_each(|f| bytes.extend_from_slice(&f.to_le_bytes()));
+        let mut r = Replay::read_from(&mut &bytes[..], bytes.len() as u64, old).unwrap();
+        let ep = &r.episodes[0];
+        assert_eq!(
+            ep.obs[1][..old],
+            std::array::from_fn::<f32, 38, _>(|i| (old + i) as f32)
+        );
+        assert!(ep.obs.iter().all(|o| o[old..].iter().all(|&v| v == 0.0)));
+        assert_eq!((ep.actions[0], ep.rewards[0]), ([0.1, 0.2, 0.3], -1.0));
+        let e = Replay::read_from(&mut &bytes[..], bytes.len() as u64, old + 1).unwrap_err();
+        assert!(e.to_string().contains("bytes"), "{e}");
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        assert_eq!(
+            r.sample_windows(2, 1, 0, &mut rng).unwrap().obs.dims(),
+            [2, 2, old]
+        );
+        r.batch_width(OBS_DIM);
+        assert_eq!(
+            r.sample_windows(2, 1, 0, &mut rng).unwrap().obs.dims(),
+            [2, 2, OBS_DIM]
+        );
     }
 
     /// The bytes of a replay holding two short episodes.
@@ -553,14 +607,14 @@ mod tests {
     }
 
     fn read(bytes: &[u8]) -> std::io::Result<Replay> {
-        Replay::read_from(&mut &bytes[..], bytes.len() as u64)
+        Replay::read_from(&mut &bytes[..], bytes.len() as u64, OBS_DIM)
     }
 
     #[test]
     fn a_corrupt_episode_length_is_a_clear_error_not_an_allocation() {
         let mut bytes = two_episodes();
         // The first episode claims 9 M steps (under the old 10 M bound, and
-        // 9 M * 172 bytes = 1.5 GB to allocate) in a file of a few hundred bytes.
+        // 9 M * 184 bytes = 1.7 GB to allocate) in a file of a few hundred bytes.
         bytes[16..24].copy_from_slice(&9_000_000u64.to_le_bytes());
         let e = read(&bytes).unwrap_err();
         assert_eq!(e.kind(), std::io::ErrorKind::InvalidData);

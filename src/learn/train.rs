@@ -211,6 +211,7 @@ impl Learner {
             (Replay::new(cfg.replay_capacity_steps), c)
         };
         replay.anchor_experts_only(cfg.demos.every > 0);
+        replay.batch_width(ac.net.obs_dim);
         c.config_toml = config_toml.clone();
         c.segments
             .push(provenance::start_segment(cfg, scenarios, c.episodes));
@@ -376,7 +377,8 @@ fn start_from_policy(
         |why: String| InputError::invalid("init_policy", format!("{}: {why}", path.display()));
     if card.network != ac.net {
         return Err(refuse(format!(
-            "its network {:?} is not this run's {:?} (set `preset` to match)",
+            "its network {:?} is not this run's {:?} (set `preset` and \
+             `env.observation_layout` to match)",
             card.network, ac.net
         ))
         .into());

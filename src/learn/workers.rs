@@ -307,7 +307,7 @@ fn act(
     let mut x = Vec::with_capacity(n * net.input_dim());
     let mut keep = Vec::with_capacity(n);
     for s in slots.iter() {
-        x.extend_from_slice(&s.obs.0);
+        x.extend_from_slice(&s.obs.0[..net.obs_dim]);
         if net.prev_action_input {
             x.extend_from_slice(&s.prev);
         }

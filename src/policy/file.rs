@@ -11,7 +11,7 @@ use candle_core::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
 use crate::eval::EnvSummary;
-use crate::observation::{Normalisation, LAYOUT_VERSION, OBS_DIM};
+use crate::observation::{Layout, Normalisation};
 pub use crate::policy::lineage::{Lineage, LineageSummary};
 use crate::policy::net::{NetConfig, ACT_DIM};
 use crate::vehicle::VehicleConfig;
@@ -90,9 +90,9 @@ impl crate::error::Blame for PolicyError {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ObservationCard {
-    /// [`LAYOUT_VERSION`] at training time.
+    /// The observation layout it reads ([`Layout::version`]).
     pub layout_version: u32,
-    /// Observation width.
+    /// Observation width: its layout's.
     pub obs_dim: usize,
     /// Normalisation.
     pub normalisation: Normalisation,
@@ -194,8 +194,8 @@ impl PolicyCard {
             network: network.clone(),
             parameters: network.actor_parameters(),
             observation: ObservationCard {
-                layout_version: LAYOUT_VERSION,
-                obs_dim: OBS_DIM,
+                layout_version: env.observation_layout.version(),
+                obs_dim: env.observation_layout.width(),
                 normalisation: env.normalisation.clone(),
             },
             dt_s: env.dt_s,
@@ -412,16 +412,20 @@ pub fn parse_card(text: &str, path: &Path) -> Result<PolicyCard, PolicyError> {
             card.format, card.format_version
         )));
     }
-    if card.observation.layout_version != LAYOUT_VERSION {
+    let Some(layout) = Layout::from_version(card.observation.layout_version) else {
         return Err(mismatch(format!(
-            "observation layout version {} but this build uses {LAYOUT_VERSION}",
-            card.observation.layout_version
+            "observation layout version {} but this build knows 1 to {}",
+            card.observation.layout_version,
+            Layout::NEWEST.version()
         )));
-    }
-    if card.observation.obs_dim != OBS_DIM || card.network.obs_dim != OBS_DIM {
+    };
+    let width = layout.width();
+    if card.observation.obs_dim != width || card.network.obs_dim != width {
         return Err(mismatch(format!(
-            "observation width {} (network {}) but this build's is {OBS_DIM}",
-            card.observation.obs_dim, card.network.obs_dim
+            "observation width {} (network {}) but layout {} is {width} wide",
+            card.observation.obs_dim,
+            card.network.obs_dim,
+            layout.version()
         )));
     }
     if card.network.act_dim != ACT_DIM {

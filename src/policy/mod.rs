@@ -148,7 +148,7 @@ impl Policy {
     /// One step: the action for `obs` given the carried history.
     pub fn try_act(&mut self, obs: &Observation) -> Result<Action, PolicyError> {
         let cfg = self.actor.config();
-        let mut x: Vec<f32> = obs.0.to_vec();
+        let mut x: Vec<f32> = obs.0[..cfg.obs_dim].to_vec();
         if cfg.prev_action_input {
             x.extend_from_slice(&self.prev);
         }

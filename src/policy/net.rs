@@ -24,7 +24,7 @@ use candle_core::{DType, Device, Result, Tensor, D};
 use candle_nn::{Init, Linear, Module, VarBuilder};
 use serde::{Deserialize, Serialize};
 
-use crate::observation::OBS_DIM;
+use crate::observation::Layout;
 
 /// Width of the action.
 pub const ACT_DIM: usize = 3;
@@ -60,7 +60,8 @@ impl LstmKernel {
 pub struct NetConfig {
     /// Preset name ("default", "small", "paper" or "custom").
     pub preset: String,
-    /// Observation width (must be [`OBS_DIM`]).
+    /// Observation width: the first `obs_dim` floats of the observation,
+    /// its layout's ([`Layout::width`]).
     pub obs_dim: usize,
     /// Action width (must be [`ACT_DIM`]).
     pub act_dim: usize,
@@ -78,7 +79,8 @@ pub struct NetConfig {
 
 impl NetConfig {
     /// A named preset: `default` (128/128/LSTM 128: fits 2-core training),
-    /// `small` (64/64/LSTM 64), `paper` (500/400/LSTM 400).
+    /// `small` (64/64/LSTM 64), `paper` (500/400/LSTM 400), reading
+    /// observation layout 1 (see [`NetConfig::reading`]).
     pub fn preset(name: &str, recurrent: bool) -> Option<Self> {
         let (fc1, fc2, core) = match name {
             "default" => (128, 128, 128),
@@ -88,7 +90,7 @@ impl NetConfig {
         };
         Some(NetConfig {
             preset: name.to_string(),
-            obs_dim: OBS_DIM,
+            obs_dim: Layout::Goal.width(),
             act_dim: ACT_DIM,
             fc1,
             fc2,
@@ -96,6 +98,14 @@ impl NetConfig {
             recurrent,
             prev_action_input: recurrent,
         })
+    }
+
+    /// The same sizes reading observation `layout`.
+    pub fn reading(self, layout: Layout) -> Self {
+        NetConfig {
+            obs_dim: layout.width(),
+            ..self
+        }
     }
 
     /// Width of the per-step input.

@@ -16,7 +16,7 @@ use super::nav::NavNoise;
 use super::sensor::RangeNoise;
 use super::wind::Wind;
 use super::Realism;
-use crate::observation::RangeScan;
+use crate::observation::{BodyVelocity, RangeScan};
 use crate::seed::{self, Realism as Part};
 use crate::vehicle::{Action, Command, Motion, Response, VehicleConfig, VehicleState};
 use crate::world::{Contact, Scratch, World};
@@ -166,18 +166,23 @@ impl Realistic {
     }
 
     /// What the policy is given at `state` after `dt` s: the scan with the
-    /// rangefinders' errors, and the estimated position and heading.
+    /// rangefinders' errors, the estimated position and heading, and the
+    /// velocity the loop flies, in the estimated heading's frame: what the
+    /// SITL reports in LOCAL_POSITION_NED, so that the harness and the wire
+    /// give a policy the same input (docs/learning.md, "Observation layout
+    /// 2", says what that leaves out).
     pub fn sense(
         &mut self,
         truth: &RangeScan,
         state: &VehicleState,
         dt: f32,
-    ) -> (RangeScan, Point3<f32>, f32) {
+    ) -> (RangeScan, Point3<f32>, f32, BodyVelocity) {
         let mut r = *truth.ranges_m();
         let max = truth.max_range_m();
         self.ranges.corrupt(&mut r, max, dt);
         let (p, h) = self.nav.estimate(&state.position, state.heading, dt);
-        (RangeScan::from_simulation(r, max), p, h)
+        let v = BodyVelocity::from_world(&self.motion.velocity, h).unwrap_or_default();
+        (RangeScan::from_simulation(r, max), p, h, v)
     }
 }
 

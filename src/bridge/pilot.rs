@@ -77,3 +77,65 @@ impl Pilot {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use std::sync::{Arc, Mutex};
+
+    use tokio::time::Instant;
+
+    use super::*;
+    use crate::bridge::telemetry::{Kinematics, Stamped};
+    use crate::env::Env;
+    use crate::observation::Observation;
+    use crate::vehicle::Action;
+    use crate::world::generate::Knobs;
+    use crate::world::EnvKind;
+
+    /// A controller that keeps what it was shown.
+    struct Recorder(Arc<Mutex<Vec<Observation>>>);
+
+    impl Controller for Recorder {
+        fn reset(&mut self) {}
+        fn act(&mut self, o: &Observation) -> Action {
+            self.0.lock().unwrap().push(*o);
+            [0.0; 3]
+        }
+        fn name(&self) -> String {
+            "recorder".into()
+        }
+    }
+
+    /// Telemetry that reports the env's state gives the controller the
+    /// env's observation, float for float, the velocity (layout 2) included.
+    #[test]
+    fn the_bridge_observes_what_the_env_observes() {
+        let cfg = EnvConfig::default();
+        let mut env = Env::paper(cfg.clone(), &[EnvKind::I], Knobs::default()).unwrap();
+        env.reset(4).unwrap();
+        env.step([0.4, 1.0, 0.0]).unwrap();
+        let want = env.step([-0.3, 1.0, 0.6]).unwrap().observation;
+        let seen = Arc::new(Mutex::new(Vec::new()));
+        let mut pilot = Pilot::new(Box::new(Recorder(Arc::clone(&seen))), &cfg);
+        let (s, now) = (env.state(), Instant::now());
+        let mut t = TelemetryCache::default();
+        t.kinematics = Some(Stamped {
+            value: Kinematics {
+                position: s.position,
+                velocity: s.velocity(),
+            },
+            at: now,
+        });
+        t.heading = Some(Stamped {
+            value: s.heading,
+            at: now,
+        });
+        t.ranges.ranges_m = *env.last_scan().ranges_m();
+        pilot.decide(&t, &env.spec().goal).unwrap();
+        let got = seen.lock().unwrap()[0];
+        for (i, (a, b)) in got.0.iter().zip(want.0.iter()).enumerate() {
+            assert!((a - b).abs() < 1e-5, "float {i}: bridge {a}, env {b}");
+        }
+        assert!(got.0[38] > 0.1 && got.0[40] > 0.1, "{:?}", &got.0[38..]);
+    }
+}

@@ -248,12 +248,21 @@ def main() -> int:
                    help="fly's brake margin (vehicle time; the default, 500, trips on a loaded machine)")
     p.add_argument("--heartbeat-timeout", type=float, default=8.0)
     p.add_argument("--jobs", type=int, default=1, help="missions flown at once")
+    p.add_argument("--only", default="",
+                   help="fly only these episode indices of the --episodes run (e.g. \"9,14,16\"), "
+                        "to look at a disagreement again")
     p.add_argument("--guard-s", type=float, default=600.0, help="wall-clock hang guard per mission")
     p.add_argument("--json", type=Path, required=True)
     p.add_argument("controller", nargs="*", help="controller flags for both sides, after --")
     a = p.parse_args()
     if a.episodes < 1 or a.jobs < 1 or not 0.1 <= a.speed <= 50:
         p.error("--episodes and --jobs must be positive, --speed within [0.1, 50]")
+    try:
+        only = {int(i) for i in a.only.split(",") if i.strip()}
+    except ValueError:
+        p.error(f"--only: {a.only!r} is not a comma-separated list of episode indices")
+    if any(not 0 <= i < a.episodes for i in only):
+        p.error(f"--only: indices must lie in [0, {a.episodes})")
     realism: list[str] = []
     if has_flag(a.bin, "sitl", "--realism") and has_flag(a.bin, "eval", "--realism"):
         realism = ["--realism", a.realism]
@@ -262,6 +271,8 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="wire-") as d:
         tmp = Path(d)
         records = run_eval(a, tmp, realism)
+        if only:
+            records = [r for r in records if r["index"] in only]
         done = 0
 
         partial: list[dict] = []

@@ -19,6 +19,7 @@ navbridge Python package (scripts/test-all.sh installs it in .venv).
 """
 import argparse
 import json
+import tempfile
 
 import navbridge
 from results_ci import wilson95
@@ -54,12 +55,19 @@ def main():
     a = ap.parse_args()
     envs = a.scenario or a.envs.split(",")
     policy = navbridge.Policy.load(a.policy)
+    # A layout-2 policy reads the velocity: the env must give all 41 floats.
+    config = None
+    if policy.observation_width != navbridge.OBS_DIM:
+        tmp = tempfile.NamedTemporaryFile("w", suffix=".toml", delete=False)
+        tmp.write("observation_layout = 2\n")
+        tmp.close()
+        config = tmp.name
     out = {"policy": a.policy, "seed": a.seed, "realism": a.realism, "episodes_per_env": a.episodes, "rows": []}
     for k in [int(x) for x in a.every.split(",")]:
         counts = {}
         for row, e in enumerate(envs):
-            env = (navbridge.make_env(scenario=e, realism=a.realism) if a.scenario
-                   else navbridge.make_env(e, realism=a.realism))
+            env = (navbridge.make_env(scenario=e, realism=a.realism, config=config) if a.scenario
+                   else navbridge.make_env(e, realism=a.realism, config=config))
             oc = [fly(env, policy, navbridge.eval_episode_seed(a.seed, row, i), k) for i in range(a.episodes)]
             counts[e] = {o: oc.count(o) for o in OUTCOMES}
             env.close()

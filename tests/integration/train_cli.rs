@@ -154,6 +154,14 @@ fn bad_policy_files_exit_2_with_a_message() {
         .replace("\"layout_version\": 1", "\"layout_version\": 99");
     std::fs::write(&c, text).unwrap();
     expect2(&w, "layout version");
+    // A layout-1 card that claims layout 2: its 38 floats are not 41.
+    let w = copy("wider");
+    let c = tmp.path().join("wider.json");
+    let text = std::fs::read_to_string(&c)
+        .unwrap()
+        .replace("\"layout_version\": 1", "\"layout_version\": 2");
+    std::fs::write(&c, text).unwrap();
+    expect2(&w, "layout 2 is 41 wide");
     // A card whose sizes do not match the weights (checksum still fine).
     let w = copy("sizes");
     let c = tmp.path().join("sizes.json");

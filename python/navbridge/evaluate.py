@@ -99,7 +99,8 @@ def evaluate(
     ``controller``: None / "bundled" (the bundled FRSVG(0)), "reactive", "bug", a
     :class:`navbridge.Policy` or a policy file (these run in Rust on all
     cores, or ``threads``), or any Python object that maps a (38,) float32
-    observation to 3 actions: a callable, or an object with ``act(obs)``;
+    observation (41 with ``observation_layout = 2``) to 3 actions: a
+    callable, or an object with ``act(obs)``;
     its ``reset()`` and ``seed_episode(seed)`` are called before each
     episode if it has them. Python controllers fly one episode after another
     on one thread; the report names them ``name`` (default: the function's

@@ -187,6 +187,7 @@ pub fn evaluate_python(
             obj,
             failure: Arc::clone(&failure),
             name: name.to_string(),
+            width: plan.cfg.env.observation_layout.width(),
         }) as Box<dyn Controller>
     };
     let jobs = eval::jobs(&plan.cfg);
@@ -236,6 +237,9 @@ struct PyController {
     obj: Py<PyAny>,
     failure: Arc<Mutex<Option<PyErr>>>,
     name: String,
+    /// Floats of each observation it is given: the env's layout's, as
+    /// `Env` gives them.
+    width: usize,
 }
 
 impl PyController {
@@ -266,10 +270,10 @@ impl PyController {
     /// Calls the adapter the Python side wrapped around the controller:
     /// observation bytes in, 12 bytes (3 float32, checked there) out.
     fn try_act(&self, py: Python<'_>, obs: &Observation) -> PyResult<Action> {
-        let out = self
-            .obj
-            .bind(py)
-            .call_method1("act", (arrays::out(py, obs.0),))?;
+        let out = self.obj.bind(py).call_method1(
+            "act",
+            (arrays::out(py, obs.0[..self.width].iter().copied()),),
+        )?;
         let b = out.cast::<PyBytes>()?.as_bytes();
         if b.len() != 12 {
             return Err(bad_arg(

@@ -146,29 +146,23 @@ fn bad_policy_files_exit_2_with_a_message() {
     let bytes = std::fs::read(&w).unwrap();
     std::fs::write(&w, &bytes[..bytes.len() / 2]).unwrap();
     expect2(&w, "corrupt");
+    // A copy whose card has `from` replaced by `to`.
+    let edited_card = |name: &str, from: &str, to: &str| -> PathBuf {
+        let w = copy(name);
+        let c = tmp.path().join(format!("{name}.json"));
+        let text = std::fs::read_to_string(&c).unwrap();
+        assert!(text.contains(from), "{from:?} not in the card");
+        std::fs::write(&c, text.replace(from, to)).unwrap();
+        w
+    };
     // A card from another observation layout.
-    let w = copy("layout");
-    let c = tmp.path().join("layout.json");
-    let text = std::fs::read_to_string(&c)
-        .unwrap()
-        .replace("\"layout_version\": 1", "\"layout_version\": 99");
-    std::fs::write(&c, text).unwrap();
+    let w = edited_card("layout", "\"layout_version\": 1", "\"layout_version\": 99");
     expect2(&w, "layout version");
     // A layout-1 card that claims layout 2: its 38 floats are not 41.
-    let w = copy("wider");
-    let c = tmp.path().join("wider.json");
-    let text = std::fs::read_to_string(&c)
-        .unwrap()
-        .replace("\"layout_version\": 1", "\"layout_version\": 2");
-    std::fs::write(&c, text).unwrap();
+    let w = edited_card("wider", "\"layout_version\": 1", "\"layout_version\": 2");
     expect2(&w, "layout 2 is 41 wide");
     // A card whose sizes do not match the weights (checksum still fine).
-    let w = copy("sizes");
-    let c = tmp.path().join("sizes.json");
-    let text = std::fs::read_to_string(&c)
-        .unwrap()
-        .replace("\"fc1\": 64", "\"fc1\": 65");
-    std::fs::write(&c, text).unwrap();
+    let w = edited_card("sizes", "\"fc1\": 64", "\"fc1\": 65");
     expect2(&w, "shape");
     // Not JSON, and no file at all.
     let w = copy("garbage");

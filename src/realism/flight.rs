@@ -181,7 +181,8 @@ impl Realistic {
         let max = truth.max_range_m();
         self.ranges.corrupt(&mut r, max, dt);
         let (p, h) = self.nav.estimate(&state.position, state.heading, dt);
-        let v = BodyVelocity::from_world(&self.motion.velocity, h).unwrap_or_default();
+        let v = BodyVelocity::from_world(&self.motion.velocity, h)
+            .expect("simulated velocity and estimated heading are finite");
         (RangeScan::from_simulation(r, max), p, h, v)
     }
 }

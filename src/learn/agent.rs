@@ -64,6 +64,19 @@ pub struct UpdateConfig {
     /// 0 = off; left out of configs and cards when 0.
     #[serde(skip_serializing_if = "is_zero_f32")]
     pub bc_coef: f32,
+    /// Rate of a Polyak average of the actor's weights, kept after every
+    /// update (avg <- rate * online + (1 - rate) * avg; about 1 / rate
+    /// updates of memory). When set, the average, not the online actor, is
+    /// what validation flies and a run ships: the online actor swings
+    /// between candidates (docs/learning.md, "Averaged actor"). Training is
+    /// unchanged (nothing reads the average). 0 = off; left out of configs
+    /// and cards when 0.
+    #[serde(skip_serializing_if = "is_zero_f64")]
+    pub actor_average_rate: f64,
+}
+
+fn is_zero_f64(x: &f64) -> bool {
+    *x == 0.0
 }
 
 fn is_zero_f32(x: &f32) -> bool {
@@ -110,6 +123,7 @@ impl Default for UpdateConfig {
             engine: Engine::Candle,
             actor_delay_updates: 0,
             bc_coef: 0.0,
+            actor_average_rate: 0.0,
         }
     }
 }
@@ -347,6 +361,8 @@ pub struct ActorCritic {
     opt_critic: Adam,
     /// The hand-written update's state when `engine = "native"`.
     native: Option<Native>,
+    /// The Polyak average of the actor when `actor_average_rate` > 0.
+    average_actor_vars: Option<VarMap>,
     /// Updates made.
     pub updates: u64,
 }
@@ -379,6 +395,14 @@ impl ActorCritic {
         soft_update(&cv, &tcv, 1.0)?;
         let opt_actor = Adam::new(&av, cfg.actor_lr, 0.0)?;
         let opt_critic = Adam::new(&cv, cfg.critic_lr, cfg.critic_weight_decay)?;
+        let average_actor_vars = if cfg.actor_average_rate > 0.0 {
+            let avg = VarMap::new();
+            build_a(&avg)?;
+            soft_update(&av, &avg, 1.0)?;
+            Some(avg)
+        } else {
+            None
+        };
         let mut ac = ActorCritic {
             net: net.clone(),
             stochastic,
@@ -394,6 +418,7 @@ impl ActorCritic {
             opt_actor,
             opt_critic,
             native: None,
+            average_actor_vars,
             updates: 0,
         };
         ac.native = ac.build_native()?;
@@ -452,6 +477,7 @@ impl ActorCritic {
             &named_vars(&self.target_actor_vars),
             &named_vars(&self.target_critic_vars),
         ])?;
+        self.track_average()?;
         self.updates += 1;
         Ok(Some(losses))
     }
@@ -473,6 +499,9 @@ impl ActorCritic {
         }
         set_all(&self.actor_vars, t, "")?;
         set_all(&self.target_actor_vars, t, "")?;
+        if let Some(avg) = &self.average_actor_vars {
+            set_all(avg, t, "")?;
+        }
         let threads = self.native.as_ref().map(Native::threads);
         self.native = self.build_native()?;
         if let Some(t) = threads {
@@ -481,9 +510,15 @@ impl ActorCritic {
         Ok(())
     }
 
-    /// The actor's current weights (what a policy file stores).
+    /// The online actor's current weights.
     pub fn actor_tensors(&self) -> candle_core::Result<HashMap<String, Tensor>> {
         snapshot(&self.actor_vars)
+    }
+
+    /// The weights a run validates and ships: the actor's average when
+    /// `actor_average_rate` > 0, else the online actor's.
+    pub fn shipped_actor_tensors(&self) -> candle_core::Result<HashMap<String, Tensor>> {
+        snapshot(self.average_actor_vars.as_ref().unwrap_or(&self.actor_vars))
     }
 
     /// The critic's variable names, sorted.
@@ -648,8 +683,18 @@ impl ActorCritic {
     pub fn track_targets(&mut self) -> candle_core::Result<()> {
         soft_update(&self.actor_vars, &self.target_actor_vars, self.cfg.tau)?;
         soft_update(&self.critic_vars, &self.target_critic_vars, self.cfg.tau)?;
+        self.track_average()?;
         self.updates += 1;
         Ok(())
+    }
+
+    /// Moves the actor's average a step towards the online actor (no-op
+    /// when averaging is off).
+    fn track_average(&self) -> candle_core::Result<()> {
+        match &self.average_actor_vars {
+            Some(avg) => soft_update(&self.actor_vars, avg, self.cfg.actor_average_rate),
+            None => Ok(()),
+        }
     }
 
     /// Everything a checkpoint needs, as named tensors.
@@ -660,7 +705,13 @@ impl ActorCritic {
             ("critic.", &self.critic_vars),
             ("target_actor.", &self.target_actor_vars),
             ("target_critic.", &self.target_critic_vars),
-        ] {
+        ]
+        .into_iter()
+        .chain(
+            self.average_actor_vars
+                .iter()
+                .map(|m| ("average_actor.", m)),
+        ) {
             for (k, v) in snapshot(map)? {
                 out.insert(format!("{prefix}{k}"), v);
             }
@@ -683,6 +734,16 @@ impl ActorCritic {
         set_all(&self.critic_vars, t, "critic.")?;
         set_all(&self.target_actor_vars, t, "target_actor.")?;
         set_all(&self.target_critic_vars, t, "target_critic.")?;
+        if let Some(avg) = &self.average_actor_vars {
+            // A checkpoint from before averaging was on: the average
+            // starts at the online actor.
+            let saved = t.keys().any(|k| k.starts_with("average_actor."));
+            if saved {
+                set_all(avg, t, "average_actor.")?;
+            } else {
+                soft_update(&self.actor_vars, avg, 1.0)?;
+            }
+        }
         self.opt_actor.restore("adam_actor", t, updates)?;
         self.opt_critic.restore("adam_critic", t, updates)?;
         self.updates = updates;

@@ -472,6 +472,12 @@ impl TrainConfig {
                 format!("{} is not a finite non-negative weight", u.bc_coef),
             ));
         }
+        if !(u.actor_average_rate.is_finite() && (0.0..=1.0).contains(&u.actor_average_rate)) {
+            return Err(InputError::invalid(
+                "update.actor_average_rate",
+                format!("{} is not a rate in [0, 1]", u.actor_average_rate),
+            ));
+        }
         self.check_validation()?;
         self.demos.validated()?;
         if u.engine == agent::Engine::Native && self.algo == Algo::Ddpg {
@@ -640,7 +646,13 @@ mod tests {
     #[test]
     fn fine_tuning_knobs_are_checked_and_stay_out_by_default() {
         let text = toml::to_string(&TrainConfig::default()).unwrap();
-        for k in ["init_policy", "actor_delay_updates", "bc_coef", "demos"] {
+        for k in [
+            "init_policy",
+            "actor_delay_updates",
+            "bc_coef",
+            "demos",
+            "actor_average_rate",
+        ] {
             assert!(!text.contains(k), "{k} in {text}");
         }
         for bad in [-1.0, f32::NAN, f32::INFINITY] {
@@ -649,6 +661,12 @@ mod tests {
             let e = cfg.validated().unwrap_err();
             assert!(e.to_string().contains("update.bc_coef"), "{e}");
             assert!(crate::error::Blame::is_input(&e), "{e}");
+        }
+        for bad in [-1e-4, 1.5, f64::NAN] {
+            let mut cfg = TrainConfig::default();
+            cfg.update.actor_average_rate = bad;
+            let e = cfg.validated().unwrap_err();
+            assert!(e.to_string().contains("update.actor_average_rate"), "{e}");
         }
         for bad in [-0.5, 6.0, f32::NAN] {
             let mut cfg = TrainConfig::default();

@@ -303,12 +303,16 @@ fn validate(
         updates: learner.ac.updates,
         wall_s,
     };
-    let tensors = learner.ac.actor_tensors()?;
-    let done = v.validate(card, &tensors, at, pool)?;
+    let tensors = learner.ac.shipped_actor_tensors()?;
+    let online = (learner.ac.cfg.actor_average_rate > 0.0)
+        .then(|| learner.ac.actor_tensors())
+        .transpose()?;
+    let done = v.validate(card, &tensors, online.as_ref(), at, pool)?;
     tracing::info!(
         episode = done.episode,
         success = done.average.summary.success_rate,
         collision = done.average.summary.collision_rate,
+        online = done.online.as_ref().map(|o| o.average.summary.success_rate),
         "validated a candidate"
     );
     Ok(())
@@ -344,7 +348,7 @@ fn write_policy(
             training.wall_time_s = best.wall_s;
             tensors
         }
-        _ => learner.ac.actor_tensors()?,
+        _ => learner.ac.shipped_actor_tensors()?,
     };
     let commit = c
         .segments

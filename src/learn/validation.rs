@@ -75,6 +75,23 @@ pub struct Candidate {
     pub envs: Vec<CandidateRow>,
     /// Their mean (each row weighs the same).
     pub average: CandidateRow,
+    /// When the run ships the actor's average (`update.actor_average_rate`):
+    /// the online actor of the same moment on the same episodes, so that the
+    /// two compare paired. It plays no part in the choice.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub online: Option<OnlineScore>,
+}
+
+/// The online actor's validation beside an averaged candidate.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OnlineScore {
+    /// FNV-1a 64 (hex) of the online actor's safetensors bytes.
+    pub weights_fnv1a64: String,
+    /// One row per environment.
+    pub envs: Vec<CandidateRow>,
+    /// Their mean.
+    pub average: CandidateRow,
 }
 
 /// A validation row: the eval report's row plus the outcome counts.
@@ -207,15 +224,48 @@ impl Validator {
 
     /// Validates the actor `tensors` (with `card`) as the candidate `at`:
     /// flies the episodes, keeps its weights if it is the best so far,
-    /// rewrites the file.
+    /// rewrites the file. `online`, when the candidate is an average, is
+    /// the online actor, flown on the same episodes and recorded beside it.
     pub fn validate(
         &mut self,
         card: &PolicyCard,
         tensors: &HashMap<String, Tensor>,
+        online: Option<&HashMap<String, Tensor>>,
         at: At,
         pool: &rayon::ThreadPool,
     ) -> Result<&Candidate, LearnError> {
         let bytes = file::safetensors_bytes(tensors)?;
+        let records = self.fly(card, tensors, pool)?;
+        let mut candidate = self.candidate(&records, at, &bytes);
+        if let Some(online) = online {
+            let records = self.fly(card, online, pool)?;
+            let bytes = file::safetensors_bytes(online)?;
+            let (envs, average) = self.rows(&records);
+            candidate.online = Some(OnlineScore {
+                weights_fnv1a64: format!("{:016x}", file::fnv1a64(&bytes)),
+                envs,
+                average,
+            });
+        }
+        let best = self.best().is_none_or(|b| candidate.beats(b));
+        if best {
+            fsutil::write_atomic(&self.dir.join(BEST_WEIGHTS), &bytes)?;
+        }
+        self.file
+            .candidates
+            .retain(|c| c.episode != candidate.episode);
+        self.file.candidates.push(candidate);
+        self.write()?;
+        Ok(self.file.candidates.last().expect("just pushed"))
+    }
+
+    /// Flies the validation episodes with the actor `tensors`.
+    fn fly(
+        &self,
+        card: &PolicyCard,
+        tensors: &HashMap<String, Tensor>,
+        pool: &rayon::ThreadPool,
+    ) -> Result<Vec<EpisodeRecord>, LearnError> {
         let policy = Policy::from_tensors(card.clone(), tensors.clone())?;
         let vseed = self.eval.seed;
         let seeds = |e, i| seed::validation_episode_seed(vseed, e, i);
@@ -229,20 +279,11 @@ impl Validator {
                 &|| {},
             )
         })?;
-        let candidate = self.candidate(&records, at, &bytes);
-        let best = self.best().is_none_or(|b| candidate.beats(b));
-        if best {
-            fsutil::write_atomic(&self.dir.join(BEST_WEIGHTS), &bytes)?;
-        }
-        self.file
-            .candidates
-            .retain(|c| c.episode != candidate.episode);
-        self.file.candidates.push(candidate);
-        self.write()?;
-        Ok(self.file.candidates.last().expect("just pushed"))
+        Ok(records)
     }
 
-    fn candidate(&self, records: &[EpisodeRecord], at: At, bytes: &[u8]) -> Candidate {
+    /// The per-environment rows and their mean.
+    fn rows(&self, records: &[EpisodeRecord]) -> (Vec<CandidateRow>, CandidateRow) {
         let report = eval::summarize(&self.eval, "candidate", "candidate", records);
         let rows: Vec<CandidateRow> = report
             .envs
@@ -254,14 +295,20 @@ impl Validator {
             })
             .collect();
         let all: Vec<&EpisodeRecord> = records.iter().collect();
+        (rows, CandidateRow::of(report.average, &all))
+    }
+
+    fn candidate(&self, records: &[EpisodeRecord], at: At, bytes: &[u8]) -> Candidate {
+        let (envs, average) = self.rows(records);
         Candidate {
             episode: at.episode,
             env_steps: at.env_steps,
             updates: at.updates,
             wall_s: at.wall_s,
             weights_fnv1a64: format!("{:016x}", file::fnv1a64(bytes)),
-            envs: rows,
-            average: CandidateRow::of(report.average, &all),
+            envs,
+            average,
+            online: None,
         }
     }
 
@@ -426,6 +473,7 @@ mod tests {
             weights_fnv1a64: String::new(),
             envs: vec![],
             average: row,
+            online: None,
         }
     }
 

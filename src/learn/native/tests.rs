@@ -231,3 +231,55 @@ fn the_engine_knob_rejects_bad_values_and_stays_out_by_default() {
         .unwrap()
         .contains("engine"));
 }
+
+/// The actor's Polyak average, on both engines: training is the same as
+/// without it (the online nets bit for bit), after one update the average
+/// is rate * online + (1 - rate) * the start, it is what a run ships, and
+/// a checkpoint restores it.
+#[test]
+fn the_averaged_actor_follows_the_online_one_without_changing_training() {
+    for engine in [Engine::Native, Engine::Candle] {
+        let rate = 0.25;
+        let averaged = |seed| {
+            let mut a = agent(engine);
+            a.cfg.actor_average_rate = rate;
+            let cfg = a.cfg.clone();
+            let mut a = ActorCritic::new(&a.net, true, cfg, seed).unwrap();
+            a.set_native_threads(1);
+            a
+        };
+        let (mut plain, mut avg) = (agent(engine), averaged(4));
+        let start = avg.actor_tensors().unwrap();
+        assert_eq!(worst(&start, &avg.shipped_actor_tensors().unwrap()).0, 0.0);
+        for ac in [&mut plain, &mut avg] {
+            frsvg0::update(ac, &batch(2), &mut ChaCha8Rng::seed_from_u64(1)).unwrap();
+        }
+        let online = avg.actor_tensors().unwrap();
+        assert_eq!(worst(&plain.actor_tensors().unwrap(), &online).0, 0.0);
+        let expected: HashMap<String, Tensor> = online
+            .iter()
+            .map(|(k, o)| {
+                let s = &start[k];
+                (
+                    k.clone(),
+                    ((o * rate).unwrap() + (s * (1.0 - rate)).unwrap()).unwrap(),
+                )
+            })
+            .collect();
+        let shipped = avg.shipped_actor_tensors().unwrap();
+        let (d, name) = worst(&expected, &shipped);
+        assert!(d <= 1e-6, "{engine:?}: {name} off by {d}");
+        assert!(
+            worst(&online, &shipped).0 > 0.0,
+            "{engine:?}: the average is the online actor"
+        );
+        let state = avg.state().unwrap();
+        assert!(state.keys().any(|k| k.starts_with("average_actor.")));
+        let mut back = averaged(9);
+        back.restore(&state, avg.updates).unwrap();
+        assert_eq!(
+            worst(&shipped, &back.shipped_actor_tensors().unwrap()).0,
+            0.0
+        );
+    }
+}

@@ -55,11 +55,12 @@ def main():
     a = ap.parse_args()
     envs = a.scenario or a.envs.split(",")
     policy = navbridge.Policy.load(a.policy)
-    # A layout-2 policy reads the velocity: the env must give all 41 floats.
+    # A newer layout's policy reads more floats: the env gives its layout.
     config = None
     if policy.observation_width != navbridge.OBS_DIM:
+        layout = 1 + navbridge.OBSERVATION_WIDTHS.index(policy.observation_width)
         tmp = tempfile.NamedTemporaryFile("w", suffix=".toml", delete=False)
-        tmp.write("observation_layout = 2\n")
+        tmp.write(f"observation_layout = {layout}\n")
         tmp.close()
         config = tmp.name
     out = {"policy": a.policy, "seed": a.seed, "realism": a.realism, "episodes_per_env": a.episodes, "rows": []}

@@ -122,7 +122,11 @@ def fly_episode(a, rec: dict, tmp: Path, realism: list[str]) -> dict:
     sitl = subprocess.Popen(sitl_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     lines = Lines(sitl)
     try:
-        goal = lines.wait_for(r"fly with: (--goal \S+ --takeoff-alt \S+)", 60)
+        # Everything sitl prints for fly: the goal, the take-off altitude and,
+        # in a world with an operating band, its top as fly's geofence
+        # (which layout 3's headroom is measured to). Runs before 2026-12-23
+        # passed the first two only (fly's geofence then stayed at 120 m).
+        goal = lines.wait_for(r"fly with: (--goal \S+ --takeoff-alt \S+(?: --fence-max-alt \S+)?)", 60)
         port = lines.wait_for(r"SITL \(system 1, component 1\) on [\d.]+:(\d+)", 60)
         if goal is None or port is None:
             sitl.wait(timeout=30)

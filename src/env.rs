@@ -37,7 +37,8 @@ pub struct EnvConfig {
     /// How ranges and the goal vector are scaled into the policy's input.
     pub normalisation: Normalisation,
     /// Which prefix of the observation a network trained here reads (1:
-    /// ranges and goal, 2: and the velocity; `observation.rs`). Layout 1
+    /// ranges and goal, 2: and the velocity, 3: and the headroom below the
+    /// operating ceiling; `observation.rs`). Layout 1
     /// unless asked, so that every committed config trains what it did.
     #[serde(skip_serializing_if = "is_layout_1")]
     pub observation_layout: Layout,
@@ -124,6 +125,10 @@ impl EnvConfig {
         pos(
             "env.normalisation.velocity_scale_mps",
             self.normalisation.velocity_scale_mps,
+        )?;
+        pos(
+            "env.normalisation.headroom_scale_m",
+            self.normalisation.headroom_scale_m,
         )?;
         self.realism()
             .validated(self.vehicle.max_speed_mps, self.dt_s)?;
@@ -569,7 +574,10 @@ impl Env {
         };
         let goal = GoalVector::new(&position, heading, &self.spec.goal)
             .expect("simulated state is finite");
-        self.config.normalisation.observe(&scan, &goal, &velocity)
+        let headroom_m = self.world.operating_ceiling() - position.z;
+        self.config
+            .normalisation
+            .observe(&scan, &goal, &velocity, headroom_m)
     }
 
     /// Flies one action for one time step: moves the vehicle, checks the swept
@@ -749,18 +757,23 @@ mod tests {
         std::fs::write(&p, "dt_s = -1.0\n").unwrap();
         let e = EnvConfig::load(Some(&p)).unwrap_err().to_string();
         assert!(e.contains("env.dt_s"), "{e}");
-        std::fs::write(&p, "observation_layout = 3\n").unwrap();
+        std::fs::write(&p, "observation_layout = 4\n").unwrap();
         let e = EnvConfig::load(Some(&p)).unwrap_err().to_string();
         assert!(
-            e.contains("observation_layout") && e.contains("layout 3"),
+            e.contains("observation_layout") && e.contains("layout 4"),
             "{e}"
         );
         std::fs::write(&p, "observation_layout = 2\n").unwrap();
         let c = EnvConfig::load(Some(&p)).unwrap();
         assert_eq!(c.observation_layout, Layout::Velocity);
-        std::fs::write(&p, "[normalisation]\nvelocity_scale_mps = 0.0\n").unwrap();
-        let e = EnvConfig::load(Some(&p)).unwrap_err().to_string();
-        assert!(e.contains("env.normalisation.velocity_scale_mps"), "{e}");
+        std::fs::write(&p, "observation_layout = 3\n").unwrap();
+        let c = EnvConfig::load(Some(&p)).unwrap();
+        assert_eq!(c.observation_layout, Layout::Headroom);
+        for field in ["velocity_scale_mps", "headroom_scale_m"] {
+            std::fs::write(&p, format!("[normalisation]\n{field} = 0.0\n")).unwrap();
+            let e = EnvConfig::load(Some(&p)).unwrap_err().to_string();
+            assert!(e.contains(&format!("env.normalisation.{field}")), "{e}");
+        }
         let e = EnvConfig::load(Some(&dir.path().join("missing.toml")))
             .unwrap_err()
             .to_string();
@@ -784,7 +797,8 @@ mod tests {
             cfg.realism.gust_mps = Some(0.0);
             let mut env = Env::paper(cfg, &[EnvKind::I], Knobs::default()).unwrap();
             let o = env.reset_in(Arc::clone(&world), spec.clone());
-            assert_eq!(o.0[Layout::Goal.width()..], [0.0; 3], "{preset:?}: at rest");
+            let velocity = Layout::Goal.width()..Layout::Velocity.width();
+            assert_eq!(o.0[velocity], [0.0; 3], "{preset:?}: at rest");
             let o = env.step([0.0, 1.0, 0.0]).unwrap().observation;
             let v = env.config().normalisation.velocity_scale_mps;
             (o.0[38] * v, o.0[39] * v, env.state().speed)
@@ -801,6 +815,30 @@ mod tests {
             (lagged - speed).abs() < 0.3 && right.abs() < 0.3,
             "{lagged} {right} {speed}"
         );
+    }
+
+    /// Layout 3's headroom is the operating band's top (the world's
+    /// ceiling where there is no band) minus the altitude, and falls as the
+    /// vehicle climbs.
+    #[test]
+    fn the_observation_carries_the_headroom_below_the_band() {
+        let spec = EpisodeSpec {
+            start: Point3::new(0.0, 0.0, 10.0),
+            goal: Point3::new(200.0, 0.0, 10.0),
+            ..EpisodeSpec::default()
+        };
+        let w = Layout::Velocity.width();
+        let mut env = Env::paper(EnvConfig::default(), &[EnvKind::I], Knobs::default()).unwrap();
+        let scale = env.config().normalisation.headroom_scale_m;
+        let banded = World::empty([500.0, 500.0], 100.0).with_fence(Some(30.0));
+        let o = env.reset_in(Arc::new(banded), spec.clone());
+        assert!((o.0[w] * scale - 20.0).abs() < 1e-4, "{}", o.0[w] * scale);
+        let o = env.step([0.0, 0.0, 1.0]).unwrap().observation;
+        let want = 30.0 - env.state().position.z;
+        assert!(want < 20.0 && (o.0[w] * scale - want).abs() < 1e-4);
+        let open = World::empty([500.0, 500.0], 100.0);
+        let o = env.reset_in(Arc::new(open), spec);
+        assert_eq!(o.0[w], 1.0, "90 m below the ceiling reads full");
     }
 
     #[test]

@@ -15,10 +15,14 @@
 //! | 38     | velocity forward (along the heading)    | v / velocity_scale in [-2, 2] | 2 |
 //! | 39     | velocity to the right                   | v / velocity_scale in [-2, 2] | 2 |
 //! | 40     | velocity up                             | v / velocity_scale in [-2, 2] | 2 |
+//! | 41     | headroom: the operating ceiling minus the altitude | h / headroom_scale in [-1, 1] | 3 |
 //!
 //! Layout 2 exists because under a velocity loop's lag (px4-like) the
 //! vehicle's motion is not what the policy last asked for, and every
-//! autopilot reports it (LOCAL_POSITION_NED); docs/learning.md.
+//! autopilot reports it (LOCAL_POSITION_NED); layout 3 because the
+//! operating band's ceiling is a fence no beam sees (the vehicle's
+//! altitude and the mission's ceiling are known on every vehicle);
+//! docs/learning.md.
 
 use nalgebra::{Point3, Vector3};
 use serde::{Deserialize, Serialize};
@@ -28,7 +32,7 @@ use crate::vehicle::wrap_angle;
 /// Range beams per scan: 7 azimuths x 5 elevations (see `sensing`).
 pub const NUM_BEAMS: usize = 35;
 /// Width of the observation vector: the newest layout's.
-pub const OBS_DIM: usize = NUM_BEAMS + 6;
+pub const OBS_DIM: usize = NUM_BEAMS + 7;
 
 /// Which prefix of the observation a network reads; recorded in policy
 /// cards as `layout_version` and chosen for training by
@@ -41,17 +45,23 @@ pub enum Layout {
     Goal,
     /// Layout 1 and the vehicle's body-frame velocity (41 floats).
     Velocity,
+    /// Layout 2 and the headroom below the operating ceiling (42 floats).
+    Headroom,
 }
 
 impl Layout {
     /// The newest layout: the one [`Observation`] holds in full.
-    pub const NEWEST: Layout = Layout::Velocity;
+    pub const NEWEST: Layout = Layout::Headroom;
+
+    /// Every layout, oldest first.
+    pub const ALL: [Layout; 3] = [Layout::Goal, Layout::Velocity, Layout::Headroom];
 
     /// The number recorded in cards and configs.
     pub fn version(self) -> u32 {
         match self {
             Layout::Goal => 1,
             Layout::Velocity => 2,
+            Layout::Headroom => 3,
         }
     }
 
@@ -60,14 +70,13 @@ impl Layout {
         match self {
             Layout::Goal => NUM_BEAMS + 3,
             Layout::Velocity => NUM_BEAMS + 6,
+            Layout::Headroom => NUM_BEAMS + 7,
         }
     }
 
     /// The layout of `version`, if this build knows it.
     pub fn from_version(version: u32) -> Option<Layout> {
-        [Layout::Goal, Layout::Velocity]
-            .into_iter()
-            .find(|l| l.version() == version)
+        Layout::ALL.into_iter().find(|l| l.version() == version)
     }
 }
 
@@ -77,7 +86,7 @@ impl TryFrom<u32> for Layout {
     fn try_from(v: u32) -> Result<Self, Self::Error> {
         Layout::from_version(v).ok_or_else(|| {
             format!(
-                "observation layout {v} is not one this build knows (1 or {})",
+                "observation layout {v} is not one this build knows (1 to {})",
                 Layout::NEWEST.version()
             )
         })
@@ -250,6 +259,10 @@ pub struct Normalisation {
     /// Layout 2's velocities are divided by this, m/s (the vehicle's top
     /// speed by default); absent in cards from before layout 2.
     pub velocity_scale_mps: f32,
+    /// Layout 3's headroom is divided by this, m (20: a mission at 3-20 m
+    /// under a 30 m ceiling reads 0.5-1); absent in cards from before
+    /// layout 3.
+    pub headroom_scale_m: f32,
 }
 
 impl Default for Normalisation {
@@ -258,6 +271,7 @@ impl Default for Normalisation {
             range_max_m: 10.0,
             distance_scale_m: 100.0,
             velocity_scale_mps: 3.0,
+            headroom_scale_m: 20.0,
         }
     }
 }
@@ -268,11 +282,14 @@ pub struct Observation(pub [f32; OBS_DIM]);
 
 impl Normalisation {
     /// Builds the observation: the one place where normalisation happens.
+    /// `headroom_m` is the operating ceiling minus the altitude (negative
+    /// above it; a non-finite one reads as no headroom).
     pub fn observe(
         &self,
         scan: &RangeScan,
         goal: &GoalVector,
         velocity: &BodyVelocity,
+        headroom_m: f32,
     ) -> Observation {
         let mut o = [0.0f32; OBS_DIM];
         for (dst, r) in o.iter_mut().zip(scan.ranges_m()) {
@@ -283,9 +300,15 @@ impl Normalisation {
         o[NUM_BEAMS + 1] = (goal.vertical_rad / std::f32::consts::PI).clamp(-0.5, 0.5);
         o[NUM_BEAMS + 2] = (goal.horizontal_rad / std::f32::consts::PI).clamp(-1.0, 1.0);
         let v = [velocity.forward_mps, velocity.right_mps, velocity.up_mps];
-        for (dst, v) in o[NUM_BEAMS + 3..].iter_mut().zip(v) {
+        for (dst, v) in o[NUM_BEAMS + 3..NUM_BEAMS + 6].iter_mut().zip(v) {
             *dst = (v / self.velocity_scale_mps).clamp(-2.0, 2.0);
         }
+        let h = headroom_m / self.headroom_scale_m;
+        o[NUM_BEAMS + 6] = if h.is_finite() {
+            h.clamp(-1.0, 1.0)
+        } else {
+            -1.0
+        };
         Observation(o)
     }
 
@@ -345,7 +368,7 @@ mod tests {
             vertical_rad: 0.3,
             horizontal_rad: -2.0,
         };
-        let o = n.observe(&scan, &g, &BodyVelocity::default());
+        let o = n.observe(&scan, &g, &BodyVelocity::default(), 5.0);
         let back = n.goal(&o);
         assert!((back.distance_m - 250.0).abs() < 0.01);
         assert!((back.horizontal_rad + 2.0).abs() < 1e-5);
@@ -365,8 +388,8 @@ mod tests {
         let n = Normalisation::default();
         let scan = RangeScan::from_measurements([4.0; NUM_BEAMS], 10.0).unwrap();
         let g = GoalVector::new(&Point3::origin(), 0.0, &Point3::new(50.0, 0.0, 0.0)).unwrap();
-        let still = n.observe(&scan, &g, &BodyVelocity::default());
-        let moving = n.observe(&scan, &g, &v);
+        let still = n.observe(&scan, &g, &BodyVelocity::default(), 30.0);
+        let moving = n.observe(&scan, &g, &v, 30.0);
         let w1 = Layout::Goal.width();
         assert_eq!(
             still.0[..w1],
@@ -374,20 +397,50 @@ mod tests {
             "layout 1 does not see the velocity"
         );
         let want = [1.0, -1.0, 1.0 / 3.0];
-        for (got, want) in moving.0[w1..].iter().zip(want) {
+        for (got, want) in moving.0[w1..w1 + 3].iter().zip(want) {
             assert!((got - want).abs() < 1e-6, "{:?}", &moving.0[w1..]);
         }
         assert_eq!(Layout::NEWEST.width(), OBS_DIM);
     }
 
     #[test]
+    fn headroom_is_appended_after_layout_2_scaled_and_bounded() {
+        let n = Normalisation::default();
+        let scan = RangeScan::from_measurements([4.0; NUM_BEAMS], 10.0).unwrap();
+        let g = GoalVector::new(&Point3::origin(), 0.0, &Point3::new(50.0, 0.0, 0.0)).unwrap();
+        let v = BodyVelocity {
+            forward_mps: 2.0,
+            ..BodyVelocity::default()
+        };
+        let w2 = Layout::Velocity.width();
+        let at = |h: f32| n.observe(&scan, &g, &v, h);
+        assert_eq!(
+            at(5.0).0[..w2],
+            at(50.0).0[..w2],
+            "layout 2 does not see it"
+        );
+        assert_eq!(Layout::Headroom.width(), w2 + 1);
+        for (h, want) in [
+            (5.0, 0.25),
+            (20.0, 1.0),
+            (500.0, 1.0),
+            (-4.0, -0.2),
+            (-90.0, -1.0),
+        ] {
+            assert!((at(h).0[w2] - want).abs() < 1e-6, "headroom {h} m");
+        }
+        assert_eq!(at(f32::NAN).0[w2], -1.0);
+    }
+
+    #[test]
     fn layouts_round_trip_and_unknown_ones_are_named() {
-        for l in [Layout::Goal, Layout::Velocity] {
+        for l in Layout::ALL {
             assert_eq!(Layout::try_from(l.version()), Ok(l));
         }
         assert_eq!(Layout::default(), Layout::Goal);
-        let e = Layout::try_from(3).unwrap_err();
-        assert!(e.contains("observation layout 3"), "{e}");
+        let e = Layout::try_from(4).unwrap_err();
+        assert!(e.contains("observation layout 4"), "{e}");
+        assert!(e.contains("1 to 3"), "{e}");
     }
 
     proptest! {
@@ -398,6 +451,7 @@ mod tests {
             px in -1e5f32..1e5, py in -1e5f32..1e5, pz in -1e3f32..1e3,
             gx in -1e5f32..1e5, gy in -1e5f32..1e5, gz in -1e3f32..1e3,
             heading in -100.0f32..100.0,
+            headroom in -1e4f32..1e4,
         ) {
             let mut r = [0.0f32; NUM_BEAMS];
             r[..32].copy_from_slice(&ranges);
@@ -405,12 +459,13 @@ mod tests {
             let scan = RangeScan::from_measurements(r, 10.0).unwrap();
             let g = GoalVector::new(&Point3::new(px, py, pz), heading, &Point3::new(gx, gy, gz)).unwrap();
             let v = BodyVelocity::from_world(&Vector3::new(px, py, pz), heading).unwrap();
-            let o = Normalisation::default().observe(&scan, &g, &v);
+            let o = Normalisation::default().observe(&scan, &g, &v, headroom);
             for v in &o.0[..NUM_BEAMS] { prop_assert!((0.0..=1.0).contains(v)); }
             prop_assert!((0.0..1.0).contains(&o.0[NUM_BEAMS]));
             prop_assert!((-0.5..=0.5).contains(&o.0[NUM_BEAMS + 1]));
             prop_assert!((-1.0..=1.0).contains(&o.0[NUM_BEAMS + 2]));
-            for v in &o.0[NUM_BEAMS + 3..] { prop_assert!((-2.0..=2.0).contains(v)); }
+            for v in &o.0[NUM_BEAMS + 3..NUM_BEAMS + 6] { prop_assert!((-2.0..=2.0).contains(v)); }
+            prop_assert!((-1.0..=1.0).contains(&o.0[NUM_BEAMS + 6]));
             prop_assert!(o.0.iter().all(|v| v.is_finite()));
         }
     }

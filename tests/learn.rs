@@ -539,7 +539,7 @@ fn a_layout_2_run_reads_the_velocity_and_refuses_a_layout_1_parent() {
             card.observation.obs_dim,
             card.network.obs_dim
         ),
-        (2, OBS_DIM, OBS_DIM)
+        (2, Layout::Velocity.width(), Layout::Velocity.width())
     );
     let written = std::fs::read_to_string(tmp.path().join("l2/config.toml")).unwrap();
     assert!(written.contains("observation_layout = 2"), "{written}");

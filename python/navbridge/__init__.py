@@ -10,7 +10,7 @@ Importing registers ``navbridge/ENV-I-v0`` .. ``navbridge/ENV-IV-v0``.
 docs/python.md has the whole API.
 """
 
-from ._navbridge import ACT_DIM, BUNDLED_POLICY, OBS_DIM, eval_episode_seed
+from ._navbridge import ACT_DIM, BUNDLED_POLICY, OBS_DIM, OBSERVATION_WIDTHS, eval_episode_seed
 from .policy import Policy
 from .env import ENV_IDS, NavbridgeEnv, make_env, observation_space, action_space
 from .evaluate import evaluate
@@ -21,6 +21,7 @@ __all__ = [
     "BUNDLED_POLICY",
     "ENV_IDS",
     "OBS_DIM",
+    "OBSERVATION_WIDTHS",
     "NavbridgeEnv",
     "Policy",
     "VectorEnv",

@@ -11,6 +11,7 @@ import numpy.typing as npt
 
 OBS_DIM: int
 OBS_DIM_NEWEST: int
+OBSERVATION_WIDTHS: list[int]
 ACT_DIM: int
 BUNDLED_POLICY: str
 
@@ -80,8 +81,8 @@ class Policy:
     def reset(self) -> None: ...
     def seed_episode(self, seed: int) -> None: ...
     def act(self, obs: npt.NDArray[np.float32]) -> bytearray:
-        """The 3 float32 of the action for a (observation_width,) or (41,)
-        float32 observation."""
+        """The 3 float32 of the action for a (observation_width,) float32
+        observation, or a newer layout's (OBSERVATION_WIDTHS)."""
     @property
     def path(self) -> str: ...
     @property

@@ -23,16 +23,19 @@ def observation_space(width: int = _navbridge.OBS_DIM) -> spaces.Box:
     [0, 1], its elevation / pi in [-0.5, 0.5] and its bearing relative to the
     heading / pi in [-1, 1]. With ``observation_layout = 2`` in the env's
     config, ``Box(41,)``: then the vehicle's velocity forward, right and up
-    over the velocity scale, in [-2, 2]. The previous action, which our
-    policies also take, is not in it: a policy keeps its own
-    (``Policy.act``)."""
-    if width not in (_navbridge.OBS_DIM, _navbridge.OBS_DIM_NEWEST):
-        raise ValueError(f"invalid observation width: {width} (38 or 41)")
+    over the velocity scale, in [-2, 2]; with ``observation_layout = 3``,
+    ``Box(42,)``: then the headroom below the operating ceiling over its
+    scale, in [-1, 1]. The previous action, which our policies also take,
+    is not in it: a policy keeps its own (``Policy.act``)."""
+    widths = _navbridge.OBSERVATION_WIDTHS
+    if width not in widths:
+        raise ValueError(f"invalid observation width: {width} ({', '.join(map(str, widths))})")
     low = np.zeros(width, dtype=np.float32)
     high = np.ones(width, dtype=np.float32)
     low[36], high[36] = -0.5, 0.5
     low[37] = -1.0
-    low[38:], high[38:] = -2.0, 2.0
+    low[38:41], high[38:41] = -2.0, 2.0
+    low[41:] = -1.0
     return spaces.Box(low, high, dtype=np.float32)
 
 

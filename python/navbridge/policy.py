@@ -15,9 +15,9 @@ class Policy:
     bundled FRSVG(0)). It keeps its recurrent (LSTM) state and its previous
     action, which is part of its input, from one ``act`` to the next until
     ``reset``; ``act`` takes the environment's observation as is: (38,) for
-    a layout-1 policy (the bundled one), (41,) for layout 2
-    (``observation_width``); a layout-1 policy also reads the first 38 of a
-    (41,) observation, as it does in ``fly``.
+    a layout-1 policy (the bundled one), (41,) for layout 2, (42,) for
+    layout 3 (``observation_width``); a policy also reads its own prefix of
+    a newer layout's observation, as it does in ``fly``.
     ``execution`` is "mean" (tanh(mu), the default) or "sample" (noise
     seeded by ``seed_episode``), as ``navbridge eval --execution``.
     """
@@ -46,9 +46,9 @@ class Policy:
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """The (3,) float32 action for an observation (``observation_width``,
-        or the newest layout's 41 of which it reads its own prefix)."""
+        or a newer layout's, of which it reads its own prefix)."""
         o = np.ascontiguousarray(obs, dtype=np.float32)
-        widths = sorted({self.observation_width, _navbridge.OBS_DIM_NEWEST})
+        widths = [w for w in _navbridge.OBSERVATION_WIDTHS if w >= self.observation_width]
         if o.ndim != 1 or o.shape[0] not in widths:
             want = " or ".join(f"({w},)" for w in widths)
             raise ValueError(f"invalid observation: expected shape {want}, got {o.shape}")
@@ -63,7 +63,8 @@ class Policy:
 
     @property
     def observation_width(self) -> int:
-        """Floats of the observation it reads: 38 (layout 1) or 41 (layout 2)."""
+        """Floats of the observation it reads: 38 (layout 1), 41 (layout 2)
+        or 42 (layout 3)."""
         return self._core.observation_width
 
     @property

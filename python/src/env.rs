@@ -185,7 +185,7 @@ impl Env {
     }
 
     /// Floats per observation: the config's `observation_layout` (38 for
-    /// layout 1, the default; 41 with the velocity).
+    /// layout 1, the default; 41 with the velocity, 42 with the headroom).
     #[getter]
     fn observation_width(&self) -> usize {
         self.slot.env.config().observation_layout.width()

@@ -33,6 +33,11 @@ fn _navbridge(m: &Bound<'_, PyModule>) -> PyResult<()> {
     // `observation_layout = 2` in its config) and the newest's.
     m.add("OBS_DIM", navbridge::observation::Layout::default().width())?;
     m.add("OBS_DIM_NEWEST", navbridge::observation::OBS_DIM)?;
+    let widths: Vec<usize> = navbridge::observation::Layout::ALL
+        .iter()
+        .map(|l| l.width())
+        .collect();
+    m.add("OBSERVATION_WIDTHS", widths)?;
     m.add("ACT_DIM", navbridge::policy::net::ACT_DIM)?;
     m.add("BUNDLED_POLICY", navbridge::controller::BUNDLED_POLICY)?;
     Ok(())

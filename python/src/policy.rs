@@ -5,7 +5,7 @@
 use std::path::PathBuf;
 
 use navbridge::controller::{Controller, BUNDLED_POLICY};
-use navbridge::observation::{Observation, OBS_DIM};
+use navbridge::observation::{Layout, Observation, OBS_DIM};
 use navbridge::policy::{self, Execution};
 use pyo3::prelude::*;
 use pyo3::types::PyByteArray;
@@ -64,14 +64,19 @@ impl Policy {
 
     /// The action (3 float32, as bytes) for a float32 observation buffer,
     /// history carried: the policy's layout's width (`observation_width`),
-    /// or a newer layout's, of which it reads its own prefix.
+    /// or any newer layout's, of which it reads its own prefix.
     fn act<'py>(
         &mut self,
         py: Python<'py>,
         obs: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyByteArray>> {
         let own = self.observation_width();
-        let v = arrays::f32s_in_any(obs, "observation", &[own, OBS_DIM])?;
+        let widths: Vec<usize> = Layout::ALL
+            .iter()
+            .map(|l| l.width())
+            .filter(|&w| w >= own)
+            .collect();
+        let v = arrays::f32s_in_any(obs, "observation", &widths)?;
         if !v.iter().all(|x| x.is_finite()) {
             return Err(bad_arg("observation", "a value is not finite"));
         }
@@ -90,7 +95,7 @@ impl Policy {
     }
 
     /// Floats of the observation it reads (its card's layout: 38 for
-    /// layout 1, 41 for layout 2).
+    /// layout 1, 41 for layout 2, 42 for layout 3).
     #[getter]
     fn observation_width(&self) -> usize {
         self.inner.network().obs_dim

@@ -164,5 +164,28 @@ def test_layout_2_appends_the_velocity_and_layout_1_policies_read_its_prefix(tmp
     a = policy.act(wide)
     policy.reset()
     assert np.array_equal(a, policy.act(wide[:38]))
-    with pytest.raises(ValueError, match=r"expected shape \(38,\) or \(41,\)"):
+    with pytest.raises(ValueError, match=r"expected shape \(38,\) or \(41,\) or \(42,\)"):
         policy.act(wide[:40])
+
+
+def test_layout_3_appends_the_headroom_below_the_band(tmp_path) -> None:
+    """``observation_layout = 3`` gives Box(42,): layout 2's 41 floats, then
+    the headroom below the operating ceiling over 20 m, in [-1, 1]. ENV-I
+    has no band (a 100 m ceiling, missions at 3-20 m): it reads 1; ENV-IV's
+    band tops out at 30 m, so some starts read below 1."""
+    cfg = tmp_path / "layout3.toml"
+    cfg.write_text("observation_layout = 3\n")
+    narrower = tmp_path / "layout2.toml"
+    narrower.write_text("observation_layout = 2\n")
+    env = navbridge.make_env("IV", config=cfg)
+    check_env(env.unwrapped)
+    assert env.observation_space.shape == (42,)
+    two = navbridge.make_env("IV", config=narrower)
+    heads = []
+    for seed in range(8):
+        obs, _ = env.reset(seed=seed)
+        assert np.array_equal(obs[:41], two.reset(seed=seed)[0])
+        heads.append(obs[41])
+    assert all(0.0 < h <= 1.0 for h in heads) and min(heads) < 1.0, heads
+    forest = navbridge.make_env("I", config=cfg)
+    assert forest.reset(seed=1)[0][41] == 1.0

@@ -11,12 +11,13 @@ from gymnasium.vector import AutoresetMode, SyncVectorEnv
 import navbridge
 
 
-@pytest.mark.parametrize("layout", [1, 2])
+@pytest.mark.parametrize("layout", [1, 2, 3])
 def test_vector_env_equals_sync_vector_env(short_config, tmp_path, layout: int) -> None:
-    """Both observation layouts: 38 floats, or 41 with the velocity."""
-    if layout == 2:
-        wide = tmp_path / "layout2.toml"
-        wide.write_text("observation_layout = 2\n" + short_config.read_text())
+    """Every observation layout: 38 floats, 41 with the velocity, 42 with
+    the headroom."""
+    if layout > 1:
+        wide = tmp_path / f"layout{layout}.toml"
+        wide.write_text(f"observation_layout = {layout}\n" + short_config.read_text())
         short_config = wide
     n = 5
     ours = navbridge.VectorEnv(n, env="IV", config=short_config)
@@ -29,7 +30,7 @@ def test_vector_env_equals_sync_vector_env(short_config, tmp_path, layout: int) 
     assert ours.single_action_space == theirs.single_action_space
     assert ours.observation_space == theirs.observation_space
     assert ours.action_space == theirs.action_space
-    assert ours.single_observation_space.shape == ({1: 38, 2: 41}[layout],)
+    assert ours.single_observation_space.shape == ({1: 38, 2: 41, 3: 42}[layout],)
     o1, i1 = ours.reset(seed=21)
     o2, i2 = theirs.reset(seed=21)
     assert np.array_equal(o1, o2) and o1 in ours.observation_space

@@ -70,7 +70,9 @@ impl Flight {
         };
         Flight {
             monitor: Monitor::at_time_scale(rules, cfg.time_scale),
-            pilot: std::sync::Mutex::new(Pilot::new(controller, &cfg.env)),
+            pilot: std::sync::Mutex::new(
+                Pilot::new(controller, &cfg.env).with_ceiling(cfg.safety.geofence.max_alt_m),
+            ),
             action: Action::new(Arc::clone(&conn), cfg.time_scale),
             telemetry: conn.telemetry(),
             cfg,

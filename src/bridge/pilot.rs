@@ -18,6 +18,9 @@ pub struct Pilot {
     vehicle: VehicleConfig,
     dt_s: f32,
     range_max_m: f32,
+    /// The operating ceiling, m above home (the geofence's top): layout
+    /// 3's headroom is measured to it, as the env measures to its band's.
+    ceiling_m: f32,
 }
 
 impl Pilot {
@@ -29,7 +32,15 @@ impl Pilot {
             vehicle: env.vehicle.clone(),
             dt_s: env.dt_s,
             range_max_m: env.sensor.range_m,
+            ceiling_m: crate::bridge::safety::Geofence::default().max_alt_m,
         }
+    }
+
+    /// The same pilot measuring the headroom to `ceiling_m` (the flight's
+    /// geofence top, which `sitl` sets to the world's band).
+    pub fn with_ceiling(mut self, ceiling_m: f32) -> Self {
+        self.ceiling_m = ceiling_m;
+        self
     }
 
     /// Starts the controller afresh (after the bridge overrode it: the
@@ -60,7 +71,10 @@ impl Pilot {
         let goal_vec = GoalVector::new(&p, yaw.value, goal)?;
         let v = k.value.velocity;
         let velocity = BodyVelocity::from_world(&v, yaw.value)?;
-        let obs = self.normalisation.observe(&scan, &goal_vec, &velocity);
+        let headroom_m = self.ceiling_m - p.z;
+        let obs = self
+            .normalisation
+            .observe(&scan, &goal_vec, &velocity, headroom_m);
         let action = sanitize(self.controller.act(&obs)).unwrap_or([0.0, -1.0, 0.0]);
         let state = VehicleState {
             position: p,
@@ -107,16 +121,35 @@ mod tests {
     }
 
     /// Telemetry that reports the env's state gives the controller the
-    /// env's observation, float for float, the velocity (layout 2) included.
+    /// env's observation, float for float, the velocity (layout 2) and the
+    /// headroom (layout 3) included: in ENV-IV with the fence `sitl` gives
+    /// `fly`, in ENV-I (no band) with fly's default geofence.
     #[test]
     fn the_bridge_observes_what_the_env_observes() {
+        for (kind, fence) in [(EnvKind::IV, true), (EnvKind::I, false)] {
+            observes_what_the_env_observes(kind, fence);
+        }
+    }
+
+    fn observes_what_the_env_observes(kind: EnvKind, fence: bool) {
         let cfg = EnvConfig::default();
-        let mut env = Env::paper(cfg.clone(), &[EnvKind::I], Knobs::default()).unwrap();
-        env.reset(4).unwrap();
+        let mut env = Env::paper(cfg.clone(), &[kind], Knobs::default()).unwrap();
+        // A start high enough that a 30 m band leaves under 20 m of headroom
+        // (the scale), so that the headroom is not clipped to 1.
+        let seed = (0..100)
+            .find(|&s| {
+                env.reset(s).unwrap();
+                env.state().position.z > 12.0
+            })
+            .expect("a start above 12 m");
+        env.reset(seed).unwrap();
         env.step([0.4, 1.0, 0.0]).unwrap();
         let want = env.step([-0.3, 1.0, 0.6]).unwrap().observation;
         let seen = Arc::new(Mutex::new(Vec::new()));
         let mut pilot = Pilot::new(Box::new(Recorder(Arc::clone(&seen))), &cfg);
+        if fence {
+            pilot = pilot.with_ceiling(env.world().fence().expect("a band"));
+        }
         let (s, now) = (env.state(), Instant::now());
         let mut t = TelemetryCache::default();
         t.kinematics = Some(Stamped {
@@ -137,5 +170,7 @@ mod tests {
             assert!((a - b).abs() < 1e-5, "float {i}: bridge {a}, env {b}");
         }
         assert!(got.0[38] > 0.1 && got.0[40] > 0.1, "{:?}", &got.0[38..]);
+        let headroom = got.0[41];
+        assert!(!fence || headroom < 1.0, "{kind:?}: headroom {headroom}");
     }
 }

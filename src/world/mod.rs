@@ -135,6 +135,13 @@ impl World {
         self.fence
     }
 
+    /// The highest altitude a vehicle may fly at: the operating band's top
+    /// where there is one, else the world's ceiling (what layout 3's
+    /// headroom is measured to).
+    pub fn operating_ceiling(&self) -> f32 {
+        self.fence.unwrap_or(self.ceiling)
+    }
+
     /// An empty world (no obstacles) of the given size: for tests and demos.
     pub fn empty(half_extent: [f32; 2], ceiling: f32) -> Self {
         World::new("empty", half_extent, ceiling, Vec::new())

@@ -83,6 +83,30 @@ pub enum DemoError {
     Input(#[from] InputError),
 }
 
+/// The bridge's side of the demo: the mission's goal and take-off, the
+/// SITL's env, clock and key, and the world's operating band as the
+/// geofence's top, as in the `fly` arguments `sitl` prints
+/// ([`Mission::fly_args`]; layout 3's headroom is measured to it).
+fn bridge_config(
+    connect: Address,
+    mission: &Mission,
+    sitl_cfg: &SitlConfig,
+    forward_obstacles: bool,
+) -> BridgeConfig {
+    let mut bcfg = BridgeConfig::new(connect, Goal::Local(mission.goal_local));
+    bcfg.takeoff_alt_m = Some(mission.takeoff_alt_m);
+    bcfg.env = sitl_cfg.env.clone();
+    bcfg.time_scale = sitl_cfg.speed;
+    if let Some(top) = mission.world.fence() {
+        bcfg.safety.geofence.max_alt_m = top;
+    }
+    bcfg.connect_timeout = Duration::from_secs(10);
+    // One key on both ends (the demo's --signing-key).
+    bcfg.trust.signing = sitl_cfg.signing.clone();
+    bcfg.forward_obstacles = forward_obstacles;
+    bcfg
+}
+
 /// Runs one demo mission with `controller`, until done or `shutdown`.
 pub async fn run(
     cfg: DemoConfig,
@@ -92,7 +116,6 @@ pub async fn run(
     let mut sitl_cfg = cfg.sitl.clone();
     sitl_cfg.endpoints = vec!["udpin:127.0.0.1:0".parse()?];
     let sitl_cfg = sitl_cfg.validated()?;
-    let speed = sitl_cfg.speed;
     let sitl = Sitl::bind(sitl_cfg.clone()).await?;
     let mut sim = sitl.watch();
     let port = sitl.local_addrs()[0].port();
@@ -102,14 +125,7 @@ pub async fn run(
         let _ = sitl_stopped.await;
     }));
     let connect: Address = format!("udpout:127.0.0.1:{port}").parse()?;
-    let mut bcfg = BridgeConfig::new(connect, Goal::Local(mission.goal_local));
-    bcfg.takeoff_alt_m = Some(mission.takeoff_alt_m);
-    bcfg.env = sitl_cfg.env.clone();
-    bcfg.time_scale = speed;
-    bcfg.connect_timeout = Duration::from_secs(10);
-    // One key on both ends (the demo's --signing-key).
-    bcfg.trust.signing = sitl_cfg.signing.clone();
-    bcfg.forward_obstacles = cfg.forward_obstacles;
+    let bcfg = bridge_config(connect, &mission, &sitl_cfg, cfg.forward_obstacles);
     // The limit is simulated time: a loaded machine slows the simulation
     // (it never skips ticks) and the mission gets the same vehicle seconds.
     let limit_s = f64::from(cfg.time_limit_s);
@@ -155,4 +171,25 @@ fn draw(r: &DemoReport, path: &std::path::Path) -> Result<(), InputError> {
         size_px: (900, 900),
     }
     .render_png(path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::world::EnvKind;
+
+    /// The bridge's geofence tops out at the world's band where it has
+    /// one (ENV-IV: 30 m), and keeps its default where it has none (ENV-I).
+    #[test]
+    fn the_demo_bridge_is_fenced_at_the_worlds_band() {
+        let connect: Address = "udpout:127.0.0.1:14550".parse().unwrap();
+        for (kind, top) in [(EnvKind::IV, Some(30.0)), (EnvKind::I, None)] {
+            let cfg = SitlConfig::new(kind.scenario(), 1);
+            let mission = Mission::draw(&cfg).unwrap();
+            assert_eq!(mission.world.fence(), top, "{kind:?}");
+            let b = bridge_config(connect.clone(), &mission, &cfg, false);
+            let want = top.unwrap_or(bridge::SafetyConfig::default().geofence.max_alt_m);
+            assert_eq!(b.safety.geofence.max_alt_m, want, "{kind:?}");
+        }
+    }
 }

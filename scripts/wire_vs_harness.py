@@ -149,7 +149,12 @@ def fly_episode(a, rec: dict, tmp: Path, realism: list[str]) -> dict:
             out.update(wire="fly_failed", why=(fly.stderr or fly.stdout).strip()[-300:])
             return out
         r = json.loads(report.read_text())
-        out["steps"]=r.get("controller_steps"); out.update(wire=r["outcome"], wire_path_m=r["path_length_m"],
+        # fly's geofence (the band's top, which sitl passes, or its 0.3 m
+        # floor) ends a flight where the harness records a fence or ground
+        # collision: the same failure, so it is scored as one (fly's own
+        # word stays in wire_fly_outcome).
+        wire = "collision" if r["outcome"] == "geofence" else r["outcome"]
+        out["steps"]=r.get("controller_steps"); out.update(wire=wire, wire_fly_outcome=r["outcome"], wire_path_m=r["path_length_m"],
                    wire_duration_s=r["duration_s"], wire_message=r["message"],
                    braked=sum("braking" in e for e in r["events"]), fly_exit=fly.returncode,
                    fly_wall_s=round(wall, 1))

@@ -125,7 +125,7 @@ fn worlds(cfg: &TrainConfig, scenarios: &[Scenario]) -> Vec<WorldRecord> {
             WorldRecord {
                 name: s.name.clone(),
                 source,
-                content_fnv1a64: format!("{:016x}", file::fnv1a64(&json)),
+                content_fnv1a64: file::fnv1a64_hex(&json),
             }
         })
         .collect()

@@ -237,16 +237,9 @@ impl Validator {
         let bytes = file::safetensors_bytes(tensors)?;
         let records = self.fly(card, tensors, pool)?;
         let mut candidate = self.candidate(&records, at, &bytes);
-        if let Some(online) = online {
-            let records = self.fly(card, online, pool)?;
-            let bytes = file::safetensors_bytes(online)?;
-            let (envs, average) = self.rows(&records);
-            candidate.online = Some(OnlineScore {
-                weights_fnv1a64: format!("{:016x}", file::fnv1a64(&bytes)),
-                envs,
-                average,
-            });
-        }
+        candidate.online = online
+            .map(|o| self.online_score(card, o, pool))
+            .transpose()?;
         let best = self.best().is_none_or(|b| candidate.beats(b));
         if best {
             fsutil::write_atomic(&self.dir.join(BEST_WEIGHTS), &bytes)?;
@@ -257,6 +250,21 @@ impl Validator {
         self.file.candidates.push(candidate);
         self.write()?;
         Ok(self.file.candidates.last().expect("just pushed"))
+    }
+
+    /// The online actor `tensors` flown on the same episodes.
+    fn online_score(
+        &self,
+        card: &PolicyCard,
+        tensors: &HashMap<String, Tensor>,
+        pool: &rayon::ThreadPool,
+    ) -> Result<OnlineScore, LearnError> {
+        let (envs, average) = self.rows(&self.fly(card, tensors, pool)?);
+        Ok(OnlineScore {
+            weights_fnv1a64: file::fnv1a64_hex(&file::safetensors_bytes(tensors)?),
+            envs,
+            average,
+        })
     }
 
     /// Flies the validation episodes with the actor `tensors`.
@@ -305,7 +313,7 @@ impl Validator {
             env_steps: at.env_steps,
             updates: at.updates,
             wall_s: at.wall_s,
-            weights_fnv1a64: format!("{:016x}", file::fnv1a64(bytes)),
+            weights_fnv1a64: file::fnv1a64_hex(bytes),
             envs,
             average,
             online: None,
@@ -336,7 +344,7 @@ impl Validator {
             path: path.clone(),
             source,
         })?;
-        let sum = format!("{:016x}", file::fnv1a64(&bytes));
+        let sum = file::fnv1a64_hex(&bytes);
         let bad = |message: String| InputError::Parse {
             path: path.clone(),
             message,
@@ -366,7 +374,7 @@ impl Validator {
             episodes_per_env: self.file.episodes_per_env,
             every_episodes: self.file.every_episodes,
             file: FILE.into(),
-            file_fnv1a64: format!("{:016x}", file::fnv1a64(&bytes)),
+            file_fnv1a64: file::fnv1a64_hex(&bytes),
             candidates: self.file.candidates.iter().map(Candidate::score).collect(),
         })
     }

@@ -296,6 +296,12 @@ pub struct EvaluationSetup {
     pub env: serde_json::Value,
 }
 
+/// [`fnv1a64`] as the 16 hex digits that cards, validation files and
+/// lineages record.
+pub fn fnv1a64_hex(bytes: &[u8]) -> String {
+    format!("{:016x}", fnv1a64(bytes))
+}
+
 /// FNV-1a, 64 bit: a dependency-free checksum that catches damaged files.
 pub fn fnv1a64(bytes: &[u8]) -> u64 {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
@@ -375,7 +381,7 @@ pub fn save(
 ) -> Result<PolicyCard, PolicyError> {
     let bytes = safetensors_bytes(tensors)?;
     let mut card = card.clone();
-    card.weights_fnv1a64 = format!("{:016x}", fnv1a64(&bytes));
+    card.weights_fnv1a64 = fnv1a64_hex(&bytes);
     write_atomic(weights, &bytes)?;
     write_card(&card_path(weights), &card)?;
     Ok(card)
@@ -463,7 +469,7 @@ pub fn from_bytes(
     bytes: &[u8],
     weights: PathBuf,
 ) -> Result<(PolicyCard, HashMap<String, Tensor>), PolicyError> {
-    let sum = format!("{:016x}", fnv1a64(bytes));
+    let sum = fnv1a64_hex(bytes);
     if sum != card.weights_fnv1a64 {
         return Err(PolicyError::Corrupt {
             path: weights,

@@ -248,6 +248,48 @@ fn check_validated_run(dir: &Path, episodes: u64) {
     assert_eq!(seg["stages"][0]["scale"].as_f64(), Some(0.05));
 }
 
+/// `[update] actor_average_rate`: the run trains as the plain one (the
+/// same curve), each candidate's `online` score is the plain run's
+/// candidate (its weights' hash and its rates), and the validated and
+/// shipped weights are the average's, not the online actor's.
+#[test]
+fn an_averaged_run_validates_the_average_beside_the_online_actor() {
+    let tmp = tempfile::tempdir().unwrap();
+    let plain_cfg = write(tmp.path(), "plain.toml", &validated());
+    let avg_cfg = write(
+        tmp.path(),
+        "avg.toml",
+        &format!("{}[update]\nactor_average_rate = 0.2\n", validated()),
+    );
+    let (plain, avg) = (tmp.path().join("plain"), tmp.path().join("avg"));
+    for (d, cfg) in [(&plain, &plain_cfg), (&avg, &avg_cfg)] {
+        let o = train(d, cfg, 8, &[]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    assert_eq!(curve(&plain), curve(&avg), "averaging changed training");
+    let (p, a) = (candidates(&plain), candidates(&avg));
+    assert_eq!((p.len(), a.len()), (2, 2), "episodes 4 and 8");
+    for (p, a) in p.iter().zip(&a) {
+        assert!(p.get("online").is_none(), "{p}");
+        let online = &a["online"];
+        assert_eq!(online["weights_fnv1a64"], p["weights_fnv1a64"]);
+        assert_eq!(online["average"], p["average"]);
+        // Before the first update the average is the online actor.
+        if a["updates"].as_u64().unwrap() > 0 {
+            assert_ne!(a["weights_fnv1a64"], p["weights_fnv1a64"], "{a}");
+        }
+    }
+    assert!(
+        a[1]["updates"].as_u64().unwrap() > 0,
+        "no update by episode 8"
+    );
+    assert_ne!(
+        std::fs::read(plain.join("frsvg0.safetensors")).unwrap(),
+        std::fs::read(avg.join("frsvg0.safetensors")).unwrap(),
+        "the averaged run shipped the online actor"
+    );
+}
+
 #[test]
 fn same_seed_same_curve_and_a_killed_run_resumes() {
     let tmp = tempfile::tempdir().unwrap();

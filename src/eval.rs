@@ -280,6 +280,10 @@ pub struct Report {
     /// ideal reports stay as they were).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub realism: Option<crate::realism::Realism>,
+    /// The memory horizon the policy flew with, steps (its card's, or
+    /// `eval --memory-steps`); absent: the whole episode.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub memory_steps: Option<usize>,
 }
 
 /// Short row name: "I" for ENV-I, else the scenario's name.
@@ -526,6 +530,7 @@ pub fn summarize(cfg: &EvalConfig, policy: &str, algo: &str, records: &[EpisodeR
         envs: rows,
         average,
         lineage: None,
+        memory_steps: None,
         realism: Some(cfg.env.realism()).filter(|r| !r.is_ideal()),
     }
 }

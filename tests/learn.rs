@@ -567,3 +567,56 @@ fn a_layout_2_run_reads_the_velocity_and_refuses_a_layout_1_parent() {
     assert!(e.to_string().contains("init_policy"), "{e}");
     assert!(e.to_string().contains("observation_layout"), "{e}");
 }
+
+#[test]
+fn a_run_with_a_memory_horizon_ships_it_and_flies_with_it() {
+    use navbridge::controller::Controller;
+    use navbridge::learn::{Algo, TrainConfig};
+    let cfg = TrainConfig {
+        workers: 2,
+        episodes: 4,
+        memory_steps: Some(4),
+        ..small_run()
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let run =
+        navbridge::learn::train(cfg.clone(), &tmp.path().join("m4"), false, &mut |_| {}).unwrap();
+    assert_eq!(run.card.memory_steps, Some(4));
+    let card_text = std::fs::read_to_string(file::card_path(&run.policy)).unwrap();
+    assert!(card_text.contains("\"memory_steps\": 4"), "{card_text}");
+    // The loaded policy forgets what lies further back than its horizon;
+    // the same weights without one remember it.
+    let fly = |p: &mut Policy, first: f32| -> [f32; 3] {
+        p.reset();
+        let mut a = [0.0; 3];
+        for t in 0..12 {
+            let v = if t == 0 { first } else { 0.3 };
+            a = p.act(&Observation([v; OBS_DIM]));
+        }
+        a
+    };
+    let mut bounded = Policy::load(&run.policy).unwrap();
+    let mut whole = Policy::load(&run.policy).unwrap().with_memory_steps(None);
+    assert_eq!(
+        (bounded.name().as_str(), whole.name().as_str()),
+        ("frsvg0 (memory 4 steps)", "frsvg0")
+    );
+    assert_eq!(fly(&mut bounded, -1.0), fly(&mut bounded, 1.0));
+    assert_ne!(fly(&mut whole, -1.0), fly(&mut whole, 1.0));
+    // A feedforward run has no state to bound: the field is named.
+    let ddpg = TrainConfig {
+        algo: Algo::Ddpg,
+        ..cfg.clone()
+    };
+    let e = navbridge::learn::train(ddpg, &tmp.path().join("d"), false, &mut |_| {}).unwrap_err();
+    assert!(e.to_string().contains("memory_steps"), "{e}");
+    let short = TrainConfig {
+        memory_steps: Some(1),
+        ..cfg
+    };
+    let e = navbridge::learn::train(short, &tmp.path().join("s"), false, &mut |_| {}).unwrap_err();
+    assert!(
+        e.to_string().contains("memory_steps") && e.to_string().contains("at least 2"),
+        "{e}"
+    );
+}

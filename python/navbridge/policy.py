@@ -68,6 +68,12 @@ class Policy:
         return self._core.observation_width
 
     @property
+    def memory_steps(self) -> int | None:
+        """Steps of history each action rests on at most (the card's memory
+        horizon, docs/learning.md); None: the whole episode."""
+        return self._core.memory_steps
+
+    @property
     def is_bundled(self) -> bool:
         return self._core.is_bundled
 

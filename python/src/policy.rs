@@ -101,6 +101,13 @@ impl Policy {
         self.inner.network().obs_dim
     }
 
+    /// Steps of history it acts on (its card's memory horizon); None: the
+    /// whole episode.
+    #[getter]
+    fn memory_steps(&self) -> Option<usize> {
+        self.inner.card().memory_steps
+    }
+
     /// Whether this is the bundled policy.
     #[getter]
     fn is_bundled(&self) -> bool {

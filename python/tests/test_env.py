@@ -3,6 +3,8 @@ observation and seeding contract, rendering, and bad arguments."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -189,3 +191,33 @@ def test_layout_3_appends_the_headroom_below_the_band(tmp_path) -> None:
     assert all(0.0 < h <= 1.0 for h in heads) and min(heads) < 1.0, heads
     forest = navbridge.make_env("I", config=cfg)
     assert forest.reset(seed=1)[0][41] == 1.0
+
+
+def test_a_card_s_memory_horizon_bounds_what_the_policy_remembers(tmp_path) -> None:
+    """A card with ``memory_steps`` flies on at most that much history:
+    after it, the first observation no longer moves the action; the same
+    weights without it still remember."""
+    import json
+    import shutil
+
+    repo = Path(__file__).resolve().parents[2]
+    shutil.copy(repo / "policies/frsvg0.safetensors", tmp_path / "m.safetensors")
+    card = json.loads((repo / "policies/frsvg0.json").read_text())
+    card["memory_steps"] = 4
+    (tmp_path / "m.json").write_text(json.dumps(card))
+    bounded = navbridge.Policy.load(tmp_path / "m.safetensors")
+    whole = navbridge.Policy.bundled()
+    assert (bounded.memory_steps, whole.memory_steps) == (4, None)
+
+    def fly(policy, first: float) -> np.ndarray:
+        policy.reset()
+        for t in range(12):
+            a = policy.act(np.full(38, first if t == 0 else 0.3, np.float32))
+        return a
+
+    assert np.array_equal(fly(bounded, -1.0), fly(bounded, 1.0))
+    assert not np.array_equal(fly(whole, -1.0), fly(whole, 1.0))
+    card["memory_steps"] = 1
+    (tmp_path / "m.json").write_text(json.dumps(card))
+    with pytest.raises(ValueError, match="memory_steps"):
+        navbridge.Policy.load(tmp_path / "m.safetensors")

@@ -15,7 +15,7 @@ use navbridge::eval::{self, EpisodeRecord, EvalConfig, Report};
 use navbridge::fsutil;
 use navbridge::plot::{view_around, MapPlot, Track};
 use navbridge::policy::file::{self as policy_file, EvaluationCard, EvaluationSetup};
-use navbridge::policy::Execution;
+use navbridge::policy::{Execution, Policy};
 use navbridge::world::World;
 
 use super::common::{self, ControllerArgs, EnvConfigArg, RealismArg};
@@ -71,6 +71,11 @@ pub struct Args {
     /// (tanh(mu + sigma * nu), noise seeded per episode).
     #[arg(long, default_value_t = Execution::Mean)]
     execution: Execution,
+    /// Fly a policy with this memory horizon in steps instead of its
+    /// card's (0: the whole episode), to probe how much memory it uses
+    /// (docs/learning.md, "Memory horizon").
+    #[arg(long, value_name = "STEPS")]
+    memory_steps: Option<usize>,
     /// Skip the oracle plan of each mission that the path efficiency needs
     /// (planning costs a few ms per episode; docs/oracle.md).
     #[arg(long)]
@@ -106,6 +111,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let (name, algo) = plan.flier.report_names();
     let mut report = eval::summarize(&plan.cfg, &name, &algo, &records);
     report.lineage = plan.flier.policy().and_then(|p| p.card().lineage_summary());
+    report.memory_steps = plan.flier.policy().and_then(|p| p.card().memory_steps);
     if let Some(l) = &report.lineage {
         println!("{}", l.line());
     }
@@ -150,10 +156,12 @@ fn plan(a: &Args) -> Result<Plan> {
     let choice = a.controller.choice()?;
     let flier = match choice.load(&env)? {
         Flier::Policy { path, policy } => Flier::Policy {
+            policy: Box::new(
+                with_memory_flag(*policy, a.memory_steps, &path)?.with_execution(a.execution),
+            ),
             path,
-            policy: Box::new(policy.with_execution(a.execution)),
         },
-        reactive => reactive,
+        other => other,
     };
     check_policy_flags(a, &choice, &flier)?;
     fsutil::check_writable(&a.json)?;
@@ -188,10 +196,37 @@ fn plan(a: &Args) -> Result<Plan> {
     })
 }
 
-/// `--record-in-card` and `--execution` only make sense for a policy.
+/// The policy with `--memory-steps` applied, when given.
+fn with_memory_flag(
+    policy: Policy,
+    steps: Option<usize>,
+    path: &Path,
+) -> Result<Policy, InputError> {
+    let Some(steps) = steps else {
+        return Ok(policy);
+    };
+    let steps = (steps > 0).then_some(steps);
+    policy_file::check_memory_steps(steps, policy.network().recurrent)
+        .map_err(|m| InputError::invalid("--memory-steps", format!("{m} ({})", path.display())))?;
+    Ok(policy.with_memory_steps(steps))
+}
+
+/// `--record-in-card`, `--execution` and `--memory-steps` only make sense for a policy.
 fn check_policy_flags(a: &Args, choice: &Choice, flier: &Flier) -> Result<(), InputError> {
     if a.record_in_card && !matches!(choice, Choice::Policy(_)) {
         return Err(InputError::invalid("--record-in-card", "needs --policy"));
+    }
+    if a.memory_steps.is_some() && a.record_in_card {
+        return Err(InputError::invalid(
+            "--memory-steps",
+            "given with --record-in-card: the card records how the policy flies as shipped",
+        ));
+    }
+    if a.memory_steps.is_some() && flier.policy().is_none() {
+        return Err(InputError::invalid(
+            "--memory-steps",
+            "needs a policy (--policy FILE or the bundled one)",
+        ));
     }
     if a.execution != Execution::Mean && flier.policy().is_none() {
         return Err(InputError::invalid(

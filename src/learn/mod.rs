@@ -351,6 +351,13 @@ pub struct TrainConfig {
     /// Oracle demonstrations mixed into the training episodes.
     #[serde(skip_serializing_if = "Demos::is_off")]
     pub demos: Demos,
+    /// The actor's memory horizon, steps (`policy::memory`): the workers
+    /// and validation fly with it and the card records it, so every
+    /// command flies the policy so. Unset: the whole episode, as before.
+    /// Typically `frsvg0.burn_in + frsvg0.window`, the history a replayed
+    /// window gives the actor.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub memory_steps: Option<usize>,
     /// Which weights to ship: "last" or "best-validation".
     #[serde(skip_serializing_if = "Select::is_last")]
     pub select: Select,
@@ -389,6 +396,7 @@ impl Default for TrainConfig {
             randomise_realism: false,
             init_policy: None,
             demos: Demos::default(),
+            memory_steps: None,
             select: Select::Last,
             curriculum: vec![],
             env: EnvConfig::default(),
@@ -452,6 +460,8 @@ impl TrainConfig {
         pos("rsvg0.batch", self.rsvg0.batch)?;
         pos("ddpg.batch", self.ddpg.batch)?;
         pos("ddpg.update_every", self.ddpg.update_every)?;
+        crate::policy::file::check_memory_steps(self.memory_steps, self.net()?.recurrent)
+            .map_err(|m| InputError::invalid("memory_steps", m))?;
         if self.episodes == 0 {
             return Err(InputError::invalid("episodes", "must be at least 1"));
         }

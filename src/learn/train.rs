@@ -74,10 +74,10 @@ pub fn train(
         })?;
     let mut validator = Validator::new(&cfg, &scenarios, out, resume, c.episodes)?;
     // The card a candidate flies with (its checks need one; not written).
-    let vcard = PolicyCard::new(
+    let vcard = run_card(
+        &cfg,
         learner.algo.name(),
         &net,
-        &cfg.env,
         TrainingCard::default(),
         String::new(),
     );
@@ -354,7 +354,7 @@ fn write_policy(
         .segments
         .last()
         .map_or_else(|| "unknown".into(), |s| s.commit.clone());
-    let mut card = PolicyCard::new(name, net, &cfg.env, training, commit);
+    let mut card = run_card(cfg, name, net, training, commit);
     card.lineage = Some(Lineage {
         train_seed: cfg.seed,
         episodes: c.episodes,
@@ -366,6 +366,20 @@ fn write_policy(
     let path = out.join(format!("{name}.safetensors"));
     let card = file::save(&path, &tensors, &card)?;
     Ok((path, card))
+}
+
+/// The card of this run's actor: made for its env, flown with its memory
+/// horizon.
+fn run_card(
+    cfg: &TrainConfig,
+    name: &str,
+    net: &NetConfig,
+    training: TrainingCard,
+    commit: String,
+) -> PolicyCard {
+    let mut card = PolicyCard::new(name, net, &cfg.env, training, commit);
+    card.memory_steps = cfg.memory_steps;
+    card
 }
 
 /// Loads the actor of the policy file at `path` into `ac` (`init_policy`)

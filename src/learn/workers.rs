@@ -18,7 +18,8 @@ use crate::learn::replay::Episode;
 use crate::learn::{Demonstrator, Demos, Stage, TrainConfig};
 use crate::observation::{Observation, OBS_DIM};
 use crate::oracle::{Band, Follower};
-use crate::policy::net::{LstmState, ACT_DIM};
+use crate::policy::memory::Memory;
+use crate::policy::net::ACT_DIM;
 use crate::reactive::Reactive;
 use crate::realism::RealismSpec;
 use crate::seed;
@@ -165,7 +166,7 @@ pub(crate) struct Workers<'a> {
     scenarios: &'a [Scenario],
     pool: &'a rayon::ThreadPool,
     slots: Vec<Slot>,
-    state: Option<LstmState>,
+    memory: Memory,
 }
 
 impl<'a> Workers<'a> {
@@ -196,7 +197,7 @@ impl<'a> Workers<'a> {
             scenarios,
             pool,
             slots,
-            state: None,
+            memory: Memory::new(cfg.memory_steps),
         })
     }
 
@@ -218,7 +219,7 @@ impl<'a> Workers<'a> {
         stochastic: bool,
         noise_std: f32,
     ) -> Result<Vec<Finished>, LearnError> {
-        let actions = act(ac, stochastic, noise_std, &mut self.slots, &mut self.state)?;
+        let actions = act(ac, stochastic, noise_std, &mut self.slots, &mut self.memory)?;
         let results: Vec<(Action, Result<StepResult, EnvError>)> = self.pool.install(|| {
             self.slots
                 .par_iter_mut()
@@ -293,39 +294,29 @@ impl<'a> Workers<'a> {
     }
 }
 
-/// The batched actor step for all slots: actions (with exploration) and
-/// the carried recurrent state, zeroed for slots that start an episode.
+/// The batched actor step for all slots: actions (with exploration), the
+/// recurrent state carried in `memory`, cleared for slots that start an
+/// episode.
 fn act(
     ac: &ActorCritic,
     stochastic: bool,
     noise_std: f32,
     slots: &mut [Slot],
-    state: &mut Option<LstmState>,
+    memory: &mut Memory,
 ) -> candle_core::Result<Vec<Action>> {
     let n = slots.len();
     let net = &ac.net;
     let mut x = Vec::with_capacity(n * net.input_dim());
-    let mut keep = Vec::with_capacity(n);
+    let mut fresh = Vec::with_capacity(n);
     for s in slots.iter() {
         x.extend_from_slice(&s.obs.0[..net.obs_dim]);
         if net.prev_action_input {
             x.extend_from_slice(&s.prev);
         }
-        keep.push(if s.fresh { 0.0f32 } else { 1.0 });
+        fresh.push(s.fresh);
     }
     let x = Tensor::from_vec(x, (n, net.input_dim()), &Device::Cpu)?;
-    let st = match state.take() {
-        Some(s) => {
-            let k = Tensor::from_vec(keep, (n, 1), &Device::Cpu)?;
-            Some(LstmState {
-                h: s.h.broadcast_mul(&k)?,
-                c: s.c.broadcast_mul(&k)?,
-            })
-        }
-        None => None,
-    };
-    let out = ac.actor.step(&x, st)?;
-    *state = out.state.as_ref().map(LstmState::detach);
+    let out = memory.step(&ac.actor, &x, &fresh)?;
     let mut nu = Vec::with_capacity(n * ACT_DIM);
     for s in slots.iter_mut() {
         let t = normal(&mut s.noise, &[ACT_DIM])?.to_vec1::<f32>()?;

@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 use crate::eval::EnvSummary;
 use crate::observation::{Layout, Normalisation};
 pub use crate::policy::lineage::{Lineage, LineageSummary};
+use crate::policy::memory::MIN_HORIZON;
 use crate::policy::net::{NetConfig, ACT_DIM};
 use crate::vehicle::VehicleConfig;
 
@@ -159,6 +160,10 @@ pub struct PolicyCard {
     pub observation: ObservationCard,
     /// Policy step, s.
     pub dt_s: f32,
+    /// The memory horizon it flies with, steps ([`super::memory`]); absent:
+    /// the whole episode.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub memory_steps: Option<usize>,
     /// Action scales.
     pub action_scales: ActionScales,
     /// Training record.
@@ -199,6 +204,7 @@ impl PolicyCard {
                 normalisation: env.normalisation.clone(),
             },
             dt_s: env.dt_s,
+            memory_steps: None,
             action_scales: ActionScales::from(&env.vehicle),
             training,
             commit,
@@ -450,7 +456,23 @@ pub fn parse_card(text: &str, path: &Path) -> Result<PolicyCard, PolicyError> {
     if n.prev_action_input != n.recurrent {
         return Err(mismatch("prev_action_input must equal recurrent".into()));
     }
+    check_memory_steps(card.memory_steps, n.recurrent)
+        .map_err(|m| mismatch(format!("memory_steps: {m}")))?;
     Ok(card)
+}
+
+/// A memory horizon needs a recurrent network and at least
+/// [`MIN_HORIZON`] steps; the message says which is wrong.
+pub fn check_memory_steps(steps: Option<usize>, recurrent: bool) -> Result<(), String> {
+    match steps {
+        Some(m) if !recurrent => Err(format!(
+            "{m} steps given, but the network has no recurrent state to bound"
+        )),
+        Some(m) if m < MIN_HORIZON => {
+            Err(format!("{m} steps: a horizon needs at least {MIN_HORIZON}"))
+        }
+        _ => Ok(()),
+    }
 }
 
 /// Reads a policy: the card, the weights, and every check between them.
@@ -604,5 +626,39 @@ mod tests {
             "mean_steps": 0.0, "mean_return": 0.0}}"#;
         let e: EvaluationCard = serde_json::from_str(json).unwrap();
         assert!(e.setup.is_none());
+    }
+
+    /// A horizon is written only when set; a card that sets one the
+    /// network cannot have is refused, naming the field.
+    #[test]
+    fn a_memory_horizon_is_recorded_and_checked() {
+        let mut card = card_for_test();
+        let plain = serde_json::to_string(&card).unwrap();
+        assert!(!plain.contains("memory_steps"), "{plain}");
+        card.memory_steps = Some(32);
+        let text = serde_json::to_string(&card).unwrap();
+        assert_eq!(
+            parse_card(&text, Path::new("c.json")).unwrap().memory_steps,
+            Some(32)
+        );
+        card.memory_steps = Some(1);
+        let text = serde_json::to_string(&card).unwrap();
+        let msg = parse_card(&text, Path::new("c.json"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            msg.contains("c.json") && msg.contains("memory_steps") && msg.contains("at least 2"),
+            "{msg}"
+        );
+        card.memory_steps = Some(8);
+        card.network = NetConfig::preset("small", false).unwrap();
+        let text = serde_json::to_string(&card).unwrap();
+        let msg = parse_card(&text, Path::new("c.json"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            msg.contains("memory_steps") && msg.contains("no recurrent state"),
+            "{msg}"
+        );
     }
 }

@@ -4,7 +4,8 @@
 //!
 //! Inference is built from plain (detached) tensors read from the file, so
 //! that carrying the LSTM state from step to step never keeps a graph alive.
-//! The state is carried across `act` calls and cleared only by `reset`.
+//! The state is carried across `act` calls and cleared by `reset`, or
+//! within the card's memory horizon ([`memory`]).
 //! Candle is told to use one thread (see `main.rs`): batch-1 steps are
 //! slower with more.
 
@@ -12,6 +13,7 @@ pub mod file;
 pub mod lineage;
 pub mod lstm_kernel;
 pub(crate) mod lstm_op;
+pub mod memory;
 pub mod net;
 pub mod reference;
 
@@ -27,7 +29,8 @@ use crate::controller::Controller;
 use crate::observation::Observation;
 use crate::vehicle::Action;
 pub use file::{PolicyCard, PolicyError};
-use net::{Actor, LstmState, NetConfig, ACT_DIM};
+use memory::Memory;
+use net::{Actor, NetConfig, ACT_DIM};
 
 /// Where the bundled FRSVG(0) lives in the repository; its bytes are built
 /// into the binary, so `fly` on a companion computer flies it from any
@@ -71,14 +74,14 @@ impl std::str::FromStr for Execution {
     }
 }
 
-/// A frozen actor that flies: carries its LSTM state and its previous
-/// action from step to step and acts with the mean action tanh(mu), or
+/// A frozen actor that flies: carries its LSTM state (within the card's
+/// `memory_steps`, [`memory`]) and its previous action from step to step and acts with the mean action tanh(mu), or
 /// with a seeded sample of its distribution ([`Execution::Sample`]).
 #[derive(Debug, Clone)]
 pub struct Policy {
     actor: Actor,
     card: PolicyCard,
-    state: Option<LstmState>,
+    memory: Memory,
     prev: Action,
     name: String,
     execution: Execution,
@@ -115,8 +118,8 @@ impl Policy {
         let name = card.algorithm.clone();
         Ok(Policy {
             actor,
+            memory: Memory::new(card.memory_steps),
             card,
-            state: None,
             prev: [0.0; ACT_DIM],
             name,
             execution: Execution::Mean,
@@ -127,6 +130,15 @@ impl Policy {
     /// The same policy acting per `execution`.
     pub fn with_execution(mut self, execution: Execution) -> Self {
         self.execution = execution;
+        self
+    }
+
+    /// The same policy remembering at most `steps` steps (None: the whole
+    /// episode), whatever its card says; for probes such as `eval
+    /// --memory-steps`. The card records the horizon it flies with.
+    pub fn with_memory_steps(mut self, steps: Option<usize>) -> Self {
+        self.memory = Memory::new(steps);
+        self.card.memory_steps = steps;
         self
     }
 
@@ -154,8 +166,7 @@ impl Policy {
         }
         let n = x.len();
         let x = Tensor::from_vec(x, (1, n), &Device::Cpu)?;
-        let out = self.actor.step(&x, self.state.take())?;
-        self.state = out.state.as_ref().map(LstmState::detach);
+        let out = self.memory.step(&self.actor, &x, &[false])?;
         let a = match self.execution {
             Execution::Mean => out.mean_action()?,
             Execution::Sample => {
@@ -175,7 +186,7 @@ impl Policy {
 
 impl Controller for Policy {
     fn reset(&mut self) {
-        self.state = None;
+        self.memory.clear();
         self.prev = [0.0; ACT_DIM];
     }
 
@@ -196,9 +207,13 @@ impl Controller for Policy {
     }
 
     fn name(&self) -> String {
-        match self.execution {
-            Execution::Mean => self.name.clone(),
-            Execution::Sample => format!("{} (sampled)", self.name),
+        let mut name = self.name.clone();
+        if self.execution == Execution::Sample {
+            name.push_str(" (sampled)");
         }
+        if let Some(m) = self.memory.horizon() {
+            name.push_str(&format!(" (memory {m} steps)"));
+        }
+        name
     }
 }

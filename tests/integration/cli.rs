@@ -406,6 +406,35 @@ fn bad_eval_arguments_exit_2() {
         ],
         &["--record-in-card", "--policy"],
     );
+    expect_usage_error(
+        &[
+            "eval",
+            "--controller",
+            "reactive",
+            "--memory-steps",
+            "8",
+            "--json",
+            json,
+        ],
+        &["--memory-steps", "needs a policy"],
+    );
+    expect_usage_error(
+        &["eval", "--memory-steps", "1", "--json", json],
+        &["--memory-steps", "at least 2"],
+    );
+    expect_usage_error(
+        &[
+            "eval",
+            "--policy",
+            "policies/frsvg0.safetensors",
+            "--memory-steps",
+            "8",
+            "--record-in-card",
+            "--json",
+            json,
+        ],
+        &["--memory-steps", "--record-in-card"],
+    );
     expect_usage_error(&["eval", "--json"], &["--json"]);
 }
 

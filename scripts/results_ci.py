@@ -44,6 +44,25 @@ def wilson95(hits: int, n: int) -> tuple[float, float]:
     return lo, hi
 
 
+def paired_gap95(both: int, only_a: int, only_b: int, neither: int) -> tuple[float, float]:
+    """95 % interval of p_a - p_b for paired outcomes (each mission flown
+    by both sides): Newcombe's method 10 (Statistics in Medicine 17, 1998),
+    Wilson intervals of each side combined with the pairs' correlation.
+    `only_a`: successes of side a alone."""
+    n = both + only_a + only_b + neither
+    if n == 0:
+        return -1.0, 1.0
+    pa, pb = (both + only_a) / n, (both + only_b) / n
+    la, ua = wilson95(both + only_a, n)
+    lb, ub = wilson95(both + only_b, n)
+    den = (both + only_a) * (only_b + neither) * (both + only_b) * (only_a + neither)
+    phi = (both * neither - only_a * only_b) / math.sqrt(den) if den else 0.0
+    d = pa - pb
+    lo = d - math.sqrt(max(0.0, (pa - la) ** 2 - 2 * phi * (pa - la) * (ub - pb) + (ub - pb) ** 2))
+    hi = d + math.sqrt(max(0.0, (ua - pa) ** 2 - 2 * phi * (ua - pa) * (pb - lb) + (pb - lb) ** 2))
+    return max(-1.0, lo), min(1.0, hi)
+
+
 def cell(row: dict, rate: str, digits: int = 2) -> str:
     """'98.25 % [97.6, 98.7]' for a report row's rate."""
     n = row["episodes"]
@@ -173,6 +192,18 @@ def self_test() -> None:
     }.items():
         a, b = wilson95(k, n)
         assert abs(a - lo) < 5e-5 and abs(b - hi) < 5e-5, (k, n, a, b)
+    # The paired gap (no published value pinned here): it holds the
+    # observed gap, flips sign with the sides, narrows with agreement.
+    for cells in [(40, 6, 2, 52), (12, 0, 5, 33), (0, 0, 0, 30), (25, 3, 3, 19)]:
+        lo, hi = paired_gap95(*cells)
+        n = sum(cells)
+        d = (cells[1] - cells[2]) / n
+        assert -1 <= lo <= d <= hi <= 1, (cells, lo, hi)
+        flo, fhi = paired_gap95(cells[0], cells[2], cells[1], cells[3])
+        assert abs(flo + hi) < 1e-12 and abs(fhi + lo) < 1e-12, cells
+    agree = paired_gap95(45, 1, 1, 53)
+    split = paired_gap95(23, 23, 23, 31)
+    assert agree[1] - agree[0] < (split[1] - split[0]) / 2, (agree, split)
     print("ok")
 
 

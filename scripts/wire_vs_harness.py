@@ -16,7 +16,11 @@ over loopback UDP) and compare the outcomes episode by episode.
    time limit, so "trapped" means the same on both sides; `--fly-defaults`
    keeps fly's 60 s rule).
 3. Prints the agreement table (outcomes, path lengths, success rates with
-   Wilson 95 % intervals) and writes everything as JSON.
+   Wilson 95 % intervals, the success gap with its paired 95 % interval,
+   Newcombe's method 10) and writes everything as JSON.
+
+`wire_vs_harness.py --gap-of REPORT.json ...` prints the gap and its paired
+interval of reports already written (those from before the interval).
 
 Standard library only. The realism preset (`--realism`) is passed to both
 sides when the binary has the flag; without it only `ideal` can be run.
@@ -41,7 +45,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from results_ci import wilson95
+from results_ci import paired_gap95, wilson95
 
 ROOT = Path(__file__).resolve().parent.parent
 OUTCOMES = ("success", "collision", "trapped")
@@ -185,8 +189,23 @@ def explain(e: dict) -> str:
     return f"{h} in the harness, {w} over the wire"
 
 
+def flown_of(eps: list[dict]) -> list[dict]:
+    """The episodes that flew to an end over the wire (not the ones that
+    could not take off or whose fly failed)."""
+    return [e for e in eps if e.get("wire") in OUTCOMES or e.get("wire") in ("no_progress", "released", "link_lost", "geofence")]
+
+
+def gap_line(report: dict) -> str:
+    """A committed report's success gap with its paired interval."""
+    flown = flown_of(report["episodes_detail"])
+    both, wire, harness, neither = paired_successes(flown)
+    lo, hi = paired_gap95(both, wire, harness, neither)
+    return (f"{100 * (wire - harness) / len(flown):+.1f} points [{100 * lo:+.1f}, {100 * hi:+.1f}] over {len(flown)} "
+            f"missions (success over the wire alone {wire}, in the harness alone {harness})")
+
+
 def summarise(a, eps: list[dict]) -> dict:
-    flown = [e for e in eps if e.get("wire") in OUTCOMES or e.get("wire") in ("no_progress", "released", "link_lost", "geofence")]
+    flown = flown_of(eps)
     n = len(flown)
     rows = {}
     for side in ("harness", "wire"):
@@ -213,6 +232,7 @@ def summarise(a, eps: list[dict]) -> dict:
         "harness": rows["harness"], "wire": rows["wire"],
         "agreement": {"episodes": len(agree), "rate": len(agree) / n if n else 0.0},
         "success_gap_points": 100 * (rows["wire"]["success_rate"] - rows["harness"]["success_rate"]),
+        "success_gap95_points": [100 * x for x in paired_gap95(*paired_successes(flown))],
         "path_ratio_wire_over_harness": {
             "episodes": len(ratio),
             "mean": sum(ratio) / len(ratio) if ratio else None,
@@ -220,6 +240,13 @@ def summarise(a, eps: list[dict]) -> dict:
         "disagreements": classes,
         "episodes_detail": eps,
     }
+
+
+def paired_successes(flown: list[dict]) -> tuple[int, int, int, int]:
+    """Missions that succeeded on both sides, over the wire alone, in the
+    harness alone, on neither."""
+    pairs = [(e["wire"] == "success", e["harness"] == "success") for e in flown]
+    return tuple(sum(p == q for p in pairs) for q in ((True, True), (True, False), (False, True), (False, False)))
 
 
 def table(s: dict) -> str:
@@ -230,7 +257,8 @@ def table(s: dict) -> str:
         f"{'harness':<8} {h['episodes']:>8} {pct(h['success_rate']):>9} [{pct(h['wilson95'][0])}, {pct(h['wilson95'][1])}]  {h['outcomes']}",
         f"{'wire':<8} {w['episodes']:>8} {pct(w['success_rate']):>9} [{pct(w['wilson95'][0])}, {pct(w['wilson95'][1])}]  {w['outcomes']}",
         f"agreement: {s['agreement']['episodes']}/{s['flown']} episodes ({pct(s['agreement']['rate'])}); "
-        f"success gap {s['success_gap_points']:+.1f} points; not flown: {s['not_flown']}",
+        f"success gap {s['success_gap_points']:+.1f} points "
+        f"[{s['success_gap95_points'][0]:+.1f}, {s['success_gap95_points'][1]:+.1f}] (paired 95 %); not flown: {s['not_flown']}",
     ]
     p = s["path_ratio_wire_over_harness"]
     if p["episodes"]:
@@ -242,6 +270,10 @@ def table(s: dict) -> str:
 
 
 def main() -> int:
+    if sys.argv[1:2] == ["--gap-of"]:
+        for path in sys.argv[2:]:
+            print(f"{path}: {gap_line(json.loads(Path(path).read_text()))}")
+        return 0
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--bin", default=os.environ.get("NAVBRIDGE_BIN", str(ROOT / "target/release/navbridge")))
     p.add_argument("--env", default="IV")

@@ -86,6 +86,10 @@ pub struct EpisodeRecord {
     pub return_: f32,
     /// Straight-line start-to-target distance, m.
     pub mission_distance_m: f32,
+    /// Straight-line distance to the target when it ended, m: how far a
+    /// trapped mission got (0 to the goal radius for a success).
+    #[serde(default)]
+    pub final_goal_distance_m: f32,
     /// Length of the oracle's path for this mission, m (when measured and
     /// the oracle found one).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -329,6 +333,7 @@ pub fn run_episode(
                 path_length_m: env.path_length_m(),
                 return_: ret,
                 mission_distance_m: (spec.goal - spec.start).norm(),
+                final_goal_distance_m: env.goal_distance_m(),
                 oracle_path_length_m: None,
                 path_efficiency: None,
                 altitude_median_m: quantile(&sorted, 0.5).unwrap_or(0.0),
@@ -721,6 +726,49 @@ mod tests {
             "{}",
             report.table()
         );
+    }
+
+    /// Holds still: every mission runs out of time where it started.
+    struct Hover;
+    impl Controller for Hover {
+        fn reset(&mut self) {}
+        fn act(&mut self, _o: &crate::observation::Observation) -> crate::vehicle::Action {
+            [0.0, -1.0, 0.0]
+        }
+        fn name(&self) -> String {
+            "hover".into()
+        }
+    }
+
+    /// A record says how far from the goal its mission ended: within the
+    /// goal radius for a success, the whole mission for a vehicle that
+    /// never left its start.
+    #[test]
+    fn records_say_how_far_from_the_goal_each_mission_ended() {
+        let mut cfg = config();
+        let radius = cfg.env.goal_radius_m;
+        let make = || Box::new(Reactive::for_env(&cfg.env)) as Box<dyn Controller>;
+        let flown = evaluate(&cfg, make, &|| {}).unwrap();
+        let arrived: Vec<_> = flown
+            .iter()
+            .filter(|r| r.outcome == Outcome::Success)
+            .collect();
+        assert!(!arrived.is_empty());
+        assert!(
+            arrived
+                .iter()
+                .all(|r| r.final_goal_distance_m <= radius + 1e-3),
+            "{arrived:?}"
+        );
+        cfg.env.max_time_s = 5.0;
+        let held = evaluate(&cfg, || Box::new(Hover) as Box<dyn Controller>, &|| {}).unwrap();
+        for r in &held {
+            assert_eq!(r.outcome, Outcome::Trapped);
+            assert!(
+                (r.final_goal_distance_m - r.mission_distance_m).abs() < 0.5,
+                "{r:?}"
+            );
+        }
     }
 
     #[test]

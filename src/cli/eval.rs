@@ -54,7 +54,8 @@ pub struct Args {
     #[arg(long)]
     json: PathBuf,
     /// Also write every episode's record here (JSON array: env, index,
-    /// episode seed, outcome, steps, path length), e.g. to fly an episode
+    /// episode seed, outcome, steps, path length, the distance to the goal
+    /// at the end), e.g. to fly an episode
     /// again with `sitl --episode-seed`.
     #[arg(long)]
     records: Option<PathBuf>,

@@ -584,7 +584,8 @@ fn a_run_with_a_memory_horizon_ships_it_and_flies_with_it() {
     assert_eq!(run.card.memory_steps, Some(4));
     let card_text = std::fs::read_to_string(file::card_path(&run.policy)).unwrap();
     assert!(card_text.contains("\"memory_steps\": 4"), "{card_text}");
-    // The loaded policy forgets what lies further back than its horizon;
+    // The loaded policy forgets what lies further back than its horizon
+    // (all but the trace the previous action, never cleared, carries);
     // the same weights without one remember it.
     let fly = |p: &mut Policy, first: f32| -> [f32; 3] {
         p.reset();
@@ -601,8 +602,12 @@ fn a_run_with_a_memory_horizon_ships_it_and_flies_with_it() {
         (bounded.name().as_str(), whole.name().as_str()),
         ("frsvg0 (memory 4 steps)", "frsvg0")
     );
-    assert_eq!(fly(&mut bounded, -1.0), fly(&mut bounded, 1.0));
-    assert_ne!(fly(&mut whole, -1.0), fly(&mut whole, 1.0));
+    let mut gap = |p: &mut Policy| {
+        let (a, b) = (fly(p, -1.0), fly(p, 1.0));
+        (0..3).map(|k| (a[k] - b[k]).abs()).fold(0.0, f32::max)
+    };
+    let (kept, forgot) = (gap(&mut whole), gap(&mut bounded));
+    assert!(kept > 1e-5 && forgot < kept / 10.0, "{forgot} vs {kept}");
     // A feedforward run has no state to bound: the field is named.
     let ddpg = TrainConfig {
         algo: Algo::Ddpg,

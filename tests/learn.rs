@@ -602,7 +602,7 @@ fn a_run_with_a_memory_horizon_ships_it_and_flies_with_it() {
         (bounded.name().as_str(), whole.name().as_str()),
         ("frsvg0 (memory 4 steps)", "frsvg0")
     );
-    let mut gap = |p: &mut Policy| {
+    let gap = |p: &mut Policy| {
         let (a, b) = (fly(p, -1.0), fly(p, 1.0));
         (0..3).map(|k| (a[k] - b[k]).abs()).fold(0.0, f32::max)
     };

@@ -687,15 +687,16 @@ mod tests {
         assert!(back.average.success_ci.is_none() && back.lineage.is_none());
     }
 
-    /// Climbs at full rate: in a banded world it meets the fence.
-    struct Climber;
-    impl Controller for Climber {
+    /// Flies one action throughout: [0, 0, 1] climbs at full rate (in a
+    /// banded world it meets the fence), [0, -1, 0] holds still.
+    struct Fixed(crate::vehicle::Action);
+    impl Controller for Fixed {
         fn reset(&mut self) {}
         fn act(&mut self, _o: &crate::observation::Observation) -> crate::vehicle::Action {
-            [0.0, 0.0, 1.0]
+            self.0
         }
         fn name(&self) -> String {
-            "climber".into()
+            format!("fixed {:?}", self.0)
         }
     }
 
@@ -708,7 +709,12 @@ mod tests {
             episodes: 6,
             ..config()
         };
-        let records = evaluate(&cfg, || Box::new(Climber) as Box<dyn Controller>, &|| {}).unwrap();
+        let records = evaluate(
+            &cfg,
+            || Box::new(Fixed([0.0, 0.0, 1.0])) as Box<dyn Controller>,
+            &|| {},
+        )
+        .unwrap();
         for r in &records {
             assert_eq!(r.hit.is_some(), r.outcome == Outcome::Collision, "{r:?}");
         }
@@ -726,18 +732,6 @@ mod tests {
             "{}",
             report.table()
         );
-    }
-
-    /// Holds still: every mission runs out of time where it started.
-    struct Hover;
-    impl Controller for Hover {
-        fn reset(&mut self) {}
-        fn act(&mut self, _o: &crate::observation::Observation) -> crate::vehicle::Action {
-            [0.0, -1.0, 0.0]
-        }
-        fn name(&self) -> String {
-            "hover".into()
-        }
     }
 
     /// A record says how far from the goal its mission ended: within the
@@ -761,7 +755,12 @@ mod tests {
             "{arrived:?}"
         );
         cfg.env.max_time_s = 5.0;
-        let held = evaluate(&cfg, || Box::new(Hover) as Box<dyn Controller>, &|| {}).unwrap();
+        let held = evaluate(
+            &cfg,
+            || Box::new(Fixed([0.0, -1.0, 0.0])) as Box<dyn Controller>,
+            &|| {},
+        )
+        .unwrap();
         for r in &held {
             assert_eq!(r.outcome, Outcome::Trapped);
             assert!(

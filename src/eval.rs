@@ -541,6 +541,13 @@ pub fn summarize(cfg: &EvalConfig, policy: &str, algo: &str, records: &[EpisodeR
 }
 
 impl Report {
+    /// Records what the policy's card says of how it flew: its lineage and
+    /// its memory horizon (nothing for a controller without a card).
+    pub fn describe_policy(&mut self, card: Option<&crate::policy::PolicyCard>) {
+        self.lineage = card.and_then(|c| c.lineage_summary());
+        self.memory_steps = card.and_then(|c| c.memory_steps);
+    }
+
     /// The table printed on stdout.
     pub fn table(&self) -> String {
         let mut s = format!(

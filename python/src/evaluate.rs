@@ -83,8 +83,7 @@ impl Plan {
     fn report(&self, flier: &Flier, records: &[EpisodeRecord]) -> PyResult<String> {
         let (name, algo) = flier.report_names();
         let mut report = eval::summarize(&self.cfg, &name, &algo, records);
-        report.lineage = flier.policy().and_then(|p| p.card().lineage_summary());
-        report.memory_steps = flier.policy().and_then(|p| p.card().memory_steps);
+        report.describe_policy(flier.policy().map(|p| p.card()));
         serde_json::to_string(&report).map_err(py_err)
     }
 }

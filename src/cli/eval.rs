@@ -111,8 +111,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     bar.finish_and_clear();
     let (name, algo) = plan.flier.report_names();
     let mut report = eval::summarize(&plan.cfg, &name, &algo, &records);
-    report.lineage = plan.flier.policy().and_then(|p| p.card().lineage_summary());
-    report.memory_steps = plan.flier.policy().and_then(|p| p.card().memory_steps);
+    report.describe_policy(plan.flier.policy().map(Policy::card));
     if let Some(l) = &report.lineage {
         println!("{}", l.line());
     }
@@ -207,7 +206,7 @@ fn with_memory_flag(
         return Ok(policy);
     };
     let steps = (steps > 0).then_some(steps);
-    policy_file::check_memory_steps(steps, policy.network().recurrent)
+    navbridge::policy::memory::check_horizon(steps, policy.network().recurrent)
         .map_err(|m| InputError::invalid("--memory-steps", format!("{m} ({})", path.display())))?;
     Ok(policy.with_memory_steps(steps))
 }

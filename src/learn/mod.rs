@@ -460,7 +460,7 @@ impl TrainConfig {
         pos("rsvg0.batch", self.rsvg0.batch)?;
         pos("ddpg.batch", self.ddpg.batch)?;
         pos("ddpg.update_every", self.ddpg.update_every)?;
-        crate::policy::file::check_memory_steps(self.memory_steps, self.net()?.recurrent)
+        crate::policy::memory::check_horizon(self.memory_steps, self.net()?.recurrent)
             .map_err(|m| InputError::invalid("memory_steps", m))?;
         if self.episodes == 0 {
             return Err(InputError::invalid("episodes", "must be at least 1"));

@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 use crate::eval::EnvSummary;
 use crate::observation::{Layout, Normalisation};
 pub use crate::policy::lineage::{Lineage, LineageSummary};
-use crate::policy::memory::MIN_HORIZON;
+use crate::policy::memory;
 use crate::policy::net::{NetConfig, ACT_DIM};
 use crate::vehicle::VehicleConfig;
 
@@ -456,23 +456,9 @@ pub fn parse_card(text: &str, path: &Path) -> Result<PolicyCard, PolicyError> {
     if n.prev_action_input != n.recurrent {
         return Err(mismatch("prev_action_input must equal recurrent".into()));
     }
-    check_memory_steps(card.memory_steps, n.recurrent)
+    memory::check_horizon(card.memory_steps, n.recurrent)
         .map_err(|m| mismatch(format!("memory_steps: {m}")))?;
     Ok(card)
-}
-
-/// A memory horizon needs a recurrent network and at least
-/// [`MIN_HORIZON`] steps; the message says which is wrong.
-pub fn check_memory_steps(steps: Option<usize>, recurrent: bool) -> Result<(), String> {
-    match steps {
-        Some(m) if !recurrent => Err(format!(
-            "{m} steps given, but the network has no recurrent state to bound"
-        )),
-        Some(m) if m < MIN_HORIZON => {
-            Err(format!("{m} steps: a horizon needs at least {MIN_HORIZON}"))
-        }
-        _ => Ok(()),
-    }
 }
 
 /// Reads a policy: the card, the weights, and every check between them.

@@ -27,6 +27,20 @@ pub struct Memory {
 /// The smallest horizon: two states cleared a step apart.
 pub const MIN_HORIZON: usize = 2;
 
+/// A horizon needs a recurrent network and at least [`MIN_HORIZON`]
+/// steps; the message says which is wrong (the caller names the field).
+pub fn check_horizon(steps: Option<usize>, recurrent: bool) -> Result<(), String> {
+    match steps {
+        Some(m) if !recurrent => Err(format!(
+            "{m} steps given, but the network has no recurrent state to bound"
+        )),
+        Some(m) if m < MIN_HORIZON => {
+            Err(format!("{m} steps: a horizon needs at least {MIN_HORIZON}"))
+        }
+        _ => Ok(()),
+    }
+}
+
 impl Memory {
     /// Carries the state for the whole episode (`None`) or for at most
     /// `horizon` steps (at least [`MIN_HORIZON`]).
@@ -70,7 +84,7 @@ impl Memory {
             }
         }
         let out = match self.horizon {
-            None => self.step_whole(actor, x, fresh)?,
+            None => self.step_whole(actor, x)?,
             Some(m) => self.step_twin(actor, x, m)?,
         };
         for age in &mut self.ages {
@@ -80,13 +94,8 @@ impl Memory {
     }
 
     /// One state per sequence, zeroed where an episode starts.
-    fn step_whole(
-        &mut self,
-        actor: &Actor,
-        x: &Tensor,
-        fresh: &[bool],
-    ) -> candle_core::Result<ActorOut> {
-        let keep: Vec<f32> = fresh.iter().map(|&f| if f { 0.0 } else { 1.0 }).collect();
+    fn step_whole(&mut self, actor: &Actor, x: &Tensor) -> candle_core::Result<ActorOut> {
+        let keep: Vec<f32> = self.ages.iter().map(|&a| kept(a)).collect();
         let state = self.state.take().map(|s| cleared(s, keep)).transpose()?;
         let mut out = actor.step(x, state)?;
         self.state = out.state.take().as_ref().map(LstmState::detach);
@@ -100,7 +109,6 @@ impl Memory {
         let half = m / 2;
         let since_a = |age: usize| age % m;
         let since_b = |age: usize| if age < half { age } else { (age - half) % m };
-        let kept = |since: usize| if since == 0 { 0.0 } else { 1.0 };
         let keep: Vec<f32> = (self.ages.iter().map(|&a| kept(since_a(a))))
             .chain(self.ages.iter().map(|&a| kept(since_b(a))))
             .collect();
@@ -119,6 +127,16 @@ impl Memory {
             log_std: out.log_std.index_select(&rows, 0)?,
             state: None,
         })
+    }
+}
+
+/// The multiplier of a state `since` steps after its last clearing: 0
+/// where it starts now.
+fn kept(since: usize) -> f32 {
+    if since == 0 {
+        0.0
+    } else {
+        1.0
     }
 }
 

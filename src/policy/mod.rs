@@ -75,8 +75,9 @@ impl std::str::FromStr for Execution {
 }
 
 /// A frozen actor that flies: carries its LSTM state (within the card's
-/// `memory_steps`, [`memory`]) and its previous action from step to step and acts with the mean action tanh(mu), or
-/// with a seeded sample of its distribution ([`Execution::Sample`]).
+/// `memory_steps`, [`memory`]) and its previous action from step to step,
+/// and acts with the mean action tanh(mu), or with a seeded sample of its
+/// distribution ([`Execution::Sample`]).
 #[derive(Debug, Clone)]
 pub struct Policy {
     actor: Actor,

@@ -12,6 +12,7 @@ use std::sync::Arc;
 use crate::bug::Bug;
 use crate::env::{EnvConfig, EpisodeSpec};
 use crate::error::InputError;
+use crate::mapper::Mapper;
 use crate::observation::Observation;
 use crate::oracle::{self, Band, OracleConfig};
 use crate::policy::{Policy, PolicyError};
@@ -56,6 +57,10 @@ pub enum Kind {
     Policy,
     /// The oracle: plans on the whole map, follows its path (`eval` only).
     Oracle,
+    /// The mapping baseline: plans on a map of its own range readings,
+    /// flies the path with the reactive rule (`eval` only: it reads its
+    /// pose from the simulator).
+    Mapper,
 }
 
 /// Which controller flies: what `--controller` and `--policy` asked for.
@@ -71,6 +76,8 @@ pub enum Choice {
     Bundled,
     /// The oracle (needs the simulator's map: `eval` only).
     Oracle,
+    /// The mapping baseline (reads its pose from the simulator: `eval` only).
+    Mapper,
 }
 
 /// A loaded controller that can be copied, one per worker.
@@ -83,6 +90,8 @@ pub enum Flier {
     /// The oracle's planner and path follower (boxed: its tracker's state
     /// is large beside the reactive controller).
     Oracle(Box<oracle::Follower>),
+    /// The mapping baseline (boxed: its map is large).
+    Mapper(Box<Mapper>),
     /// A policy and the file it came from.
     Policy {
         /// Its weights file.
@@ -101,12 +110,13 @@ impl Choice {
             (Some(Kind::Reactive), None) => Ok(Choice::Reactive),
             (Some(Kind::Bug), None) => Ok(Choice::Bug),
             (Some(Kind::Oracle), None) => Ok(Choice::Oracle),
+            (Some(Kind::Mapper), None) => Ok(Choice::Mapper),
             (Some(Kind::Policy) | None, Some(p)) => Ok(Choice::Policy(p)),
             (Some(Kind::Policy), None) => Err(InputError::invalid(
                 "--controller",
                 "`policy` needs --policy FILE",
             )),
-            (Some(k @ (Kind::Reactive | Kind::Bug | Kind::Oracle)), Some(_)) => {
+            (Some(k @ (Kind::Reactive | Kind::Bug | Kind::Oracle | Kind::Mapper)), Some(_)) => {
                 let name = clap::ValueEnum::to_possible_value(&k).map(|v| v.get_name().to_owned());
                 Err(InputError::invalid(
                     "--policy",
@@ -126,6 +136,7 @@ impl Choice {
                 let f = oracle::Follower::for_env(env, OracleConfig::default());
                 return Ok(Flier::Oracle(Box::new(f)));
             }
+            Choice::Mapper => return Ok(Flier::Mapper(Box::new(Mapper::for_env(env)))),
             Choice::Policy(p) => (p.as_path(), Policy::load(p)?),
             Choice::Bundled => (Path::new(BUNDLED_POLICY), Policy::bundled()?),
         };
@@ -136,16 +147,17 @@ impl Choice {
         })
     }
 
-    /// Refuses the oracle where no simulator map exists (`fly`, `demo`,
+    /// Refuses the oracle and the mapper where no simulator exists (`fly`, `demo`,
     /// `serve`: the controller flies over MAVLink on observations alone).
     pub fn check_flies_blind(&self) -> Result<(), InputError> {
-        if *self == Choice::Oracle {
-            return Err(InputError::invalid(
-                "--controller",
-                "`oracle` plans on the simulator's map, so it flies only in `eval`",
-            ));
-        }
-        Ok(())
+        let why = match self {
+            Choice::Oracle => "`oracle` plans on the simulator's map, so it flies only in `eval`",
+            Choice::Mapper => {
+                "`mapper` reads its pose from the simulator's true state, so it flies only in `eval`"
+            }
+            _ => return Ok(()),
+        };
+        Err(InputError::invalid("--controller", why))
     }
 
     /// [`Choice::load`], boxed for a single flight.
@@ -161,6 +173,7 @@ impl Flier {
             Flier::Reactive(r) => Box::new(r.clone()),
             Flier::Bug(b) => Box::new(b.clone()),
             Flier::Oracle(o) => o.clone(),
+            Flier::Mapper(m) => m.clone(),
             Flier::Policy { policy, .. } => Box::new(Policy::clone(policy)),
         }
     }
@@ -175,13 +188,14 @@ impl Flier {
             Flier::Reactive(_) => ("reactive".to_string(), "reactive".to_string()),
             Flier::Bug(_) => ("bug".to_string(), "bug".to_string()),
             Flier::Oracle(_) => ("oracle".to_string(), "oracle".to_string()),
+            Flier::Mapper(_) => ("mapper".to_string(), "mapper".to_string()),
         }
     }
 
     /// The policy, if this is one.
     pub fn policy(&self) -> Option<&Policy> {
         match self {
-            Flier::Reactive(_) | Flier::Bug(_) | Flier::Oracle(_) => None,
+            Flier::Reactive(_) | Flier::Bug(_) | Flier::Oracle(_) | Flier::Mapper(_) => None,
             Flier::Policy { policy, .. } => Some(&**policy),
         }
     }
@@ -218,6 +232,8 @@ mod tests {
         let e = Choice::from_flags(Some(Kind::Bug), p()).unwrap_err();
         assert!(e.to_string().contains("--controller bug"), "{e}");
         assert!(Choice::Bug.check_flies_blind().is_ok());
+        let e = Choice::Mapper.check_flies_blind().unwrap_err();
+        assert!(e.to_string().contains("`mapper`"), "{e}");
     }
 
     #[test]

@@ -15,6 +15,7 @@ use crate::env::{Env, EnvConfig, EnvError, EpisodeSpec, Outcome};
 use crate::error::InputError;
 use crate::oracle::{self, Band, OracleConfig};
 use crate::policy::file::LineageSummary;
+use crate::progress::{Progress, NO_PROGRESS_AFTER_S};
 use crate::seed;
 use crate::stats::{self, Interval};
 use crate::world::generate::Knobs;
@@ -98,6 +99,13 @@ pub struct EpisodeRecord {
     /// oracle length (docs/oracle.md).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub path_efficiency: Option<f32>,
+    /// The longest time without a metre of progress towards the goal
+    /// ([`crate::progress`]), vehicle seconds: `fly`'s give-up rule with
+    /// `--no-progress-after T` would have ended this mission as no_progress
+    /// wherever this exceeds T (absent in reports from before it was
+    /// recorded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub longest_stall_s: Option<f32>,
     /// Median altitude after each step, m.
     #[serde(default)]
     pub altitude_median_m: f32,
@@ -164,6 +172,16 @@ pub struct EnvSummary {
     /// Missions redrawn because the oracle could not solve them.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub redraws: usize,
+    /// Fraction that reached the target without a stall longer than
+    /// `fly`'s default give-up time ([`NO_PROGRESS_AFTER_S`]): the success
+    /// rate under the wire's rules (absent when the records lack
+    /// `longest_stall_s`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fly_success_rate: Option<f64>,
+    /// Fraction that `fly`'s default give-up rule would have ended as
+    /// no_progress, whatever the harness's outcome.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fly_no_progress_rate: Option<f64>,
     /// Collisions by what they touched ([`hit_name`]), most first in the
     /// table; absent when nothing collided.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
@@ -205,6 +223,27 @@ fn count_hits<'a>(hits: impl Iterator<Item = &'a str>) -> BTreeMap<String, usize
     out
 }
 
+/// Under `fly`'s default give-up rule, the fraction of `records` that
+/// arrive (`arrive`) or that it ends as no_progress (else); `None` unless
+/// every record has its longest stall.
+fn fly_rate(records: &[&EpisodeRecord], arrive: bool) -> Option<f64> {
+    let stalls: Option<Vec<f32>> = records.iter().map(|r| r.longest_stall_s).collect();
+    let stalls = stalls.filter(|s| !s.is_empty())?;
+    let held = |s: f32| s > NO_PROGRESS_AFTER_S;
+    let count = records
+        .iter()
+        .zip(&stalls)
+        .filter(|(r, &s)| {
+            if arrive {
+                r.outcome == Outcome::Success && !held(s)
+            } else {
+                held(s)
+            }
+        })
+        .count();
+    Some(count as f64 / records.len() as f64)
+}
+
 /// The nearest-rank `q` quantile of sorted values (`None` if empty).
 pub fn quantile(sorted: &[f32], q: f64) -> Option<f32> {
     let n = sorted.len();
@@ -238,6 +277,8 @@ impl EnvSummary {
             altitude_p95_m: q(0.95),
             redraws: records.iter().map(|r| r.redraws).sum(),
             collisions_by: count_hits(records.iter().filter_map(|r| r.hit.as_deref())),
+            fly_success_rate: fly_rate(records, true),
+            fly_no_progress_rate: fly_rate(records, false),
             success_ci: None,
             collision_ci: None,
             trapped_ci: None,
@@ -310,6 +351,10 @@ pub fn run_episode(
     let mut trajectory = keep.then(|| vec![env.state().position]);
     let mut altitudes = Vec::new();
     let mut ret = 0.0;
+    let dt_s = env.config().dt_s;
+    let mut progress = Progress::default();
+    progress.stalled_s(0.0, env.goal_distance_m());
+    let mut longest_stall_s = 0f32;
     loop {
         controller.see_state(env.state());
         let action = controller.act(&obs);
@@ -317,6 +362,8 @@ pub fn run_episode(
         ret += step.reward;
         obs = step.observation;
         altitudes.push(env.state().position.z);
+        let t_s = env.steps() as f32 * dt_s;
+        longest_stall_s = longest_stall_s.max(progress.stalled_s(t_s, env.goal_distance_m()));
         if let Some(t) = trajectory.as_mut() {
             t.push(env.state().position);
         }
@@ -336,6 +383,7 @@ pub fn run_episode(
                 final_goal_distance_m: env.goal_distance_m(),
                 oracle_path_length_m: None,
                 path_efficiency: None,
+                longest_stall_s: Some(longest_stall_s),
                 altitude_median_m: quantile(&sorted, 0.5).unwrap_or(0.0),
                 altitude_p95_m: quantile(&sorted, 0.95).unwrap_or(0.0),
                 altitudes_m: altitudes,
@@ -521,6 +569,8 @@ pub fn summarize(cfg: &EvalConfig, policy: &str, algo: &str, records: &[EpisodeR
         altitude_p95_m: mean_of(rows.iter().map(|r| r.altitude_p95_m)),
         redraws: rows.iter().map(|r| r.redraws).sum(),
         collisions_by: count_hits(records.iter().filter_map(|r| r.hit.as_deref())),
+        fly_success_rate: mean_of(rows.iter().map(|r| r.fly_success_rate)),
+        fly_no_progress_rate: mean_of(rows.iter().map(|r| r.fly_no_progress_rate)),
         success_ci: None,
         collision_ci: None,
         trapped_ci: None,
@@ -551,12 +601,13 @@ impl Report {
     /// The table printed on stdout.
     pub fn table(&self) -> String {
         let mut s = format!(
-            "{:<10} {:>8} {:>23} {:>23} {:>23} {:>10} {:>8} {:>10} {:>8} {:>8} {:>8}\n",
+            "{:<10} {:>8} {:>23} {:>23} {:>23} {:>9} {:>10} {:>8} {:>10} {:>8} {:>8} {:>8}\n",
             "env",
             "episodes",
             "success",
             "collision",
             "trapped",
+            "fly_60s",
             "path_m",
             "steps",
             "efficiency",
@@ -570,12 +621,13 @@ impl Report {
         };
         let row = |name: &str, r: &EnvSummary| {
             format!(
-                "{:<10} {:>8} {:>23} {:>23} {:>23} {:>10.1} {:>8.1} {:>10} {:>8} {:>8} {:>8}\n",
+                "{:<10} {:>8} {:>23} {:>23} {:>23} {:>9} {:>10.1} {:>8.1} {:>10} {:>8} {:>8} {:>8}\n",
                 name,
                 r.episodes,
                 rate_cell(r.success_rate, r.success_ci),
                 rate_cell(r.collision_rate, r.collision_ci),
                 rate_cell(r.trapped_rate, r.trapped_ci),
+                r.fly_success_rate.map_or("-".to_string(), |v| format!("{:.2}%", 100.0 * v)),
                 r.mean_path_length_m,
                 r.mean_steps,
                 opt(r.path_efficiency, 3),
@@ -775,6 +827,48 @@ mod tests {
                 "{r:?}"
             );
         }
+    }
+
+    /// A vehicle that holds still stalls for the whole episode: past fly's
+    /// give-up time it counts as no_progress under the wire's rules; the
+    /// reactive rule's arrivals without a long stall are its fly successes.
+    #[test]
+    fn records_carry_the_longest_stall_that_fly_would_give_up_on() {
+        let mut cfg = config();
+        let make = || Box::new(Reactive::for_env(&cfg.env)) as Box<dyn Controller>;
+        let flown = evaluate(&cfg, make, &|| {}).unwrap();
+        let report = summarize(&cfg, "r", "r", &flown);
+        for row in report.envs.iter().chain([&report.average]) {
+            let fly = row.fly_success_rate.unwrap();
+            assert!(fly <= row.success_rate, "{row:?}");
+        }
+        cfg.env.max_time_s = 80.0;
+        let held = evaluate(
+            &cfg,
+            || Box::new(Fixed([0.0, -1.0, 0.0])) as Box<dyn Controller>,
+            &|| {},
+        )
+        .unwrap();
+        for r in &held {
+            assert_eq!(r.longest_stall_s, Some(80.0), "{r:?}");
+        }
+        let report = summarize(&cfg, "h", "h", &held);
+        assert_eq!(report.average.fly_no_progress_rate, Some(1.0));
+        assert_eq!(report.average.fly_success_rate, Some(0.0));
+        assert!(report.table().contains("fly_60s"), "{}", report.table());
+        cfg.env.max_time_s = 50.0;
+        let short = evaluate(
+            &cfg,
+            || Box::new(Fixed([0.0, -1.0, 0.0])) as Box<dyn Controller>,
+            &|| {},
+        )
+        .unwrap();
+        let report = summarize(&cfg, "h", "h", &short);
+        assert_eq!(
+            report.average.fly_no_progress_rate,
+            Some(0.0),
+            "50 s is within 60 s"
+        );
     }
 
     #[test]

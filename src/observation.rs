@@ -317,6 +317,14 @@ impl Normalisation {
         obs.0[i] * self.range_max_m
     }
 
+    /// `obs` with the goal's bearing replaced by `horizontal_rad` (from
+    /// the heading): how the mapper aims the reactive rule at a waypoint.
+    pub fn with_goal_bearing(&self, obs: &Observation, horizontal_rad: f32) -> Observation {
+        let mut o = *obs;
+        o.0[NUM_BEAMS + 2] = (horizontal_rad / std::f32::consts::PI).clamp(-1.0, 1.0);
+        o
+    }
+
     /// The goal vector read back from an observation.
     pub fn goal(&self, obs: &Observation) -> GoalVector {
         let n = obs.0[NUM_BEAMS].min(0.999_999);

@@ -120,7 +120,11 @@ impl Reactive {
 
     /// Where to head, rad from the heading, and the clearance that way:
     /// the free sector closest to the goal bearing.
-    fn choose(&self, obs: &Observation, clear: &[f32; AZIMUTHS_DEG.len()]) -> (f32, f32) {
+    pub(crate) fn choose(
+        &self,
+        obs: &Observation,
+        clear: &[f32; AZIMUTHS_DEG.len()],
+    ) -> (f32, f32) {
         let goal = self.normalisation.goal(obs);
         let az: Vec<f32> = AZIMUTHS_DEG.iter().map(|d| d.to_radians()).collect();
         // Free sector closest to the goal bearing; the goal bearing itself if

@@ -463,7 +463,11 @@ fn a_fine_tuning_run_starts_from_its_parent() {
 #[test]
 fn demonstrations_alternate_with_the_actor_and_reach_the_goal() {
     use navbridge::learn::Demonstrator;
-    for by in [Demonstrator::Oracle, Demonstrator::Reactive] {
+    for by in [
+        Demonstrator::Oracle,
+        Demonstrator::Reactive,
+        Demonstrator::Mapper,
+    ] {
         demonstrations_by(by);
     }
 }

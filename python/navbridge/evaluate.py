@@ -19,10 +19,10 @@ ControllerLike = Any
 def controller_spec(controller: ControllerLike) -> dict[str, Any] | None:
     """The Rust controller a value names, as the core's JSON spec, or None
     for a Python callable: None or "bundled" (the bundled FRSVG(0)),
-    "reactive", "bug", a :class:`navbridge.Policy`, or a policy file path."""
+    "reactive", "bug", "mapper", a :class:`navbridge.Policy`, or a policy file path."""
     if controller is None or controller == "bundled":
         return {"kind": "bundled"}
-    if controller in ("reactive", "bug"):
+    if controller in ("reactive", "bug", "mapper"):
         return {"kind": controller}
     if isinstance(controller, Policy):
         if controller.is_bundled:
@@ -33,7 +33,7 @@ def controller_spec(controller: ControllerLike) -> dict[str, Any] | None:
     if callable(controller) or callable(getattr(controller, "act", None)):
         return None
     raise TypeError(
-        f"invalid controller: {controller!r}: expected None, 'bundled', 'reactive', 'bug', "
+        f"invalid controller: {controller!r}: expected None, 'bundled', 'reactive', 'bug', 'mapper', "
         "a navbridge.Policy, a policy file, or a callable obs -> action"
     )
 
@@ -96,7 +96,8 @@ def evaluate(
     """Scores a controller with ``navbridge eval``'s harness on its seeds and
     returns the same report as ``navbridge eval --json`` (as a dict).
 
-    ``controller``: None / "bundled" (the bundled FRSVG(0)), "reactive", "bug", a
+    ``controller``: None / "bundled" (the bundled FRSVG(0)), "reactive", "bug",
+    "mapper" (plans on a map of its own readings, docs/oracle.md), a
     :class:`navbridge.Policy` or a policy file (these run in Rust on all
     cores, or ``threads``), or any Python object that maps a (38,) float32
     observation (41 with ``observation_layout = 2``) to 3 actions: a

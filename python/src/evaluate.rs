@@ -26,6 +26,7 @@ use crate::options::Setup;
 enum ControllerSpec {
     Reactive,
     Bug,
+    Mapper,
     Bundled,
     Policy { path: PathBuf },
 }
@@ -51,6 +52,7 @@ impl Plan {
         let choice = match spec {
             ControllerSpec::Reactive => Choice::Reactive,
             ControllerSpec::Bug => Choice::Bug,
+            ControllerSpec::Mapper => Choice::Mapper,
             ControllerSpec::Bundled => Choice::Bundled,
             ControllerSpec::Policy { path } => Choice::Policy(path),
         };
@@ -60,12 +62,14 @@ impl Plan {
                 path,
                 policy: Box::new(policy.with_execution(execution)),
             }),
-            Flier::Reactive(_) | Flier::Bug(_) if execution != Execution::Mean => Err(bad_arg(
-                "execution",
-                format!(
-                    "`{execution}` needs a policy: the reactive and bug controllers have no distribution"
-                ),
-            )),
+            Flier::Reactive(_) | Flier::Bug(_) | Flier::Mapper(_) if execution != Execution::Mean => {
+                Err(bad_arg(
+                    "execution",
+                    format!(
+                        "`{execution}` needs a policy: the reactive, bug and mapper controllers have no distribution"
+                    ),
+                ))
+            }
             rule => Ok(rule),
         }
     }

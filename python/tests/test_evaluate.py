@@ -14,6 +14,7 @@ def test_evaluate_equals_the_cli_json(cli_eval, root) -> None:
     kw = dict(envs="I,IV", episodes=4, seed=9, density=1.5)
     assert navbridge.evaluate("reactive", **kw) == cli_eval("--controller", "reactive", *args)
     assert navbridge.evaluate("bug", **kw) == cli_eval("--controller", "bug", *args)
+    assert navbridge.evaluate("mapper", **kw) == cli_eval("--controller", "mapper", *args)
     assert navbridge.evaluate(None, **kw) == cli_eval(*args)
     policy = str(root / "policies" / "frsvg0.safetensors")
     cli = cli_eval("--policy", policy, *args)

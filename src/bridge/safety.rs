@@ -13,6 +13,7 @@ use super::end::FlightEnd;
 use super::telemetry::TelemetryCache;
 use crate::env::Outcome;
 use crate::link::dialect::{MavSeverity, MavState};
+use crate::progress::{Progress, NO_PROGRESS_AFTER_S};
 
 /// A box the vehicle must stay in (local frame, around home).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -47,10 +48,9 @@ pub struct SafetyConfig {
     pub heartbeat_timeout: Duration,
     /// No position or attitude for longer than this: telemetry is bad.
     pub stale_state: Duration,
-    /// No progress toward the goal for this long: "no_progress".
+    /// No progress toward the goal ([`crate::progress`]) for this long:
+    /// "no_progress".
     pub no_progress_after: Duration,
-    /// What counts as progress, m closer than the best so far.
-    pub progress_m: f32,
     /// The goal not reached this long after the engage (or a new goal):
     /// "trapped", the harness's time limit; `None`: the env's
     /// `max_time_s` (300 s), set by the flight.
@@ -69,8 +69,7 @@ impl Default for SafetyConfig {
             stale_ranges: Duration::from_millis(500),
             heartbeat_timeout: Duration::from_secs(3),
             stale_state: Duration::from_secs(1),
-            no_progress_after: Duration::from_secs(60),
-            progress_m: 1.0,
+            no_progress_after: Duration::from_secs_f32(NO_PROGRESS_AFTER_S),
             max_time: None,
             geofence: Geofence::default(),
             goal_radius_m: 2.0,
@@ -112,7 +111,10 @@ pub struct Monitor {
     scale: f32,
     engaged: Option<u32>,
     goal_since: Option<Instant>,
-    best: Option<(f32, Instant)>,
+    /// When the progress clock started (its times are vehicle seconds
+    /// from here).
+    epoch: Option<Instant>,
+    progress: Progress,
 }
 
 fn finite(p: &Point3<f32>) -> bool {
@@ -144,7 +146,8 @@ impl Monitor {
             scale,
             engaged: None,
             goal_since: None,
-            best: None,
+            epoch: None,
+            progress: Progress::default(),
         }
     }
 
@@ -167,7 +170,7 @@ impl Monitor {
 
     /// A new goal: the progress and the time limit start again.
     pub fn reset_progress(&mut self) {
-        self.best = None;
+        self.progress.restart();
         self.goal_since = None;
     }
 
@@ -303,24 +306,15 @@ impl Monitor {
                 ),
             ));
         }
-        match self.best {
-            Some((best, at)) if d > best - c.progress_m => {
-                let stuck = self.since(now, at);
-                (stuck > c.no_progress_after).then(|| {
-                    Verdict::End(
-                        FlightEnd::NoProgress,
-                        format!(
-                            "no progress for {:.0} s ({d:.0} m from the goal): holding",
-                            stuck.as_secs_f32()
-                        ),
-                    )
-                })
-            }
-            _ => {
-                self.best = Some((d, now));
-                None
-            }
-        }
+        let epoch = *self.epoch.get_or_insert(now);
+        let t = self.since(now, epoch).as_secs_f32();
+        let stuck = self.progress.stalled_s(t, d);
+        (stuck > c.no_progress_after.as_secs_f32()).then(|| {
+            Verdict::End(
+                FlightEnd::NoProgress,
+                format!("no progress for {stuck:.0} s ({d:.0} m from the goal): holding"),
+            )
+        })
     }
 
     /// Fresh ranges: fly; stale: brake.

@@ -24,7 +24,7 @@ pub struct WatchdogArgs {
     #[arg(
         long = "no-progress-after",
         alias = "trapped-after",
-        default_value_t = 60.0,
+        default_value_t = navbridge::progress::NO_PROGRESS_AFTER_S,
         allow_negative_numbers = true
     )]
     no_progress_after: f32,

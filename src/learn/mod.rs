@@ -222,6 +222,9 @@ pub enum Demonstrator {
     /// The reactive baseline: acts on the observation alone, so the actor
     /// can imitate it exactly.
     Reactive,
+    /// The mapping baseline: plans on a map of its own readings, so what
+    /// it knows is a function of the observation history.
+    Mapper,
 }
 
 impl Demonstrator {
@@ -234,6 +237,7 @@ impl Demonstrator {
         match self {
             Demonstrator::Oracle => "oracle",
             Demonstrator::Reactive => "reactive",
+            Demonstrator::Mapper => "mapper",
         }
     }
 }
@@ -690,6 +694,8 @@ mod tests {
         assert_eq!(cfg.demos.by, Demonstrator::Oracle);
         let cfg: TrainConfig = toml::from_str("[demos]\nevery = 2\nby = \"reactive\"\n").unwrap();
         assert_eq!(cfg.demos.by, Demonstrator::Reactive);
+        let cfg: TrainConfig = toml::from_str("[demos]\nevery = 2\nby = \"mapper\"\n").unwrap();
+        assert_eq!(cfg.demos.by, Demonstrator::Mapper);
         let e = toml::from_str::<TrainConfig>("[demos]\nby = \"pilot\"\n").unwrap_err();
         assert!(e.to_string().contains("unknown variant `pilot`"), "{e}");
         let e = toml::from_str::<TrainConfig>("[demos]\nevry = 3\n").unwrap_err();

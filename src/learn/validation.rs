@@ -468,6 +468,8 @@ mod tests {
                 altitude_p95_m: None,
                 redraws: 0,
                 collisions_by: Default::default(),
+                fly_success_rate: None,
+                fly_no_progress_rate: None,
             },
             successes: 0,
             collisions: 0,

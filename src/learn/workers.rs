@@ -16,6 +16,7 @@ use crate::learn::agent::{normal, ActorCritic};
 use crate::learn::error::LearnError;
 use crate::learn::replay::Episode;
 use crate::learn::{Demonstrator, Demos, Stage, TrainConfig};
+use crate::mapper::Mapper;
 use crate::observation::{Observation, OBS_DIM};
 use crate::oracle::{Band, Follower};
 use crate::policy::memory::Memory;
@@ -117,6 +118,7 @@ impl Slot {
         let mut d: Box<dyn Controller> = match demos.by {
             Demonstrator::Oracle => Box::new(Follower::for_env(&cfg, demos.oracle())),
             Demonstrator::Reactive => Box::new(Reactive::for_env(&cfg)),
+            Demonstrator::Mapper => Box::new(Mapper::for_env(&cfg)),
         };
         let spec = env.spec();
         d.reset();

@@ -809,6 +809,22 @@ fn the_oracle_flies_in_eval_only_and_unsolvable_scenarios_exit_2() {
         &["--controller", "oracle"],
     );
     expect_usage_error(
+        &["demo", "--controller", "mapper"],
+        &["--controller", "mapper", "true state"],
+    );
+    expect_usage_error(
+        &[
+            "fly",
+            "--controller",
+            "mapper",
+            "--connect",
+            "udpout:127.0.0.1:9",
+            "--goal",
+            "10,0,5",
+        ],
+        &["--controller", "mapper"],
+    );
+    expect_usage_error(
         &[
             "eval",
             "--controller",

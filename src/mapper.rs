@@ -1,0 +1,466 @@
+//! A mapping baseline: the planner that a robot with a memory of its own
+//! sensing would run. It sees what the policies see (the 35 ranges) and
+//! its own position and heading (what a vehicle's EKF reports; here the
+//! true state, through [`Controller::see_state`]), never the world's map.
+//! Every range reading goes into a 2-D occupancy grid of the altitudes it
+//! flies; A* on that grid, with cells it has not seen taken as free, gives
+//! a path to the goal; the reactive rule flies towards a point a few
+//! metres along that path. A dead end it has seen is a wall on its map, so
+//! it plans out of traps that hold the reactive rule and Bug.
+//!
+//! Why it exists: it bounds what memory of local sensing can buy on a
+//! world (the oracle bounds what the whole map buys), and it is a
+//! demonstrator whose knowledge is a function of the observation history,
+//! which a recurrent policy can in principle carry (docs/oracle.md,
+//! "The mapping baseline").
+
+use std::sync::Arc;
+
+use nalgebra::Point3;
+use pathfinding::directed::astar::astar;
+
+use crate::controller::Controller;
+use crate::env::{EnvConfig, EpisodeSpec};
+use crate::observation::{Normalisation, Observation};
+use crate::oracle::Band;
+use crate::reactive::Reactive;
+use crate::sensing::{beam_index, SensorConfig, AZIMUTHS_DEG, ELEVATIONS_DEG};
+use crate::vehicle::{wrap_angle, Action, VehicleState};
+use crate::world::World;
+
+/// Side of a map cell, m.
+const CELL_M: f32 = 1.0;
+/// Cells within this of a seen obstacle are not planned through, m (the
+/// vehicle's 0.5 m radius plus a margin the reactive rule keeps anyway).
+const INFLATE_M: f32 = 1.5;
+/// A reading counts for the map when it hit within this of the vehicle's
+/// altitude, m (the ground and canopies far above or below do not block).
+const LAYER_M: f32 = 3.0;
+/// Readings this close to the ground are the ground, m.
+const GROUND_M: f32 = 0.5;
+/// Evidence a hit adds to its cell, and the most a cell holds.
+const HIT: i8 = 3;
+const MAX_SCORE: i8 = 12;
+/// Evidence a beam passing through a cell takes away, and the least.
+const MISS: i8 = 1;
+const MIN_SCORE: i8 = -4;
+/// How far along the path the reactive rule is aimed, cells.
+const LOOKAHEAD: usize = 5;
+/// Replan at least every this many steps.
+const REPLAN_STEPS: u32 = 4;
+/// The reactive rule's choice counts as turning away from the path when
+/// it is this far from the path's bearing, rad.
+const TURN_AWAY_RAD: f32 = 0.7;
+/// Fly straight into a gap the reactive rule refuses when its plane reads
+/// at least this, m.
+const GAP_CLEAR_M: f32 = 3.0;
+
+/// A cell's coordinates on the map.
+type Cell = (i32, i32);
+
+/// What the mapper has seen: evidence per cell, and how many occupied
+/// cells lie within [`INFLATE_M`] of each cell.
+#[derive(Debug, Clone, Default)]
+struct SensedMap {
+    origin: [f32; 2],
+    dims: [i32; 2],
+    score: Vec<i8>,
+    near: Vec<u16>,
+    /// The inflation disk's offsets.
+    disk: Vec<Cell>,
+}
+
+impl SensedMap {
+    /// An empty map over `[lo, hi]`.
+    fn new(lo: [f32; 2], hi: [f32; 2]) -> Self {
+        let n = |a: f32, b: f32| ((b - a) / CELL_M).ceil() as i32 + 1;
+        let dims = [n(lo[0], hi[0]).max(1), n(lo[1], hi[1]).max(1)];
+        let cells = (dims[0] * dims[1]) as usize;
+        let r = (INFLATE_M / CELL_M).ceil() as i32;
+        let disk = (-r..=r)
+            .flat_map(|i| (-r..=r).map(move |j| (i, j)))
+            .filter(|&(i, j)| ((i * i + j * j) as f32).sqrt() * CELL_M <= INFLATE_M)
+            .collect();
+        SensedMap {
+            origin: lo,
+            dims,
+            score: vec![0; cells],
+            near: vec![0; cells],
+            disk,
+        }
+    }
+
+    fn cell(&self, x: f32, y: f32) -> Cell {
+        (
+            ((x - self.origin[0]) / CELL_M).round() as i32,
+            ((y - self.origin[1]) / CELL_M).round() as i32,
+        )
+    }
+
+    fn centre(&self, c: Cell) -> [f32; 2] {
+        [
+            self.origin[0] + c.0 as f32 * CELL_M,
+            self.origin[1] + c.1 as f32 * CELL_M,
+        ]
+    }
+
+    fn index(&self, c: Cell) -> Option<usize> {
+        let inside = c.0 >= 0 && c.1 >= 0 && c.0 < self.dims[0] && c.1 < self.dims[1];
+        inside.then(|| (c.0 * self.dims[1] + c.1) as usize)
+    }
+
+    /// Adds `delta` of evidence to `c`, keeping the inflation counts.
+    fn add(&mut self, c: Cell, delta: i8) {
+        let Some(k) = self.index(c) else { return };
+        let was = self.score[k] > 0;
+        self.score[k] = (self.score[k] + delta).clamp(MIN_SCORE, MAX_SCORE);
+        let is = self.score[k] > 0;
+        if was == is {
+            return;
+        }
+        for i in 0..self.disk.len() {
+            let (di, dj) = self.disk[i];
+            if let Some(n) = self.index((c.0 + di, c.1 + dj)) {
+                self.near[n] = if is {
+                    self.near[n] + 1
+                } else {
+                    self.near[n] - 1
+                };
+            }
+        }
+    }
+
+    /// Drops all evidence.
+    fn forget(&mut self) {
+        self.score.fill(0);
+        self.near.fill(0);
+    }
+
+    /// Whether a path may cross `c`: on the map and no seen obstacle near.
+    fn passable(&self, c: Cell) -> bool {
+        self.index(c).is_some_and(|k| self.near[k] == 0)
+    }
+
+    /// Whether every cell on the straight line from `a` to `b` (after
+    /// `a`) is passable.
+    fn line_passable(&self, a: Cell, b: Cell) -> bool {
+        let n = (b.0 - a.0).abs().max((b.1 - a.1).abs()).max(1);
+        (1..=n).all(|k| {
+            let t = k as f32 / n as f32;
+            let c = (
+                a.0 + ((b.0 - a.0) as f32 * t).round() as i32,
+                a.1 + ((b.1 - a.1) as f32 * t).round() as i32,
+            );
+            self.passable(c)
+        })
+    }
+
+    /// Whether `c` holds a seen obstacle (not only its inflation).
+    fn occupied(&self, c: Cell) -> bool {
+        self.index(c).is_some_and(|k| self.score[k] > 0)
+    }
+}
+
+/// The mapping controller.
+#[derive(Debug, Clone)]
+pub struct Mapper {
+    reactive: Reactive,
+    normalisation: Normalisation,
+    range_m: f32,
+    map: SensedMap,
+    goal: Point3<f32>,
+    state: Option<VehicleState>,
+    path: Vec<Cell>,
+    since_plan: u32,
+}
+
+impl Mapper {
+    /// A mapper for the vehicle, sensor and time step of `env`.
+    pub fn for_env(env: &EnvConfig) -> Self {
+        Mapper {
+            reactive: Reactive::for_env(env),
+            normalisation: env.normalisation.clone(),
+            range_m: env.sensor.range_m,
+            map: SensedMap::default(),
+            goal: Point3::origin(),
+            state: None,
+            path: Vec::new(),
+            since_plan: REPLAN_STEPS,
+        }
+    }
+
+    /// Puts this step's readings on the map: hits near the flight
+    /// altitude add evidence, level beams clear the cells they cross.
+    fn sense(&mut self, s: &VehicleState, obs: &Observation) -> bool {
+        let dirs = SensorConfig::beam_directions(s.heading);
+        let level = ELEVATIONS_DEG.len() / 2;
+        let mut changed = false;
+        for (i, dir) in dirs.iter().enumerate() {
+            let r = self.normalisation.range_m(obs, i);
+            if i % ELEVATIONS_DEG.len() == level {
+                let passes = (r / CELL_M).floor() as i32 - 1;
+                for k in 1..passes.max(1) {
+                    let p = s.position + dir * (k as f32 * CELL_M);
+                    let c = self.map.cell(p.x, p.y);
+                    let was = self.map.occupied(c);
+                    self.map.add(c, -MISS);
+                    changed |= was != self.map.occupied(c);
+                }
+            }
+            if r >= 0.98 * self.range_m {
+                continue;
+            }
+            let p = s.position + dir * r;
+            if p.z < GROUND_M || (p.z - s.position.z).abs() > LAYER_M {
+                continue;
+            }
+            let c = self.map.cell(p.x, p.y);
+            let was = self.map.occupied(c);
+            self.map.add(c, HIT);
+            changed |= was != self.map.occupied(c);
+        }
+        changed
+    }
+
+    /// A path from the vehicle's cell to the goal's on the map, unseen
+    /// cells free: kept off what it has seen by [`INFLATE_M`]; where that
+    /// closes every way (a gap narrower than the inflation), only off the
+    /// seen cells themselves; where even that finds none, the map is
+    /// forgotten (noise can wall it in) and it flies for the goal.
+    fn plan(&mut self, s: &VehicleState) {
+        let start = self.map.cell(s.position.x, s.position.y);
+        let goal = self.map.cell(self.goal.x, self.goal.y);
+        let found =
+            search(&self.map, start, goal, true).or_else(|| search(&self.map, start, goal, false));
+        if found.is_none() {
+            tracing::debug!("mapper: the map closes every way; forgetting it");
+            self.map.forget();
+        }
+        self.path = found.unwrap_or_default();
+        self.since_plan = 0;
+    }
+
+    /// The bearing to fly, rad from the heading: towards the path's point
+    /// [`LOOKAHEAD`] cells on, or the goal when there is no path.
+    fn aim(&mut self, s: &VehicleState) -> f32 {
+        let here = self.map.cell(s.position.x, s.position.y);
+        if let Some(k) = self.path.iter().position(|&c| c == here) {
+            self.path.drain(..k);
+        }
+        // The farthest point within the lookahead that the straight line
+        // reaches across passable cells (no cutting a corner).
+        let reach = LOOKAHEAD.min(self.path.len().saturating_sub(1));
+        let target = match (1..=reach)
+            .rev()
+            .find(|&k| self.map.line_passable(here, self.path[k]))
+        {
+            Some(k) => self.map.centre(self.path[k]),
+            None if self.path.len() > 1 => self.map.centre(self.path[1]),
+            None => [self.goal.x, self.goal.y],
+        };
+        let bearing = (target[1] - s.position.y).atan2(target[0] - s.position.x);
+        wrap_angle(bearing - s.heading)
+    }
+
+    /// The reactive rule aimed at `bearing`; where it turns away (a gap
+    /// narrower than its free sectors, on a path the map says is open),
+    /// straight at `bearing` at the speed that the clearance that way
+    /// allows. Facing something close, it holds its altitude: the slanted
+    /// beams then read the obstacle, not the ground or a ceiling.
+    fn fly_towards(&mut self, obs: &Observation, s: &VehicleState, bearing: f32) -> Action {
+        let steered = self.normalisation.with_goal_bearing(obs, bearing);
+        let clear = self.reactive.clearances(&steered);
+        let (mut steer_to, mut ahead) = self.reactive.choose(&steered, &clear);
+        let aimed = clear[nearest_plane(bearing)];
+        if wrap_angle(steer_to - bearing).abs() > TURN_AWAY_RAD && aimed >= GAP_CLEAR_M {
+            (steer_to, ahead) = (bearing, aimed);
+        }
+        let mut a = self.reactive.drive(&steered, &clear, steer_to, ahead);
+        let r = |i| self.normalisation.range_m(obs, i);
+        let facing = r(beam_index(3, 1)).min(r(beam_index(3, 3))) < 2.0 * LAYER_M;
+        let (below, above) = (r(beam_index(3, 0)), r(beam_index(3, 4)));
+        if facing && (below - above).abs() < 1.0 && s.position.z > 2.0 * GROUND_M {
+            a[2] = 0.0;
+        }
+        a
+    }
+
+    /// Whether the path's next cells cross something seen since it was
+    /// planned, or the vehicle has left it.
+    fn path_is_stale(&self, s: &VehicleState) -> bool {
+        let here = self.map.cell(s.position.x, s.position.y);
+        let on = self.path.iter().take(3).any(|&c| octile(c, here) <= 20);
+        !on || self
+            .path
+            .iter()
+            .skip(1)
+            .take(4 * LOOKAHEAD)
+            .any(|&c| !self.map.passable(c))
+    }
+}
+
+/// A* on `map` from `start` to `goal`; with `inflated`, through cells
+/// clear of the inflation, else through any cell not seen occupied. The
+/// start and the cells within two of the goal are always open.
+fn search(map: &SensedMap, start: Cell, goal: Cell, inflated: bool) -> Option<Vec<Cell>> {
+    let near_goal = |c: Cell| (c.0 - goal.0).abs().max((c.1 - goal.1).abs()) <= 2;
+    let open = |c: Cell| {
+        map.index(c).is_some()
+            && (c == start
+                || near_goal(c)
+                || if inflated {
+                    map.passable(c)
+                } else {
+                    !map.occupied(c)
+                })
+    };
+    let found = astar(
+        &start,
+        |&c| {
+            let open = &open;
+            NEIGHBOURS.iter().filter_map(move |&(di, dj, cost)| {
+                let n = (c.0 + di, c.1 + dj);
+                // A diagonal step needs both of its sides open too.
+                let corner = di == 0 || dj == 0 || (open((c.0 + di, c.1)) && open((c.0, c.1 + dj)));
+                (open(n) && corner).then_some((n, cost))
+            })
+        },
+        |c| octile(*c, goal),
+        |&c| c == goal,
+    );
+    found.map(|(p, _)| p)
+}
+
+/// The eight moves and their lengths, cells.
+const NEIGHBOURS: [(i32, i32, u32); 8] = [
+    (1, 0, 10),
+    (-1, 0, 10),
+    (0, 1, 10),
+    (0, -1, 10),
+    (1, 1, 14),
+    (1, -1, 14),
+    (-1, 1, 14),
+    (-1, -1, 14),
+];
+
+/// The azimuth plane nearest to `bearing` (rad from the heading).
+fn nearest_plane(bearing: f32) -> usize {
+    let deg = bearing.to_degrees();
+    (0..AZIMUTHS_DEG.len())
+        .min_by(|&a, &b| {
+            (AZIMUTHS_DEG[a] - deg)
+                .abs()
+                .total_cmp(&(AZIMUTHS_DEG[b] - deg).abs())
+        })
+        .unwrap_or(3)
+}
+
+/// The octile distance between two cells, in the moves' units.
+fn octile(a: Cell, b: Cell) -> u32 {
+    let (dx, dy) = ((a.0 - b.0).unsigned_abs(), (a.1 - b.1).unsigned_abs());
+    10 * dx.max(dy) + 4 * dx.min(dy)
+}
+
+impl Controller for Mapper {
+    fn reset(&mut self) {
+        self.reactive.reset();
+        self.map = SensedMap::default();
+        self.state = None;
+        self.path.clear();
+        self.since_plan = REPLAN_STEPS;
+    }
+
+    /// Takes the mission's goal and the world's extent (a geofence, as a
+    /// real mission has); never the obstacles.
+    fn plan_episode(&mut self, world: &Arc<World>, spec: &EpisodeSpec, _band: Band) {
+        let e = world.half_extent;
+        self.map = SensedMap::new([-e[0], -e[1]], [e[0], e[1]]);
+        self.goal = spec.goal;
+    }
+
+    fn see_state(&mut self, state: &VehicleState) {
+        self.state = Some(*state);
+    }
+
+    fn act(&mut self, obs: &Observation) -> Action {
+        let Some(s) = self.state else {
+            return self.reactive.act(obs);
+        };
+        if self.map.score.is_empty() {
+            return self.reactive.act(obs);
+        }
+        let changed = self.sense(&s, obs);
+        self.since_plan += 1;
+        if self.since_plan >= REPLAN_STEPS || (changed && self.path_is_stale(&s)) {
+            self.plan(&s);
+        }
+        let bearing = self.aim(&s);
+        self.fly_towards(obs, &s, bearing)
+    }
+
+    fn name(&self) -> String {
+        "mapper".into()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::{Env, Outcome};
+    use crate::oracle::follow::tests::{fly, u_trap};
+    use crate::world::generate::Knobs;
+    use crate::world::EnvKind;
+
+    /// The U trap holds the reactive rule; the mapper sees the U's bottom,
+    /// marks it and plans round it to the goal.
+    #[test]
+    fn the_mapper_plans_out_of_the_u_trap_that_holds_the_reactive_rule() {
+        let (world, spec) = u_trap();
+        let cfg = EnvConfig::default();
+        let mut env = Env::paper(cfg.clone(), &[EnvKind::I], Knobs::default()).unwrap();
+        let (r, _) = fly(&mut env, &mut Reactive::for_env(&cfg), &world, &spec);
+        assert_ne!(
+            r,
+            Outcome::Success,
+            "the trap should hold the reactive rule"
+        );
+        let (m, flown) = fly(&mut env, &mut Mapper::for_env(&cfg), &world, &spec);
+        assert_eq!(m, Outcome::Success, "flown {flown} m");
+        assert!(flown > 75.0, "it went round the U: {flown} m");
+    }
+
+    /// Under px4-like (noise, outliers, dropouts, lag) on several seeds.
+    #[test]
+    fn the_mapper_escapes_the_u_trap_under_px4_like() {
+        let (world, spec) = u_trap();
+        let cfg = EnvConfig::default()
+            .with_realism_preset(Some(crate::realism::Preset::Px4Like))
+            .unwrap();
+        let mut env = Env::paper(cfg.clone(), &[EnvKind::I], Knobs::default()).unwrap();
+        for seed in [1, 3, 5] {
+            let spec = EpisodeSpec {
+                seed,
+                ..spec.clone()
+            };
+            let (o, _) = fly(&mut env, &mut Mapper::for_env(&cfg), &world, &spec);
+            assert_eq!(o, Outcome::Success, "episode seed {seed}");
+        }
+    }
+
+    #[test]
+    fn hits_mark_cells_and_misses_clear_them() {
+        let mut m = SensedMap::new([0.0, 0.0], [20.0, 20.0]);
+        let c = (10, 10);
+        m.add(c, HIT);
+        assert!(m.occupied(c) && !m.passable(c) && !m.passable((11, 11)));
+        assert!(
+            m.passable((13, 10)),
+            "1.5 m inflation reaches one cell, not three"
+        );
+        for _ in 0..3 {
+            m.add(c, -MISS);
+        }
+        assert!(!m.occupied(c) && m.passable(c) && m.passable((11, 11)));
+        assert!(m.near.iter().all(|&n| n == 0), "the inflation is undone");
+    }
+}

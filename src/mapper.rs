@@ -244,7 +244,11 @@ impl Mapper {
     /// [`LOOKAHEAD`] cells on, or the goal when there is no path.
     fn aim(&mut self, s: &VehicleState) -> f32 {
         let here = self.map.cell(s.position.x, s.position.y);
-        if let Some(k) = self.path.iter().position(|&c| c == here) {
+        // Off the path (a lagging vehicle drifts), the nearest of its next
+        // cells stands for where it is, so the aim is never behind it.
+        let nearest =
+            (0..self.path.len().min(4 * LOOKAHEAD)).min_by_key(|&k| octile(self.path[k], here));
+        if let Some(k) = nearest {
             self.path.drain(..k);
         }
         // The farthest point within the lookahead that the straight line

@@ -759,6 +759,12 @@ mod tests {
         }
     }
 
+    /// The records of a vehicle that holds still at its start.
+    fn hover(cfg: &EvalConfig) -> Vec<EpisodeRecord> {
+        let make = || Box::new(Fixed([0.0, -1.0, 0.0])) as Box<dyn Controller>;
+        evaluate(cfg, make, &|| {}).unwrap()
+    }
+
     /// Each collision names what it touched, the rows count them, and the
     /// table prints them: a climber in the banded ENV-IV meets the fence.
     #[test]
@@ -814,13 +820,7 @@ mod tests {
             "{arrived:?}"
         );
         cfg.env.max_time_s = 5.0;
-        let held = evaluate(
-            &cfg,
-            || Box::new(Fixed([0.0, -1.0, 0.0])) as Box<dyn Controller>,
-            &|| {},
-        )
-        .unwrap();
-        for r in &held {
+        for r in &hover(&cfg) {
             assert_eq!(r.outcome, Outcome::Trapped);
             assert!(
                 (r.final_goal_distance_m - r.mission_distance_m).abs() < 0.5,
@@ -843,12 +843,7 @@ mod tests {
             assert!(fly <= row.success_rate, "{row:?}");
         }
         cfg.env.max_time_s = 80.0;
-        let held = evaluate(
-            &cfg,
-            || Box::new(Fixed([0.0, -1.0, 0.0])) as Box<dyn Controller>,
-            &|| {},
-        )
-        .unwrap();
+        let held = hover(&cfg);
         for r in &held {
             assert_eq!(r.longest_stall_s, Some(80.0), "{r:?}");
         }
@@ -857,13 +852,7 @@ mod tests {
         assert_eq!(report.average.fly_success_rate, Some(0.0));
         assert!(report.table().contains("fly_60s"), "{}", report.table());
         cfg.env.max_time_s = 50.0;
-        let short = evaluate(
-            &cfg,
-            || Box::new(Fixed([0.0, -1.0, 0.0])) as Box<dyn Controller>,
-            &|| {},
-        )
-        .unwrap();
-        let report = summarize(&cfg, "h", "h", &short);
+        let report = summarize(&cfg, "h", "h", &hover(&cfg));
         assert_eq!(
             report.average.fly_no_progress_rate,
             Some(0.0),

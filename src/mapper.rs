@@ -411,7 +411,7 @@ impl Controller for Mapper {
 mod tests {
     use super::*;
     use crate::env::{Env, Outcome};
-    use crate::oracle::follow::tests::{fly, u_trap};
+    use crate::oracle::follow::tests::{escapes_the_u_trap_under_px4_like, fly, u_trap};
     use crate::world::generate::Knobs;
     use crate::world::EnvKind;
 
@@ -436,19 +436,7 @@ mod tests {
     /// Under px4-like (noise, outliers, dropouts, lag) on several seeds.
     #[test]
     fn the_mapper_escapes_the_u_trap_under_px4_like() {
-        let (world, spec) = u_trap();
-        let cfg = EnvConfig::default()
-            .with_realism_preset(Some(crate::realism::Preset::Px4Like))
-            .unwrap();
-        let mut env = Env::paper(cfg.clone(), &[EnvKind::I], Knobs::default()).unwrap();
-        for seed in [1, 3, 5] {
-            let spec = EpisodeSpec {
-                seed,
-                ..spec.clone()
-            };
-            let (o, _) = fly(&mut env, &mut Mapper::for_env(&cfg), &world, &spec);
-            assert_eq!(o, Outcome::Success, "episode seed {seed}");
-        }
+        escapes_the_u_trap_under_px4_like(|cfg| Box::new(Mapper::for_env(cfg)));
     }
 
     #[test]

@@ -291,10 +291,12 @@ pub(crate) mod tests {
         }
     }
 
-    /// Under px4-like (lag, latency, noise, wind) the closed-loop tracker
-    /// still goes round the U to the goal, on several episode seeds.
-    #[test]
-    fn the_tracker_escapes_the_u_trap_under_px4_like() {
+    /// Asserts that the controller `make` builds for an env goes round
+    /// the U to the goal under px4-like (lag, latency, noise, wind), on
+    /// several episode seeds.
+    pub(crate) fn escapes_the_u_trap_under_px4_like(
+        make: impl Fn(&EnvConfig) -> Box<dyn Controller>,
+    ) {
         let (world, spec) = u_trap();
         let cfg = EnvConfig::default()
             .with_realism_preset(Some(crate::realism::Preset::Px4Like))
@@ -305,10 +307,16 @@ pub(crate) mod tests {
                 seed,
                 ..spec.clone()
             };
-            let mut oracle = Follower::for_env(&cfg, OracleConfig::default());
-            let (o, _) = fly(&mut env, &mut oracle, &world, &spec);
+            let (o, _) = fly(&mut env, make(&cfg).as_mut(), &world, &spec);
             assert_eq!(o, Outcome::Success, "episode seed {seed}");
         }
+    }
+
+    #[test]
+    fn the_tracker_escapes_the_u_trap_under_px4_like() {
+        escapes_the_u_trap_under_px4_like(|cfg| {
+            Box::new(Follower::for_env(cfg, OracleConfig::default()))
+        });
     }
 
     #[test]

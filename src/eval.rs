@@ -223,25 +223,21 @@ fn count_hits<'a>(hits: impl Iterator<Item = &'a str>) -> BTreeMap<String, usize
     out
 }
 
-/// Under `fly`'s default give-up rule, the fraction of `records` that
-/// arrive (`arrive`) or that it ends as no_progress (else); `None` unless
-/// every record has its longest stall.
-fn fly_rate(records: &[&EpisodeRecord], arrive: bool) -> Option<f64> {
-    let stalls: Option<Vec<f32>> = records.iter().map(|r| r.longest_stall_s).collect();
-    let stalls = stalls.filter(|s| !s.is_empty())?;
-    let held = |s: f32| s > NO_PROGRESS_AFTER_S;
-    let count = records
-        .iter()
-        .zip(&stalls)
-        .filter(|(r, &s)| {
-            if arrive {
-                r.outcome == Outcome::Success && !held(s)
-            } else {
-                held(s)
-            }
-        })
-        .count();
-    Some(count as f64 / records.len() as f64)
+/// Under `fly`'s default give-up rule, the fractions of `records` that
+/// arrive and that it ends as no_progress; `None` unless every record has
+/// its longest stall.
+fn fly_rates(records: &[&EpisodeRecord]) -> Option<(f64, f64)> {
+    if records.is_empty() {
+        return None;
+    }
+    let (mut arrived, mut held) = (0usize, 0usize);
+    for r in records {
+        let stalled = r.longest_stall_s? > NO_PROGRESS_AFTER_S;
+        held += usize::from(stalled);
+        arrived += usize::from(!stalled && r.outcome == Outcome::Success);
+    }
+    let n = records.len() as f64;
+    Some((arrived as f64 / n, held as f64 / n))
 }
 
 /// The nearest-rank `q` quantile of sorted values (`None` if empty).
@@ -263,6 +259,7 @@ impl EnvSummary {
         let mut alts: Vec<f32> = records.iter().flat_map(|r| r.altitudes_m.clone()).collect();
         alts.sort_unstable_by(f32::total_cmp);
         let q = |q: f64| quantile(&alts, q).map(f64::from);
+        let fly = fly_rates(records);
         EnvSummary {
             env,
             episodes: records.len(),
@@ -277,8 +274,8 @@ impl EnvSummary {
             altitude_p95_m: q(0.95),
             redraws: records.iter().map(|r| r.redraws).sum(),
             collisions_by: count_hits(records.iter().filter_map(|r| r.hit.as_deref())),
-            fly_success_rate: fly_rate(records, true),
-            fly_no_progress_rate: fly_rate(records, false),
+            fly_success_rate: fly.map(|(arrived, _)| arrived),
+            fly_no_progress_rate: fly.map(|(_, held)| held),
             success_ci: None,
             collision_ci: None,
             trapped_ci: None,

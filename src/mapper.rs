@@ -109,14 +109,17 @@ impl SensedMap {
         inside.then(|| (c.0 * self.dims[1] + c.1) as usize)
     }
 
-    /// Adds `delta` of evidence to `c`, keeping the inflation counts.
-    fn add(&mut self, c: Cell, delta: i8) {
-        let Some(k) = self.index(c) else { return };
+    /// Adds `delta` of evidence to `c`, keeping the inflation counts;
+    /// whether that turned the cell occupied or free.
+    fn add(&mut self, c: Cell, delta: i8) -> bool {
+        let Some(k) = self.index(c) else {
+            return false;
+        };
         let was = self.score[k] > 0;
         self.score[k] = (self.score[k] + delta).clamp(MIN_SCORE, MAX_SCORE);
         let is = self.score[k] > 0;
         if was == is {
-            return;
+            return false;
         }
         for i in 0..self.disk.len() {
             let (di, dj) = self.disk[i];
@@ -128,6 +131,7 @@ impl SensedMap {
                 };
             }
         }
+        true
     }
 
     /// Drops all evidence.
@@ -201,10 +205,7 @@ impl Mapper {
                 let passes = (r / CELL_M).floor() as i32 - 1;
                 for k in 1..passes.max(1) {
                     let p = s.position + dir * (k as f32 * CELL_M);
-                    let c = self.map.cell(p.x, p.y);
-                    let was = self.map.occupied(c);
-                    self.map.add(c, -MISS);
-                    changed |= was != self.map.occupied(c);
+                    changed |= self.map.add(self.map.cell(p.x, p.y), -MISS);
                 }
             }
             if r >= 0.98 * self.range_m {
@@ -214,10 +215,7 @@ impl Mapper {
             if p.z < GROUND_M || (p.z - s.position.z).abs() > LAYER_M {
                 continue;
             }
-            let c = self.map.cell(p.x, p.y);
-            let was = self.map.occupied(c);
-            self.map.add(c, HIT);
-            changed |= was != self.map.occupied(c);
+            changed |= self.map.add(self.map.cell(p.x, p.y), HIT);
         }
         changed
     }

@@ -30,6 +30,19 @@ def check_seed(seed: Any, what: str = "seed") -> int | None:
     return value
 
 
+def check_layout(layout: Any) -> int | None:
+    """An observation layout: None (the config's) or an int; the Rust core
+    names a version it does not know."""
+    if layout is None:
+        return None
+    if isinstance(layout, bool) or not hasattr(layout, "__index__"):
+        raise TypeError(f"invalid observation_layout: {layout!r} is not an integer")
+    value = int(layout)
+    if value < 0:
+        raise ValueError(f"invalid observation_layout: {value} is not a layout version (1 to 3)")
+    return value
+
+
 def path_or_none(p: Any, what: str) -> str | None:
     """A file argument as a string (None stays None)."""
     if p is None:

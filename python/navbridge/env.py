@@ -11,7 +11,7 @@ import numpy as np
 from gymnasium import spaces
 
 from . import _navbridge
-from ._checks import check_realism, check_seed, number, path_or_none
+from ._checks import check_layout, check_realism, check_seed, number, path_or_none
 
 #: The registered ids, by built-in environment.
 ENV_IDS = {k: f"navbridge/ENV-{k}-v0" for k in ("I", "II", "III", "IV")}
@@ -71,6 +71,7 @@ class NavbridgeEnv(gym.Env[np.ndarray, np.ndarray]):
         seed: int | None = None,
         render_mode: str | None = None,
         render_size: tuple[int, int] = (480, 480),
+        observation_layout: int | None = None,
     ) -> None:
         realism = check_realism(realism)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -85,6 +86,7 @@ class NavbridgeEnv(gym.Env[np.ndarray, np.ndarray]):
             config=path_or_none(config, "config"),
             seed=check_seed(seed),
             realism=realism,
+            observation_layout=check_layout(observation_layout),
         )
         self.observation_space = observation_space(self._core.observation_width)
         self.action_space = action_space()
@@ -138,6 +140,7 @@ def make_env(
     config: str | os.PathLike[str] | None = None,
     seed: int | None = None,
     render_mode: str | None = None,
+    observation_layout: int | None = None,
 ) -> NavbridgeEnv:
     """A :class:`NavbridgeEnv` (unwrapped; ``gymnasium.make`` with the
     registered ids adds Gymnasium's usual checker wrappers).
@@ -145,7 +148,11 @@ def make_env(
     ``env`` is ``"I"``..``"IV"`` (ignored when ``scenario`` names a TOML file),
     ``density``/``scale`` the paper's Fig. 10/11 knobs, ``config`` a TOML file
     of environment constants (``--env-config``), ``seed`` the first unseeded
-    reset's episode seed. Bad values raise ``ValueError`` (unknown
+    reset's episode seed, ``observation_layout`` the config's
+    ``observation_layout`` (1, 2 or 3; the config's, layout 1 by default,
+    where None). The bundled policy reads layout 3:
+    ``make_env("IV", observation_layout=Policy.bundled().observation_layout)``
+    feeds it. Bad values raise ``ValueError`` (unknown
     environment, out-of-range knob, malformed file) or ``FileNotFoundError``.
     """
     return NavbridgeEnv(
@@ -157,4 +164,5 @@ def make_env(
         config=config,
         seed=seed,
         render_mode=render_mode,
+        observation_layout=observation_layout,
     )

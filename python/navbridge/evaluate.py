@@ -99,8 +99,9 @@ def evaluate(
     ``controller``: None / "bundled" (the bundled FRSVG(0)), "reactive", "bug",
     "mapper" (plans on a map of its own readings, docs/oracle.md), a
     :class:`navbridge.Policy` or a policy file (these run in Rust on all
-    cores, or ``threads``), or any Python object that maps a (38,) float32
-    observation (41 with ``observation_layout = 2``) to 3 actions: a
+    cores, or ``threads``), or any Python object that maps a float32
+    observation of the config's layout (38 floats; 41 or 42 with
+    ``observation_layout = 2`` or ``3`` in ``config``) to 3 actions: a
     callable, or an object with ``act(obs)``;
     its ``reset()`` and ``seed_episode(seed)`` are called before each
     episode if it has them. Python controllers fly one episode after another

@@ -51,7 +51,13 @@ class Policy:
         widths = [w for w in _navbridge.OBSERVATION_WIDTHS if w >= self.observation_width]
         if o.ndim != 1 or o.shape[0] not in widths:
             want = " or ".join(f"({w},)" for w in widths)
-            raise ValueError(f"invalid observation: expected shape {want}, got {o.shape}")
+            hint = ""
+            if o.ndim == 1 and o.shape[0] in _navbridge.OBSERVATION_WIDTHS:
+                hint = (
+                    f"; this policy reads observation layout {self.observation_layout}: "
+                    f"make the env with observation_layout={self.observation_layout}"
+                )
+            raise ValueError(f"invalid observation: expected shape {want}, got {o.shape}{hint}")
         return np.frombuffer(self._core.act(o), dtype=np.float32)
 
     __call__ = act
@@ -66,6 +72,12 @@ class Policy:
         """Floats of the observation it reads: 38 (layout 1), 41 (layout 2)
         or 42 (layout 3)."""
         return self._core.observation_width
+
+    @property
+    def observation_layout(self) -> int:
+        """The observation layout it reads (1, 2 or 3), for
+        ``make_env(observation_layout=...)``."""
+        return _navbridge.OBSERVATION_WIDTHS.index(self.observation_width) + 1
 
     @property
     def memory_steps(self) -> int | None:

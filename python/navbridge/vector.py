@@ -11,7 +11,7 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 from . import _navbridge
-from ._checks import check_realism, check_seed, number, path_or_none
+from ._checks import check_layout, check_realism, check_seed, number, path_or_none
 from .env import action_space, observation_space
 
 
@@ -42,6 +42,7 @@ class VectorEnv(gym.vector.VectorEnv):
         scenario: str | os.PathLike[str] | None = None,
         config: str | os.PathLike[str] | None = None,
         seed: int | None = None,
+        observation_layout: int | None = None,
     ) -> None:
         realism = check_realism(realism)
         if isinstance(num_envs, bool) or not isinstance(num_envs, int):
@@ -57,6 +58,7 @@ class VectorEnv(gym.vector.VectorEnv):
             config=path_or_none(config, "config"),
             seed=check_seed(seed),
             realism=realism,
+            observation_layout=check_layout(observation_layout),
         )
         self.num_envs = num_envs
         self.single_observation_space = observation_space(self._core.observation_width)

@@ -86,7 +86,8 @@ pub struct Env {
 #[pymethods]
 impl Env {
     #[new]
-    #[pyo3(signature = (env = "IV", scenario = None, density = 1.0, scale = 1.0, config = None, seed = None, realism = None))]
+    #[pyo3(signature = (env = "IV", scenario = None, density = 1.0, scale = 1.0, config = None, seed = None, realism = None, observation_layout = None))]
+    #[allow(clippy::too_many_arguments)] // Python's keyword arguments, one each
     fn new(
         env: &str,
         scenario: Option<PathBuf>,
@@ -95,8 +96,17 @@ impl Env {
         config: Option<PathBuf>,
         seed: Option<u64>,
         realism: Option<&str>,
+        observation_layout: Option<u32>,
     ) -> PyResult<Self> {
-        let env = one_env(env, scenario, density, scale, config, realism)?;
+        let env = one_env(
+            env,
+            scenario,
+            density,
+            scale,
+            config,
+            realism,
+            observation_layout,
+        )?;
         Ok(Env {
             slot: Slot::new(env, seed),
             trajectory: Vec::new(),

@@ -6,6 +6,7 @@ use std::path::PathBuf;
 
 use navbridge::env::{self, EnvConfig};
 use navbridge::eval::{self, EvalConfig};
+use navbridge::observation::Layout;
 use navbridge::policy::Execution;
 use navbridge::world::generate::Knobs;
 use navbridge::world::{EnvKind, Scenario};
@@ -16,7 +17,8 @@ use crate::errors::{bad_arg, py_err};
 
 /// One environment's world: a built-in ENV-I..IV or a scenario file, its
 /// knobs and its constants (with `realism` as the realism preset, as
-/// `--realism` gives it).
+/// `--realism` gives it, and `layout`, where given, as the config's
+/// `observation_layout`).
 pub fn one_env(
     name: &str,
     scenario: Option<PathBuf>,
@@ -24,6 +26,7 @@ pub fn one_env(
     scale: f32,
     config: Option<PathBuf>,
     realism: Option<&str>,
+    layout: Option<u32>,
 ) -> PyResult<env::Env> {
     let scenario = match scenario {
         Some(p) => Scenario::load(&p),
@@ -31,7 +34,11 @@ pub fn one_env(
     }
     .map_err(py_err)?;
     let knobs = Knobs { density, scale }.validated().map_err(py_err)?;
-    let config = env_config(config.as_deref(), realism)?;
+    let mut config = env_config(config.as_deref(), realism)?;
+    if let Some(v) = layout {
+        config.observation_layout =
+            Layout::try_from(v).map_err(|m| bad_arg("observation_layout", m))?;
+    }
     env::Env::new(config, vec![scenario], knobs).map_err(py_err)
 }
 

@@ -61,7 +61,7 @@ pub struct VectorEnv {
 #[pymethods]
 impl VectorEnv {
     #[new]
-    #[pyo3(signature = (n, env = "IV", scenario = None, density = 1.0, scale = 1.0, config = None, seed = None, realism = None))]
+    #[pyo3(signature = (n, env = "IV", scenario = None, density = 1.0, scale = 1.0, config = None, seed = None, realism = None, observation_layout = None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         n: usize,
@@ -72,11 +72,20 @@ impl VectorEnv {
         config: Option<PathBuf>,
         seed: Option<u64>,
         realism: Option<&str>,
+        observation_layout: Option<u32>,
     ) -> PyResult<Self> {
         if !(1..=65536).contains(&n) {
             return Err(bad_arg("num_envs", format!("{n} is outside [1, 65536]")));
         }
-        let first = one_env(env, scenario, density, scale, config, realism)?;
+        let first = one_env(
+            env,
+            scenario,
+            density,
+            scale,
+            config,
+            realism,
+            observation_layout,
+        )?;
         let base = seed.unwrap_or(0);
         let mut slots = Vec::with_capacity(n);
         for i in 0..n {

@@ -27,8 +27,8 @@ def test_reset_seed_flies_the_eval_episode(cli_eval) -> None:
     """reset(seed=eval_episode_seed(S, row, i)) + the bundled policy gives
     exactly the episodes `navbridge eval --seed S` scores."""
     report = cli_eval("--envs", "III", "--episodes", "3", "--seed", "4")
-    env = navbridge.make_env("III")
     policy = navbridge.Policy.bundled()
+    env = navbridge.make_env("III", observation_layout=policy.observation_layout)
     outcomes, steps, paths, returns = [], [], [], []
     for i in range(3):
         obs, info = env.reset(seed=navbridge.eval_episode_seed(4, 0, i))
@@ -69,8 +69,8 @@ def test_info_and_unseeded_resets_are_reproducible() -> None:
 def test_render_draws_the_trajectory_as_it_grows() -> None:
     # Flown by the bundled policy on ENV-I (no operating band), so that the
     # 20 steps are a flight, not a crash into the recalibrated forest.
-    env = navbridge.make_env("I", render_mode="rgb_array")
     policy = navbridge.Policy.bundled()
+    env = navbridge.make_env("I", render_mode="rgb_array", observation_layout=3)
     obs, _ = env.reset(seed=11)
     first = env.render()
     assert first is not None and first.shape == (480, 480, 3) and first.dtype == np.uint8
@@ -143,11 +143,12 @@ def test_realism_presets_change_what_the_policy_sees_and_are_seeded() -> None:
     assert np.array_equal(b, c)
 
 
-def test_layout_2_appends_the_velocity_and_layout_1_policies_read_its_prefix(tmp_path) -> None:
+def test_layout_2_appends_the_velocity_and_layout_1_policies_read_its_prefix(tmp_path, root) -> None:
     """``observation_layout = 2`` in the config gives Box(41,) whose last
     three values are the vehicle's velocity (0 at rest, forward after a full
-    throttle step); the bundled layout-1 policy acts the same on the 41
-    floats as on their first 38, and refuses any other width by name."""
+    throttle step); a layout-1 policy (the sparse-era bundled one) acts the
+    same on the 41 floats as on their first 38, and refuses any other width
+    by name."""
     cfg = tmp_path / "layout2.toml"
     cfg.write_text("observation_layout = 2\n")
     env = navbridge.make_env("I", config=cfg)
@@ -159,8 +160,8 @@ def test_layout_2_appends_the_velocity_and_layout_1_policies_read_its_prefix(tmp
     assert obs[38] > 0.1, obs[38:]
     plain, _ = navbridge.make_env("I").reset(seed=3)
     assert np.array_equal(plain, env.reset(seed=3)[0][:38])
-    policy = navbridge.Policy.bundled()
-    assert policy.observation_width == 38
+    policy = navbridge.Policy.load(root / "results/sparse-bundled/frsvg0.safetensors")
+    assert (policy.observation_width, policy.observation_layout) == (38, 1)
     wide, _ = env.reset(seed=5)
     policy.reset()
     a = policy.act(wide)
@@ -191,6 +192,15 @@ def test_layout_3_appends_the_headroom_below_the_band(tmp_path) -> None:
     assert all(0.0 < h <= 1.0 for h in heads) and min(heads) < 1.0, heads
     forest = navbridge.make_env("I", config=cfg)
     assert forest.reset(seed=1)[0][41] == 1.0
+    # The keyword sets the same field: the bundled policy's layout.
+    assert navbridge.Policy.bundled().observation_layout == 3
+    kw = navbridge.make_env("IV", observation_layout=3)
+    assert kw.observation_space.shape == (42,)
+    assert np.array_equal(kw.reset(seed=2)[0], env.reset(seed=2)[0])
+    with pytest.raises(ValueError, match="observation layout 4"):
+        navbridge.make_env("IV", observation_layout=4)
+    with pytest.raises(TypeError, match="observation_layout"):
+        navbridge.make_env("IV", observation_layout="3")
 
 
 def test_a_card_s_memory_horizon_bounds_what_the_policy_remembers(tmp_path) -> None:
@@ -201,13 +211,14 @@ def test_a_card_s_memory_horizon_bounds_what_the_policy_remembers(tmp_path) -> N
     import json
     import shutil
 
-    repo = Path(__file__).resolve().parents[2]
-    shutil.copy(repo / "policies/frsvg0.safetensors", tmp_path / "m.safetensors")
-    card = json.loads((repo / "policies/frsvg0.json").read_text())
+    sparse = Path(__file__).resolve().parents[2] / "results/sparse-bundled"
+    shutil.copy(sparse / "frsvg0.safetensors", tmp_path / "m.safetensors")
+    card = json.loads((sparse / "frsvg0.json").read_text())
     card["memory_steps"] = 4
     (tmp_path / "m.json").write_text(json.dumps(card))
     bounded = navbridge.Policy.load(tmp_path / "m.safetensors")
-    whole = navbridge.Policy.bundled()
+    whole = navbridge.Policy.load(sparse / "frsvg0.safetensors")
+    assert navbridge.Policy.bundled().memory_steps == 32
     assert (bounded.memory_steps, whole.memory_steps) == (4, None)
 
     def fly(policy, first: float) -> np.ndarray:

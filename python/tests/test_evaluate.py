@@ -31,10 +31,12 @@ def test_evaluate_equals_the_cli_json(cli_eval, root) -> None:
     assert planned["average"]["path_efficiency"] > 0
 
 
-def test_a_python_controller_is_scored_like_the_same_rust_one() -> None:
-    """The bundled policy driven from Python through a plain callable gives
-    the numbers the Rust harness gives it directly."""
-    inner = navbridge.Policy.bundled()
+def test_a_python_controller_is_scored_like_the_same_rust_one(root) -> None:
+    """A layout-1 policy (the sparse-era bundled one) driven from Python
+    through a plain callable gives the numbers the Rust harness gives it
+    directly."""
+    sparse = root / "results" / "sparse-bundled" / "frsvg0.safetensors"
+    inner = navbridge.Policy.load(sparse)
     seen = {"resets": 0}
 
     class Outside:
@@ -47,7 +49,7 @@ def test_a_python_controller_is_scored_like_the_same_rust_one() -> None:
             return inner.act(obs)
 
     kw = dict(envs="II", episodes=3, seed=2)
-    ours = navbridge.evaluate(navbridge.Policy.bundled(), **kw)
+    ours = navbridge.evaluate(navbridge.Policy.load(sparse), **kw)
     outside = navbridge.evaluate(Outside(), name="outside", **kw)
     assert outside["policy"] == "outside" and outside["algo"] == "python"
     assert outside["envs"] == ours["envs"] and outside["average"] == ours["average"]
@@ -56,7 +58,7 @@ def test_a_python_controller_is_scored_like_the_same_rust_one() -> None:
 
 def test_policy_keeps_its_recurrent_state() -> None:
     p = navbridge.Policy.bundled()
-    env = navbridge.make_env("I")
+    env = navbridge.make_env("I", observation_layout=p.observation_layout)
     obs, _ = env.reset(seed=5)
     a1 = p.act(obs)
     a2 = p.act(obs)
@@ -107,6 +109,8 @@ def test_bad_evaluations_raise(tmp_path) -> None:
         navbridge.evaluate(broken, envs="I", episodes=2)
     with pytest.raises(ValueError, match="observation"):
         navbridge.Policy.bundled().act(np.zeros(5, np.float32))
+    with pytest.raises(ValueError, match=r"got \(38,\); this policy reads observation layout 3"):
+        navbridge.Policy.bundled().act(np.zeros(38, np.float32))
 
 
 def test_realism_is_the_cli_s() -> None:

@@ -142,8 +142,9 @@ impl RealismArg {
 /// Which controller flies (default: the bundled FRSVG(0) policy).
 #[derive(clap::Args, Debug, Clone)]
 pub struct ControllerArgs {
-    /// Controller: reactive, bug, policy or oracle (`eval` only) (default: the
-    /// bundled FRSVG(0), policies/frsvg0.safetensors as built into this binary).
+    /// Controller: reactive, bug, policy, oracle or mapper (the last two
+    /// `eval` only) (default: the bundled FRSVG(0), policies/frsvg0.safetensors
+    /// as built into this binary).
     #[arg(long, value_enum)]
     pub controller: Option<Kind>,
     /// Policy file (NAME.safetensors with NAME.json next to it); implies --controller policy.

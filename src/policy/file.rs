@@ -578,13 +578,13 @@ mod tests {
         assert!(msg.contains("action scales"), "{msg}");
     }
 
-    /// The bundled card predates the lineage: it loads, and `eval` still
-    /// gets its commit, seed and episodes.
+    /// The sparse-era bundled card predates the lineage: it loads, and
+    /// `eval` still gets its commit, seed and episodes.
     #[test]
     fn cards_without_a_lineage_still_load() {
-        let text = include_str!("../../policies/frsvg0.json");
+        let text = include_str!("../../results/sparse-bundled/frsvg0.json");
         assert!(!text.contains("\"lineage\""));
-        let card = parse_card(text, Path::new("policies/frsvg0.json")).unwrap();
+        let card = parse_card(text, Path::new("results/sparse-bundled/frsvg0.json")).unwrap();
         assert!(card.lineage.is_none());
         let s = card.lineage_summary().unwrap();
         assert_eq!(

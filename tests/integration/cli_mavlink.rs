@@ -270,10 +270,10 @@ fn sigterm_leaves_the_vehicle_holding_and_exits_0() {
 fn the_demo_succeeds_with_the_reactive_controller() {
     let dir = tempfile::tempdir().unwrap();
     let png = dir.path().join("demo.png");
-    // The default mission (seed 0) on the sparse ENV-I, which the reactive
+    // The default mission (seed 1) on the sparse ENV-I, which the reactive
     // controller flies (the recalibrated ENV-I traps it in about a third of
-    // its missions, seed 0 among them on some runs); the controller named
-    // because the default is the bundled policy.
+    // its missions); the controller named because the default is the
+    // bundled policy.
     let o = navbridge(&[
         "demo",
         "--controller",

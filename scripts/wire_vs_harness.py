@@ -176,7 +176,20 @@ def fly_episode(a, rec: dict, tmp: Path, realism: list[str]) -> dict:
         out.update(sitl_sim_s=float(m.group(1)), sitl_path_m=float(m.group(2)),
                    sitl_goal=m.group(3) == "reached",
                    sitl_collision=m.group(4) != "no collision")
-    return out
+    return truth_scored(out)
+
+
+def truth_scored(e: dict) -> dict:
+    """The episode with the wire's outcome as the SITL's truth has it. fly
+    judges its arrival on the position estimate, the harness on the true
+    position. Under realism's position noise and drift, fly can hold "1.9 m
+    from the goal" while the vehicle is outside the goal radius, so a
+    success the SITL's truth did not see is "short". fly's own word stays
+    in wire_fly_outcome. Reports from before sitl_goal was recorded are
+    left as they are."""
+    if e.get("wire") == "success" and e.get("sitl_goal") is False:
+        return {**e, "wire": "short"}
+    return e
 
 
 def explain(e: dict) -> str:
@@ -192,12 +205,12 @@ def explain(e: dict) -> str:
 def flown_of(eps: list[dict]) -> list[dict]:
     """The episodes that flew to an end over the wire (not the ones that
     could not take off or whose fly failed)."""
-    return [e for e in eps if e.get("wire") in OUTCOMES or e.get("wire") in ("no_progress", "released", "link_lost", "geofence")]
+    return [e for e in eps if e.get("wire") in OUTCOMES or e.get("wire") in ("no_progress", "released", "link_lost", "geofence", "short")]
 
 
 def gap_line(report: dict) -> str:
     """A committed report's success gap with its paired interval."""
-    flown = flown_of(report["episodes_detail"])
+    flown = flown_of([truth_scored(e) for e in report["episodes_detail"]])
     both, wire, harness, neither = paired_successes(flown)
     lo, hi = paired_gap95(both, wire, harness, neither)
     return (f"{100 * (wire - harness) / len(flown):+.1f} points [{100 * lo:+.1f}, {100 * hi:+.1f}] over {len(flown)} "

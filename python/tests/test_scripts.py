@@ -34,3 +34,20 @@ def test_a_wire_report_s_gap_counts_only_missions_flown_to_an_end() -> None:
     lo, hi = results_ci.paired_gap95(6, 3, 1, 10)
     assert line.startswith(f"+10.0 points [{100 * lo:+.1f}, {100 * hi:+.1f}] over 20 missions"), line
     assert lo < 0.0 < 0.10 < hi
+
+
+def test_a_wire_success_the_sitl_s_truth_did_not_see_is_short() -> None:
+    """fly's arrival is judged on the position estimate; the harness's on
+    the truth. A wire success whose SITL says "goal not reached" counts as
+    a miss in the gap, and a report without the SITL's word is left as is."""
+    seen = {"harness": "success", "wire": "success", "sitl_goal": True}
+    unseen = {"harness": "success", "wire": "success", "sitl_goal": False, "wire_fly_outcome": "success"}
+    old = {"harness": "success", "wire": "success"}
+    assert wire_vs_harness.truth_scored(seen) == seen
+    assert wire_vs_harness.truth_scored(unseen)["wire"] == "short"
+    assert wire_vs_harness.truth_scored(unseen)["wire_fly_outcome"] == "success"
+    assert wire_vs_harness.truth_scored(old) == old
+    eps = [seen] * 3 + [unseen] + [{"harness": "trapped", "wire": "trapped", "sitl_goal": False}] * 6
+    line = wire_vs_harness.gap_line({"episodes_detail": eps})
+    assert line.startswith("-10.0 points") and "over 10 missions" in line, line
+    assert "in the harness alone 1" in line, line

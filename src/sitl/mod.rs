@@ -228,10 +228,13 @@ impl Mission {
         })
     }
 
-    /// The `fly` arguments that fly this mission.
+    /// The `fly` arguments that fly this mission. Centimetres, so that
+    /// the goal `fly` judges its arrival by is the harness's to within
+    /// 1 cm: at decimetres a `fly` that held "1.9 m from the goal" could be
+    /// outside the goal radius the SITL and the harness score.
     pub fn fly_args(&self) -> String {
         let mut args = format!(
-            "--goal {:.1},{:.1},{:.1} --takeoff-alt {:.1}",
+            "--goal {:.2},{:.2},{:.2} --takeoff-alt {:.2}",
             self.goal_local.x, self.goal_local.y, self.goal_local.z, self.takeoff_alt_m
         );
         // The world's operating band is its fence: the SITL crashes a
@@ -1020,5 +1023,28 @@ mod tests {
         );
         let open = Mission::draw(&SitlConfig::new(EnvKind::I.scenario(), 1)).unwrap();
         assert!(!open.fly_args().contains("--fence-max-alt"));
+    }
+
+    #[test]
+    fn fly_args_give_the_goal_and_take_off_to_the_centimetre() {
+        for seed in 0..8 {
+            let m = Mission::draw(&SitlConfig::new(EnvKind::II.scenario(), seed)).unwrap();
+            let args = m.fly_args();
+            let mut words = args.split_whitespace();
+            let value = |words: &mut std::str::SplitWhitespace, flag: &str| {
+                assert_eq!(words.next(), Some(flag), "{args}");
+                words.next().unwrap().to_string()
+            };
+            let goal: Vec<f32> = value(&mut words, "--goal")
+                .split(',')
+                .map(|v| v.parse().unwrap())
+                .collect();
+            let takeoff: f32 = value(&mut words, "--takeoff-alt").parse().unwrap();
+            let want = [m.goal_local.x, m.goal_local.y, m.goal_local.z];
+            for (got, want) in goal.iter().zip(want) {
+                assert!((got - want).abs() <= 0.0051, "{args}: {want}");
+            }
+            assert!((takeoff - m.takeoff_alt_m).abs() <= 0.0051, "{args}");
+        }
     }
 }

@@ -15,12 +15,16 @@ over loopback UDP) and compare the outcomes episode by episode.
    300 s) and, by default, without its own no-progress rule (set to the
    time limit, so "trapped" means the same on both sides; `--fly-defaults`
    keeps fly's 60 s rule).
-3. Prints the agreement table (outcomes, path lengths, success rates with
+3. Scores each wire flight by the SITL's truth: a `fly` success the SITL
+   did not see (its estimate within the goal radius, the vehicle not) is
+   `short` (`truth_scored`; fly's word stays in `wire_fly_outcome`).
+4. Prints the agreement table (outcomes, path lengths, success rates with
    Wilson 95 % intervals, the success gap with its paired 95 % interval,
    Newcombe's method 10) and writes everything as JSON.
 
 `wire_vs_harness.py --gap-of REPORT.json ...` prints the gap and its paired
-interval of reports already written (those from before the interval).
+interval of reports already written (those from before the interval),
+truth-scored where the report recorded the SITL's word.
 
 Standard library only. The realism preset (`--realism`) is passed to both
 sides when the binary has the flag; without it only `ideal` can be run.

@@ -27,6 +27,7 @@ class Env:
         config: str | os.PathLike[str] | None = None,
         seed: int | None = None,
         realism: str | None = None,
+        observation_layout: int | None = None,
     ) -> None: ...
     def reset(self, seed: int | None = None) -> tuple[bytearray, dict[str, Any]]: ...
     def step(
@@ -53,6 +54,7 @@ class VectorEnv:
         config: str | os.PathLike[str] | None = None,
         seed: int | None = None,
         realism: str | None = None,
+        observation_layout: int | None = None,
     ) -> None: ...
     def reset(self, seeds: list[int | None] | None = None) -> tuple[bytearray, bytearray]: ...
     def step(

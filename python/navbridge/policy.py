@@ -77,7 +77,7 @@ class Policy:
     def observation_layout(self) -> int:
         """The observation layout it reads (1, 2 or 3), for
         ``make_env(observation_layout=...)``."""
-        return _navbridge.OBSERVATION_WIDTHS.index(self.observation_width) + 1
+        return self._core.observation_layout
 
     @property
     def memory_steps(self) -> int | None:

@@ -101,6 +101,13 @@ impl Policy {
         self.inner.network().obs_dim
     }
 
+    /// The observation layout it reads (its card's `layout_version`: 1, 2
+    /// or 3).
+    #[getter]
+    fn observation_layout(&self) -> u32 {
+        self.inner.card().observation.layout_version
+    }
+
     /// Steps of history it acts on (its card's memory horizon); None: the
     /// whole episode.
     #[getter]

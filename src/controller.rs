@@ -37,6 +37,11 @@ pub trait Controller: Send {
     fn see_state(&mut self, _state: &VehicleState) {}
     /// The action for this step's observation.
     fn act(&mut self, observation: &Observation) -> Action;
+    /// The action the vehicle flew after this step's `act`, when it was
+    /// not this controller's: a labeller (`[demos] label_by`) acts on
+    /// another's flight, and what it integrates from its own commands
+    /// (the reactive rule's believed speed) must follow the flown ones.
+    fn flown(&mut self, _action: &Action) {}
     /// A short name for reports ("reactive", "frsvg0", ...).
     fn name(&self) -> String;
 }

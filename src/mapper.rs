@@ -400,6 +400,10 @@ impl Controller for Mapper {
         self.fly_towards(obs, &s, bearing)
     }
 
+    fn flown(&mut self, action: &Action) {
+        self.reactive.flown(action);
+    }
+
     fn name(&self) -> String {
         "mapper".into()
     }

@@ -50,6 +50,9 @@ pub struct Reactive {
     /// The speed its own throttle commands have produced: the vehicle's
     /// speed, which any autopilot reports. Not a memory of the world.
     speed_mps: f32,
+    /// `speed_mps` before this step's command (what [`Controller::flown`]
+    /// integrates the flown throttle from).
+    speed_before_mps: f32,
 }
 
 impl Reactive {
@@ -67,6 +70,7 @@ impl Reactive {
             vehicle,
             dt_s,
             speed_mps: 0.0,
+            speed_before_mps: 0.0,
         }
     }
 
@@ -190,6 +194,7 @@ impl Reactive {
         let turning = 1.0 - 0.6 * (steer_to.abs() / std::f32::consts::FRAC_PI_2).min(1.0);
         let target = (v_stop * turning).min(self.vehicle.max_speed_mps);
         let throttle = ((target - v) / a).clamp(-1.0, 1.0);
+        self.speed_before_mps = v;
         self.speed_mps = (v + throttle * a).clamp(0.0, self.vehicle.max_speed_mps);
         // Climb towards the goal's altitude, away from the ground and ceiling.
         let dz = goal.distance_m * goal.vertical_rad.sin();
@@ -232,6 +237,7 @@ pub(crate) fn right_is_more_open(clear: &[f32; AZIMUTHS_DEG.len()]) -> bool {
 impl Controller for Reactive {
     fn reset(&mut self) {
         self.speed_mps = 0.0;
+        self.speed_before_mps = 0.0;
     }
 
     fn act(&mut self, obs: &Observation) -> Action {
@@ -240,7 +246,40 @@ impl Controller for Reactive {
         self.drive(obs, &clear, steer_to, ahead_clear)
     }
 
+    fn flown(&mut self, action: &Action) {
+        let a = self.vehicle.max_accel_mps2 * self.dt_s;
+        let v = self.speed_before_mps + action[1].clamp(-1.0, 1.0) * a;
+        self.speed_mps = v.clamp(0.0, self.vehicle.max_speed_mps);
+    }
+
     fn name(&self) -> String {
         "reactive".into()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::observation::OBS_DIM;
+
+    /// A labeller's believed speed follows the flown throttle, not its own:
+    /// in the open (turning hard towards this observation's goal) its own
+    /// commands reach its target speed and stop asking for more, while a
+    /// vehicle held at a standstill keeps it asking.
+    #[test]
+    fn the_believed_speed_follows_the_flown_throttle() {
+        let open = Observation([1.0; OBS_DIM]);
+        let env = EnvConfig::default();
+        let (mut own, mut labeller) = (Reactive::for_env(&env), Reactive::for_env(&env));
+        let (mut a, mut l) = ([0.0; 3], [0.0; 3]);
+        for _ in 0..6 {
+            a = own.act(&open);
+            l = labeller.act(&open);
+            labeller.flown(&[0.0, -1.0, 0.0]);
+        }
+        assert!(own.speed_mps > 1.0, "{}", own.speed_mps);
+        assert!(a[1].abs() < 1e-6, "at its target speed it holds: {a:?}");
+        assert_eq!(labeller.speed_mps, 0.0);
+        assert_eq!(l[1], 1.0, "held still, it asks for full throttle: {l:?}");
     }
 }

@@ -516,6 +516,67 @@ fn demonstrations_by(by: navbridge::learn::Demonstrator) {
     );
 }
 
+/// The replay of a finished run's last checkpoint.
+fn final_replay(out: &std::path::Path) -> Replay {
+    let dir = out.join("checkpoint");
+    let file = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.extension().is_some_and(|x| x == "bin"))
+        .expect("a replay file");
+    let bytes = std::fs::read(file).unwrap();
+    Replay::read_from(&mut bytes.as_slice(), bytes.len() as u64, OBS_DIM).unwrap()
+}
+
+/// `demos.label_by`: every episode the actor flies carries the labeller's
+/// action for each of its steps, and only those: the demonstrations stay
+/// unlabelled. The labels are the reactive rule's own choices, not the
+/// actor's (an untrained actor flies otherwise), and the same seed gives
+/// the same labels.
+#[test]
+fn a_labeller_labels_every_step_of_the_actor_s_flights() {
+    use navbridge::learn::{Demonstrator, Demos, TrainConfig};
+    let cfg = TrainConfig {
+        workers: 1,
+        episodes: 6,
+        seed: 4,
+        demos: Demos {
+            every: 3,
+            by: Demonstrator::Reactive,
+            label_by: Some(Demonstrator::Reactive),
+            ..Demos::default()
+        },
+        ..small_run()
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let run = |name: &str| {
+        let out = tmp.path().join(name);
+        navbridge::learn::train(cfg.clone(), &out, false, &mut |_| {}).unwrap();
+        final_replay(&out)
+    };
+    let replay = run("a");
+    let eps: Vec<&Episode> = replay.episodes().collect();
+    assert_eq!(eps.len(), 6);
+    let mut differ = 0;
+    for (i, ep) in eps.iter().enumerate() {
+        if i % 3 == 0 {
+            assert!(ep.labels.is_empty(), "demonstration {i} is labelled");
+            continue;
+        }
+        assert_eq!(ep.labels.len(), ep.len(), "episode {i}");
+        for (l, a) in ep.labels.iter().zip(&ep.actions) {
+            assert!(l.iter().all(|v| (-1.0..=1.0).contains(v)), "label {l:?}");
+            differ += usize::from(l != a);
+        }
+    }
+    assert!(differ > 0, "the labels are the actor's own actions");
+    let again = run("b");
+    assert!(
+        eps.iter().zip(again.episodes()).all(|(a, b)| *a == b),
+        "the same seed gives the same labels"
+    );
+}
+
 /// `env.observation_layout = 2` trains a network that reads the velocity:
 /// the card says layout 2 and 41 floats, the loaded policy's action moves
 /// with the velocity alone, and a layout-1 parent cannot start such a run.

@@ -32,14 +32,16 @@ def check_seed(seed: Any, what: str = "seed") -> int | None:
 
 def check_layout(layout: Any) -> int | None:
     """An observation layout: None (the config's) or an int; the Rust core
-    names a version it does not know."""
+    names a version it does not know. Ints outside the core's u32 are
+    refused here, as a ValueError like the core's, not pyo3's
+    OverflowError."""
     if layout is None:
         return None
     if isinstance(layout, bool) or not hasattr(layout, "__index__"):
         raise TypeError(f"invalid observation_layout: {layout!r} is not an integer")
     value = int(layout)
-    if value < 0:
-        raise ValueError(f"invalid observation_layout: {value} is not a layout version (1 to 3)")
+    if not 0 <= value < 2**32:
+        raise ValueError(f"invalid observation_layout: {value} is not a layout version")
     return value
 
 

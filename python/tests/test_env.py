@@ -199,6 +199,9 @@ def test_layout_3_appends_the_headroom_below_the_band(tmp_path) -> None:
     assert np.array_equal(kw.reset(seed=2)[0], env.reset(seed=2)[0])
     with pytest.raises(ValueError, match="observation layout 4"):
         navbridge.make_env("IV", observation_layout=4)
+    for huge in (-1, 2**32, 2**70):
+        with pytest.raises(ValueError, match="observation_layout"):
+            navbridge.make_env("IV", observation_layout=huge)
     with pytest.raises(TypeError, match="observation_layout"):
         navbridge.make_env("IV", observation_layout="3")
 

@@ -24,8 +24,8 @@ pub struct Args {
     #[arg(long)]
     scenario: Option<PathBuf>,
     /// Episode seed. The default, 1, is a mission the bundled FRSVG(0)
-    /// flies: on seed 0 it is held for no progress 102 m short (docs/deploy.md,
-    /// "The demo's mission"); the harness's rates are `eval`'s to give.
+    /// flies (docs/deploy.md, "The demo's mission", says why not 0); the
+    /// harness's rates are `eval`'s to give.
     #[arg(long, default_value_t = 1)]
     seed: u64,
     #[command(flatten)]

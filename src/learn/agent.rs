@@ -628,7 +628,7 @@ impl ActorCritic {
         let q = self.critic.q(z, &a)?;
         let mut loss = Self::masked_mean(&q.neg()?, &batch.mask)?;
         if self.cfg.bc_coef > 0.0 {
-            let bc = (&a - &batch.actions)?.sqr()?.sum(2)?;
+            let bc = (&a - &batch.targets)?.sqr()?.sum(2)?;
             loss = (loss + (Self::masked_mean(&bc, &batch.anchor)? * self.cfg.bc_coef as f64)?)?;
         }
         if let Some(lp) = logp {

@@ -210,6 +210,14 @@ pub struct Demos {
     /// one shows the actor flights it can copy with its rangefinders.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub margin_m: Option<f32>,
+    /// Who labels the actor's own flights (DAgger, Ross et al. 2011):
+    /// at every step of an episode the actor flies, this demonstrator's
+    /// action for the same state, seen along the actor's flight; the
+    /// `bc_coef` anchor pulls the actor towards it on those states. The
+    /// reactive rule or the mapper (their actions rest on what the actor
+    /// sees); none: no labels.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub label_by: Option<Demonstrator>,
 }
 
 /// Who flies a demonstration (`demos.by`).
@@ -257,6 +265,13 @@ impl Demos {
     }
 
     fn validated(&self) -> Result<(), InputError> {
+        if self.label_by == Some(Demonstrator::Oracle) {
+            return Err(InputError::invalid(
+                "demos.label_by",
+                "the oracle cannot label: its actions rest on the whole map, and its \
+                 path follower does not follow another's flight; use \"reactive\" or \"mapper\"",
+            ));
+        }
         match self.margin_m {
             Some(m) if !(m.is_finite() && (0.0..=5.0).contains(&m)) => Err(InputError::invalid(
                 "demos.margin_m",
@@ -696,6 +711,13 @@ mod tests {
         assert_eq!(cfg.demos.by, Demonstrator::Reactive);
         let cfg: TrainConfig = toml::from_str("[demos]\nevery = 2\nby = \"mapper\"\n").unwrap();
         assert_eq!(cfg.demos.by, Demonstrator::Mapper);
+        let cfg: TrainConfig = toml::from_str("[demos]\nlabel_by = \"mapper\"\n").unwrap();
+        assert_eq!(cfg.demos.label_by, Some(Demonstrator::Mapper));
+        assert!(!cfg.demos.flies(0), "labels alone fly no demonstrations");
+        let mut cfg = cfg.validated().unwrap();
+        cfg.demos.label_by = Some(Demonstrator::Oracle);
+        let e = cfg.validated().unwrap_err();
+        assert!(e.to_string().contains("demos.label_by"), "{e}");
         let e = toml::from_str::<TrainConfig>("[demos]\nby = \"pilot\"\n").unwrap_err();
         assert!(e.to_string().contains("unknown variant `pilot`"), "{e}");
         let e = toml::from_str::<TrainConfig>("[demos]\nevry = 3\n").unwrap_err();

@@ -10,8 +10,8 @@
 //! forward pass over the prefix (no backward) and is exact at episode starts.
 //!
 //! Memory is bounded by `capacity_steps`: when full, the oldest episodes are
-//! dropped whole. One step costs (41 + 3 + 2) * 4 = 184 bytes, so the default
-//! 200 000 steps hold about 37 MB.
+//! dropped whole. One step costs (41 + 3 + 2) * 4 = 184 bytes (12 more
+//! with a label), so the default 200 000 steps hold about 37 MB.
 
 use std::collections::VecDeque;
 use std::io::{Read, Write};
@@ -38,6 +38,10 @@ pub struct Episode {
     /// A demonstration that reached the goal (`[demos]`): with
     /// demonstrations on, the behaviour-cloning anchor covers only these.
     pub expert: bool,
+    /// A labeller's action for each step's state (`demos.label_by`, the
+    /// actor's own flights): empty, or one per action. A labelled episode
+    /// is anchored, towards its labels instead of its actions.
+    pub labels: Vec<[f32; ACT_DIM]>,
 }
 
 impl Episode {
@@ -49,6 +53,7 @@ impl Episode {
             rewards: vec![],
             terminal: false,
             expert: false,
+            labels: vec![],
         }
     }
 
@@ -93,6 +98,9 @@ pub struct Batch {
     pub prev: Tensor,
     /// `[b, s, ACT_DIM]`.
     pub actions: Tensor,
+    /// `[b, s, ACT_DIM]`: what the anchor pulls each action towards: the
+    /// label where the episode has them, else the action itself.
+    pub targets: Tensor,
     /// `[b, s]`.
     pub rewards: Tensor,
     /// `[b, s]`: 1 where the step was terminal.
@@ -122,13 +130,15 @@ fn assemble(
     let mut obs = vec![0.0f32; b * (s + 1) * width];
     let mut prev = vec![0.0f32; b * (s + 1) * ACT_DIM];
     let mut act = vec![0.0f32; b * s * ACT_DIM];
+    let mut target = vec![0.0f32; b * s * ACT_DIM];
     let mut rew = vec![0.0f32; b * s];
     let mut term = vec![0.0f32; b * s];
     let mut mask = vec![0.0f32; b * s];
     let mut anchor = vec![0.0f32; b * s];
     for (i, &(e, first, burn)) in picks.iter().enumerate() {
         let ep = eps[e];
-        let anchored = !experts_only || ep.expert;
+        let labelled = !ep.labels.is_empty();
+        let anchored = !experts_only || ep.expert || labelled;
         for k in 0..=s {
             let t = first + k;
             if t > ep.len() {
@@ -143,6 +153,12 @@ fn assemble(
             if k < s && t < ep.len() {
                 let j = i * s + k;
                 act[j * ACT_DIM..(j + 1) * ACT_DIM].copy_from_slice(&ep.actions[t]);
+                let aim = if labelled {
+                    &ep.labels[t]
+                } else {
+                    &ep.actions[t]
+                };
+                target[j * ACT_DIM..(j + 1) * ACT_DIM].copy_from_slice(aim);
                 rew[j] = ep.rewards[t];
                 term[j] = if ep.terminal && t + 1 == ep.len() {
                     1.0
@@ -163,6 +179,7 @@ fn assemble(
         obs: Tensor::from_vec(obs, (b, s + 1, width), &d)?,
         prev: Tensor::from_vec(prev, (b, s + 1, ACT_DIM), &d)?,
         actions: Tensor::from_vec(act, (b, s, ACT_DIM), &d)?,
+        targets: Tensor::from_vec(target, (b, s, ACT_DIM), &d)?,
         rewards: Tensor::from_vec(rew, (b, s), &d)?,
         terminal: Tensor::from_vec(term, (b, s), &d)?,
         mask: Tensor::from_vec(mask, (b, s), &d)?,
@@ -236,6 +253,11 @@ impl Replay {
         self.episodes.is_empty()
     }
 
+    /// The stored episodes, oldest first.
+    pub fn episodes(&self) -> impl Iterator<Item = &Episode> {
+        self.episodes.iter()
+    }
+
     /// A uniformly drawn step (episode index, step index).
     fn draw_step(&self, rng: &mut impl Rng) -> (usize, usize) {
         let mut k = rng.random_range(0..self.steps);
@@ -294,7 +316,8 @@ impl Replay {
         for ep in &self.episodes {
             buf.clear();
             buf.extend_from_slice(&(ep.len() as u64).to_le_bytes());
-            buf.push(ep.terminal as u8 | (ep.expert as u8) << 1);
+            let labelled = !ep.labels.is_empty();
+            buf.push(ep.terminal as u8 | (ep.expert as u8) << 1 | (labelled as u8) << 2);
             for o in &ep.obs {
                 o.iter()
                     .for_each(|v| buf.extend_from_slice(&v.to_le_bytes()));
@@ -306,6 +329,10 @@ impl Replay {
             ep.rewards
                 .iter()
                 .for_each(|v| buf.extend_from_slice(&v.to_le_bytes()));
+            for l in &ep.labels {
+                l.iter()
+                    .for_each(|v| buf.extend_from_slice(&v.to_le_bytes()));
+            }
             w.write_all(&buf)?;
         }
         Ok(())
@@ -403,15 +430,17 @@ fn read_episode(r: &mut impl Read, left: &mut u64, width: usize) -> std::io::Res
     let len = len as usize;
     let mut t = [0u8; 1];
     read_bytes(r, left, &mut t)?;
-    if t[0] > 3 {
+    if t[0] > 7 {
         return Err(corrupt(format!("episode flags {}", t[0])));
     }
+    let labelled = t[0] & 4 == 4;
     let mut ep = Episode {
         obs: vec![[0.0; OBS_DIM]; len + 1],
         actions: vec![[0.0; ACT_DIM]; len],
         rewards: vec![0.0; len],
         terminal: t[0] & 1 == 1,
         expert: t[0] & 2 == 2,
+        labels: vec![],
     };
     for o in ep.obs.iter_mut() {
         read_f32s(r, left, &mut o[..width])?;
@@ -420,6 +449,18 @@ fn read_episode(r: &mut impl Read, left: &mut u64, width: usize) -> std::io::Res
         read_f32s(r, left, a)?;
     }
     read_f32s(r, left, &mut ep.rewards)?;
+    if labelled {
+        let need = (4 * ACT_DIM * len) as u64;
+        if need > *left {
+            return Err(corrupt(format!(
+                "labels of {len} steps with {left} bytes left"
+            )));
+        }
+        ep.labels = vec![[0.0; ACT_DIM]; len];
+        for l in ep.labels.iter_mut() {
+            read_f32s(r, left, l)?;
+        }
+    }
     Ok(ep)
 }
 
@@ -554,12 +595,70 @@ mod tests {
         let back = Replay::read_from(&mut bytes.as_slice(), bytes.len() as u64, OBS_DIM).unwrap();
         assert_eq!(back.episodes, r.episodes);
         assert!(back.episodes[1].expert && !back.episodes[0].expert);
-        // A flag byte beyond terminal and expert is corrupt.
+        // A flag byte beyond terminal, expert and labelled is corrupt.
         let at = 16 + 8;
         assert_eq!(bytes[at], 1, "the first episode's flags: terminal");
-        bytes[at] = 4;
+        bytes[at] = 8;
         let e = Replay::read_from(&mut bytes.as_slice(), bytes.len() as u64, OBS_DIM).unwrap_err();
-        assert!(e.to_string().contains("episode flags 4"), "{e}");
+        assert!(e.to_string().contains("episode flags 8"), "{e}");
+        // The labelled flag without the labels' bytes is truncated.
+        bytes[at] = 5;
+        let e = Replay::read_from(&mut bytes.as_slice(), bytes.len() as u64, OBS_DIM).unwrap_err();
+        assert!(e.to_string().contains("bytes"), "{e}");
+    }
+
+    /// A labelled episode (`demos.label_by`) is anchored even when the
+    /// anchor covers experts alone, towards its labels; an unlabelled one
+    /// towards its own actions; the labels survive a checkpoint.
+    #[test]
+    fn labelled_episodes_are_anchored_to_their_labels_and_kept() {
+        let mut r = Replay::new(10_000);
+        r.push(episode(30, 1.0, Outcome::Collision));
+        let mut labelled = episode(30, 2.0, Outcome::Trapped);
+        labelled.labels = (0..30).map(|t| [-0.5, t as f32 + 0.25, 0.75]).collect();
+        r.push(labelled);
+        let mut expert = episode(30, 3.0, Outcome::Success);
+        expert.expert = true;
+        r.push(expert);
+        r.anchor_experts_only(true);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        let b = r.sample_windows(24, 6, 4, &mut rng).unwrap();
+        let act: Vec<Vec<Vec<f32>>> = b.actions.to_vec3().unwrap();
+        let target: Vec<Vec<Vec<f32>>> = b.targets.to_vec3().unwrap();
+        let mask: Vec<Vec<f32>> = b.mask.to_vec2().unwrap();
+        let anchor: Vec<Vec<f32>> = b.anchor.to_vec2().unwrap();
+        let mut tags = std::collections::HashSet::new();
+        for i in 0..24 {
+            let tag = act[i][0][0];
+            tags.insert(tag as i32);
+            let want = if tag == 1.0 {
+                vec![0.0; mask[i].len()]
+            } else {
+                mask[i].clone()
+            };
+            assert_eq!(anchor[i], want, "window {i} of episode {tag}");
+            for (a, t) in act[i].iter().zip(&target[i]) {
+                if a[0] == 0.0 {
+                    continue; // a position outside the episode
+                }
+                if tag == 2.0 {
+                    assert_eq!(
+                        t,
+                        &vec![-0.5, a[1] + 0.25, 0.75],
+                        "the label of step {}",
+                        a[1]
+                    );
+                } else {
+                    assert_eq!(t, a, "an unlabelled episode aims at its own action");
+                }
+            }
+        }
+        assert_eq!(tags.len(), 3, "every episode drawn");
+        let mut bytes = Vec::new();
+        r.write_to(&mut bytes).unwrap();
+        let back = Replay::read_from(&mut bytes.as_slice(), bytes.len() as u64, OBS_DIM).unwrap();
+        assert_eq!(back.episodes, r.episodes);
+        assert_eq!(back.episodes[1].labels.len(), 30);
     }
 
     /// A replay written before layout 2 (38-float observations) reads with

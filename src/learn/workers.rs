@@ -75,6 +75,9 @@ struct Slot {
     /// The demonstrator flying this episode instead of the actor
     /// (`[demos]`).
     demonstrator: Option<Box<dyn Controller>>,
+    /// The labeller of the actor's flight (`demos.label_by`): it sees every
+    /// state the actor reaches and says what it would do there.
+    labeller: Option<Box<dyn Controller>>,
 }
 
 impl Slot {
@@ -90,13 +93,19 @@ impl Slot {
             noise: seed::training_action_noise(0),
             fresh: true,
             demonstrator: None,
+            labeller: None,
         }
     }
 
     fn start(&mut self, index: u64, train_seed: u64, demos: &Demos) -> Result<(), EnvError> {
         let s = seed::training_episode_seed(train_seed, index);
         self.obs = self.env.reset(s)?;
-        self.demonstrator = demos.flies(index).then(|| self.demonstrator_for(demos));
+        let flies = demos.flies(index);
+        self.demonstrator = flies.then(|| self.demonstrator_for(demos.by, demos));
+        self.labeller = match demos.label_by {
+            Some(by) if !flies => Some(self.demonstrator_for(by, demos)),
+            _ => None,
+        };
         self.index = index;
         self.episode = Episode::start(self.obs.0);
         self.prev = [0.0; ACT_DIM];
@@ -109,13 +118,13 @@ impl Slot {
     /// The demonstrator for the episode just started, under the realism
     /// it flies (the oracle's tracker models the vehicle it flies), shown
     /// the map (only the oracle looks).
-    fn demonstrator_for(&self, demos: &Demos) -> Box<dyn Controller> {
+    fn demonstrator_for(&self, by: Demonstrator, demos: &Demos) -> Box<dyn Controller> {
         let env = &self.env;
         let mut cfg = env.config().clone();
         if let Some(r) = env.episode_realism() {
             cfg.realism = RealismSpec::pinned(&r);
         }
-        let mut d: Box<dyn Controller> = match demos.by {
+        let mut d: Box<dyn Controller> = match by {
             Demonstrator::Oracle => Box::new(Follower::for_env(&cfg, demos.oracle())),
             Demonstrator::Reactive => Box::new(Reactive::for_env(&cfg)),
             Demonstrator::Mapper => Box::new(Mapper::for_env(&cfg)),
@@ -134,8 +143,28 @@ impl Slot {
         Some(d.act(&self.obs))
     }
 
-    fn record(&mut self, a: Action, r: &StepResult) {
+    /// The labeller's action for this step's state, when it labels.
+    fn label(&mut self) -> Option<Action> {
+        let l = self.labeller.as_mut()?;
+        l.see_state(self.env.state());
+        Some(l.act(&self.obs))
+    }
+
+    /// Flies `a` for this step, labelled when a labeller follows: the
+    /// label, then the step.
+    fn step(&mut self, a: Action) -> (Option<Action>, Result<StepResult, EnvError>) {
+        let label = self.label();
+        if let Some(l) = self.labeller.as_mut() {
+            l.flown(&a);
+        }
+        (label, self.env.step(a))
+    }
+
+    fn record(&mut self, a: Action, label: Option<Action>, r: &StepResult) {
         self.episode.push(a, r.reward, r.observation.0, r.outcome);
+        if let Some(l) = label {
+            self.episode.labels.push(l);
+        }
         self.ret += r.reward;
         self.obs = r.observation;
         self.prev = a;
@@ -222,20 +251,22 @@ impl<'a> Workers<'a> {
         noise_std: f32,
     ) -> Result<Vec<Finished>, LearnError> {
         let actions = act(ac, stochastic, noise_std, &mut self.slots, &mut self.memory)?;
-        let results: Vec<(Action, Result<StepResult, EnvError>)> = self.pool.install(|| {
+        type Stepped = (Action, Option<Action>, Result<StepResult, EnvError>);
+        let results: Vec<Stepped> = self.pool.install(|| {
             self.slots
                 .par_iter_mut()
                 .zip(actions.par_iter())
                 .map(|(s, a)| {
                     let a = s.demonstration().unwrap_or(*a);
-                    (a, s.env.step(a))
+                    let (label, r) = s.step(a);
+                    (a, label, r)
                 })
                 .collect()
         });
         let mut finished = Vec::new();
-        for (i, (s, (a, r))) in self.slots.iter_mut().zip(results).enumerate() {
+        for (i, (s, (a, label, r))) in self.slots.iter_mut().zip(results).enumerate() {
             let r = r?;
-            s.record(a, &r);
+            s.record(a, label, &r);
             if r.outcome.is_done() {
                 finished.push(Finished {
                     slot: i,

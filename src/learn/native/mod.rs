@@ -140,6 +140,8 @@ struct Data {
     /// Inputs of the first s positions, `[b * s, input]`.
     x_win: Vec<f32>,
     actions: Vec<f32>,
+    /// What the anchor pulls each action towards (`Batch::targets`).
+    targets: Vec<f32>,
     rewards: Vec<f32>,
     terminal: Vec<f32>,
     mask: Vec<f32>,
@@ -181,6 +183,7 @@ impl Data {
             x_full,
             x_win,
             actions: flat(&batch.actions)?,
+            targets: flat(&batch.targets)?,
             rewards: flat(&batch.rewards)?,
             terminal: flat(&batch.terminal)?,
             count: mask.iter().sum::<f32>().max(1.0),
@@ -497,7 +500,8 @@ impl Native {
 }
 
 /// The behaviour-cloning anchor (`bc_coef` = beta): returns beta times the
-/// mean of ||a - a_replay||^2 over the anchor's positions and adds its
+/// mean of ||a - target||^2 over the anchor's positions (the replayed
+/// action, or its label: `Batch::targets`) and adds its
 /// gradient with respect to the actions `a` (rows of the window, `act`
 /// wide) to `da`.
 fn behaviour_cloning(d: &Data, a: &[f32], beta: f32, da: &mut [f32]) -> f32 {
@@ -505,7 +509,7 @@ fn behaviour_cloning(d: &Data, a: &[f32], beta: f32, da: &mut [f32]) -> f32 {
     let mut sum = 0.0;
     for (r, m) in d.anchor.iter().enumerate() {
         for j in r * act..(r + 1) * act {
-            let diff = a[j] - d.actions[j];
+            let diff = a[j] - d.targets[j];
             sum += diff * diff * m;
             da[j] += 2.0 * beta * diff * m / d.anchor_count;
         }

@@ -577,6 +577,74 @@ fn a_labeller_labels_every_step_of_the_actor_s_flights() {
     );
 }
 
+/// `demos.policy`: a trained policy flies the demonstrations and labels
+/// the actor's flights, the rows say `policy`, and the card's lineage
+/// names the teacher by its weights. A resume whose teacher file now
+/// holds other weights is refused, naming the field.
+#[test]
+fn a_policy_demonstrates_and_labels_and_the_card_names_it() {
+    use navbridge::learn::{Demonstrator, Demos, TrainConfig};
+    let tmp = tempfile::tempdir().unwrap();
+    let teacher_run = TrainConfig {
+        workers: 1,
+        episodes: 4,
+        seed: 5,
+        ..small_run()
+    };
+    let taught =
+        navbridge::learn::train(teacher_run, &tmp.path().join("t"), false, &mut |_| {}).unwrap();
+    let cfg = TrainConfig {
+        workers: 1,
+        episodes: 6,
+        seed: 4,
+        demos: Demos {
+            every: 3,
+            by: Demonstrator::Policy,
+            label_by: Some(Demonstrator::Policy),
+            policy: Some(taught.policy.clone()),
+            ..Demos::default()
+        },
+        ..small_run()
+    };
+    let out = tmp.path().join("s");
+    let student = navbridge::learn::train(cfg.clone(), &out, false, &mut |_| {}).unwrap();
+    let rows = curve_without_wall_time(&out);
+    for (i, row) in rows[1..].iter().enumerate() {
+        let want = if i % 3 == 0 { "policy" } else { "actor" };
+        assert!(row.ends_with(&format!(",{want}")), "row {i}: {row}");
+    }
+    let replay = final_replay(&out);
+    for (i, ep) in replay.episodes().enumerate() {
+        let want = if i % 3 == 0 { 0 } else { ep.len() };
+        assert_eq!(ep.labels.len(), want, "episode {i}");
+    }
+    let lineage = student.card.lineage.as_ref().unwrap();
+    let teacher = lineage
+        .teacher
+        .as_ref()
+        .expect("the card names its teacher");
+    assert_eq!(teacher.weights_fnv1a64, taught.card.weights_fnv1a64);
+    // Other weights under the teacher's name: the resume is refused.
+    let other = tmp.path().join("other");
+    let retaught = TrainConfig {
+        workers: 1,
+        episodes: 4,
+        seed: 6,
+        ..small_run()
+    };
+    let other = navbridge::learn::train(retaught, &other, false, &mut |_| {}).unwrap();
+    std::fs::copy(&other.policy, &taught.policy).unwrap();
+    std::fs::copy(
+        other.policy.with_extension("json"),
+        taught.policy.with_extension("json"),
+    )
+    .unwrap();
+    let more = TrainConfig { episodes: 8, ..cfg };
+    let e = navbridge::learn::train(more, &out, true, &mut |_| {}).unwrap_err();
+    assert!(e.to_string().contains("demos.policy"), "{e}");
+    assert!(navbridge::error::Blame::is_input(&e), "{e}");
+}
+
 /// `env.observation_layout = 2` trains a network that reads the velocity:
 /// the card says layout 2 and 41 floats, the loaded policy's action moves
 /// with the velocity alone, and a layout-1 parent cannot start such a run.

@@ -61,6 +61,10 @@ pub(crate) struct Counters {
     /// The policy the actor started from (`init_policy`), for the lineage.
     #[serde(default)]
     pub parent: Option<Parent>,
+    /// The policy that demonstrates or labels (`demos.policy`), for the
+    /// lineage; a resume refuses one whose weights changed.
+    #[serde(default)]
+    pub teacher: Option<Parent>,
     /// Floats per observation in the replay file (absent in checkpoints
     /// from before layout 2: 38; every save writes today's `OBS_DIM`).
     #[serde(default = "layout_1_width")]

@@ -214,10 +214,14 @@ pub struct Demos {
     /// at every step of an episode the actor flies, this demonstrator's
     /// action for the same state, seen along the actor's flight; the
     /// `bc_coef` anchor pulls the actor towards it on those states. The
-    /// reactive rule or the mapper (their actions rest on what the actor
-    /// sees); none: no labels.
+    /// reactive rule, the mapper or a policy (their actions rest on what
+    /// the actor sees); none: no labels.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub label_by: Option<Demonstrator>,
+    /// The policy file that flies or labels where `by` or `label_by` is
+    /// `"policy"` (its card's lineage goes into the run's as `teacher`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub policy: Option<std::path::PathBuf>,
 }
 
 /// Who flies a demonstration (`demos.by`).
@@ -233,6 +237,8 @@ pub enum Demonstrator {
     /// The mapping baseline: plans on a map of its own readings, so what
     /// it knows is a function of the observation history.
     Mapper,
+    /// A trained policy (`demos.policy`): a function of what it sees.
+    Policy,
 }
 
 impl Demonstrator {
@@ -246,6 +252,7 @@ impl Demonstrator {
             Demonstrator::Oracle => "oracle",
             Demonstrator::Reactive => "reactive",
             Demonstrator::Mapper => "mapper",
+            Demonstrator::Policy => "policy",
         }
     }
 }
@@ -264,7 +271,31 @@ impl Demos {
         c
     }
 
+    /// Whether a policy file flies or labels.
+    pub fn uses_policy(&self) -> bool {
+        (self.every > 0 && self.by == Demonstrator::Policy)
+            || self.label_by == Some(Demonstrator::Policy)
+    }
+
     fn validated(&self) -> Result<(), InputError> {
+        match (self.uses_policy(), &self.policy) {
+            (true, None) => {
+                return Err(InputError::invalid(
+                    "demos.policy",
+                    "`by` or `label_by` is \"policy\", but no policy file is named",
+                ))
+            }
+            (false, Some(p)) => {
+                return Err(InputError::invalid(
+                    "demos.policy",
+                    format!(
+                        "{} is named, but neither `by` (with `every`) nor `label_by` is \"policy\"",
+                        p.display()
+                    ),
+                ))
+            }
+            _ => {}
+        }
         if self.label_by == Some(Demonstrator::Oracle) {
             return Err(InputError::invalid(
                 "demos.label_by",
@@ -718,6 +749,19 @@ mod tests {
         cfg.demos.label_by = Some(Demonstrator::Oracle);
         let e = cfg.validated().unwrap_err();
         assert!(e.to_string().contains("demos.label_by"), "{e}");
+        for text in [
+            "[demos]\nlabel_by = \"policy\"\n",
+            "[demos]\nevery = 2\nby = \"policy\"\n",
+            "[demos]\npolicy = \"p.safetensors\"\n",
+        ] {
+            let cfg: TrainConfig = toml::from_str(text).unwrap();
+            let e = cfg.validated().unwrap_err();
+            assert!(e.to_string().contains("demos.policy"), "{text}: {e}");
+        }
+        let text = "[demos]\nlabel_by = \"policy\"\npolicy = \"p.safetensors\"\n";
+        let cfg: TrainConfig = toml::from_str(text).unwrap();
+        assert!(cfg.demos.uses_policy());
+        cfg.validated().unwrap();
         let e = toml::from_str::<TrainConfig>("[demos]\nby = \"pilot\"\n").unwrap_err();
         assert!(e.to_string().contains("unknown variant `pilot`"), "{e}");
         let e = toml::from_str::<TrainConfig>("[demos]\nevry = 3\n").unwrap_err();

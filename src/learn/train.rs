@@ -34,6 +34,7 @@ use crate::learn::{Algorithm, Select, TrainConfig};
 use crate::policy::file::{self, PolicyCard, TrainingCard};
 use crate::policy::lineage::{Lineage, Parent};
 use crate::policy::net::NetConfig;
+use crate::policy::Policy;
 use crate::seed;
 use crate::world::Scenario;
 
@@ -65,6 +66,7 @@ pub fn train(
     let net = cfg.net()?;
     let scenarios: Vec<Scenario> = cfg.worlds()?;
     let (mut learner, mut c) = Learner::prepare(&cfg, &net, &scenarios, out, resume)?;
+    let teacher = load_teacher(&cfg, &mut c)?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(cfg.threads)
         .build()
@@ -89,6 +91,7 @@ pub fn train(
         c.episodes,
         &in_flight,
         &mut c.next_episode,
+        teacher.as_ref(),
     )?;
     let mut report = Reporter::new(out, learner.algo.name(), &c);
     let (stochastic, noise) = (learner.algo.stochastic(), learner.algo.exploration_noise());
@@ -362,6 +365,7 @@ fn write_policy(
         validation: validator.map(Validator::record).transpose()?,
         selection: validation::selection(cfg.select, c.episodes, validator),
         parent: c.parent.clone(),
+        teacher: c.teacher.clone(),
     });
     let path = out.join(format!("{name}.safetensors"));
     let card = file::save(&path, &tensors, &card)?;
@@ -380,6 +384,38 @@ fn run_card(
     let mut card = PolicyCard::new(name, net, &cfg.env, training, commit);
     card.memory_steps = cfg.memory_steps;
     card
+}
+
+/// The policy that demonstrates or labels (`demos.policy`), loaded once
+/// for every slot; its record goes into the lineage, and a resumed run
+/// refuses a file whose weights are not the ones it started with.
+fn load_teacher(cfg: &TrainConfig, c: &mut Counters) -> Result<Option<Policy>, LearnError> {
+    let Some(path) = cfg.demos.policy.as_ref() else {
+        return Ok(None);
+    };
+    let (card, tensors) = file::load(path)?;
+    let record = Parent {
+        path: path.display().to_string(),
+        weights_fnv1a64: card.weights_fnv1a64.clone(),
+        card: serde_json::to_value(&card).unwrap_or(serde_json::Value::Null),
+    };
+    if let Some(was) = &c.teacher {
+        if was.weights_fnv1a64 != record.weights_fnv1a64 {
+            return Err(InputError::invalid(
+                "demos.policy",
+                format!(
+                    "{}: its weights ({}) are not the ones this run started with ({})",
+                    path.display(),
+                    record.weights_fnv1a64,
+                    was.weights_fnv1a64
+                ),
+            )
+            .into());
+        }
+    }
+    tracing::info!(policy = %path.display(), "a policy demonstrates or labels");
+    c.teacher = Some(record);
+    Ok(Some(Policy::from_tensors(card, tensors)?))
 }
 
 /// Loads the actor of the policy file at `path` into `ac` (`init_policy`)

@@ -21,6 +21,7 @@ use crate::observation::{Observation, OBS_DIM};
 use crate::oracle::{Band, Follower};
 use crate::policy::memory::Memory;
 use crate::policy::net::ACT_DIM;
+use crate::policy::Policy;
 use crate::reactive::Reactive;
 use crate::realism::RealismSpec;
 use crate::seed;
@@ -97,13 +98,19 @@ impl Slot {
         }
     }
 
-    fn start(&mut self, index: u64, train_seed: u64, demos: &Demos) -> Result<(), EnvError> {
+    fn start(
+        &mut self,
+        index: u64,
+        train_seed: u64,
+        demos: &Demos,
+        teacher: Option<&Policy>,
+    ) -> Result<(), EnvError> {
         let s = seed::training_episode_seed(train_seed, index);
         self.obs = self.env.reset(s)?;
         let flies = demos.flies(index);
-        self.demonstrator = flies.then(|| self.demonstrator_for(demos.by, demos));
+        self.demonstrator = flies.then(|| self.demonstrator_for(demos.by, demos, teacher));
         self.labeller = match demos.label_by {
-            Some(by) if !flies => Some(self.demonstrator_for(by, demos)),
+            Some(by) if !flies => Some(self.demonstrator_for(by, demos, teacher)),
             _ => None,
         };
         self.index = index;
@@ -118,7 +125,12 @@ impl Slot {
     /// The demonstrator for the episode just started, under the realism
     /// it flies (the oracle's tracker models the vehicle it flies), shown
     /// the map (only the oracle looks).
-    fn demonstrator_for(&self, by: Demonstrator, demos: &Demos) -> Box<dyn Controller> {
+    fn demonstrator_for(
+        &self,
+        by: Demonstrator,
+        demos: &Demos,
+        teacher: Option<&Policy>,
+    ) -> Box<dyn Controller> {
         let env = &self.env;
         let mut cfg = env.config().clone();
         if let Some(r) = env.episode_realism() {
@@ -128,6 +140,11 @@ impl Slot {
             Demonstrator::Oracle => Box::new(Follower::for_env(&cfg, demos.oracle())),
             Demonstrator::Reactive => Box::new(Reactive::for_env(&cfg)),
             Demonstrator::Mapper => Box::new(Mapper::for_env(&cfg)),
+            Demonstrator::Policy => Box::new(
+                teacher
+                    .expect("Workers::start refuses a policy demonstrator without its policy")
+                    .clone(),
+            ),
         };
         let spec = env.spec();
         d.reset();
@@ -198,6 +215,8 @@ pub(crate) struct Workers<'a> {
     pool: &'a rayon::ThreadPool,
     slots: Vec<Slot>,
     memory: Memory,
+    /// The policy that demonstrates or labels (`demos.policy`).
+    teacher: Option<&'a Policy>,
 }
 
 impl<'a> Workers<'a> {
@@ -211,7 +230,15 @@ impl<'a> Workers<'a> {
         episodes: u64,
         first: &[u64],
         next_episode: &mut u64,
+        teacher: Option<&'a Policy>,
     ) -> Result<Self, LearnError> {
+        if cfg.demos.uses_policy() && teacher.is_none() {
+            return Err(crate::error::InputError::invalid(
+                "demos.policy",
+                "the policy that demonstrates or labels was not loaded",
+            )
+            .into());
+        }
         let stage = stage_of(&cfg.curriculum, episodes);
         let mut slots = (0..cfg.workers)
             .map(|_| Ok(Slot::new(make_env(cfg, scenarios, stage)?, stage)))
@@ -221,7 +248,7 @@ impl<'a> Workers<'a> {
                 *next_episode += 1;
                 *next_episode - 1
             });
-            s.start(index, cfg.seed, &cfg.demos)?;
+            s.start(index, cfg.seed, &cfg.demos, teacher)?;
         }
         Ok(Workers {
             cfg,
@@ -229,6 +256,7 @@ impl<'a> Workers<'a> {
             pool,
             slots,
             memory: Memory::new(cfg.memory_steps),
+            teacher,
         })
     }
 
@@ -311,7 +339,7 @@ impl<'a> Workers<'a> {
             s.index = *next_episode;
             *next_episode += 1;
         }
-        let (train_seed, demos) = (self.cfg.seed, &self.cfg.demos);
+        let (train_seed, demos, teacher) = (self.cfg.seed, &self.cfg.demos, self.teacher);
         let restarted: Vec<usize> = finished.iter().map(|f| f.slot).collect();
         self.pool.install(|| {
             self.slots
@@ -320,7 +348,7 @@ impl<'a> Workers<'a> {
                 .filter(|(i, _)| restarted.contains(i))
                 .try_for_each(|(_, s)| {
                     let idx = s.index;
-                    s.start(idx, train_seed, demos)
+                    s.start(idx, train_seed, demos, teacher)
                 })
         })?;
         Ok(())

@@ -26,6 +26,10 @@ pub struct Lineage {
     /// fine-tuned one instead of starting from fresh weights.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub parent: Option<Parent>,
+    /// The policy that flew demonstrations or labelled the actor's flights
+    /// (`demos.policy`), recorded as a parent is.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub teacher: Option<Parent>,
 }
 
 /// The policy a fine-tuning run's actor started from: its file, the hash of

@@ -207,6 +207,11 @@ impl Controller for Policy {
         }
     }
 
+    /// A labeller's next input carries the flown action, not its own.
+    fn flown(&mut self, action: &Action) {
+        self.prev = *action;
+    }
+
     fn name(&self) -> String {
         let mut name = self.name.clone();
         if self.execution == Execution::Sample {

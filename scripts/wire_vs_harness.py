@@ -25,6 +25,10 @@ over loopback UDP) and compare the outcomes episode by episode.
 `wire_vs_harness.py --gap-of REPORT.json ...` prints the gap and its paired
 interval of reports already written (those from before the interval),
 truth-scored where the report recorded the SITL's word.
+`wire_vs_harness.py --pooled-gap-of A.json B.json ...` pools the missions of
+reports of one setup flown on different evaluation seeds (disjoint
+missions) into one gap and interval; reports of different setups, or of one
+seed twice, are refused (exit 2).
 
 Standard library only. The realism preset (`--realism`) is passed to both
 sides when the binary has the flag; without it only `ideal` can be run.
@@ -221,6 +225,25 @@ def gap_line(report: dict) -> str:
             f"missions (success over the wire alone {wire}, in the harness alone {harness})")
 
 
+POOLED_SETUP = ("env", "scenario", "realism", "link", "controller", "max_time_s", "fly_defaults")
+
+
+def pooled(reports: list[dict]) -> dict:
+    """One report of the missions of several: the same setup (what flies,
+    where, under what), different evaluation seeds, so no mission twice."""
+    if len(reports) < 2:
+        raise ValueError("--pooled-gap-of needs two reports or more")
+    first = reports[0]["setup"]
+    for i, r in enumerate(reports[1:], start=2):
+        for k in POOLED_SETUP:
+            if r["setup"].get(k) != first.get(k):
+                raise ValueError(f"report {i}: setup.{k} is {r['setup'].get(k)!r}, report 1's {first.get(k)!r}")
+    seeds = [r["setup"]["eval_seed"] for r in reports]
+    if len(set(seeds)) != len(seeds):
+        raise ValueError(f"eval seeds {seeds}: a seed twice flies the same missions twice")
+    return {"setup": first, "episodes_detail": [e for r in reports for e in r["episodes_detail"]]}
+
+
 def summarise(a, eps: list[dict]) -> dict:
     flown = flown_of(eps)
     n = len(flown)
@@ -290,6 +313,14 @@ def main() -> int:
     if sys.argv[1:2] == ["--gap-of"]:
         for path in sys.argv[2:]:
             print(f"{path}: {gap_line(json.loads(Path(path).read_text()))}")
+        return 0
+    if sys.argv[1:2] == ["--pooled-gap-of"]:
+        try:
+            report = pooled([json.loads(Path(p).read_text()) for p in sys.argv[2:]])
+        except ValueError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        print(f"pooled {len(sys.argv) - 2} reports: {gap_line(report)}")
         return 0
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--bin", default=os.environ.get("NAVBRIDGE_BIN", str(ROOT / "target/release/navbridge")))

@@ -51,3 +51,26 @@ def test_a_wire_success_the_sitl_s_truth_did_not_see_is_short() -> None:
     line = wire_vs_harness.gap_line({"episodes_detail": eps})
     assert line.startswith("-10.0 points") and "over 10 missions" in line, line
     assert "in the harness alone 1" in line, line
+
+
+def test_pooled_reports_are_one_setup_on_different_seeds() -> None:
+    """--pooled-gap-of: the missions of reports flown on different eval
+    seeds count together; another realism, or the same seed twice, is
+    refused naming what differs."""
+    import pytest
+
+    def report(seed: int, realism: str, eps: list[dict]) -> dict:
+        setup = {"env": "IV", "scenario": None, "realism": realism, "link": None,
+                 "controller": ["bundled frsvg0"], "max_time_s": 300.0, "fly_defaults": False, "eval_seed": seed}
+        return {"setup": setup, "episodes_detail": eps}
+
+    win = {"harness": "success", "wire": "success"}
+    miss = {"harness": "success", "wire": "trapped"}
+    a = report(0, "px4-like", [win] * 4 + [miss])
+    b = report(1, "px4-like", [win] * 5)
+    line = wire_vs_harness.gap_line(wire_vs_harness.pooled([a, b]))
+    assert line.startswith("-10.0 points") and "over 10 missions" in line, line
+    with pytest.raises(ValueError, match="setup.realism"):
+        wire_vs_harness.pooled([a, report(1, "ideal", [win])])
+    with pytest.raises(ValueError, match="eval seeds"):
+        wire_vs_harness.pooled([a, report(0, "px4-like", [win])])

@@ -122,9 +122,10 @@ impl Slot {
         Ok(())
     }
 
-    /// The demonstrator for the episode just started, under the realism
-    /// it flies (the oracle's tracker models the vehicle it flies), shown
-    /// the map (only the oracle looks).
+    /// Demonstrator `by` for the episode just started, to fly it or to
+    /// label the actor's flight: under the realism it flies (the oracle's
+    /// tracker models the vehicle it flies), shown the map (only the
+    /// oracle looks).
     fn demonstrator_for(
         &self,
         by: Demonstrator,

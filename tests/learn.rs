@@ -491,11 +491,7 @@ fn demonstrations_by(by: navbridge::learn::Demonstrator) {
     cfg.curriculum[0].max_time_s = Some(60.0);
     cfg.update.bc_coef = 5.0;
     let tmp = tempfile::tempdir().unwrap();
-    let run = |name: &str| {
-        let out = tmp.path().join(name);
-        navbridge::learn::train(cfg.clone(), &out, false, &mut |_| {}).unwrap();
-        curve_without_wall_time(&out)
-    };
+    let run = |name: &str| curve_without_wall_time(&trained(&cfg, tmp.path(), name));
     let rows = run("a");
     assert!(rows[0].ends_with(",flier"), "{}", rows[0]);
     let fields: Vec<Vec<&str>> = rows[1..].iter().map(|l| l.split(',').collect()).collect();
@@ -514,6 +510,17 @@ fn demonstrations_by(by: navbridge::learn::Demonstrator) {
         rows,
         "the same seed flies the same demonstrations"
     );
+}
+
+/// Trains `cfg` into `dir/name` and returns that run directory.
+fn trained(
+    cfg: &navbridge::learn::TrainConfig,
+    dir: &std::path::Path,
+    name: &str,
+) -> std::path::PathBuf {
+    let out = dir.join(name);
+    navbridge::learn::train(cfg.clone(), &out, false, &mut |_| {}).unwrap();
+    out
 }
 
 /// The replay of a finished run's last checkpoint.
@@ -549,11 +556,7 @@ fn a_labeller_labels_every_step_of_the_actor_s_flights() {
         ..small_run()
     };
     let tmp = tempfile::tempdir().unwrap();
-    let run = |name: &str| {
-        let out = tmp.path().join(name);
-        navbridge::learn::train(cfg.clone(), &out, false, &mut |_| {}).unwrap();
-        final_replay(&out)
-    };
+    let run = |name: &str| final_replay(&trained(&cfg, tmp.path(), name));
     let replay = run("a");
     let eps: Vec<&Episode> = replay.episodes().collect();
     assert_eq!(eps.len(), 6);

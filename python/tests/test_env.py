@@ -74,12 +74,15 @@ def test_render_draws_the_trajectory_as_it_grows() -> None:
     obs, _ = env.reset(seed=11)
     first = env.render()
     assert first is not None and first.shape == (480, 480, 3) and first.dtype == np.uint8
-    for _ in range(20):
+    drawn = []
+    for k in range(1, 21):
         obs, _, terminated, truncated, _ = env.step(policy.act(obs))
         assert not (terminated or truncated)
-    later = env.render()
-    assert later.shape == first.shape
-    assert np.count_nonzero(np.any(later != first, axis=2)) > 100, "the track is drawn"
+        if k in (10, 20):
+            later = env.render()
+            assert later.shape == first.shape
+            drawn.append(np.count_nonzero(np.any(later != first, axis=2)))
+    assert 0 < drawn[0] < drawn[1], f"the track is drawn and grows: {drawn} pixels"
     assert navbridge.make_env("II").render() is None
 
 

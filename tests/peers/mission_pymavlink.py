@@ -106,13 +106,24 @@ try:
                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     # Keep reading while it flies (an unread socket drops what the bridge sends).
     reached, current = [], set()
-    while fly.poll() is None:
-        msg = gcs.recv_match(type=["MISSION_ITEM_REACHED", "MISSION_CURRENT"], blocking=True, timeout=0.2)
+
+    def hear(timeout: float) -> None:
+        msg = gcs.recv_match(type=["MISSION_ITEM_REACHED", "MISSION_CURRENT"], blocking=True, timeout=timeout)
         if msg is not None and msg.get_srcComponent() == 191:
             if msg.get_type() == "MISSION_ITEM_REACHED":
                 reached.append(msg.seq)
             else:
                 current.add(msg.seq)
+
+    while fly.poll() is None:
+        hear(0.2)
+    # The bridge's last report leaves just before it exits and reaches us
+    # through the SITL after (on a loaded machine the routing can lag the
+    # exit): listen on for it, 10 s at most.
+    for _ in range(50):
+        if len(reached) >= 2:
+            break
+        hear(0.2)
     print(fly.stdout.read().strip(), flush=True)
     check(fly.returncode == 0, f"fly --mission-from-autopilot exit {fly.returncode}")
     r = json.load(open(report))

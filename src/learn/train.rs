@@ -394,11 +394,7 @@ fn load_teacher(cfg: &TrainConfig, c: &mut Counters) -> Result<Option<Policy>, L
         return Ok(None);
     };
     let (card, tensors) = file::load(path)?;
-    let record = Parent {
-        path: path.display().to_string(),
-        weights_fnv1a64: card.weights_fnv1a64.clone(),
-        card: serde_json::to_value(&card).unwrap_or(serde_json::Value::Null),
-    };
+    let record = parent_record(path, &card);
     if let Some(was) = &c.teacher {
         if was.weights_fnv1a64 != record.weights_fnv1a64 {
             return Err(InputError::invalid(
@@ -451,11 +447,17 @@ fn start_from_policy(
     }
     ac.load_actor(&tensors).map_err(|e| refuse(e.to_string()))?;
     tracing::info!(policy = %path.display(), "actor starts from a policy file");
-    Ok(Parent {
+    Ok(parent_record(path, &card))
+}
+
+/// The lineage's record of a policy file a run read (a parent or a
+/// teacher): the path as named, its weights' hash, its whole card.
+fn parent_record(path: &Path, card: &PolicyCard) -> Parent {
+    Parent {
         path: path.display().to_string(),
         weights_fnv1a64: card.weights_fnv1a64.clone(),
-        card: serde_json::to_value(&card).unwrap_or(serde_json::Value::Null),
-    })
+        card: serde_json::to_value(card).unwrap_or(serde_json::Value::Null),
+    }
 }
 
 fn werr(path: &Path) -> impl Fn(std::io::Error) -> InputError + '_ {

@@ -169,6 +169,14 @@ impl Reactive {
         }
     }
 
+    /// The believed speed after `throttle` (in [-1, 1]) from the speed
+    /// before this step's command: its own command's, or the flown one's.
+    fn believe(&mut self, throttle: f32) {
+        let a = self.vehicle.max_accel_mps2 * self.dt_s;
+        let v = self.speed_before_mps + throttle * a;
+        self.speed_mps = v.clamp(0.0, self.vehicle.max_speed_mps);
+    }
+
     /// The action that turns towards `steer_to` (rad from the heading) at
     /// the fastest speed that can still stop inside `ahead_clear` (m),
     /// climbing towards the goal's altitude, away from ground and ceiling.
@@ -195,7 +203,7 @@ impl Reactive {
         let target = (v_stop * turning).min(self.vehicle.max_speed_mps);
         let throttle = ((target - v) / a).clamp(-1.0, 1.0);
         self.speed_before_mps = v;
-        self.speed_mps = (v + throttle * a).clamp(0.0, self.vehicle.max_speed_mps);
+        self.believe(throttle);
         // Climb towards the goal's altitude, away from the ground and ceiling.
         let dz = goal.distance_m * goal.vertical_rad.sin();
         let mut climb = (dz / (self.vehicle.max_climb_mps * self.dt_s)).clamp(-1.0, 1.0);
@@ -247,9 +255,7 @@ impl Controller for Reactive {
     }
 
     fn flown(&mut self, action: &Action) {
-        let a = self.vehicle.max_accel_mps2 * self.dt_s;
-        let v = self.speed_before_mps + action[1].clamp(-1.0, 1.0) * a;
-        self.speed_mps = v.clamp(0.0, self.vehicle.max_speed_mps);
+        self.believe(action[1].clamp(-1.0, 1.0));
     }
 
     fn name(&self) -> String {

@@ -393,8 +393,8 @@ fn load_teacher(cfg: &TrainConfig, c: &mut Counters) -> Result<Option<Policy>, L
     let Some(path) = cfg.demos.policy.as_ref() else {
         return Ok(None);
     };
-    let (card, tensors) = file::load(path)?;
-    let record = parent_record(path, &card);
+    let teacher = Policy::load(path)?;
+    let record = parent_record(path, teacher.card());
     if let Some(was) = &c.teacher {
         if was.weights_fnv1a64 != record.weights_fnv1a64 {
             return Err(InputError::invalid(
@@ -411,7 +411,7 @@ fn load_teacher(cfg: &TrainConfig, c: &mut Counters) -> Result<Option<Policy>, L
     }
     tracing::info!(policy = %path.display(), "a policy demonstrates or labels");
     c.teacher = Some(record);
-    Ok(Some(Policy::from_tensors(card, tensors)?))
+    Ok(Some(teacher))
 }
 
 /// Loads the actor of the policy file at `path` into `ac` (`init_policy`)

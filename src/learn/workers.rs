@@ -156,22 +156,13 @@ impl Slot {
 
     /// The demonstrator's action for this step, when it flies the episode.
     fn demonstration(&mut self) -> Option<Action> {
-        let d = self.demonstrator.as_mut()?;
-        d.see_state(self.env.state());
-        Some(d.act(&self.obs))
-    }
-
-    /// The labeller's action for this step's state, when it labels.
-    fn label(&mut self) -> Option<Action> {
-        let l = self.labeller.as_mut()?;
-        l.see_state(self.env.state());
-        Some(l.act(&self.obs))
+        ask(&mut self.demonstrator, &self.env, &self.obs)
     }
 
     /// Flies `a` for this step, labelled when a labeller follows: the
     /// label, then the step.
     fn step(&mut self, a: Action) -> (Option<Action>, Result<StepResult, EnvError>) {
-        let label = self.label();
+        let label = ask(&mut self.labeller, &self.env, &self.obs);
         if let Some(l) = self.labeller.as_mut() {
             l.flown(&a);
         }
@@ -188,6 +179,14 @@ impl Slot {
         self.prev = a;
         self.fresh = false;
     }
+}
+
+/// What `who` (a demonstrator or a labeller, when there is one) would do
+/// in this step's state: shown the true state, then the observation.
+fn ask(who: &mut Option<Box<dyn Controller>>, env: &Env, obs: &Observation) -> Option<Action> {
+    let c = who.as_mut()?;
+    c.see_state(env.state());
+    Some(c.act(obs))
 }
 
 /// A finished episode handed to the learner.

@@ -32,8 +32,10 @@ pub struct Lineage {
     pub teacher: Option<Parent>,
 }
 
-/// The policy a fine-tuning run's actor started from: its file, the hash of
-/// its weights and its whole card (with the parent's own lineage).
+/// A policy file a run read: the one a fine-tuning run's actor started
+/// from (`parent`), or the one that demonstrated or labelled (`teacher`).
+/// Its file, the hash of its weights and its whole card (with its own
+/// lineage).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Parent {

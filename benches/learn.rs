@@ -140,7 +140,7 @@ fn update(c: &mut Criterion) {
             |b| {
                 b.iter_batched(
                     || r.sample_windows(batch, window, burn, &mut draw).unwrap(),
-                    |batch| navbridge::learn::frsvg0::update(&mut ac, &batch, &mut rng).unwrap(),
+                    |batch| ac.update(&batch, &mut rng).unwrap(),
                     BatchSize::SmallInput,
                 )
             },
@@ -153,7 +153,7 @@ fn update(c: &mut Criterion) {
     g.bench_function("ddpg/default/B64", |b| {
         b.iter_batched(
             || r.sample_windows(64, 1, 0, &mut draw).unwrap(),
-            |batch| navbridge::learn::ddpg::update(&mut ac, &batch, &mut rng).unwrap(),
+            |batch| ac.update(&batch, &mut rng).unwrap(),
             BatchSize::SmallInput,
         )
     });

@@ -68,7 +68,7 @@ fn critic_loss_decreases_on_a_fixed_batch() {
         .critic_loss(&batch, &mut ChaCha8Rng::seed_from_u64(9))
         .unwrap();
     for _ in 0..60 {
-        navbridge::learn::frsvg0::update(&mut ac, &batch, &mut ChaCha8Rng::seed_from_u64(9))
+        ac.update(&batch, &mut ChaCha8Rng::seed_from_u64(9))
             .unwrap();
     }
     let after = ac

@@ -678,6 +678,30 @@ impl ActorCritic {
         Ok((loss.to_scalar()?, log_std))
     }
 
+    /// One update from a batch of sequences, the same for the three
+    /// algorithms (what differs is which sequences and when: windows for
+    /// FRSVG(0), whole episodes for RSVG(0), single steps for DDPG). With
+    /// h_t the history (the observation alone for a feed-forward net):
+    pub fn update(&mut self, batch: &Batch, rng: &mut impl Rng) -> candle_core::Result<Losses> {
+        if let Some(losses) = self.native_update(batch, rng)? {
+            return Ok(losses);
+        }
+        // y_t = r_t + gamma (1 - terminal_t) Q'(h_{t+1}, pi'(h_{t+1}, nu))
+        let y = self.td_targets(batch, rng)?;
+        // critic: minimise the masked mean of (y_t - Q(h_t, a_t))^2, BPTT
+        let critic = self.critic_step(batch, &y)?;
+        // actor: ascend the masked mean of dQ(h_t, a)/da|a=pi(h_t, nu) dpi/dtheta
+        let (actor, log_std) = self.actor_step(batch, &critic, rng)?;
+        // targets: w' <- tau w + (1 - tau) w'
+        self.track_targets()?;
+        Ok(Losses {
+            critic: critic.loss,
+            actor,
+            q_mean: critic.q_mean,
+            log_std,
+        })
+    }
+
     /// Moves both targets a step tau towards the online nets, which ends
     /// an update.
     pub fn track_targets(&mut self) -> candle_core::Result<()> {

@@ -2,14 +2,14 @@
 //! only the current observation (no memory), a deterministic actor
 //! explored with Gaussian noise, and the same replay as the recurrent
 //! agents with windows of one step. Read top to bottom: its knobs, its
-//! networks, one update, and when updates happen.
+//! networks, and when it updates on what (the update itself, the same for
+//! the three algorithms, is [`ActorCritic::update`]).
 
-use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::learn::agent::{ActorCritic, Losses};
-use crate::learn::replay::{Batch, Replay};
+use crate::learn::replay::Replay;
 use crate::learn::{Algorithm, StepSchedule};
 
 /// DDPG's own knobs.
@@ -53,28 +53,6 @@ impl Ddpg {
     }
 }
 
-/// One update from a batch of N transitions (o_t, a_t, r_t, o_{t+1}).
-pub fn update(
-    ac: &mut ActorCritic,
-    batch: &Batch,
-    rng: &mut impl Rng,
-) -> candle_core::Result<Losses> {
-    // y_t = r_t + gamma (1 - terminal_t) Q'(o_{t+1}, mu'(o_{t+1}))
-    let y = ac.td_targets(batch, rng)?;
-    // critic: minimise 1/N sum (y_t - Q(o_t, a_t))^2
-    let critic = ac.critic_step(batch, &y)?;
-    // actor: ascend 1/N sum dQ(o_t, a)/da|a=mu(o_t) dmu/dtheta
-    let (actor, log_std) = ac.actor_step(batch, &critic, rng)?;
-    // targets: w' <- tau w + (1 - tau) w'
-    ac.track_targets()?;
-    Ok(Losses {
-        critic: critic.loss,
-        actor,
-        q_mean: critic.q_mean,
-        log_std,
-    })
-}
-
 impl Algorithm for Ddpg {
     fn name(&self) -> &'static str {
         "ddpg"
@@ -106,7 +84,7 @@ impl Algorithm for Ddpg {
             .map(|_| {
                 let mut r = rng();
                 let batch = replay.sample_windows(self.cfg.batch, 1, 0, &mut r)?;
-                update(ac, &batch, &mut r)
+                ac.update(&batch, &mut r)
             })
             .collect()
     }

@@ -1,15 +1,16 @@
 //! FRSVG(0), the paper's Algorithm 1: a recurrent stochastic actor and a
 //! recurrent critic, updated online while episodes run. Read top to
-//! bottom: its knobs, its networks, one update, and when updates happen.
+//! bottom: its knobs, its networks, and when it updates on what (the
+//! update itself, the same for the three algorithms, is
+//! [`ActorCritic::update`]).
 //! The harness around it (workers, replay, checkpoints, metrics) is in
 //! [`train`](super::train) and shared with the other algorithms.
 
-use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::learn::agent::{ActorCritic, Losses};
-use crate::learn::replay::{Batch, Replay};
+use crate::learn::replay::Replay;
 use crate::learn::{Algorithm, StepSchedule};
 
 /// FRSVG(0)'s own knobs.
@@ -56,32 +57,6 @@ impl Frsvg0 {
     }
 }
 
-/// One update from a batch of N history windows of T steps, each after a
-/// burn-in that only rebuilds the LSTM state (noise nu ~ N(0, I)).
-pub fn update(
-    ac: &mut ActorCritic,
-    batch: &Batch,
-    rng: &mut impl Rng,
-) -> candle_core::Result<Losses> {
-    if let Some(losses) = ac.native_update(batch, rng)? {
-        return Ok(losses);
-    }
-    // y_t = r_t + gamma (1 - terminal_t) Q'(h_{t+1}, pi'(h_{t+1}, nu))
-    let y = ac.td_targets(batch, rng)?;
-    // critic: minimise 1/(N T) sum (y_t - Q(h_t, a_t))^2, BPTT over the window
-    let critic = ac.critic_step(batch, &y)?;
-    // actor: ascend 1/(N T) sum dQ(h_t, a)/da|a=pi(h_t, nu) dpi/dtheta, BPTT
-    let (actor, log_std) = ac.actor_step(batch, &critic, rng)?;
-    // targets: w' <- tau w + (1 - tau) w'
-    ac.track_targets()?;
-    Ok(Losses {
-        critic: critic.loss,
-        actor,
-        q_mean: critic.q_mean,
-        log_std,
-    })
-}
-
 impl Algorithm for Frsvg0 {
     fn name(&self) -> &'static str {
         "frsvg0"
@@ -109,7 +84,7 @@ impl Algorithm for Frsvg0 {
             .map(|_| {
                 let mut r = rng();
                 let batch = replay.sample_windows(c.batch, c.window, c.burn_in, &mut r)?;
-                update(ac, &batch, &mut r)
+                ac.update(&batch, &mut r)
             })
             .collect()
     }

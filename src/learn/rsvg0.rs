@@ -2,14 +2,15 @@
 //! recurrent networks as FRSVG(0), but parameters change only after an
 //! episode has ended, and each update backpropagates through whole
 //! episodes drawn from the replay (no windows, no burn-in). Read top to
-//! bottom: its knobs, its networks, one update, and when updates happen.
+//! bottom: its knobs, its networks, and when it updates on what (the
+//! update itself, the same for the three algorithms, is
+//! [`ActorCritic::update`]).
 
-use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::learn::agent::{ActorCritic, Losses};
-use crate::learn::replay::{Batch, Replay};
+use crate::learn::replay::Replay;
 use crate::learn::Algorithm;
 
 /// RSVG(0)'s own knobs.
@@ -46,33 +47,6 @@ impl Rsvg0 {
     }
 }
 
-/// One update from a batch of N whole episodes (shorter ones masked at
-/// the end; noise nu ~ N(0, I)).
-pub fn update(
-    ac: &mut ActorCritic,
-    batch: &Batch,
-    rng: &mut impl Rng,
-) -> candle_core::Result<Losses> {
-    if let Some(losses) = ac.native_update(batch, rng)? {
-        return Ok(losses);
-    }
-    // y_t = r_t + gamma (1 - terminal_t) Q'(h_{t+1}, pi'(h_{t+1}, nu))
-    let y = ac.td_targets(batch, rng)?;
-    // critic: minimise the mean over all steps of (y_t - Q(h_t, a_t))^2, BPTT
-    // through each whole episode
-    let critic = ac.critic_step(batch, &y)?;
-    // actor: ascend the mean of dQ(h_t, a)/da|a=pi(h_t, nu) dpi/dtheta, BPTT
-    let (actor, log_std) = ac.actor_step(batch, &critic, rng)?;
-    // targets: w' <- tau w + (1 - tau) w'
-    ac.track_targets()?;
-    Ok(Losses {
-        critic: critic.loss,
-        actor,
-        q_mean: critic.q_mean,
-        log_std,
-    })
-}
-
 impl Algorithm for Rsvg0 {
     fn name(&self) -> &'static str {
         "rsvg0"
@@ -98,7 +72,7 @@ impl Algorithm for Rsvg0 {
             .map(|_| {
                 let mut r = rng();
                 let batch = replay.sample_episodes(self.cfg.batch, &mut r)?;
-                update(ac, &batch, &mut r)
+                ac.update(&batch, &mut r)
             })
             .collect()
     }

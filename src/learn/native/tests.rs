@@ -12,7 +12,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::learn::agent::{ActorCritic, Engine, UpdateConfig};
 use crate::learn::replay::{Batch, Replay};
-use crate::learn::{frsvg0, TrainConfig};
+use crate::learn::TrainConfig;
 use crate::policy::net::NetConfig;
 
 /// Its middle episode is an expert's, and the anchor covers experts alone,
@@ -100,8 +100,8 @@ fn a_broken_gradient_term_fails_the_comparison() {
     // ... and by the whole-update comparison (which runs the native path).
     let mut candle = candle;
     let rng = || ChaCha8Rng::seed_from_u64(12);
-    frsvg0::update(&mut native, &batch(2), &mut rng()).unwrap();
-    frsvg0::update(&mut candle, &batch(2), &mut rng()).unwrap();
+    native.update(&batch(2), &mut rng()).unwrap();
+    candle.update(&batch(2), &mut rng()).unwrap();
     let (d, name) = worst(&candle.state().unwrap(), &native.state().unwrap());
     assert!(d > 1e-3, "the broken update passed: {name} off by {d}");
 }
@@ -116,8 +116,8 @@ fn native_updates_leave_candles_parameters() {
     for (i, seed) in [2u64, 7].into_iter().enumerate() {
         let b = batch(seed);
         let rng = || ChaCha8Rng::seed_from_u64(10 + seed);
-        let ln = frsvg0::update(&mut native, &b, &mut rng()).unwrap();
-        let lc = frsvg0::update(&mut candle, &b, &mut rng()).unwrap();
+        let ln = native.update(&b, &mut rng()).unwrap();
+        let lc = candle.update(&b, &mut rng()).unwrap();
         for (what, x, y) in [
             ("critic", ln.critic, lc.critic),
             ("actor", ln.actor, lc.actor),
@@ -153,7 +153,7 @@ fn a_native_rsvg0_update_matches_candles() {
     let (c, a) = gradient_errors(&mut native, &candle, &b);
     assert!(c <= 1e-5 && a <= 1e-5, "gradients off by {c} / {a}");
     for ac in [&mut native, &mut candle] {
-        crate::learn::rsvg0::update(ac, &b, &mut ChaCha8Rng::seed_from_u64(6)).unwrap();
+        ac.update(&b, &mut ChaCha8Rng::seed_from_u64(6)).unwrap();
     }
     let (sn, sc) = (native.state().unwrap(), candle.state().unwrap());
     let flat = |t: &Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
@@ -179,7 +179,7 @@ fn the_native_update_does_not_depend_on_the_thread_count() {
         ac.set_native_threads(threads);
         let mut rng = ChaCha8Rng::seed_from_u64(9);
         for seed in [2, 7] {
-            frsvg0::update(&mut ac, &batch(seed), &mut rng).unwrap();
+            ac.update(&batch(seed), &mut rng).unwrap();
         }
         runs.push(ac.state().unwrap());
     }
@@ -195,11 +195,13 @@ fn the_native_update_does_not_depend_on_the_thread_count() {
 #[test]
 fn a_native_checkpoint_restores_the_update_state() {
     let mut a = agent(Engine::Native);
-    frsvg0::update(&mut a, &batch(2), &mut ChaCha8Rng::seed_from_u64(1)).unwrap();
+    a.update(&batch(2), &mut ChaCha8Rng::seed_from_u64(1))
+        .unwrap();
     let mut b = agent(Engine::Native);
     b.restore(&a.state().unwrap(), a.updates).unwrap();
     for ac in [&mut a, &mut b] {
-        frsvg0::update(ac, &batch(7), &mut ChaCha8Rng::seed_from_u64(5)).unwrap();
+        ac.update(&batch(7), &mut ChaCha8Rng::seed_from_u64(5))
+            .unwrap();
     }
     let (d, name) = worst(&a.state().unwrap(), &b.state().unwrap());
     assert!(d == 0.0, "{name} differs after a restore by {d}");
@@ -252,7 +254,8 @@ fn the_averaged_actor_follows_the_online_one_without_changing_training() {
         let start = avg.actor_tensors().unwrap();
         assert_eq!(worst(&start, &avg.shipped_actor_tensors().unwrap()).0, 0.0);
         for ac in [&mut plain, &mut avg] {
-            frsvg0::update(ac, &batch(2), &mut ChaCha8Rng::seed_from_u64(1)).unwrap();
+            ac.update(&batch(2), &mut ChaCha8Rng::seed_from_u64(1))
+                .unwrap();
         }
         let online = avg.actor_tensors().unwrap();
         assert_eq!(worst(&plain.actor_tensors().unwrap(), &online).0, 0.0);

@@ -101,65 +101,44 @@ fn malformed_scenarios_name_file_line_and_field() {
     let good =
         std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/sitl/env-i.toml")).unwrap();
 
-    let syntax = write(
-        dir.path(),
-        "syntax.toml",
-        "name = \"x\"\nsize_m = [1000.0, 1000.0\n",
-    );
-    expect_usage_error(
-        &["world", "--scenario", &syntax, "--png", png],
-        &["syntax.toml", "line 2"],
-    );
-
-    let negative = write(
-        dir.path(),
-        "negative.toml",
-        &good.replacen("per_km2 = 1200.0", "per_km2 = -5.0", 1),
-    );
-    expect_usage_error(
-        &["world", "--scenario", &negative, "--png", png],
-        &["negative.toml", "line", "per_km2"],
-    );
-
-    let unknown = write(
-        dir.path(),
-        "unknown.toml",
-        &good.replacen("gap_m = 4.0", "gap_m = 4.0\nspacing = 3", 1),
-    );
-    expect_usage_error(
-        &["world", "--scenario", &unknown, "--png", png],
-        &["unknown.toml", "spacing"],
-    );
-
-    let kind = write(
-        dir.path(),
-        "kind.toml",
-        &good.replacen("kind = \"tree\"", "kind = \"pyramid\"", 1),
-    );
-    expect_usage_error(
-        &["world", "--scenario", &kind, "--png", png],
-        &["kind.toml", "pyramid"],
-    );
-
-    let interval = write(
-        dir.path(),
-        "interval.toml",
-        &good.replacen("height_m = [5.0, 16.0]", "height_m = [16.0, 5.0]", 1),
-    );
-    expect_usage_error(
-        &["world", "--scenario", &interval, "--png", png],
-        &["interval.toml", "line", "height_m"],
-    );
-
-    let tall = write(
-        dir.path(),
-        "tall.toml",
-        &good.replacen("height_m = [5.0, 16.0]", "height_m = [5.0, 160.0]", 1),
-    );
-    expect_usage_error(
-        &["world", "--scenario", &tall, "--png", png],
-        &["tall.toml", "height_m"],
-    );
+    // (file, the built-in ENV-I with one edit, what the error must name)
+    let cases = [
+        (
+            "syntax.toml",
+            "name = \"x\"\nsize_m = [1000.0, 1000.0\n".to_string(),
+            &["syntax.toml", "line 2"][..],
+        ),
+        (
+            "negative.toml",
+            good.replacen("per_km2 = 1200.0", "per_km2 = -5.0", 1),
+            &["negative.toml", "line", "per_km2"],
+        ),
+        (
+            "unknown.toml",
+            good.replacen("gap_m = 4.0", "gap_m = 4.0\nspacing = 3", 1),
+            &["unknown.toml", "spacing"],
+        ),
+        (
+            "kind.toml",
+            good.replacen("kind = \"tree\"", "kind = \"pyramid\"", 1),
+            &["kind.toml", "pyramid"],
+        ),
+        (
+            "interval.toml",
+            good.replacen("height_m = [5.0, 16.0]", "height_m = [16.0, 5.0]", 1),
+            &["interval.toml", "line", "height_m"],
+        ),
+        (
+            "tall.toml",
+            good.replacen("height_m = [5.0, 16.0]", "height_m = [5.0, 160.0]", 1),
+            &["tall.toml", "height_m"],
+        ),
+    ];
+    for (name, text, named) in cases {
+        assert_ne!(text, good, "{name}: the edit must change the file");
+        let file = write(dir.path(), name, &text);
+        expect_usage_error(&["world", "--scenario", &file, "--png", png], named);
+    }
 
     expect_usage_error(
         &[

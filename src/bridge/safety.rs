@@ -15,6 +15,12 @@ use crate::env::Outcome;
 use crate::link::dialect::{MavSeverity, MavState};
 use crate::progress::{Progress, NO_PROGRESS_AFTER_S};
 
+/// Default of [`SafetyConfig::arrival_margin_m`], m. px4-like's position
+/// estimate (σ 0.1 m plus a drift of 0.02 m/√s) is off by about 0.27 m
+/// along any line after 150 s of flight, so an estimate 0.5 m inside the
+/// radius is inside it in truth about 97 % of the time (docs/deploy.md).
+pub const ARRIVAL_MARGIN_M: f32 = 0.5;
+
 /// A box the vehicle must stay in (local frame, around home).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -57,8 +63,13 @@ pub struct SafetyConfig {
     pub max_time: Option<Duration>,
     /// The box the vehicle must stay in.
     pub geofence: Geofence,
-    /// Arrival radius, m.
+    /// Arrival radius, m (the env's `goal_radius_m`, as the harness).
     pub goal_radius_m: f32,
+    /// How far inside the arrival radius the position estimate must be, m:
+    /// the harness judges arrival on the true position, the bridge can only
+    /// judge it on the estimate, so it asks for this margin of the
+    /// estimate's error before it says "success".
+    pub arrival_margin_m: f32,
     /// A speed above this is absurd telemetry, m/s.
     pub absurd_speed_mps: f32,
 }
@@ -73,6 +84,7 @@ impl Default for SafetyConfig {
             max_time: None,
             geofence: Geofence::default(),
             goal_radius_m: 2.0,
+            arrival_margin_m: ARRIVAL_MARGIN_M,
             absurd_speed_mps: 60.0,
         }
     }
@@ -288,7 +300,7 @@ impl Monitor {
     fn mission(&mut self, now: Instant, p: &Point3<f32>, goal: &Point3<f32>) -> Option<Verdict> {
         let c = &self.cfg;
         let d = (goal - p).norm();
-        if d <= c.goal_radius_m {
+        if d <= c.goal_radius_m - c.arrival_margin_m {
             return Some(Verdict::End(
                 FlightEnd::SUCCESS,
                 format!("success: {d:.1} m from the goal"),
@@ -642,5 +654,22 @@ mod tests {
             m.check(Instant::now(), &t, &GOAL),
             Verdict::End(FlightEnd::SUCCESS, _)
         ));
+    }
+
+    /// An estimate 1.9 m from the goal is inside the 2 m radius but not
+    /// inside the margin for its error: the flight goes on, unless the
+    /// margin is 0.
+    #[tokio::test(start_paused = true)]
+    async fn arrival_waits_for_the_estimate_s_margin() {
+        let mut t = fresh(Instant::now());
+        t.kinematics.as_mut().unwrap().value.position = Point3::new(48.1, 0.0, 5.0);
+        assert_eq!(engaged().check(Instant::now(), &t, &GOAL), Verdict::Go);
+        let mut m = Monitor::new(SafetyConfig {
+            arrival_margin_m: 0.0,
+            ..SafetyConfig::default()
+        });
+        m.engage(Flavour::Px4.encode(Mode::External));
+        let v = m.check(Instant::now(), &t, &GOAL);
+        assert!(matches!(v, Verdict::End(FlightEnd::SUCCESS, _)), "{v:?}");
     }
 }

@@ -75,6 +75,12 @@ fn fly_refuses_bad_input() {
         &["fly", "--goal", "1,2,3", "--no-progress-after", "-5"],
         &["--no-progress-after"],
     );
+    for margin in ["-0.1", "2", "NaN"] {
+        expect_usage_error(
+            &["fly", "--goal", "1,2,3", "--arrival-margin", margin],
+            &["--arrival-margin", "goal radius (2 m)"],
+        );
+    }
     // One episode or a seed to start from, not both.
     expect_usage_error(
         &["sitl", "--seed", "1", "--episode-seed", "7"],

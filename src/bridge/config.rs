@@ -127,6 +127,13 @@ impl BridgeConfig {
                 "must be within [0.1, 50]",
             ));
         }
+        let (m, r) = (self.safety.arrival_margin_m, self.env.goal_radius_m);
+        if !(m.is_finite() && m >= 0.0 && m < r) {
+            return Err(InputError::invalid(
+                "--arrival-margin",
+                format!("{m} m must be at least 0 and below the goal radius ({r} m)"),
+            ));
+        }
         let f = &self.safety.geofence;
         if !(f.min_alt_m < f.max_alt_m && f.max_radius_m > 0.0) {
             return Err(InputError::invalid(

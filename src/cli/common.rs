@@ -16,7 +16,8 @@ use navbridge::vehicle::Response;
 use navbridge::world::generate::Knobs;
 use navbridge::world::{EnvKind, Scenario};
 
-/// The watchdogs that `fly` and `serve` share, all in vehicle time (docs/safety.md).
+/// The watchdogs that `fly` and `serve` share, all in vehicle time
+/// (docs/safety.md), and their arrival rule.
 #[derive(clap::Args, Debug, Clone)]
 pub struct WatchdogArgs {
     /// Hold and report "no_progress" after this many seconds (vehicle time)
@@ -34,13 +35,20 @@ pub struct WatchdogArgs {
     /// Brake when no range message came for this long, ms (vehicle time).
     #[arg(long, default_value_t = 500)]
     stale_ranges_ms: u64,
+    /// Say "success" only when the position estimate is this far inside
+    /// the goal radius, m: the harness judges arrival on the true position,
+    /// the bridge on the estimate, whose error this covers (docs/deploy.md).
+    #[arg(long, default_value_t = navbridge::bridge::safety::ARRIVAL_MARGIN_M, allow_negative_numbers = true)]
+    arrival_margin: f32,
     /// Simulation only: vehicle seconds per wall second (match the SITL's --speed).
     #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
     time_scale: f32,
 }
 
 impl WatchdogArgs {
-    /// Writes the watchdogs and the time scale into `b`, checked.
+    /// Writes the watchdogs, the arrival margin and the time scale into
+    /// `b`, checked (the margin against the goal radius in
+    /// `BridgeConfig::validated`, which knows the env).
     pub fn apply(&self, b: &mut BridgeConfig) -> Result<(), InputError> {
         b.safety.no_progress_after = secs("--no-progress-after", self.no_progress_after)?;
         b.safety.heartbeat_timeout = secs("--heartbeat-timeout", self.heartbeat_timeout)?;
@@ -48,6 +56,7 @@ impl WatchdogArgs {
             return Err(InputError::invalid("--stale-ranges-ms", "must be positive"));
         }
         b.safety.stale_ranges = std::time::Duration::from_millis(self.stale_ranges_ms);
+        b.safety.arrival_margin_m = self.arrival_margin;
         b.time_scale = self.time_scale;
         Ok(())
     }

@@ -49,11 +49,6 @@ pub struct Args {
     /// (default: the env's `max_time_s`, 300 s).
     #[arg(long, allow_negative_numbers = true)]
     max_time: Option<f32>,
-    /// Say "success" only when the position estimate is this far inside
-    /// the goal radius, m: the harness judges arrival on the true position,
-    /// the bridge on the estimate, whose error this covers (docs/deploy.md).
-    #[arg(long, default_value_t = navbridge::bridge::safety::ARRIVAL_MARGIN_M, allow_negative_numbers = true)]
-    arrival_margin: f32,
     /// Geofence: lowest altitude, m above home.
     #[arg(long, default_value_t = 0.3, allow_negative_numbers = true)]
     fence_min_alt: f32,
@@ -128,18 +123,6 @@ fn goal(a: &Args) -> Result<Goal, InputError> {
     }
 }
 
-/// `--arrival-margin`, checked against the goal radius it shrinks.
-fn arrival_margin(m: f32, goal_radius_m: f32) -> Result<f32, InputError> {
-    if m.is_finite() && m >= 0.0 && m < goal_radius_m {
-        Ok(m)
-    } else {
-        Err(InputError::invalid(
-            "--arrival-margin",
-            format!("{m} m must be at least 0 and below the goal radius ({goal_radius_m} m)"),
-        ))
-    }
-}
-
 /// The bridge's configuration from the flags, checked (outputs included:
 /// a flight must not end in a report that cannot be written).
 fn config(a: &Args) -> Result<BridgeConfig, InputError> {
@@ -152,7 +135,6 @@ fn config(a: &Args) -> Result<BridgeConfig, InputError> {
     cfg.env = a.env_config.load()?;
     a.watchdogs.apply(&mut cfg)?;
     cfg.safety.max_time = a.max_time.map(|t| secs("--max-time", t)).transpose()?;
-    cfg.safety.arrival_margin_m = arrival_margin(a.arrival_margin, cfg.env.goal_radius_m)?;
     cfg.safety.geofence = Geofence {
         min_alt_m: a.fence_min_alt,
         max_alt_m: a.fence_max_alt,

@@ -680,8 +680,9 @@ impl ActorCritic {
 
     /// One update from a batch of sequences, the same for the three
     /// algorithms (what differs is which sequences and when: windows for
-    /// FRSVG(0), whole episodes for RSVG(0), single steps for DDPG). With
-    /// h_t the history (the observation alone for a feed-forward net):
+    /// FRSVG(0), whole episodes for RSVG(0), single steps for DDPG). In the
+    /// comments, h_t is the history (the observation alone for a
+    /// feed-forward net).
     pub fn update(&mut self, batch: &Batch, rng: &mut impl Rng) -> candle_core::Result<Losses> {
         if let Some(losses) = self.native_update(batch, rng)? {
             return Ok(losses);

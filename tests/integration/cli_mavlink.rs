@@ -80,7 +80,24 @@ fn fly_refuses_bad_input() {
             &["fly", "--goal", "1,2,3", "--arrival-margin", margin],
             &["--arrival-margin", "goal radius (2 m)"],
         );
+        expect_usage_error(
+            &["serve", "--arrival-margin", margin],
+            &["--arrival-margin", "goal radius (2 m)"],
+        );
     }
+    // The default margin (0.5 m) does not fit inside a smaller goal radius.
+    let small = tempfile::tempdir().unwrap();
+    let env = small.path().join("env.toml");
+    std::fs::write(&env, "goal_radius_m = 0.4\n").unwrap();
+    let env = env.to_str().unwrap();
+    expect_usage_error(
+        &["fly", "--goal", "1,2,3", "--env-config", env],
+        &["--arrival-margin", "goal radius (0.4 m)"],
+    );
+    expect_usage_error(
+        &["serve", "--env-config", env],
+        &["--arrival-margin", "goal radius (0.4 m)"],
+    );
     // One episode or a seed to start from, not both.
     expect_usage_error(
         &["sitl", "--seed", "1", "--episode-seed", "7"],

@@ -322,7 +322,8 @@ impl Realism {
 
     /// Whether every knob is off: the env then runs its eq. 7 path untouched.
     /// (The lag's constants, the outage length and the gusts' correlation
-    /// time only shape knobs that are off.)
+    /// time only shape knobs that are off; `lag_tau_s` also shapes the
+    /// gusts' rejection, off without gusts.)
     pub fn is_ideal(&self) -> bool {
         const SHAPES: [&str; 5] = [
             "lag_tau_s",
@@ -376,10 +377,11 @@ impl Realism {
             }
         }
         let positive = [
+            // The loop's time constant also sets how it fights gusts.
             (
                 "lag_tau_s",
                 self.lag_tau_s,
-                self.response == ResponseKind::Lag,
+                self.response == ResponseKind::Lag || self.gust_mps > 0.0,
             ),
             (
                 "lag_max_accel_mps2",
@@ -506,6 +508,7 @@ mod tests {
             ("wind_mps = 2.5\ngust_mps = 1", "realism.wind_mps"),
             ("latency_ms = 1500", "realism.latency_ms"),
             ("response = \"lag\"\nlag_tau_s = 0", "realism.lag_tau_s"),
+            ("gust_mps = 0.5\nlag_tau_s = 0", "realism.lag_tau_s"),
             ("range_sigmaa_m = 1", "range_sigmaa_m"),
         ] {
             let e = check(toml).unwrap_err();

@@ -1,9 +1,13 @@
-//! Steady wind plus gusts, and what of it reaches the vehicle's ground
-//! velocity. The velocity loop tracks a ground-velocity command and its
-//! integrator absorbs the wind; what it has not absorbed yet (the change of
-//! the wind over the last [`REJECTION_S`]) pushes the vehicle. So a steady
-//! wind alone is rejected (the episode starts with the loop settled in it, as
-//! a hovering PX4 is), and gusts are felt, with either response model.
+//! Steady wind plus gusts, and what of them reaches the vehicle's ground
+//! velocity. The wind acts on the airframe through its drag (a change of
+//! wind Δw accelerates the vehicle at [`DRAG_PER_S`]·Δw, not at once by
+//! Δw), and the velocity loop fights that: its proportional term at
+//! 1 / `lag_tau_s` (PX4's MPC_XY_VEL_P_ACC) and its integrator at
+//! [`VEL_I_PER_S2`] (PX4's MPC_XY_VEL_I_ACC), which absorbs a steady wind.
+//! So a steady wind alone is rejected (the episode starts with the loop
+//! settled in it, as a hovering PX4 is), and gusts are felt, with either
+//! response model: at most `DRAG_PER_S / (1 / lag_tau_s + DRAG_PER_S)` of
+//! a gust's speed, about a fifth (docs/realism.md, "Wind").
 
 use nalgebra::Vector3;
 use rand::Rng;
@@ -12,15 +16,27 @@ use rand_distr::{Distribution, StandardNormal};
 
 use super::Realism;
 
-/// Time constant with which the velocity loop absorbs a change of wind, s.
-pub const REJECTION_S: f32 = 1.0;
+/// The airframe's linear drag per unit mass, 1/s: how fast a change of the
+/// air's velocity becomes a change of the vehicle's. Faessler, Franchi and
+/// Scaramuzza (2018) identified 0.39-0.54 1/s for the rotor drag of their
+/// quadrotor; we take the middle.
+pub const DRAG_PER_S: f32 = 0.45;
+/// The velocity loop's integral gain, m/s² per m of velocity error
+/// integrated, 1/s²: PX4's MPC_XY_VEL_I_ACC default.
+pub const VEL_I_PER_S2: f32 = 0.4;
 
 /// One episode's wind.
 #[derive(Debug, Clone)]
 pub struct Wind {
     steady: Vector3<f32>,
     gust: Vector3<f32>,
-    absorbed: Vector3<f32>,
+    /// Ground-velocity error the wind has caused and the loop not yet
+    /// removed, m/s.
+    error: Vector3<f32>,
+    /// The integrator's acceleration against the wind's drag, m/s².
+    integral: Vector3<f32>,
+    /// The loop's proportional gain, 1/s.
+    gain_p: f32,
     sigma: f32,
     tau_s: f32,
     rng: ChaCha8Rng,
@@ -34,7 +50,9 @@ impl Wind {
         let mut w = Wind {
             steady,
             gust: Vector3::zeros(),
-            absorbed: steady,
+            error: Vector3::zeros(),
+            integral: Vector3::zeros(),
+            gain_p: 1.0 / r.lag_tau_s,
             sigma: r.gust_mps,
             tau_s: r.gust_tau_s,
             rng,
@@ -42,6 +60,8 @@ impl Wind {
         if w.sigma > 0.0 {
             w.gust = w.normal2() * w.sigma;
         }
+        // Settled: the integrator holds the drag of the wind at the start.
+        w.integral = w.velocity() * DRAG_PER_S;
         w
     }
 
@@ -61,7 +81,8 @@ impl Wind {
         Vector3::new(x, y, 0.0)
     }
 
-    /// Advances `h` seconds (exact Ornstein-Uhlenbeck step of the gusts)
+    /// Advances `h` seconds (exact Ornstein-Uhlenbeck step of the gusts,
+    /// then one semi-implicit step of the loop's error, stable for any `h`)
     /// and returns the ground-velocity error: wind not yet rejected.
     pub fn advance(&mut self, h: f32) -> Vector3<f32> {
         if self.sigma > 0.0 {
@@ -69,9 +90,12 @@ impl Wind {
             let kick = self.normal2() * (self.sigma * (1.0 - a * a).sqrt());
             self.gust = self.gust * a + kick;
         }
-        let w = self.velocity();
-        self.absorbed += (w - self.absorbed) * (h / REJECTION_S).min(1.0);
-        w - self.absorbed
+        // d error/dt = drag·(wind − error) − P·error − integral,
+        // d integral/dt = I·error.
+        let push = self.velocity() * DRAG_PER_S - self.integral;
+        self.error = (self.error + push * h) / (1.0 + h * (DRAG_PER_S + self.gain_p));
+        self.integral += self.error * (VEL_I_PER_S2 * h);
+        self.error
     }
 }
 
@@ -100,5 +124,34 @@ mod tests {
         let sd = (var / n as f64).sqrt();
         assert!((sd - r.gust_mps as f64).abs() < 0.25, "gust sd {sd}");
         assert!(felt / n as f64 > 0.05, "gusts must push the vehicle");
+    }
+
+    #[test]
+    fn a_step_of_wind_is_felt_through_drag_and_then_integrated_away() {
+        // px4-like's loop (τ 0.5 s), calm, then the wind steps to 1 m/s.
+        let r = Realism::preset(Preset::Px4Like);
+        let mut w = Wind::new(
+            &Realism {
+                wind_mps: 0.0,
+                gust_mps: 0.0,
+                ..r
+            },
+            crate::seed::rng(3, 4),
+        );
+        w.steady = Vector3::new(1.0, 0.0, 0.0);
+        let (h, mut peak, mut drift) = (0.01f32, 0.0f32, 0.0f32);
+        for _ in 0..4000 {
+            let e = w.advance(h);
+            peak = peak.max(e.x);
+            drift += e.x * h;
+        }
+        // Bounded by drag / (P + drag) = 0.45 / 2.45 of the step.
+        assert!((0.14..0.184).contains(&peak), "peak {peak}");
+        // The displacement the loop lets through: drag / I = 1.125 s × 1 m/s.
+        assert!(
+            (drift - DRAG_PER_S / VEL_I_PER_S2).abs() < 0.03,
+            "drift {drift}"
+        );
+        assert!(w.advance(h).norm() < 0.01, "the integrator absorbs it");
     }
 }

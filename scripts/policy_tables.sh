@@ -4,7 +4,7 @@
 # selection): ideal, px4-like and harsh at 500 episodes per world, then
 # px4-like at density x2 and scale x4 (the paper's Fig. 10 and 11) at
 # EPISODES_SWEEP per world (default 250). Writes results/dense/NAME-*.json
-# and .txt.
+# and .txt (OUT=DIR writes there instead).
 #   scripts/policy_tables.sh NAME [eval flags...]
 #   scripts/policy_tables.sh finetune-frsvg0 --policy policies/frsvg0-dense.safetensors
 #   scripts/policy_tables.sh reactive --controller reactive
@@ -14,7 +14,7 @@ name=$1
 shift
 bin=${NAVBRIDGE:-target/release/navbridge}
 sweep=${EPISODES_SWEEP:-250}
-out=results/dense
+out=${OUT:-results/dense}
 mkdir -p "$out"
 run() {
   local tag=$1

@@ -112,11 +112,18 @@ def table1(ours: list[tuple[str, dict]] | None = None) -> str:
     ]
     head = ["env", "metric"] + [f"paper {k}" for k in PAPER] + [n for n, _ in ours]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    # "short" (an arrival believed on the position estimate, outside the
+    # goal radius) is a row only where a report counted one; reports from
+    # before it was counted have none.
+    shorts = any(r.get("short_rate", 0) > 0 for _, rep in ours for _, r in rows(rep))
     for i, (env, _) in enumerate(rows(ours[0][1])):
         for j, rate in enumerate(RATES):
             paper = [f"{PAPER[k][i][j]:.2f} %" for k in PAPER]
             mine = [cell(rows(rep)[i][1], rate) for _, rep in ours]
             lines.append("| " + " | ".join([env if j == 0 else "", rate] + paper + mine) + " |")
+        if shorts:
+            mine = [cell({"short_rate": 0.0, **rows(rep)[i][1]}, "short") for _, rep in ours]
+            lines.append("| " + " | ".join(["", "short"] + ["-"] * len(PAPER) + mine) + " |")
     return "\n".join(lines)
 
 

@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::InputError;
 use crate::observation::{BodyVelocity, GoalVector, Layout, Normalisation, Observation, RangeScan};
-use crate::realism::flight::Realistic;
+use crate::realism::flight::{Arrival, Realistic};
 use crate::realism::{Preset, Realism, RealismSpec};
 use crate::reward::{RewardConfig, RewardTerms, StepFacts};
 use crate::seed;
@@ -19,6 +19,17 @@ use crate::sensing::{SensorConfig, FORWARD_BEAM};
 use crate::vehicle::{sanitize, Action, VehicleConfig, VehicleState};
 use crate::world::generate::Knobs;
 use crate::world::{generate, Contact, EnvKind, Scenario, Scratch, World};
+
+/// Default of [`EnvConfig::arrival_margin_m`] and of `fly`'s
+/// `--arrival-margin`, m. px4-like's position estimate (σ 0.1 m plus a
+/// drift of 0.02 m/√s) is off by about 0.27 m along any line after 150 s of
+/// flight, so an estimate 0.5 m inside the radius is inside it in truth
+/// about 97 % of the time (docs/deploy.md).
+pub const ARRIVAL_MARGIN_M: f32 = 0.5;
+
+fn is_default_arrival_margin(m: &f32) -> bool {
+    *m == ARRIVAL_MARGIN_M
+}
 
 /// Episode rules and every constant of the environment.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -30,6 +41,14 @@ pub struct EnvConfig {
     pub max_time_s: f32,
     /// The step's segment must pass this close to the target, m.
     pub goal_radius_m: f32,
+    /// Where the position estimate is not exact (realism's position noise
+    /// or drift), the vehicle believes it has arrived only when its
+    /// estimate is this far inside `goal_radius_m`, as `fly` does
+    /// (`--arrival-margin`); an arrival so believed with the true position
+    /// outside the radius is [`Outcome::Short`]. Unused where the estimate
+    /// is the truth. m.
+    #[serde(skip_serializing_if = "is_default_arrival_margin")]
+    pub arrival_margin_m: f32,
     /// Speed, acceleration and turn limits, and the collision radius.
     pub vehicle: VehicleConfig,
     /// Beam layout, range and footprint of the rangefinders.
@@ -56,6 +75,7 @@ impl Default for EnvConfig {
             dt_s: 1.0,
             max_time_s: 300.0,
             goal_radius_m: 2.0,
+            arrival_margin_m: ARRIVAL_MARGIN_M,
             vehicle: VehicleConfig::default(),
             sensor: SensorConfig::default(),
             normalisation: Normalisation::default(),
@@ -76,10 +96,14 @@ impl EnvConfig {
     /// what `--env-config FILE` and the Python `config=` argument read.
     pub fn load(path: Option<&std::path::Path>) -> Result<Self, InputError> {
         match path {
-            None => EnvConfig::default(),
-            Some(p) => crate::fsutil::read_toml(p)?,
+            None => EnvConfig::default().validated(),
+            Some(p) => crate::fsutil::read_toml::<EnvConfig>(p)?
+                .validated()
+                .map_err(|e| InputError::Parse {
+                    path: p.to_path_buf(),
+                    message: e.to_string(),
+                }),
         }
-        .validated()
     }
 
     /// The realism knobs: the table's preset and overrides, resolved.
@@ -111,6 +135,16 @@ impl EnvConfig {
         pos("env.dt_s", self.dt_s)?;
         pos("env.max_time_s", self.max_time_s)?;
         pos("env.goal_radius_m", self.goal_radius_m)?;
+        let m = self.arrival_margin_m;
+        if !(m.is_finite() && m >= 0.0 && m < self.goal_radius_m) {
+            return Err(InputError::invalid(
+                "env.arrival_margin_m",
+                format!(
+                    "{m} m is not a margin in [0, goal_radius_m = {} m)",
+                    self.goal_radius_m
+                ),
+            ));
+        }
         pos("env.vehicle.max_speed_mps", self.vehicle.max_speed_mps)?;
         pos("env.vehicle.radius_m", self.vehicle.radius_m)?;
         pos("env.sensor.range_m", self.sensor.range_m)?;
@@ -158,9 +192,25 @@ pub enum Outcome {
     Collision,
     /// The time limit came first.
     Trapped,
+    /// Declared arrival on its position estimate while the true position
+    /// was outside the goal radius: the vehicle stops short, believing it
+    /// is there (only under realism's estimate noise and drift; `fly`
+    /// cannot tell this from a success, the SITL's truth can).
+    Short,
 }
 
 impl Outcome {
+    /// Its lower-case word, as serialised.
+    pub fn word(self) -> &'static str {
+        match self {
+            Outcome::Running => "running",
+            Outcome::Success => "success",
+            Outcome::Collision => "collision",
+            Outcome::Trapped => "trapped",
+            Outcome::Short => "short",
+        }
+    }
+
     /// Whether the episode is over.
     pub fn is_done(self) -> bool {
         self != Outcome::Running
@@ -169,7 +219,7 @@ impl Outcome {
     /// Whether the episode ended in a true terminal state (no bootstrapping
     /// past it); the time limit is a truncation, not a termination.
     pub fn is_terminal(self) -> bool {
-        matches!(self, Outcome::Success | Outcome::Collision)
+        matches!(self, Outcome::Success | Outcome::Collision | Outcome::Short)
     }
 }
 
@@ -636,12 +686,18 @@ impl Env {
             &self.state,
             action,
             &self.world,
-            (&self.spec.goal, cfg.goal_radius_m),
+            &Arrival {
+                goal: self.spec.goal,
+                radius_m: cfg.goal_radius_m,
+                margin_m: cfg.arrival_margin_m,
+            },
             &mut self.scratch,
         );
         let mut outcome = Outcome::Running;
         let mut next = f.state;
-        if f.reached {
+        if f.short {
+            outcome = Outcome::Short;
+        } else if f.reached {
             outcome = Outcome::Success;
         } else if let Some(what) = f.contact {
             self.last_contact = Some(what);

@@ -143,6 +143,11 @@ pub struct EnvSummary {
     pub collision_rate: f64,
     /// Fraction that ran out of time.
     pub trapped_rate: f64,
+    /// Fraction that believed, on the position estimate, that they had
+    /// arrived outside the goal radius ([`Outcome::Short`]; 0 where the
+    /// estimate is exact, and in reports from before it was counted).
+    #[serde(default)]
+    pub short_rate: f64,
     /// Mean distance flown over all episodes, m.
     pub mean_path_length_m: f64,
     /// Mean steps over all episodes.
@@ -159,6 +164,9 @@ pub struct EnvSummary {
     /// Wilson 95 % interval of `trapped_rate`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub trapped_ci: Option<Interval>,
+    /// Wilson 95 % interval of `short_rate`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub short_ci: Option<Interval>,
     /// Mean over successful episodes of the oracle's path length over the
     /// flown length (absent when not measured or nothing succeeded).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -266,6 +274,7 @@ impl EnvSummary {
             success_rate: rate(Outcome::Success),
             collision_rate: rate(Outcome::Collision),
             trapped_rate: rate(Outcome::Trapped),
+            short_rate: rate(Outcome::Short),
             mean_path_length_m: records.iter().map(|r| r.path_length_m as f64).sum::<f64>() / n,
             mean_steps: records.iter().map(|r| r.steps as f64).sum::<f64>() / n,
             mean_return: records.iter().map(|r| r.return_ as f64).sum::<f64>() / n,
@@ -279,6 +288,7 @@ impl EnvSummary {
             success_ci: None,
             collision_ci: None,
             trapped_ci: None,
+            short_ci: None,
         }
         .with_intervals()
     }
@@ -292,6 +302,7 @@ impl EnvSummary {
             success_ci: Some(stats::wilson95_of_rate(self.success_rate, n)),
             collision_ci: Some(stats::wilson95_of_rate(self.collision_rate, n)),
             trapped_ci: Some(stats::wilson95_of_rate(self.trapped_rate, n)),
+            short_ci: Some(stats::wilson95_of_rate(self.short_rate, n)),
             ..self
         }
     }
@@ -558,6 +569,7 @@ pub fn summarize(cfg: &EvalConfig, policy: &str, algo: &str, records: &[EpisodeR
         success_rate: mean(|r| r.success_rate),
         collision_rate: mean(|r| r.collision_rate),
         trapped_rate: mean(|r| r.trapped_rate),
+        short_rate: mean(|r| r.short_rate),
         mean_path_length_m: mean(|r| r.mean_path_length_m),
         mean_steps: mean(|r| r.mean_steps),
         mean_return: mean(|r| r.mean_return),
@@ -571,6 +583,7 @@ pub fn summarize(cfg: &EvalConfig, policy: &str, algo: &str, records: &[EpisodeR
         success_ci: None,
         collision_ci: None,
         trapped_ci: None,
+        short_ci: None,
     }
     .with_intervals();
     Report {
@@ -598,12 +611,13 @@ impl Report {
     /// The table printed on stdout.
     pub fn table(&self) -> String {
         let mut s = format!(
-            "{:<10} {:>8} {:>23} {:>23} {:>23} {:>9} {:>10} {:>8} {:>10} {:>8} {:>8} {:>8}\n",
+            "{:<10} {:>8} {:>23} {:>23} {:>23} {:>7} {:>9} {:>10} {:>8} {:>10} {:>8} {:>8} {:>8}\n",
             "env",
             "episodes",
             "success",
             "collision",
             "trapped",
+            "short",
             "fly_60s",
             "path_m",
             "steps",
@@ -618,12 +632,13 @@ impl Report {
         };
         let row = |name: &str, r: &EnvSummary| {
             format!(
-                "{:<10} {:>8} {:>23} {:>23} {:>23} {:>9} {:>10.1} {:>8.1} {:>10} {:>8} {:>8} {:>8}\n",
+                "{:<10} {:>8} {:>23} {:>23} {:>23} {:>7} {:>9} {:>10.1} {:>8.1} {:>10} {:>8} {:>8} {:>8}\n",
                 name,
                 r.episodes,
                 rate_cell(r.success_rate, r.success_ci),
                 rate_cell(r.collision_rate, r.collision_ci),
                 rate_cell(r.trapped_rate, r.trapped_ci),
+                format!("{:.2}%", 100.0 * r.short_rate),
                 r.fly_success_rate.map_or("-".to_string(), |v| format!("{:.2}%", 100.0 * v)),
                 r.mean_path_length_m,
                 r.mean_steps,

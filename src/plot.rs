@@ -58,6 +58,7 @@ fn outcome_color(o: Outcome) -> RGBColor {
         Outcome::Success => RGBColor(0, 140, 0),
         Outcome::Collision => RGBColor(220, 0, 0),
         Outcome::Trapped => RGBColor(230, 140, 0),
+        Outcome::Short => RGBColor(150, 0, 200),
         Outcome::Running => RGBColor(80, 80, 80),
     }
 }

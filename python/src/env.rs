@@ -54,12 +54,7 @@ impl Slot {
 
 /// The word for an outcome, as in reports ("success", ...).
 pub fn outcome_word(o: Outcome) -> &'static str {
-    match o {
-        Outcome::Running => "running",
-        Outcome::Success => "success",
-        Outcome::Collision => "collision",
-        Outcome::Trapped => "trapped",
-    }
+    o.word()
 }
 
 /// The reward terms' names, in the order of [`terms_array`].

@@ -51,10 +51,7 @@ impl FlightEnd {
     /// The lower-case word printed, serialised and logged for it.
     pub fn word(&self) -> &'static str {
         match self {
-            FlightEnd::Mission(Outcome::Running) => "running",
-            FlightEnd::Mission(Outcome::Success) => "success",
-            FlightEnd::Mission(Outcome::Collision) => "collision",
-            FlightEnd::Mission(Outcome::Trapped) => "trapped",
+            FlightEnd::Mission(o) => o.word(),
             FlightEnd::NoProgress => "no_progress",
             FlightEnd::LinkLost => "link_lost",
             FlightEnd::Released => "released",

@@ -15,11 +15,9 @@ use crate::env::Outcome;
 use crate::link::dialect::{MavSeverity, MavState};
 use crate::progress::{Progress, NO_PROGRESS_AFTER_S};
 
-/// Default of [`SafetyConfig::arrival_margin_m`], m. px4-like's position
-/// estimate (σ 0.1 m plus a drift of 0.02 m/√s) is off by about 0.27 m
-/// along any line after 150 s of flight, so an estimate 0.5 m inside the
-/// radius is inside it in truth about 97 % of the time (docs/deploy.md).
-pub const ARRIVAL_MARGIN_M: f32 = 0.5;
+/// Default of [`SafetyConfig::arrival_margin_m`]: the harness's own
+/// ([`crate::env::ARRIVAL_MARGIN_M`]), so that both believe an arrival alike.
+pub use crate::env::ARRIVAL_MARGIN_M;
 
 /// A box the vehicle must stay in (local frame, around home).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -56,12 +56,7 @@ impl EpisodeRow {
             self.wall_s,
             self.stage,
             self.env,
-            match self.outcome {
-                Outcome::Success => "success",
-                Outcome::Collision => "collision",
-                Outcome::Trapped => "trapped",
-                Outcome::Running => "running",
-            },
+            self.outcome.word(),
             self.steps,
             self.return_,
             self.losses.critic,

@@ -106,6 +106,9 @@ pub struct CandidateRow {
     pub collisions: usize,
     /// Episodes that ran out of time.
     pub trapped: usize,
+    /// Episodes that believed they had arrived outside the goal radius.
+    #[serde(default)]
+    pub short: usize,
 }
 
 impl CandidateRow {
@@ -115,6 +118,7 @@ impl CandidateRow {
             successes: count(Outcome::Success),
             collisions: count(Outcome::Collision),
             trapped: count(Outcome::Trapped),
+            short: count(Outcome::Short),
             summary,
         }
     }
@@ -457,12 +461,14 @@ mod tests {
                 success_rate: success,
                 collision_rate: collision,
                 trapped_rate: 1.0 - success - collision,
+                short_rate: 0.0,
                 mean_path_length_m: 0.0,
                 mean_steps: 0.0,
                 mean_return: 0.0,
                 success_ci: None,
                 collision_ci: None,
                 trapped_ci: None,
+                short_ci: None,
                 path_efficiency: None,
                 altitude_median_m: None,
                 altitude_p95_m: None,
@@ -474,6 +480,7 @@ mod tests {
             successes: 0,
             collisions: 0,
             trapped: 0,
+            short: 0,
         };
         Candidate {
             episode,

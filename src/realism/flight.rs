@@ -25,6 +25,19 @@ use crate::world::{Contact, Scratch, World};
 /// lag or wind is on; the SITL's own tick is 20 ms).
 pub const ENV_SUBSTEP_S: f32 = 0.05;
 
+/// How long the vehicle brakes after it believed it had arrived short of
+/// the goal, s: long enough for px4-like's lag to bring it to rest.
+pub const BRAKE_S: f32 = 3.0;
+
+/// What the stop after a believed arrival did.
+struct Braked {
+    position: Point3<f32>,
+    path_m: f32,
+    contact: Option<Contact>,
+    /// The truth passed within the goal radius on the way.
+    inside: bool,
+}
+
 /// How one step ended for the vehicle.
 #[derive(Debug, Clone, Copy)]
 pub struct Flown {
@@ -34,8 +47,30 @@ pub struct Flown {
     pub path_m: f32,
     /// What it hit, if anything (before reaching the goal).
     pub contact: Option<Contact>,
-    /// Whether it passed within the goal radius first.
+    /// Whether it arrived first: passed within the goal radius, or, where
+    /// the estimate is not exact, believed it had (see [`Arrival`]).
     pub reached: bool,
+    /// Whether that arrival was believed on the estimate while the true
+    /// position was outside the goal radius.
+    pub short: bool,
+}
+
+/// Where the vehicle believes the goal to be: the arrival rule of an
+/// estimate that is not exact. The vehicle (like `fly`) knows only its
+/// estimate, so it declares arrival when the estimate comes within the goal
+/// radius less a margin; the harness scores that moment by the truth. Over
+/// one step the estimate's error is taken as the one of the step's start
+/// (it is correlated over [`super::nav::NOISE_TAU_S`] and drifts slowly), so
+/// the estimate's path is the true one shifted by it.
+#[derive(Debug, Clone, Copy)]
+pub struct Arrival {
+    /// The goal, world frame.
+    pub goal: Point3<f32>,
+    /// The goal radius the truth must be within, m.
+    pub radius_m: f32,
+    /// How far inside the radius the estimate must be, m (used only where
+    /// the estimate has noise or drift).
+    pub margin_m: f32,
 }
 
 /// One episode's realism state: the vehicle's loop velocity, the setpoint in
@@ -49,6 +84,8 @@ pub struct Realistic {
     wind: Wind,
     ranges: RangeNoise,
     nav: NavNoise,
+    /// The last estimate's position error (estimate minus truth).
+    nav_error: Vector3<f32>,
     loss_rng: ChaCha8Rng,
 }
 
@@ -76,6 +113,7 @@ impl Realistic {
                 seed::realism(episode_seed, Part::Beams),
             ),
             nav: NavNoise::new(knobs, seed::realism(episode_seed, Part::Nav)),
+            nav_error: Vector3::zeros(),
             loss_rng: seed::realism(episode_seed, Part::ActionLoss),
         }
     }
@@ -92,7 +130,7 @@ impl Realistic {
         state: &VehicleState,
         action: Action,
         world: &World,
-        goal: (&Point3<f32>, f32),
+        arrival: &Arrival,
         scratch: &mut Scratch,
     ) -> Flown {
         let lost =
@@ -116,6 +154,7 @@ impl Realistic {
             (dt / ENV_SUBSTEP_S).round().max(1.0) as usize
         };
         let h = dt / n as f32;
+        let (believed, within) = self.believed_goal(arrival);
         let mut position = state.position;
         let mut path_m = 0.0;
         let (mut contact, mut reached) = (None, false);
@@ -128,7 +167,7 @@ impl Realistic {
             let from = position;
             let hit = world.sweep_sphere(&from, &(from + delta), vehicle.radius_m, scratch);
             let hit = crate::env::fence_contact(world, &from, &(from + delta), hit);
-            let reach = crate::env::first_within(&from, &delta, goal.0, goal.1);
+            let reach = crate::env::first_within(&from, &delta, &believed, within);
             match (hit, reach) {
                 (Some((tc, _)), Some(tg)) if tg < tc => {
                     position = from + delta * tg;
@@ -151,6 +190,15 @@ impl Realistic {
             }
         }
         self.command = new;
+        let mut short = false;
+        if reached && self.nav.is_noisy() && (position - arrival.goal).norm() > arrival.radius_m {
+            let b = self.brake(vehicle, world, arrival, position, new, scratch);
+            position = b.position;
+            path_m += b.path_m;
+            contact = b.contact;
+            reached = contact.is_none();
+            short = reached && !b.inside;
+        }
         let v = self.motion.velocity;
         Flown {
             state: VehicleState {
@@ -162,6 +210,80 @@ impl Realistic {
             path_m,
             contact,
             reached,
+            short,
+        }
+    }
+
+    /// The vehicle's stop after it believed it had arrived at `from` with
+    /// the truth outside the radius: `fly` commands a hold, which takes
+    /// effect after the latency, and the vehicle brakes through its
+    /// response model for [`BRAKE_S`], as the SITL's hold does. The truth
+    /// may still pass within the radius on the way (the SITL counts that
+    /// as reaching the goal), or the vehicle may hit something.
+    fn brake(
+        &mut self,
+        vehicle: &VehicleConfig,
+        world: &World,
+        arrival: &Arrival,
+        from: Point3<f32>,
+        flying: Command,
+        scratch: &mut Scratch,
+    ) -> Braked {
+        let latency = self.knobs.latency_ms / 1000.0;
+        let mut b = Braked {
+            position: from,
+            path_m: 0.0,
+            contact: None,
+            inside: false,
+        };
+        let n = (BRAKE_S / ENV_SUBSTEP_S).round() as usize;
+        for k in 0..n {
+            let hold = Command {
+                velocity: Vector3::zeros(),
+                yaw: Some(self.motion.heading),
+                yaw_rate: 0.0,
+            };
+            let t_mid = (k as f32 + 0.5) * ENV_SUBSTEP_S;
+            let cmd = if t_mid < latency { flying } else { hold };
+            self.motion = self.response.track(&self.motion, &cmd, ENV_SUBSTEP_S);
+            let delta = (self.motion.velocity + self.wind.advance(ENV_SUBSTEP_S)) * ENV_SUBSTEP_S;
+            let p = b.position;
+            let hit = world.sweep_sphere(&p, &(p + delta), vehicle.radius_m, scratch);
+            let hit = crate::env::fence_contact(world, &p, &(p + delta), hit);
+            let reach = crate::env::first_within(&p, &delta, &arrival.goal, arrival.radius_m);
+            match (hit, reach) {
+                (Some((tc, _)), Some(tg)) if tg < tc => {
+                    b.position = p + delta * tg;
+                    b.inside = true;
+                }
+                (None, Some(tg)) => {
+                    b.position = p + delta * tg;
+                    b.inside = true;
+                }
+                (Some((tc, what)), _) => {
+                    b.position = p + delta * tc;
+                    b.contact = Some(what);
+                    self.motion.velocity = Vector3::zeros();
+                }
+                (None, None) => b.position = p + delta,
+            }
+            b.path_m += (b.position - p).norm();
+            if b.inside || b.contact.is_some() {
+                break;
+            }
+        }
+        b
+    }
+
+    /// The point the estimate must come near, and how near, for the
+    /// vehicle to believe it has arrived: the goal and its radius where the
+    /// estimate is exact, else the goal shifted by the estimate's error and
+    /// the radius less the margin.
+    fn believed_goal(&self, a: &Arrival) -> (Point3<f32>, f32) {
+        if self.nav.is_noisy() {
+            (a.goal - self.nav_error, (a.radius_m - a.margin_m).max(0.0))
+        } else {
+            (a.goal, a.radius_m)
         }
     }
 
@@ -181,6 +303,7 @@ impl Realistic {
         let max = truth.max_range_m();
         self.ranges.corrupt(&mut r, max, dt);
         let (p, h) = self.nav.estimate(&state.position, state.heading, dt);
+        self.nav_error = p - state.position;
         let v = BodyVelocity::from_world(&self.motion.velocity, h)
             .expect("simulated velocity and estimated heading are finite");
         (RangeScan::from_simulation(r, max), p, h, v)
@@ -207,13 +330,69 @@ mod tests {
                     &s,
                     [0.0, 1.0, 0.0],
                     &w,
-                    (&far, 2.0),
+                    &Arrival {
+                        goal: far,
+                        radius_m: 2.0,
+                        margin_m: 0.5,
+                    },
                     &mut Scratch::default(),
                 )
                 .state;
             out.push(s);
         }
         out
+    }
+
+    /// Flies at full speed along +x towards a goal 30 m ahead, the
+    /// estimate `ahead` m in front of the truth, until the episode ends.
+    fn arrive_with_error(knobs: &Realism, ahead: f32) -> Flown {
+        let w = World::empty([500.0, 500.0], 100.0);
+        let v = VehicleConfig::default();
+        let mut s = VehicleState::at_rest(Point3::new(0.0, 0.0, 10.0), 0.0);
+        let mut r = Realistic::new(knobs, 42, &s);
+        let arrival = Arrival {
+            goal: Point3::new(30.0, 0.0, 10.0),
+            radius_m: 2.0,
+            margin_m: 0.5,
+        };
+        for _ in 0..40 {
+            r.nav_error = Vector3::new(ahead, 0.0, 0.0);
+            let f = r.fly(
+                &v,
+                1.0,
+                &s,
+                [0.0, 1.0, 0.0],
+                &w,
+                &arrival,
+                &mut Scratch::default(),
+            );
+            if f.reached || f.contact.is_some() {
+                return f;
+            }
+            s = f.state;
+        }
+        panic!("never arrived");
+    }
+
+    #[test]
+    fn an_arrival_believed_on_a_wrong_estimate_is_short_unless_the_stop_reaches_the_goal() {
+        let noisy = Realism {
+            position_sigma_m: 0.1,
+            ..Realism::preset(Preset::Px4Like)
+        };
+        // Believed at 1.5 m with the truth 7.5 m out: braking does not cover it.
+        let far = arrive_with_error(&noisy, 6.0);
+        assert!(far.reached && far.short, "{far:?}");
+        let d = (far.state.position - Point3::new(30.0, 0.0, 10.0)).norm();
+        assert!(d > 2.0, "stopped {d} m from the goal");
+        // Believed at 1.5 m with the truth 1.8 m out: inside before it stops.
+        let near = arrive_with_error(&noisy, 0.3);
+        assert!(near.reached && !near.short, "{near:?}");
+        // The same error with an exact estimate is no error at all.
+        let exact = arrive_with_error(&Realism::preset(Preset::Ideal), 6.0);
+        assert!(exact.reached && !exact.short);
+        let d = (exact.state.position - Point3::new(30.0, 0.0, 10.0)).norm();
+        assert!((d - 2.0).abs() < 1e-3, "{d}");
     }
 
     #[test]

@@ -43,6 +43,11 @@ impl NavNoise {
         }
     }
 
+    /// Whether the position estimate differs from the truth at all.
+    pub fn is_noisy(&self) -> bool {
+        self.sigma > 0.0 || self.drift > 0.0
+    }
+
     fn n(&mut self) -> f32 {
         StandardNormal.sample(&mut self.rng)
     }

@@ -459,6 +459,24 @@ fn bad_realism_exits_2_with_the_field_named() {
 }
 
 #[test]
+fn an_arrival_margin_outside_the_goal_radius_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("r.json");
+    let json = json.to_str().unwrap();
+    for (name, body) in [
+        ("neg.toml", "arrival_margin_m = -0.1\n"),
+        ("wide.toml", "goal_radius_m = 2.0\narrival_margin_m = 2.0\n"),
+        ("nan.toml", "arrival_margin_m = nan\n"),
+    ] {
+        let cfg = write(dir.path(), name, body);
+        expect_usage_error(
+            &["eval", "--env-config", &cfg, "--json", json],
+            &["env.arrival_margin_m", name],
+        );
+    }
+}
+
+#[test]
 fn an_env_config_file_changes_the_episodes() {
     let dir = tempfile::tempdir().unwrap();
     let json = dir.path().join("r.json");

@@ -35,6 +35,12 @@ pub trait Controller: Send {
     /// Shows the vehicle's true state before each `act`: only the oracle's
     /// path follower looks; the others act on the observation alone.
     fn see_state(&mut self, _state: &VehicleState) {}
+    /// Whether it steers by the true state it is shown (the oracle, the
+    /// mapper) rather than by the estimate in the observation: the env then
+    /// judges its arrival on the truth ([`crate::env::Env::judge_arrival_on_truth`]).
+    fn flies_on_true_pose(&self) -> bool {
+        false
+    }
     /// The action for this step's observation.
     fn act(&mut self, observation: &Observation) -> Action;
     /// The action the vehicle flew after this step's `act`, when it was

@@ -334,6 +334,8 @@ pub struct Env {
     /// Domain randomisation: each episode draws its own realism.
     randomise: bool,
     realistic: Option<Box<Realistic>>,
+    /// The controller flies on the true pose: judge its arrival on it.
+    arrival_on_truth: bool,
 }
 
 impl Env {
@@ -373,6 +375,7 @@ impl Env {
             realism,
             randomise: false,
             realistic: None,
+            arrival_on_truth: false,
         })
     }
 
@@ -556,6 +559,14 @@ impl Env {
         }
     }
 
+    /// Whether the episodes from now on are flown by a controller that sees
+    /// the true pose ([`crate::controller::Controller::flies_on_true_pose`]):
+    /// its arrival is then judged on the truth, not on the estimate it never
+    /// used (docs/realism.md, "Arrival").
+    pub fn judge_arrival_on_truth(&mut self, yes: bool) {
+        self.arrival_on_truth = yes;
+    }
+
     /// Starts the episode of `seed` and returns its first observation.
     pub fn reset(&mut self, seed: u64) -> Result<Observation, EnvError> {
         let spec = self.draw(seed)?;
@@ -690,6 +701,7 @@ impl Env {
                 goal: self.spec.goal,
                 radius_m: cfg.goal_radius_m,
                 margin_m: cfg.arrival_margin_m,
+                on_truth: self.arrival_on_truth,
             },
             &mut self.scratch,
         );

@@ -353,6 +353,7 @@ pub fn run_episode(
 ) -> Result<EpisodeRecord, EnvError> {
     controller.reset();
     controller.seed_episode(spec.seed);
+    env.judge_arrival_on_truth(controller.flies_on_true_pose());
     let mut obs = env.reset_to(spec.clone());
     let band = Band::of(&env.scenarios()[spec.scenario]);
     controller.plan_episode(env.world(), &spec, band);

@@ -384,6 +384,10 @@ impl Controller for Mapper {
         self.state = Some(*state);
     }
 
+    fn flies_on_true_pose(&self) -> bool {
+        true
+    }
+
     fn act(&mut self, obs: &Observation) -> Action {
         let Some(s) = self.state else {
             return self.reactive.act(obs);

@@ -109,6 +109,11 @@ impl Slot {
         self.obs = self.env.reset(s)?;
         let flies = demos.flies(index);
         self.demonstrator = flies.then(|| self.demonstrator_for(demos.by, demos, teacher));
+        let on_truth = self
+            .demonstrator
+            .as_ref()
+            .is_some_and(|d| d.flies_on_true_pose());
+        self.env.judge_arrival_on_truth(on_truth);
         self.labeller = match demos.label_by {
             Some(by) if !flies => Some(self.demonstrator_for(by, demos, teacher)),
             _ => None,

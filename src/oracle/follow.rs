@@ -220,6 +220,10 @@ impl Controller for Follower {
         self.state = Some(*state);
     }
 
+    fn flies_on_true_pose(&self) -> bool {
+        true
+    }
+
     fn act(&mut self, _observation: &Observation) -> Action {
         let Some(s) = self.state else {
             return [0.0, -1.0, 0.0];
@@ -280,6 +284,7 @@ pub(crate) mod tests {
         c.reset();
         c.seed_episode(spec.seed);
         c.plan_episode(world, spec, Band { lo: 3.0, hi: 20.0 });
+        env.judge_arrival_on_truth(c.flies_on_true_pose());
         let mut obs = env.reset_in(Arc::clone(world), spec.clone());
         loop {
             c.see_state(env.state());

@@ -71,6 +71,9 @@ pub struct Arrival {
     /// How far inside the radius the estimate must be, m (used only where
     /// the estimate has noise or drift).
     pub margin_m: f32,
+    /// The controller flies on the true pose (the oracle, the mapper), so
+    /// its arrival is judged on the truth, whatever the estimate says.
+    pub on_truth: bool,
 }
 
 /// One episode's realism state: the vehicle's loop velocity, the setpoint in
@@ -191,7 +194,8 @@ impl Realistic {
         }
         self.command = new;
         let mut short = false;
-        if reached && self.nav.is_noisy() && (position - arrival.goal).norm() > arrival.radius_m {
+        if reached && self.believes(arrival) && (position - arrival.goal).norm() > arrival.radius_m
+        {
             let b = self.brake(vehicle, world, arrival, position, new, scratch);
             position = b.position;
             path_m += b.path_m;
@@ -275,12 +279,18 @@ impl Realistic {
         b
     }
 
+    /// Whether the arrival is judged on the estimate: it differs from the
+    /// truth, and the controller flies on it.
+    fn believes(&self, a: &Arrival) -> bool {
+        self.nav.is_noisy() && !a.on_truth
+    }
+
     /// The point the estimate must come near, and how near, for the
     /// vehicle to believe it has arrived: the goal and its radius where the
     /// estimate is exact, else the goal shifted by the estimate's error and
     /// the radius less the margin.
     fn believed_goal(&self, a: &Arrival) -> (Point3<f32>, f32) {
-        if self.nav.is_noisy() {
+        if self.believes(a) {
             (a.goal - self.nav_error, (a.radius_m - a.margin_m).max(0.0))
         } else {
             (a.goal, a.radius_m)
@@ -334,6 +344,7 @@ mod tests {
                         goal: far,
                         radius_m: 2.0,
                         margin_m: 0.5,
+                        on_truth: false,
                     },
                     &mut Scratch::default(),
                 )
@@ -345,7 +356,7 @@ mod tests {
 
     /// Flies at full speed along +x towards a goal 30 m ahead, the
     /// estimate `ahead` m in front of the truth, until the episode ends.
-    fn arrive_with_error(knobs: &Realism, ahead: f32) -> Flown {
+    fn arrive_with_error(knobs: &Realism, ahead: f32, on_truth: bool) -> Flown {
         let w = World::empty([500.0, 500.0], 100.0);
         let v = VehicleConfig::default();
         let mut s = VehicleState::at_rest(Point3::new(0.0, 0.0, 10.0), 0.0);
@@ -354,6 +365,7 @@ mod tests {
             goal: Point3::new(30.0, 0.0, 10.0),
             radius_m: 2.0,
             margin_m: 0.5,
+            on_truth,
         };
         for _ in 0..40 {
             r.nav_error = Vector3::new(ahead, 0.0, 0.0);
@@ -381,18 +393,23 @@ mod tests {
             ..Realism::preset(Preset::Px4Like)
         };
         // Believed at 1.5 m with the truth 7.5 m out: braking does not cover it.
-        let far = arrive_with_error(&noisy, 6.0);
+        let far = arrive_with_error(&noisy, 6.0, false);
         assert!(far.reached && far.short, "{far:?}");
         let d = (far.state.position - Point3::new(30.0, 0.0, 10.0)).norm();
         assert!(d > 2.0, "stopped {d} m from the goal");
         // Believed at 1.5 m with the truth 1.8 m out: inside before it stops.
-        let near = arrive_with_error(&noisy, 0.3);
+        let near = arrive_with_error(&noisy, 0.3, false);
         assert!(near.reached && !near.short, "{near:?}");
-        // The same error with an exact estimate is no error at all.
-        let exact = arrive_with_error(&Realism::preset(Preset::Ideal), 6.0);
-        assert!(exact.reached && !exact.short);
-        let d = (exact.state.position - Point3::new(30.0, 0.0, 10.0)).norm();
-        assert!((d - 2.0).abs() < 1e-3, "{d}");
+        // The same error with an exact estimate is no error at all, nor for
+        // a controller that flies on the true pose.
+        for exact in [
+            arrive_with_error(&Realism::preset(Preset::Ideal), 6.0, false),
+            arrive_with_error(&noisy, 6.0, true),
+        ] {
+            assert!(exact.reached && !exact.short);
+            let d = (exact.state.position - Point3::new(30.0, 0.0, 10.0)).norm();
+            assert!((d - 2.0).abs() < 1e-3, "{d}");
+        }
     }
 
     #[test]

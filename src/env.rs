@@ -27,10 +27,6 @@ use crate::world::{generate, Contact, EnvKind, Scenario, Scratch, World};
 /// about 97 % of the time (docs/deploy.md).
 pub const ARRIVAL_MARGIN_M: f32 = 0.5;
 
-fn is_default_arrival_margin(m: &f32) -> bool {
-    *m == ARRIVAL_MARGIN_M
-}
-
 /// Episode rules and every constant of the environment.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -46,9 +42,10 @@ pub struct EnvConfig {
     /// estimate is this far inside `goal_radius_m`, as `fly` does
     /// (`--arrival-margin`); an arrival so believed with the true position
     /// outside the radius is [`Outcome::Short`]. Unused where the estimate
-    /// is the truth. m.
-    #[serde(skip_serializing_if = "is_default_arrival_margin")]
-    pub arrival_margin_m: f32,
+    /// is the truth. m; absent: [`ARRIVAL_MARGIN_M`], or half the goal
+    /// radius where that is smaller ([`EnvConfig::arrival_margin`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub arrival_margin_m: Option<f32>,
     /// Speed, acceleration and turn limits, and the collision radius.
     pub vehicle: VehicleConfig,
     /// Beam layout, range and footprint of the rangefinders.
@@ -75,7 +72,7 @@ impl Default for EnvConfig {
             dt_s: 1.0,
             max_time_s: 300.0,
             goal_radius_m: 2.0,
-            arrival_margin_m: ARRIVAL_MARGIN_M,
+            arrival_margin_m: None,
             vehicle: VehicleConfig::default(),
             sensor: SensorConfig::default(),
             normalisation: Normalisation::default(),
@@ -87,6 +84,14 @@ impl Default for EnvConfig {
 }
 
 impl EnvConfig {
+    /// How far inside the goal radius the estimate must be for an arrival
+    /// ([`EnvConfig::arrival_margin_m`]): the one set, else the default, at
+    /// most half the radius so that a small goal keeps a reachable one.
+    pub fn arrival_margin(&self) -> f32 {
+        self.arrival_margin_m
+            .unwrap_or(ARRIVAL_MARGIN_M.min(0.5 * self.goal_radius_m))
+    }
+
     /// Steps an episode may take: the time limit over the step, at least 1.
     pub fn max_steps(&self) -> usize {
         (self.max_time_s / self.dt_s).round().max(1.0) as usize
@@ -135,8 +140,10 @@ impl EnvConfig {
         pos("env.dt_s", self.dt_s)?;
         pos("env.max_time_s", self.max_time_s)?;
         pos("env.goal_radius_m", self.goal_radius_m)?;
-        let m = self.arrival_margin_m;
-        if !(m.is_finite() && m >= 0.0 && m < self.goal_radius_m) {
+        if let Some(m) = self
+            .arrival_margin_m
+            .filter(|m| !(m.is_finite() && *m >= 0.0 && *m < self.goal_radius_m))
+        {
             return Err(InputError::invalid(
                 "env.arrival_margin_m",
                 format!(
@@ -700,7 +707,7 @@ impl Env {
             &Arrival {
                 goal: self.spec.goal,
                 radius_m: cfg.goal_radius_m,
-                margin_m: cfg.arrival_margin_m,
+                margin_m: cfg.arrival_margin(),
                 on_truth: self.arrival_on_truth,
             },
             &mut self.scratch,
@@ -814,6 +821,26 @@ pub fn first_within(
 mod tests {
     use super::*;
     use crate::realism::Preset;
+
+    #[test]
+    fn the_default_arrival_margin_leaves_a_small_goal_reachable() {
+        let cfg = EnvConfig::default();
+        assert_eq!(cfg.arrival_margin(), ARRIVAL_MARGIN_M);
+        let small = EnvConfig {
+            goal_radius_m: 0.4,
+            ..EnvConfig::default()
+        }
+        .validated()
+        .unwrap();
+        assert_eq!(small.arrival_margin(), 0.2);
+        let set = EnvConfig {
+            goal_radius_m: 0.4,
+            arrival_margin_m: Some(0.4),
+            ..EnvConfig::default()
+        };
+        let err = set.validated().unwrap_err().to_string();
+        assert!(err.contains("env.arrival_margin_m"), "{err}");
+    }
 
     #[test]
     fn config_file_is_read_and_checked() {

@@ -662,32 +662,28 @@ impl Env {
         let from = self.state.position;
         let mut next = cfg.vehicle.step(&self.state, action, cfg.dt_s);
         let delta = next.position - from;
-        let contact = self.world.sweep_sphere(
+        let end = sweep_segment(
+            &self.world,
             &from,
-            &next.position,
+            &delta,
             cfg.vehicle.radius_m,
+            (&self.spec.goal, cfg.goal_radius_m),
             &mut self.scratch,
         );
-        let contact = fence_contact(&self.world, &from, &next.position, contact);
-        let reach = first_within(&from, &delta, &self.spec.goal, cfg.goal_radius_m);
         let mut outcome = Outcome::Running;
-        match (contact, reach) {
-            (Some((tc, _)), Some(tg)) if tg < tc => {
+        match end {
+            SegmentEnd::Reached(tg) => {
                 next.position = from + delta * tg;
                 outcome = Outcome::Success;
             }
-            (Some((tc, what)), _) => {
+            SegmentEnd::Hit(tc, what) => {
                 self.last_contact = Some(what);
                 next.position = from + delta * tc;
                 next.speed = 0.0;
                 next.climb = 0.0;
                 outcome = Outcome::Collision;
             }
-            (None, Some(tg)) => {
-                next.position = from + delta * tg;
-                outcome = Outcome::Success;
-            }
-            (None, None) => {}
+            SegmentEnd::Clear => {}
         }
         self.path_length += (next.position - from).norm();
         self.state = next;
@@ -762,6 +758,41 @@ impl Env {
     /// What the last step touched, if it ended in a collision.
     pub fn last_contact(&self) -> Option<Contact> {
         self.last_contact
+    }
+}
+
+/// How a straight piece of flight from `from` by `delta` ends: whichever
+/// comes first of a contact (an obstacle, the ground, the band's fence) and
+/// coming within `goal_radius` of `goal`, as a fraction of `delta`.
+#[derive(Debug, Clone, Copy)]
+pub enum SegmentEnd {
+    /// Within the goal radius at this fraction.
+    Reached(f32),
+    /// Touched this at this fraction.
+    Hit(f32, Contact),
+    /// Neither.
+    Clear,
+}
+
+/// The segment's [`SegmentEnd`] for a vehicle of `radius` in `world`: the
+/// one test that the env's step, its realistic sub-steps and their stop
+/// after a believed arrival share.
+pub fn sweep_segment(
+    world: &World,
+    from: &Point3<f32>,
+    delta: &nalgebra::Vector3<f32>,
+    radius: f32,
+    (goal, goal_radius): (&Point3<f32>, f32),
+    scratch: &mut Scratch,
+) -> SegmentEnd {
+    let to = from + delta;
+    let hit = world.sweep_sphere(from, &to, radius, scratch);
+    let hit = fence_contact(world, from, &to, hit);
+    match (hit, first_within(from, delta, goal, goal_radius)) {
+        (Some((tc, _)), Some(tg)) if tg < tc => SegmentEnd::Reached(tg),
+        (Some((tc, what)), _) => SegmentEnd::Hit(tc, what),
+        (None, Some(tg)) => SegmentEnd::Reached(tg),
+        (None, None) => SegmentEnd::Clear,
     }
 }
 

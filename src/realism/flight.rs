@@ -16,6 +16,7 @@ use super::nav::NavNoise;
 use super::sensor::RangeNoise;
 use super::wind::Wind;
 use super::Realism;
+use crate::env::{sweep_segment, SegmentEnd};
 use crate::observation::{BodyVelocity, RangeScan};
 use crate::seed::{self, Realism as Part};
 use crate::vehicle::{Action, Command, Motion, Response, VehicleConfig, VehicleState};
@@ -168,24 +169,18 @@ impl Realistic {
             let ground = self.motion.velocity + self.wind.advance(h);
             let delta = ground * h;
             let from = position;
-            let hit = world.sweep_sphere(&from, &(from + delta), vehicle.radius_m, scratch);
-            let hit = crate::env::fence_contact(world, &from, &(from + delta), hit);
-            let reach = crate::env::first_within(&from, &delta, &believed, within);
-            match (hit, reach) {
-                (Some((tc, _)), Some(tg)) if tg < tc => {
+            let r = vehicle.radius_m;
+            match sweep_segment(world, &from, &delta, r, (&believed, within), scratch) {
+                SegmentEnd::Reached(tg) => {
                     position = from + delta * tg;
                     reached = true;
                 }
-                (Some((tc, what)), _) => {
+                SegmentEnd::Hit(tc, what) => {
                     position = from + delta * tc;
                     contact = Some(what);
                     self.motion.velocity = Vector3::zeros();
                 }
-                (None, Some(tg)) => {
-                    position = from + delta * tg;
-                    reached = true;
-                }
-                (None, None) => position = from + delta,
+                SegmentEnd::Clear => position = from + delta,
             }
             path_m += (position - from).norm();
             if reached || contact.is_some() {
@@ -252,24 +247,18 @@ impl Realistic {
             self.motion = self.response.track(&self.motion, &cmd, ENV_SUBSTEP_S);
             let delta = (self.motion.velocity + self.wind.advance(ENV_SUBSTEP_S)) * ENV_SUBSTEP_S;
             let p = b.position;
-            let hit = world.sweep_sphere(&p, &(p + delta), vehicle.radius_m, scratch);
-            let hit = crate::env::fence_contact(world, &p, &(p + delta), hit);
-            let reach = crate::env::first_within(&p, &delta, &arrival.goal, arrival.radius_m);
-            match (hit, reach) {
-                (Some((tc, _)), Some(tg)) if tg < tc => {
+            let goal = (&arrival.goal, arrival.radius_m);
+            match sweep_segment(world, &p, &delta, vehicle.radius_m, goal, scratch) {
+                SegmentEnd::Reached(tg) => {
                     b.position = p + delta * tg;
                     b.inside = true;
                 }
-                (None, Some(tg)) => {
-                    b.position = p + delta * tg;
-                    b.inside = true;
-                }
-                (Some((tc, what)), _) => {
+                SegmentEnd::Hit(tc, what) => {
                     b.position = p + delta * tc;
                     b.contact = Some(what);
                     self.motion.velocity = Vector3::zeros();
                 }
-                (None, None) => b.position = p + delta,
+                SegmentEnd::Clear => b.position = p + delta,
             }
             b.path_m += (b.position - p).norm();
             if b.inside || b.contact.is_some() {

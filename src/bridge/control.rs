@@ -46,6 +46,9 @@ impl Flight {
             };
             let t = self.tel();
             self.track(&t, &mut last_pos);
+            if let (true, Some(e)) = (control_step, t.estimator) {
+                self.log.estimator.observe(&e.value);
+            }
             match self.monitor.check(Instant::now(), &t, &self.goal) {
                 Verdict::End(o, why) => {
                     if o.may_command() {

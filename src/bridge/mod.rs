@@ -11,6 +11,7 @@
 //! sender), [`obstacles`] (OBSTACLE_DISTANCE out), [`pilot`] (telemetry → setpoint), [`flight`] (preparing a
 //! flight), [`control`] (the loop), [`mission`] (a mission's legs),
 //! [`end`] (how it ended, in the env's words), [`report`] (how it went),
+//! [`estimator`] (the autopilot's word on its position estimate),
 //! [`session`] (one open link and its tasks, for one flight or many).
 //!
 //! Tasks, as in mini-redis: receive, heartbeat, mode watcher and setpoint
@@ -24,6 +25,7 @@ pub mod connection;
 mod control;
 pub mod end;
 pub mod error;
+pub mod estimator;
 mod flight;
 pub mod mission;
 pub mod obstacles;

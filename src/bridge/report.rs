@@ -5,6 +5,7 @@ use nalgebra::Point3;
 use tokio::time::Instant;
 
 use super::end::FlightEnd;
+use super::estimator::EstimatorSummary;
 use super::mission::MissionProgress;
 use crate::link::Flavour;
 
@@ -42,6 +43,8 @@ pub struct FlightReport {
     /// How far the mission got (mission flights only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub mission: Option<MissionProgress>,
+    /// What the autopilot's estimator said of its position while in control.
+    pub estimator: EstimatorSummary,
 }
 
 /// What the flight logic records as it goes.
@@ -63,6 +66,8 @@ pub struct FlightLog {
     pub engage_lead: Option<std::time::Duration>,
     /// Mission progress, for a mission flight.
     pub mission: Option<MissionProgress>,
+    /// The estimator's reports at each control step.
+    pub estimator: EstimatorSummary,
 }
 
 impl FlightReport {
@@ -93,6 +98,7 @@ impl FlightReport {
             engage_lead_s: log.engage_lead.map(|d| d.as_secs_f32()),
             obstacle_messages_sent: 0,
             mission: log.mission,
+            estimator: log.estimator,
         }
     }
 }

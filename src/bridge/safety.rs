@@ -193,7 +193,8 @@ impl Monitor {
             Ok(p) => p,
             Err(v) => return v,
         };
-        self.mission(now, &p, goal)
+        let accuracy = t.estimator.and_then(|e| e.value.horiz_accuracy_m);
+        self.mission(now, &p, goal, accuracy)
             .unwrap_or_else(|| self.ranges(now, t))
     }
 
@@ -283,6 +284,9 @@ impl Monitor {
                 yaw.value
             ));
         }
+        if let Some(why) = t.estimator.and_then(|e| e.value.distrust()) {
+            return bad(why);
+        }
         let f = &c.geofence;
         let radius = (p.x * p.x + p.y * p.y).sqrt();
         if p.z < f.min_alt_m || p.z > f.max_alt_m || radius > f.max_radius_m {
@@ -294,14 +298,25 @@ impl Monitor {
         Ok(p)
     }
 
-    /// The mission's rules at `p`: arrival, the time limit, progress.
-    fn mission(&mut self, now: Instant, p: &Point3<f32>, goal: &Point3<f32>) -> Option<Verdict> {
+    /// The mission's rules at `p`: arrival, the time limit, progress. The
+    /// estimator's claimed horizontal `accuracy` goes into the success
+    /// message (the arrival is believed on the estimate).
+    fn mission(
+        &mut self,
+        now: Instant,
+        p: &Point3<f32>,
+        goal: &Point3<f32>,
+        accuracy: Option<f32>,
+    ) -> Option<Verdict> {
         let c = &self.cfg;
         let d = (goal - p).norm();
         if d <= c.goal_radius_m - c.arrival_margin_m {
+            let claimed = accuracy.map_or(String::new(), |a| {
+                format!(" (the estimator claims {a:.1} m horizontal accuracy)")
+            });
             return Some(Verdict::End(
                 FlightEnd::SUCCESS,
-                format!("success: {d:.1} m from the goal"),
+                format!("success: {d:.1} m from the goal{claimed}"),
             ));
         }
         let since = *self.goal_since.get_or_insert(now);
@@ -641,6 +656,37 @@ mod tests {
             m.check(Instant::now(), &t2, &GOAL),
             Verdict::Brake(Hazard::BadTelemetry(_))
         ));
+    }
+
+    /// An estimator that disowns its horizontal position brakes the
+    /// vehicle, even at the goal, until it owns it again.
+    #[tokio::test(start_paused = true)]
+    async fn a_disowned_position_brakes_even_at_the_goal() {
+        use crate::bridge::estimator::EstimatorReport;
+        use crate::link::dialect::{EstimatorStatusFlags as F, ESTIMATOR_STATUS_DATA};
+        let status = |flags| {
+            Some(Stamped {
+                value: EstimatorReport::from_estimator_status(&ESTIMATOR_STATUS_DATA {
+                    flags,
+                    pos_horiz_accuracy: 0.5,
+                    ..Default::default()
+                }),
+                at: Instant::now(),
+            })
+        };
+        let mut m = engaged();
+        let mut t = fresh(Instant::now());
+        t.kinematics.as_mut().unwrap().value.position = Point3::new(49.0, 0.0, 5.0);
+        t.estimator = status(F::ESTIMATOR_ATTITUDE | F::ESTIMATOR_VELOCITY_HORIZ);
+        match m.check(Instant::now(), &t, &GOAL) {
+            Verdict::Brake(Hazard::BadTelemetry(why)) => {
+                assert!(why.contains("disowns its horizontal position"), "{why}")
+            }
+            v => panic!("{v:?}"),
+        }
+        t.estimator = status(F::ESTIMATOR_ATTITUDE | F::ESTIMATOR_POS_HORIZ_ABS);
+        let v = m.check(Instant::now(), &t, &GOAL);
+        assert!(matches!(v, Verdict::End(FlightEnd::SUCCESS, _)), "{v:?}");
     }
 
     #[tokio::test(start_paused = true)]

@@ -133,6 +133,15 @@ pub fn check(msg: &Msg, component: u8, clocks: &mut Clocks) -> Result<(), Bad> {
             )
         }
         Msg::HOME_POSITION(h) => home(h),
+        Msg::ESTIMATOR_STATUS(e) => {
+            const M: &str = "ESTIMATOR_STATUS";
+            let accuracy = [("pos_horiz_accuracy", e.pos_horiz_accuracy)];
+            finite(M, &accuracy, MAX_POSITION_M)?;
+            if e.pos_horiz_accuracy < 0.0 {
+                return bad(M, "pos_horiz_accuracy", "negative");
+            }
+            Ok(())
+        }
         Msg::DISTANCE_SENSOR(d) => {
             distance_sensor(d)?;
             let t = u64::from(d.time_boot_ms);
@@ -278,6 +287,21 @@ mod tests {
         let e = check1(&position(2, 2.0e5), &mut c).unwrap_err();
         assert_eq!(e.why, "out of range");
         assert!(check1(&position(2, f32::NEG_INFINITY), &mut c).is_err());
+    }
+
+    #[test]
+    fn an_estimator_accuracy_that_is_not_a_length_is_rejected() {
+        let status = |a: f32| {
+            Msg::ESTIMATOR_STATUS(dialect::ESTIMATOR_STATUS_DATA {
+                pos_horiz_accuracy: a,
+                ..Default::default()
+            })
+        };
+        let mut c = Clocks::default();
+        assert!(check1(&status(0.4), &mut c).is_ok());
+        let e = check1(&status(f32::NAN), &mut c).unwrap_err();
+        assert_eq!(e.key(), "ESTIMATOR_STATUS.pos_horiz_accuracy: not finite");
+        assert_eq!(check1(&status(-1.0), &mut c).unwrap_err().why, "negative");
     }
 
     #[test]

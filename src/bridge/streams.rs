@@ -8,13 +8,16 @@ use mavlink::MessageData;
 
 use super::connection::Connection;
 use crate::link::dialect::{
-    MavCmd, MavResult, ATTITUDE_DATA, DISTANCE_SENSOR_DATA, EXTENDED_SYS_STATE_DATA,
-    GLOBAL_POSITION_INT_DATA, HOME_POSITION_DATA, LOCAL_POSITION_NED_DATA, OBSTACLE_DISTANCE_DATA,
+    MavCmd, MavResult, ATTITUDE_DATA, DISTANCE_SENSOR_DATA, EKF_STATUS_REPORT_DATA,
+    ESTIMATOR_STATUS_DATA, EXTENDED_SYS_STATE_DATA, GLOBAL_POSITION_INT_DATA, HOME_POSITION_DATA,
+    LOCAL_POSITION_NED_DATA, OBSTACLE_DISTANCE_DATA,
 };
 
 /// Message id and rate, Hz: state at the control rate, beams at the
-/// sensor's, the rest slowly.
-pub const RATES: [(u32, f32); 7] = [
+/// sensor's, the rest slowly. Both estimator reports are asked for: PX4
+/// sends ESTIMATOR_STATUS, ArduPilot EKF_STATUS_REPORT, each refuses the
+/// other's.
+pub const RATES: [(u32, f32); 9] = [
     (LOCAL_POSITION_NED_DATA::ID, 20.0),
     (ATTITUDE_DATA::ID, 20.0),
     (DISTANCE_SENSOR_DATA::ID, 10.0),
@@ -22,6 +25,8 @@ pub const RATES: [(u32, f32); 7] = [
     (GLOBAL_POSITION_INT_DATA::ID, 5.0),
     (HOME_POSITION_DATA::ID, 1.0),
     (EXTENDED_SYS_STATE_DATA::ID, 2.0),
+    (ESTIMATOR_STATUS_DATA::ID, 2.0),
+    (EKF_STATUS_REPORT_DATA::ID, 2.0),
 ];
 
 /// Asks for every stream in [`RATES`], then for HOME_POSITION at once.
@@ -56,11 +61,15 @@ mod tests {
 
     #[test]
     fn the_sitl_serves_every_stream_asked_for() {
+        use crate::link::Flavour;
         for (id, _) in RATES {
-            assert!(ids::can_send(id), "{id}");
+            let served = [Flavour::Px4, Flavour::ArduPilot].map(|f| ids::serves(id, f));
+            let estimator = [ids::ESTIMATOR_STATUS, ids::EKF_STATUS_REPORT].contains(&id);
+            let expected = if estimator { 1 } else { 2 };
+            assert_eq!(served.iter().filter(|s| **s).count(), expected, "{id}");
         }
         // The wire ids of the protocol, as the old literals had them.
         let ids: Vec<u32> = RATES.iter().map(|r| r.0).collect();
-        assert_eq!(ids, [32, 30, 132, 330, 33, 242, 245]);
+        assert_eq!(ids, [32, 30, 132, 330, 33, 242, 245, 230, 193]);
     }
 }

@@ -8,6 +8,7 @@ use nalgebra::{Point3, Vector3};
 use tokio::sync::watch;
 use tokio::time::Instant;
 
+use super::estimator::EstimatorReport;
 use super::sanity::{self, Bad, Clocks};
 use super::shutdown::Shutdown;
 use crate::link::dialect::{self, MavAutopilot, MavType};
@@ -137,6 +138,9 @@ pub struct TelemetryCache {
     pub landed_state: Option<dialect::MavLandedState>,
     /// The latest EMERGENCY STATUSTEXT from the autopilot.
     pub alarm: Option<Stamped<Alarm>>,
+    /// The estimator's word on its estimate (ESTIMATOR_STATUS or
+    /// EKF_STATUS_REPORT).
+    pub estimator: Option<Stamped<EstimatorReport>>,
     /// The 35 beams fused from the range messages.
     pub ranges: RangeFusion,
     /// Frames from the vehicle accepted.
@@ -261,6 +265,12 @@ impl TelemetryCache {
                 ]);
             }
             Msg::EXTENDED_SYS_STATE(e) => self.landed_state = Some(e.landed_state),
+            Msg::ESTIMATOR_STATUS(e) => {
+                self.estimated(EstimatorReport::from_estimator_status(e), now)
+            }
+            Msg::EKF_STATUS_REPORT(e) => {
+                self.estimated(EstimatorReport::from_ekf_status_report(e), now)
+            }
             Msg::STATUSTEXT(t) if from == vehicle => self.alarm(t, now),
             Msg::DISTANCE_SENSOR(d) => self.ranges.distance_sensor(d, now),
             Msg::OBSTACLE_DISTANCE(d) => {
@@ -273,6 +283,10 @@ impl TelemetryCache {
 }
 
 impl TelemetryCache {
+    fn estimated(&mut self, value: EstimatorReport, at: Instant) {
+        self.estimator = Some(Stamped { value, at });
+    }
+
     /// Keeps a STATUSTEXT of severity EMERGENCY (a CRITICAL one after it,
     /// such as a failsafe's, must not hide it).
     fn alarm(&mut self, t: &dialect::STATUSTEXT_DATA, now: Instant) {

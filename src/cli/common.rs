@@ -275,12 +275,25 @@ pub async fn signals() {
     }
 }
 
+/// What the estimator said, on one line, if it said anything.
+fn print_estimator(e: &navbridge::bridge::estimator::EstimatorSummary) {
+    let Some(message) = e.message else { return };
+    let metres = |a: Option<f32>| a.map_or("-".to_string(), |a| format!("{a:.2} m"));
+    println!(
+        "estimator ({message}): horizontal accuracy {} at the end, {} at worst; position disowned on {} controller steps",
+        metres(e.horiz_accuracy_m),
+        metres(e.max_horiz_accuracy_m),
+        e.disowned_steps
+    );
+}
+
 /// The one-line summary of a flight on stdout.
 pub fn print_flight(r: &FlightReport) {
     println!(
         "outcome: {} ({}); autopilot {}; {:.1} m flown in {:.1} s; {} controller steps; {} setpoints sent",
         r.outcome, r.message, r.autopilot, r.path_length_m, r.duration_s, r.controller_steps, r.setpoints_sent
     );
+    print_estimator(&r.estimator);
     if !r.rejected.is_empty() {
         let all: Vec<String> = r
             .rejected

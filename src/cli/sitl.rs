@@ -9,7 +9,7 @@ use anyhow::Result;
 
 use navbridge::error::InputError;
 use navbridge::link::AddressKind;
-use navbridge::sitl::{LinkFaults, SensorFaults, Sitl, SitlConfig};
+use navbridge::sitl::{EstimatorOutage, LinkFaults, SensorFaults, Sitl, SitlConfig};
 
 use super::common::{self, Autopilot, EnvConfigArg, RealismArg, ResponseArg, WorldArgs};
 use super::security::SigningArgs;
@@ -62,6 +62,11 @@ pub struct Args {
     /// Fault: probability that a beam's DISTANCE_SENSOR is skipped.
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     beam_dropout: f32,
+    /// Fault: FROM,FOR: the estimator disowns its horizontal position for
+    /// FOR s from FROM s after the first velocity setpoint (vehicle time),
+    /// as after a GNSS loss without optical flow (docs/deploy.md).
+    #[arg(long, value_name = "FROM,FOR", allow_hyphen_values = true)]
+    estimator_outage: Option<String>,
     #[command(flatten)]
     env_config: EnvConfigArg,
     #[command(flatten)]
@@ -103,6 +108,12 @@ fn config(a: &Args) -> Result<SitlConfig, InputError> {
     cfg.sensor_faults = SensorFaults {
         range_noise_m: a.range_noise,
         beam_dropout: a.beam_dropout,
+        estimator_outage: a
+            .estimator_outage
+            .as_deref()
+            .map(|s| common::parse_floats::<2>("--estimator-outage", s))
+            .transpose()?
+            .map(|[from_s, for_s]| EstimatorOutage { from_s, for_s }),
     };
     cfg.signing = a.signing.setup()?;
     if let Some(d) = a.duration {

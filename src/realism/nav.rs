@@ -25,6 +25,8 @@ pub struct NavNoise {
     drift: f32,
     heading_sigma: f32,
     heading_drift: f32,
+    /// Seconds since the first estimate: how long the bias has walked.
+    elapsed_s: f32,
     rng: ChaCha8Rng,
 }
 
@@ -39,6 +41,7 @@ impl NavNoise {
             drift: r.position_drift_m_per_sqrt_s,
             heading_sigma: r.heading_sigma_rad,
             heading_drift: r.heading_drift_rad_per_sqrt_s,
+            elapsed_s: 0.0,
             rng,
         }
     }
@@ -46,6 +49,15 @@ impl NavNoise {
     /// Whether the position estimate differs from the truth at all.
     pub fn is_noisy(&self) -> bool {
         self.sigma > 0.0 || self.drift > 0.0
+    }
+
+    /// The 1-σ horizontal and vertical accuracy of the estimate now, m:
+    /// what a consistent estimator reports (ESTIMATOR_STATUS's
+    /// `pos_horiz_accuracy`, the root of the two axes' variances): the
+    /// noise's variance plus the bias's, which grows with the time walked.
+    pub fn accuracy_m(&self) -> (f32, f32) {
+        let per_axis = self.sigma * self.sigma + self.drift * self.drift * self.elapsed_s;
+        ((2.0 * per_axis).sqrt(), per_axis.sqrt())
     }
 
     fn n(&mut self) -> f32 {
@@ -64,6 +76,7 @@ impl NavNoise {
         heading: f32,
         dt: f32,
     ) -> (Point3<f32>, f32) {
+        self.elapsed_s += dt.max(0.0);
         let walk = dt.max(0.0).sqrt();
         let db = self.n3() * (self.drift * walk);
         self.bias += db;
@@ -107,5 +120,35 @@ mod tests {
         }
         // 300 s at 0.1 m/√s: a bias of a few metres, not tens.
         assert!(far > 0.5 && far < 15.0, "{far}");
+        // The accuracy claimed: √(2 (0.5² + 0.1² · 300)) m across, √(0.5² + 3) m up.
+        let (h, v) = a.accuracy_m();
+        assert!((h - 6.5f32.sqrt()).abs() < 1e-3, "{h}");
+        assert!((v - 3.25f32.sqrt()).abs() < 1e-3, "{v}");
+    }
+
+    /// Across many episodes, the claimed accuracy is the spread of the
+    /// horizontal error: the estimator is consistent.
+    #[test]
+    fn the_claimed_accuracy_is_the_error_s_spread() {
+        let r = Realism::preset(Preset::Harsh);
+        let p = Point3::new(0.0, 0.0, 10.0);
+        let mut sq = 0.0f64;
+        let mut claimed = 0.0;
+        let n = 2000;
+        for episode in 0..n {
+            let mut nav = NavNoise::new(&r, crate::seed::rng(11, episode));
+            let mut e = p;
+            for _ in 0..100 {
+                e = nav.estimate(&p, 0.0, 1.0).0;
+            }
+            let d = e - p;
+            sq += f64::from(d.x * d.x + d.y * d.y);
+            claimed = nav.accuracy_m().0;
+        }
+        let spread = (sq / f64::from(n as u32)).sqrt() as f32;
+        assert!(
+            (spread / claimed - 1.0).abs() < 0.1,
+            "{spread} against {claimed}"
+        );
     }
 }

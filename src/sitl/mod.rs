@@ -60,6 +60,29 @@ pub struct SensorFaults {
     pub range_noise_m: f32,
     /// Probability that a beam's DISTANCE_SENSOR is not sent in a burst.
     pub beam_dropout: f32,
+    /// A window in which the estimator disowns its horizontal position.
+    pub estimator_outage: Option<EstimatorOutage>,
+}
+
+/// An estimator outage, as a GNSS loss on a vehicle without optical flow:
+/// ESTIMATOR_STATUS / EKF_STATUS_REPORT lose their horizontal position and
+/// velocity flags for `for_s` from `from_s` after the first velocity
+/// setpoint (vehicle seconds). The position messages go on (the estimate
+/// coasts); the SITL's autopilot does not act on it: the companion's
+/// rules are what is tested.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EstimatorOutage {
+    /// Start, s after the first velocity setpoint.
+    pub from_s: f64,
+    /// Length, s.
+    pub for_s: f64,
+}
+
+impl EstimatorOutage {
+    /// Whether the outage holds `since_s` after the first setpoint.
+    pub fn covers(&self, since_s: f64) -> bool {
+        (self.from_s..self.from_s + self.for_s).contains(&since_s)
+    }
 }
 
 /// Everything a SITL run is.
@@ -146,6 +169,19 @@ impl SitlConfig {
                 "--range-noise",
                 "must be a non-negative number of metres",
             ));
+        }
+        if let Some(o) = self.sensor_faults.estimator_outage {
+            let ok =
+                o.from_s.is_finite() && o.for_s.is_finite() && o.from_s >= 0.0 && o.for_s > 0.0;
+            if !ok {
+                return Err(InputError::invalid(
+                    "--estimator-outage",
+                    format!(
+                        "{},{}: FROM must be at least 0 s and FOR more than 0 s",
+                        o.from_s, o.for_s
+                    ),
+                ));
+            }
         }
         if self.link_faults.latency > Duration::from_secs(10) {
             return Err(InputError::invalid("--latency-ms", "more than 10 s"));
@@ -461,6 +497,8 @@ struct SensedRealism {
     /// When range messages were sent (sim s), the latest last, the last
     /// second or so: what a setpoint arriving now was decided on.
     ranges_sent: std::collections::VecDeque<f64>,
+    /// When the first velocity setpoint came (sim s).
+    first_setpoint_s: Option<f64>,
 }
 
 impl SensedRealism {
@@ -488,6 +526,7 @@ impl SensedRealism {
             last_scan_s: 0.0,
             last_nav_s: 0.0,
             ranges_sent: Default::default(),
+            first_setpoint_s: None,
         }
     }
 
@@ -547,6 +586,7 @@ impl Runner {
             mission.takeoff_alt_m,
         );
         let emitter = Emitter::new(cfg.flavour, mission.origin, cfg.home_global);
+        let streams = Streams::for_flavour(cfg.flavour);
         let params = params::Params::new(cfg.flavour, &cfg.params, cfg.params_file.clone());
         let rng = crate::seed::sitl_sensor_faults(cfg.seed);
         let mut ap = ap;
@@ -557,7 +597,7 @@ impl Runner {
             transport,
             ap,
             emitter,
-            streams: Streams::default(),
+            streams,
             now: 0.0,
             seq: 0,
             scratch: Scratch::default(),
@@ -764,6 +804,10 @@ impl Runner {
                 );
                 self.send(&msg);
             }
+            ids::ESTIMATOR_STATUS | ids::EKF_STATUS_REPORT => {
+                let msg = self.estimator_status(id);
+                self.send(&msg);
+            }
             other => {
                 // The autopilot reports its estimate, not the truth (realism).
                 let truth = (self.ap.position, self.ap.heading);
@@ -778,6 +822,24 @@ impl Runner {
                 }
             }
         }
+    }
+
+    /// The estimator's report (`id`: ESTIMATOR_STATUS or
+    /// EKF_STATUS_REPORT): the accuracy of the realism's position
+    /// estimate, the position disowned during `--estimator-outage`.
+    fn estimator_status(&self, id: u32) -> Msg {
+        let (horiz, vert) = self
+            .realism
+            .nav
+            .as_ref()
+            .map_or((0.0, 0.0), |n| n.accuracy_m());
+        let outage = self.cfg.sensor_faults.estimator_outage;
+        let disowned = match (outage, self.realism.first_setpoint_s) {
+            (Some(o), Some(t0)) => o.covers(self.now - t0),
+            _ => false,
+        };
+        let usec = (self.now * 1e6) as u64;
+        telemetry::estimator_status(id, usec, horiz, vert, !disowned)
     }
 
     fn scan(&mut self) -> [f32; NUM_BEAMS] {
@@ -830,6 +892,7 @@ impl Runner {
             {
                 if let Some(t) = telemetry::velocity_target(&sp, self.ap.heading) {
                     self.report.setpoints += 1;
+                    self.realism.first_setpoint_s.get_or_insert(self.now);
                     if !self.realism.loses_action() {
                         let round_trip = 2.0 * self.cfg.link_faults.latency.as_secs_f64();
                         let seen = self.realism.observed(self.now, round_trip);
@@ -905,7 +968,7 @@ impl Runner {
             }
             MavCmd::MAV_CMD_REQUEST_MESSAGE => {
                 let id = p[0] as u32;
-                if telemetry::ids::can_send(id) {
+                if telemetry::ids::serves(id, self.cfg.flavour) {
                     self.ack(cmd, MavResult::MAV_RESULT_ACCEPTED, from);
                     self.emit(id);
                     return;

@@ -28,9 +28,13 @@ pub mod ids {
     pub const EXTENDED_SYS_STATE: u32 = EXTENDED_SYS_STATE_DATA::ID;
     pub const HOME_POSITION: u32 = HOME_POSITION_DATA::ID;
     pub const OBSTACLE_DISTANCE: u32 = OBSTACLE_DISTANCE_DATA::ID;
+    /// PX4's estimator report.
+    pub const ESTIMATOR_STATUS: u32 = ESTIMATOR_STATUS_DATA::ID;
+    /// ArduPilot's estimator report.
+    pub const EKF_STATUS_REPORT: u32 = EKF_STATUS_REPORT_DATA::ID;
 
     /// Every message the SITL can produce on request.
-    pub const ALL: [u32; 11] = [
+    pub const ALL: [u32; 13] = [
         HEARTBEAT,
         SYS_STATUS,
         ATTITUDE,
@@ -42,33 +46,52 @@ pub mod ids {
         EXTENDED_SYS_STATE,
         HOME_POSITION,
         OBSTACLE_DISTANCE,
+        ESTIMATOR_STATUS,
+        EKF_STATUS_REPORT,
     ];
 
     /// Whether `id` is one of them.
     pub fn can_send(id: u32) -> bool {
         ALL.contains(&id)
     }
+
+    /// Whether the SITL sends `id` as `flavour`: each autopilot has its own
+    /// estimator report.
+    pub fn serves(id: u32, flavour: crate::link::Flavour) -> bool {
+        use crate::link::Flavour;
+        can_send(id)
+            && match id {
+                ESTIMATOR_STATUS => flavour == Flavour::Px4,
+                EKF_STATUS_REPORT => flavour == Flavour::ArduPilot,
+                _ => true,
+            }
+    }
 }
 
 /// Per-message intervals (simulated seconds) and when each is next due.
 #[derive(Debug, Clone)]
 pub struct Streams {
+    flavour: Flavour,
     streams: BTreeMap<u32, (f64, f64)>,
 }
 
-impl Default for Streams {
-    fn default() -> Self {
+impl Streams {
+    /// The default streams of `flavour`.
+    pub fn for_flavour(flavour: Flavour) -> Self {
         let mut s = BTreeMap::new();
         for (id, hz) in Self::DEFAULT_HZ {
-            s.insert(id, (1.0 / hz, 0.0));
+            if ids::serves(id, flavour) {
+                s.insert(id, (1.0 / hz, 0.0));
+            }
         }
-        Streams { streams: s }
+        Streams {
+            flavour,
+            streams: s,
+        }
     }
-}
 
-impl Streams {
-    /// Default rates, Hz.
-    pub const DEFAULT_HZ: [(u32, f64); 10] = [
+    /// Default rates, Hz (each flavour streams its own estimator report).
+    pub const DEFAULT_HZ: [(u32, f64); 12] = [
         (ids::HEARTBEAT, 1.0),
         (ids::SYS_STATUS, 1.0),
         (ids::EXTENDED_SYS_STATE, 2.0),
@@ -79,12 +102,17 @@ impl Streams {
         (ids::BATTERY_STATUS, 1.0),
         (ids::DISTANCE_SENSOR, 10.0),
         (ids::OBSTACLE_DISTANCE, 10.0),
+        (ids::ESTIMATOR_STATUS, 1.0),
+        (ids::EKF_STATUS_REPORT, 1.0),
     ];
 
     /// SET_MESSAGE_INTERVAL: `interval_us` -1 stops, 0 restores the default.
     /// Returns false for a message the SITL cannot stream or a bad interval.
     pub fn set_interval(&mut self, id: u32, interval_us: f32, now: f64) -> bool {
-        if !ids::can_send(id) || id == ids::AUTOPILOT_VERSION || !interval_us.is_finite() {
+        if !ids::serves(id, self.flavour)
+            || id == ids::AUTOPILOT_VERSION
+            || !interval_us.is_finite()
+        {
             return false;
         }
         if interval_us < -0.5 {
@@ -123,6 +151,43 @@ impl Streams {
         }
         out
     }
+}
+
+/// The estimator report `id` (ESTIMATOR_STATUS or EKF_STATUS_REPORT) at
+/// `usec`: 1-σ accuracies `horiz_m` and `vert_m`; `owned`: the horizontal
+/// position and velocity are valid (else only attitude and height are, as
+/// after a GNSS loss without optical flow).
+pub fn estimator_status(id: u32, usec: u64, horiz_m: f32, vert_m: f32, owned: bool) -> Msg {
+    use dialect::{EkfStatusFlags as E, EstimatorStatusFlags as S};
+    if id == ids::EKF_STATUS_REPORT {
+        let mut flags = E::EKF_ATTITUDE | E::EKF_VELOCITY_VERT | E::EKF_POS_VERT_ABS;
+        if owned {
+            flags |= E::EKF_VELOCITY_HORIZ
+                | E::EKF_POS_HORIZ_REL
+                | E::EKF_POS_HORIZ_ABS
+                | E::EKF_PRED_POS_HORIZ_REL
+                | E::EKF_PRED_POS_HORIZ_ABS;
+        }
+        return Msg::EKF_STATUS_REPORT(dialect::EKF_STATUS_REPORT_DATA {
+            flags,
+            ..Default::default()
+        });
+    }
+    let mut flags = S::ESTIMATOR_ATTITUDE | S::ESTIMATOR_VELOCITY_VERT | S::ESTIMATOR_POS_VERT_ABS;
+    if owned {
+        flags |= S::ESTIMATOR_VELOCITY_HORIZ
+            | S::ESTIMATOR_POS_HORIZ_REL
+            | S::ESTIMATOR_POS_HORIZ_ABS
+            | S::ESTIMATOR_PRED_POS_HORIZ_REL
+            | S::ESTIMATOR_PRED_POS_HORIZ_ABS;
+    }
+    Msg::ESTIMATOR_STATUS(dialect::ESTIMATOR_STATUS_DATA {
+        time_usec: usec,
+        pos_horiz_accuracy: horiz_m,
+        pos_vert_accuracy: vert_m,
+        flags,
+        ..Default::default()
+    })
 }
 
 /// Builds telemetry messages from the autopilot's state.
@@ -369,7 +434,7 @@ mod tests {
 
     #[test]
     fn streams_follow_intervals() {
-        let mut s = Streams::default();
+        let mut s = Streams::for_flavour(Flavour::Px4);
         assert!(s.set_interval(ids::ATTITUDE, 100_000.0, 0.0));
         assert!((s.interval(ids::ATTITUDE).unwrap() - 0.1).abs() < 1e-9);
         assert!(s.set_interval(ids::ATTITUDE, -1.0, 0.0));
@@ -382,5 +447,35 @@ mod tests {
             t += 0.02;
         }
         assert!((10..=11).contains(&n), "{n}");
+    }
+
+    #[test]
+    fn each_flavour_streams_its_own_estimator_report() {
+        let px4 = Streams::for_flavour(Flavour::Px4);
+        let ap = Streams::for_flavour(Flavour::ArduPilot);
+        assert!(px4.interval(ids::ESTIMATOR_STATUS).is_some());
+        assert!(px4.interval(ids::EKF_STATUS_REPORT).is_none());
+        assert!(ap.interval(ids::EKF_STATUS_REPORT).is_some());
+        assert!(ap.interval(ids::ESTIMATOR_STATUS).is_none());
+        let mut px4 = px4;
+        assert!(!px4.set_interval(ids::EKF_STATUS_REPORT, 5e5, 0.0));
+    }
+
+    #[test]
+    fn the_estimator_report_owns_the_position_unless_told_not_to() {
+        use crate::bridge::estimator::EstimatorReport;
+        let report = |id, owned| match estimator_status(id, 1, 0.4, 0.3, owned) {
+            Msg::ESTIMATOR_STATUS(d) => EstimatorReport::from_estimator_status(&d),
+            Msg::EKF_STATUS_REPORT(d) => EstimatorReport::from_ekf_status_report(&d),
+            m => panic!("{m:?}"),
+        };
+        for id in [ids::ESTIMATOR_STATUS, ids::EKF_STATUS_REPORT] {
+            assert_eq!(report(id, true).distrust(), None, "{id}");
+            assert!(report(id, false).distrust().is_some(), "{id}");
+        }
+        assert_eq!(
+            report(ids::ESTIMATOR_STATUS, true).horiz_accuracy_m,
+            Some(0.4)
+        );
     }
 }

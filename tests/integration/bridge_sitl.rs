@@ -91,6 +91,9 @@ async fn px4_mission_over_udp() {
     .await;
     assert_success(&r);
     assert_eq!(r.flight.autopilot, "px4");
+    // The ideal vehicle's estimate is exact, and its estimator says so.
+    assert_eq!(r.flight.estimator.message, Some("ESTIMATOR_STATUS"));
+    assert_eq!(r.flight.estimator.max_horiz_accuracy_m, Some(0.0));
     // The .tlog: [u64 big-endian µs][frame]..., every frame decodes.
     let bytes = std::fs::read(&tlog).unwrap();
     let mut off = 0;
@@ -132,6 +135,42 @@ async fn ardupilot_mission_over_udp() {
     .await;
     assert_success(&r);
     assert_eq!(r.flight.autopilot, "ardupilot");
+    assert_eq!(r.flight.estimator.message, Some("EKF_STATUS_REPORT"));
+    assert_eq!(r.flight.estimator.horiz_accuracy_m, None, "no metres");
+    assert_eq!(r.flight.estimator.disowned_steps, 0);
+}
+
+/// The SITL's estimator disowns its horizontal position for 4 s of the
+/// flight (`sitl --estimator-outage 5,4`): the bridge brakes, says why,
+/// resumes when the estimator owns it again, and still arrives.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_estimator_outage_brakes_the_bridge_until_it_ends() {
+    let r = mission_with(
+        Flavour::Px4,
+        4.0,
+        LinkFaults::default(),
+        |s| {
+            s.sensor_faults.estimator_outage = Some(navbridge::sitl::EstimatorOutage {
+                from_s: 5.0,
+                for_s: 4.0,
+            })
+        },
+        |_| {},
+        false,
+    )
+    .await;
+    assert_success(&r);
+    let events = r.flight.events.join("\n");
+    let braked = events.find("disowns its horizontal position");
+    let resumed = events.find("inputs back: resuming");
+    assert!(
+        matches!((braked, resumed), (Some(b), Some(r)) if b < r),
+        "{events}"
+    );
+    let e = &r.flight.estimator;
+    assert_eq!(e.message, Some("ESTIMATOR_STATUS"));
+    // 4 s at one control step a second.
+    assert!((2..=6).contains(&e.disowned_steps), "{e:?}");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

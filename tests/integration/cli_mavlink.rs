@@ -183,6 +183,12 @@ fn sitl_and_demo_refuse_bad_input() {
         &["connection address"],
     );
     expect_usage_error(&["sitl", "--loss", "1.5"], &["--loss"]);
+    for bad in ["5", "-1,4", "5,0", "5,nan", "a,b"] {
+        expect_usage_error(
+            &["sitl", "--estimator-outage", bad],
+            &["--estimator-outage"],
+        );
+    }
     expect_usage_error(&["sitl", "--speed", "0"], &["--speed"]);
     expect_usage_error(&["sitl", "--response", "springy"], &["--response"]);
     expect_usage_error(&["sitl", "--home", "47,8"], &["--home"]);

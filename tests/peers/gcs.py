@@ -36,6 +36,10 @@ try:
     deadline = time.time() + 20
     names = ["SYS_STATUS", "EXTENDED_SYS_STATE", "ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT",
              "HOME_POSITION", "BATTERY_STATUS", "DISTANCE_SENSOR", "OBSTACLE_DISTANCE"]
+    # Each flavour's own estimator report (docs/deploy.md, "The estimator's word").
+    estimator = "ESTIMATOR_STATUS" if args.autopilot == "px4" else "EKF_STATUS_REPORT"
+    names.append(estimator)
+    reports = []
     while time.time() < deadline and (len(seen) < len(names) or len(beams) < 35):
         msg = gcs.recv_match(type=names, blocking=True, timeout=0.5)
         if msg is None:
@@ -43,7 +47,13 @@ try:
         seen.add(msg.get_type())
         if msg.get_type() == "DISTANCE_SENSOR":
             beams[msg.id] = msg
+        if msg.get_type() == estimator:
+            reports.append(msg)
     check(seen == set(names), f"all telemetry streams: {sorted(seen)}")
+    horiz = m.ESTIMATOR_POS_HORIZ_REL | m.ESTIMATOR_POS_HORIZ_ABS
+    check(all(r.flags & horiz == horiz for r in reports), f"{estimator} owns the horizontal position")
+    if args.autopilot == "px4":
+        check(all(r.pos_horiz_accuracy == 0.0 for r in reports), "the ideal estimate claims 0 m")
     check(sorted(beams) == list(range(35)), "35 DISTANCE_SENSOR ids 0..34")
     b17 = beams[17]
     check(b17.orientation == m.MAV_SENSOR_ROTATION_CUSTOM and abs(b17.quaternion[0] - 1.0) < 1e-6,

@@ -72,6 +72,9 @@ pub enum Kind {
     /// flies the path with the reactive rule (`eval` only: it reads its
     /// pose from the simulator).
     Mapper,
+    /// The mapper braking through the vehicle's velocity loop: faster in
+    /// the cities, more crashes in the forests (`eval` only).
+    MapperLoop,
 }
 
 /// Which controller flies: what `--controller` and `--policy` asked for.
@@ -89,6 +92,8 @@ pub enum Choice {
     Oracle,
     /// The mapping baseline (reads its pose from the simulator: `eval` only).
     Mapper,
+    /// The mapper braking through the velocity loop (`eval` only).
+    MapperLoop,
 }
 
 /// A loaded controller that can be copied, one per worker.
@@ -122,12 +127,16 @@ impl Choice {
             (Some(Kind::Bug), None) => Ok(Choice::Bug),
             (Some(Kind::Oracle), None) => Ok(Choice::Oracle),
             (Some(Kind::Mapper), None) => Ok(Choice::Mapper),
+            (Some(Kind::MapperLoop), None) => Ok(Choice::MapperLoop),
             (Some(Kind::Policy) | None, Some(p)) => Ok(Choice::Policy(p)),
             (Some(Kind::Policy), None) => Err(InputError::invalid(
                 "--controller",
                 "`policy` needs --policy FILE",
             )),
-            (Some(k @ (Kind::Reactive | Kind::Bug | Kind::Oracle | Kind::Mapper)), Some(_)) => {
+            (
+                Some(k @ (Kind::Reactive | Kind::Bug | Kind::Oracle | Kind::Mapper | Kind::MapperLoop)),
+                Some(_),
+            ) => {
                 let name = clap::ValueEnum::to_possible_value(&k).map(|v| v.get_name().to_owned());
                 Err(InputError::invalid(
                     "--policy",
@@ -148,6 +157,9 @@ impl Choice {
                 return Ok(Flier::Oracle(Box::new(f)));
             }
             Choice::Mapper => return Ok(Flier::Mapper(Box::new(Mapper::for_env(env)))),
+            Choice::MapperLoop => {
+                return Ok(Flier::Mapper(Box::new(Mapper::braking_through_loop(env))))
+            }
             Choice::Policy(p) => (p.as_path(), Policy::load(p)?),
             Choice::Bundled => (Path::new(BUNDLED_POLICY), Policy::bundled()?),
         };
@@ -163,8 +175,8 @@ impl Choice {
     pub fn check_flies_blind(&self) -> Result<(), InputError> {
         let why = match self {
             Choice::Oracle => "`oracle` plans on the simulator's map, so it flies only in `eval`",
-            Choice::Mapper => {
-                "`mapper` reads its pose from the simulator's true state, so it flies only in `eval`"
+            Choice::Mapper | Choice::MapperLoop => {
+                "`mapper` and `mapper-loop` read their pose from the simulator's true state, so they fly only in `eval`"
             }
             _ => return Ok(()),
         };
@@ -199,7 +211,7 @@ impl Flier {
             Flier::Reactive(_) => ("reactive".to_string(), "reactive".to_string()),
             Flier::Bug(_) => ("bug".to_string(), "bug".to_string()),
             Flier::Oracle(_) => ("oracle".to_string(), "oracle".to_string()),
-            Flier::Mapper(_) => ("mapper".to_string(), "mapper".to_string()),
+            Flier::Mapper(m) => (m.name(), m.name()),
         }
     }
 

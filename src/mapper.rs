@@ -16,7 +16,7 @@
 
 use std::sync::Arc;
 
-use nalgebra::Point3;
+use nalgebra::{Point3, Vector3};
 use pathfinding::directed::astar::astar;
 
 use crate::controller::Controller;
@@ -25,6 +25,7 @@ use crate::observation::{Normalisation, Observation};
 use crate::oracle::Band;
 use crate::reactive::Reactive;
 use crate::sensing::{beam_index, SensorConfig, AZIMUTHS_DEG, ELEVATIONS_DEG};
+use crate::vehicle::response::{Command, Motion, Response};
 use crate::vehicle::{wrap_angle, Action, VehicleState};
 use crate::world::World;
 
@@ -176,6 +177,108 @@ pub struct Mapper {
     state: Option<VehicleState>,
     path: Vec<Cell>,
     since_plan: u32,
+    /// Braking through the velocity loop ([`Mapper::braking_through_loop`]);
+    /// `None`: the reactive rule's speed.
+    stops: Option<Stops>,
+}
+
+/// Stopping distances through a lagging velocity loop: the mapper's speed
+/// rule in [`Mapper::braking_through_loop`]. The reactive rule's own
+/// formula assumes eq. 7's one-step response and its own believed speed,
+/// which under a lag is slower than it thinks (docs/results.md, "The
+/// reactive rule's believed speed under lag"); this one reads the true
+/// speed and simulates the brake through the env's response model.
+#[derive(Debug, Clone)]
+struct Stops {
+    /// Stopping distance from speed `k * STOPS_STEP_MPS`, m.
+    distance_m: Vec<f32>,
+    /// Keep at least this much range when stopped, m.
+    margin_m: f32,
+    /// One full throttle step, m/s per control step.
+    step_mps: f32,
+    max_speed_mps: f32,
+}
+
+/// The stop margin of [`Mapper::braking_through_loop`], m: the best of
+/// 2, 3 and 4 m on the tuning seeds (docs/results.md, "The mapper braking
+/// through the loop").
+pub const LOOP_STOP_MARGIN_M: f32 = 3.0;
+
+/// The speed resolution of [`Stops`], m/s.
+const STOPS_STEP_MPS: f32 = 0.05;
+
+impl Stops {
+    /// The table for `env`'s response, latency and limits; `None` under
+    /// the ideal response (eq. 7: the reactive rule's formula is exact).
+    fn for_env(env: &EnvConfig, margin_m: f32) -> Option<Self> {
+        let realism = env.realism();
+        let response = realism.response();
+        if response.is_ideal() {
+            return None;
+        }
+        let latency_s = realism.latency_ms / 1000.0;
+        let step_mps = env.vehicle.max_accel_mps2 * env.dt_s;
+        let n = (env.vehicle.max_speed_mps / STOPS_STEP_MPS).ceil() as usize + 1;
+        let distance_m = (0..n)
+            .map(|k| brake_distance(&response, k as f32 * STOPS_STEP_MPS, step_mps, env.dt_s, latency_s))
+            .collect();
+        Some(Stops {
+            distance_m,
+            margin_m,
+            step_mps,
+            max_speed_mps: env.vehicle.max_speed_mps,
+        })
+    }
+
+    /// The fastest speed that stops within `room` m.
+    fn stopping_speed(&self, room: f32) -> f32 {
+        let k = self.distance_m.iter().take_while(|&&d| d <= room).count();
+        k.saturating_sub(1) as f32 * STOPS_STEP_MPS
+    }
+
+    /// The throttle from true speed `v` towards the fastest speed that
+    /// stops short of `clearance`, slower while turning by `steer_to` rad.
+    fn throttle(&self, v: f32, clearance: f32, steer_to: f32) -> f32 {
+        let room = (clearance - self.margin_m).max(0.0);
+        let turning = 1.0 - 0.6 * (steer_to.abs() / std::f32::consts::FRAC_PI_2).min(1.0);
+        let target = (self.stopping_speed(room) * turning).min(self.max_speed_mps);
+        ((target - v) / self.step_mps).clamp(-1.0, 1.0)
+    }
+}
+
+/// How far a vehicle at `v0` m/s goes when every control step (`dt_s`)
+/// commands one full throttle step (`step_mps`) less than its speed,
+/// through `response` after `latency_s`, sub-stepped as the env flies it.
+fn brake_distance(response: &Response, v0: f32, step_mps: f32, dt_s: f32, latency_s: f32) -> f32 {
+    let h = crate::realism::flight::ENV_SUBSTEP_S;
+    let per_step = (dt_s / h).round().max(1.0) as usize;
+    let mut m = Motion {
+        velocity: Vector3::new(v0, 0.0, 0.0),
+        heading: 0.0,
+        yaw_rate: 0.0,
+    };
+    // Each control step sends one throttle step less than the speed; a
+    // command takes effect `latency_s` after it is sent.
+    let (mut d, mut current, mut previous) = (0.0, v0, v0);
+    for k in 0..30 * per_step {
+        if k % per_step == 0 {
+            previous = current;
+            current = (m.velocity.x - step_mps).max(0.0);
+        }
+        let into = (k % per_step) as f32 * h;
+        let flying = if into < latency_s { previous } else { current };
+        let cmd = Command {
+            velocity: Vector3::new(flying, 0.0, 0.0),
+            yaw: Some(0.0),
+            yaw_rate: 0.0,
+        };
+        m = response.track(&m, &cmd, h);
+        d += m.velocity.x * h;
+        if current == 0.0 && m.velocity.x < 0.02 {
+            break;
+        }
+    }
+    d
 }
 
 impl Mapper {
@@ -190,6 +293,21 @@ impl Mapper {
             state: None,
             path: Vec::new(),
             since_plan: REPLAN_STEPS,
+            stops: None,
+        }
+    }
+
+    /// A mapper that reads its true speed and brakes through `env`'s
+    /// velocity loop (lag and latency), keeping [`LOOP_STOP_MARGIN_M`]
+    /// when stopped: it flies as fast as the loop lets it stop, where the
+    /// default one flies the reactive rule's believed speed, which is
+    /// slower under a lag. It solves more of the city worlds and crashes
+    /// more in the forests (docs/results.md, "The mapper braking through
+    /// the loop"). Under the ideal response it is the default mapper.
+    pub fn braking_through_loop(env: &EnvConfig) -> Self {
+        Mapper {
+            stops: Stops::for_env(env, LOOP_STOP_MARGIN_M),
+            ..Mapper::for_env(env)
         }
     }
 
@@ -278,6 +396,10 @@ impl Mapper {
             (steer_to, ahead) = (bearing, aimed);
         }
         let mut a = self.reactive.drive(&steered, &clear, steer_to, ahead);
+        if let Some(stops) = &self.stops {
+            let clearance = ahead.min(clear[3]).min(clear[2].max(clear[4]));
+            a[1] = stops.throttle(s.speed, clearance, steer_to);
+        }
         let r = |i| self.normalisation.range_m(obs, i);
         let facing = r(beam_index(3, 1)).min(r(beam_index(3, 3))) < 2.0 * LAYER_M;
         let (below, above) = (r(beam_index(3, 0)), r(beam_index(3, 4)));
@@ -409,7 +531,7 @@ impl Controller for Mapper {
     }
 
     fn name(&self) -> String {
-        "mapper".into()
+        if self.stops.is_some() { "mapper-loop" } else { "mapper" }.into()
     }
 }
 

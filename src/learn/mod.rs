@@ -218,6 +218,13 @@ pub struct Demos {
     /// the actor sees); none: no labels.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub label_by: Option<Demonstrator>,
+    /// Who labels the actor's flights in the named scenarios (`"ENV-III"
+    /// = "mapper-loop"`), in place of `label_by`: a teacher per world,
+    /// where one labeller is best in the forests and another in the
+    /// cities. The labels are training-time only; the actor never sees
+    /// which world it is in.
+    #[serde(skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub label_by_scenario: std::collections::BTreeMap<String, Demonstrator>,
     /// The policy file that flies or labels where `by` or `label_by` is
     /// `"policy"` (its card's lineage goes into the run's as `teacher`).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -239,7 +246,13 @@ pub enum Demonstrator {
     Mapper,
     /// A trained policy (`demos.policy`): a function of what it sees.
     Policy,
+    /// The mapper braking through the velocity loop
+    /// (`Mapper::braking_through_loop`): faster in the cities, more
+    /// crashes in the forests.
+    #[serde(rename = "mapper-loop")]
+    MapperLoop,
 }
+
 
 impl Demonstrator {
     fn is_oracle(&self) -> bool {
@@ -253,6 +266,7 @@ impl Demonstrator {
             Demonstrator::Reactive => "reactive",
             Demonstrator::Mapper => "mapper",
             Demonstrator::Policy => "policy",
+            Demonstrator::MapperLoop => "mapper-loop",
         }
     }
 }
@@ -274,7 +288,37 @@ impl Demos {
     /// Whether a policy file flies or labels.
     pub fn uses_policy(&self) -> bool {
         (self.every > 0 && self.by == Demonstrator::Policy)
-            || self.label_by == Some(Demonstrator::Policy)
+            || self.labellers().any(|l| l == Demonstrator::Policy)
+    }
+
+    /// Every labeller named, `label_by` and those per scenario.
+    fn labellers(&self) -> impl Iterator<Item = Demonstrator> + '_ {
+        self.label_by
+            .into_iter()
+            .chain(self.label_by_scenario.values().copied())
+    }
+
+    /// Who labels the actor's flights in scenario `name`.
+    pub fn labeller_in(&self, name: &str) -> Option<Demonstrator> {
+        self.label_by_scenario
+            .get(name)
+            .copied()
+            .or(self.label_by)
+    }
+
+    /// Refuses a per-scenario labeller for a scenario the run does not fly.
+    pub fn check_scenarios(&self, names: &[&str]) -> Result<(), InputError> {
+        match self
+            .label_by_scenario
+            .keys()
+            .find(|k| !names.contains(&k.as_str()))
+        {
+            Some(k) => Err(InputError::invalid(
+                "demos.label_by_scenario",
+                format!("{k:?} is not one of the run's scenarios ({})", names.join(", ")),
+            )),
+            None => Ok(()),
+        }
     }
 
     fn validated(&self) -> Result<(), InputError> {
@@ -296,7 +340,7 @@ impl Demos {
             }
             _ => {}
         }
-        if self.label_by == Some(Demonstrator::Oracle) {
+        if self.labellers().any(|l| l == Demonstrator::Oracle) {
             return Err(InputError::invalid(
                 "demos.label_by",
                 "the oracle cannot label: its actions rest on the whole map, and its \

@@ -65,6 +65,8 @@ pub fn train(
     std::fs::create_dir_all(out).map_err(werr(out))?;
     let net = cfg.net()?;
     let scenarios: Vec<Scenario> = cfg.worlds()?;
+    let names: Vec<&str> = scenarios.iter().map(|s| s.name.as_str()).collect();
+    cfg.demos.check_scenarios(&names)?;
     let (mut learner, mut c) = Learner::prepare(&cfg, &net, &scenarios, out, resume)?;
     let teacher = load_teacher(&cfg, &mut c)?;
     let pool = rayon::ThreadPoolBuilder::new()

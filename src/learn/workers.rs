@@ -114,7 +114,8 @@ impl Slot {
             .as_ref()
             .is_some_and(|d| d.flies_on_true_pose());
         self.env.judge_arrival_on_truth(on_truth);
-        self.labeller = match demos.label_by {
+        let scenario = &self.env.scenarios()[self.env.spec().scenario].name;
+        self.labeller = match demos.labeller_in(scenario) {
             Some(by) if !flies => Some(self.demonstrator_for(by, demos, teacher)),
             _ => None,
         };
@@ -146,6 +147,7 @@ impl Slot {
             Demonstrator::Oracle => Box::new(Follower::for_env(&cfg, demos.oracle())),
             Demonstrator::Reactive => Box::new(Reactive::for_env(&cfg)),
             Demonstrator::Mapper => Box::new(Mapper::for_env(&cfg)),
+            Demonstrator::MapperLoop => Box::new(Mapper::braking_through_loop(&cfg)),
             Demonstrator::Policy => Box::new(
                 teacher
                     .expect("Workers::start refuses a policy demonstrator without its policy")

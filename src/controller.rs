@@ -134,7 +134,13 @@ impl Choice {
                 "`policy` needs --policy FILE",
             )),
             (
-                Some(k @ (Kind::Reactive | Kind::Bug | Kind::Oracle | Kind::Mapper | Kind::MapperLoop)),
+                Some(
+                    k @ (Kind::Reactive
+                    | Kind::Bug
+                    | Kind::Oracle
+                    | Kind::Mapper
+                    | Kind::MapperLoop),
+                ),
                 Some(_),
             ) => {
                 let name = clap::ValueEnum::to_possible_value(&k).map(|v| v.get_name().to_owned());

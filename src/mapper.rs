@@ -199,17 +199,22 @@ struct Stops {
     max_speed_mps: f32,
 }
 
-/// The stop margin of [`Mapper::braking_through_loop`], m: the best of
-/// 2, 3 and 4 m on the tuning seeds (docs/results.md, "The mapper braking
-/// through the loop").
-pub const LOOP_STOP_MARGIN_M: f32 = 3.0;
+/// The range [`Mapper::braking_through_loop`] keeps when stopped, m.
+pub const LOOP_STOP_MARGIN_M: f32 = 1.0;
+/// Travel at the current speed that [`Mapper::braking_through_loop`]
+/// adds to each stopping distance, s: an allowance for stems seen late
+/// between the beams and for the 1 s control step. With the margin, the
+/// best of 0-4 s and 0.5-3 m on the tuning seeds (docs/results.md, "The
+/// mapper braking through the loop").
+pub const LOOP_REACTION_S: f32 = 3.0;
 
 /// The speed resolution of [`Stops`], m/s.
 const STOPS_STEP_MPS: f32 = 0.05;
 
 impl Stops {
-    /// The table for `env`'s response, latency and limits; `None` under
-    /// the ideal response (eq. 7: the reactive rule's formula is exact).
+    /// The table for `env`'s response, latency and limits, each distance
+    /// with [`LOOP_REACTION_S`] of travel added; `None` under the ideal
+    /// response (eq. 7: the reactive rule's formula is exact).
     fn for_env(env: &EnvConfig, margin_m: f32) -> Option<Self> {
         let realism = env.realism();
         let response = realism.response();
@@ -220,7 +225,10 @@ impl Stops {
         let step_mps = env.vehicle.max_accel_mps2 * env.dt_s;
         let n = (env.vehicle.max_speed_mps / STOPS_STEP_MPS).ceil() as usize + 1;
         let distance_m = (0..n)
-            .map(|k| brake_distance(&response, k as f32 * STOPS_STEP_MPS, step_mps, env.dt_s, latency_s))
+            .map(|k| {
+                let v = k as f32 * STOPS_STEP_MPS;
+                brake_distance(&response, v, step_mps, env.dt_s, latency_s) + v * LOOP_REACTION_S
+            })
             .collect();
         Some(Stops {
             distance_m,
@@ -531,7 +539,12 @@ impl Controller for Mapper {
     }
 
     fn name(&self) -> String {
-        if self.stops.is_some() { "mapper-loop" } else { "mapper" }.into()
+        if self.stops.is_some() {
+            "mapper-loop"
+        } else {
+            "mapper"
+        }
+        .into()
     }
 }
 

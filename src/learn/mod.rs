@@ -253,7 +253,6 @@ pub enum Demonstrator {
     MapperLoop,
 }
 
-
 impl Demonstrator {
     fn is_oracle(&self) -> bool {
         *self == Demonstrator::Oracle
@@ -300,10 +299,7 @@ impl Demos {
 
     /// Who labels the actor's flights in scenario `name`.
     pub fn labeller_in(&self, name: &str) -> Option<Demonstrator> {
-        self.label_by_scenario
-            .get(name)
-            .copied()
-            .or(self.label_by)
+        self.label_by_scenario.get(name).copied().or(self.label_by)
     }
 
     /// Refuses a per-scenario labeller for a scenario the run does not fly.
@@ -315,7 +311,10 @@ impl Demos {
         {
             Some(k) => Err(InputError::invalid(
                 "demos.label_by_scenario",
-                format!("{k:?} is not one of the run's scenarios ({})", names.join(", ")),
+                format!(
+                    "{k:?} is not one of the run's scenarios ({})",
+                    names.join(", ")
+                ),
             )),
             None => Ok(()),
         }

@@ -580,6 +580,58 @@ mod tests {
         escapes_the_u_trap_under_px4_like(|cfg| Box::new(Mapper::for_env(cfg)));
     }
 
+    /// The loop-braking mapper escapes the trap under px4-like too.
+    #[test]
+    fn the_loop_braking_mapper_escapes_the_u_trap_under_px4_like() {
+        escapes_the_u_trap_under_px4_like(|cfg| Box::new(Mapper::braking_through_loop(cfg)));
+    }
+
+    fn px4_like() -> EnvConfig {
+        use crate::realism::{Preset, Realism, RealismSpec};
+        EnvConfig {
+            realism: RealismSpec::pinned(&Realism::preset(Preset::Px4Like)),
+            ..EnvConfig::default()
+        }
+    }
+
+    /// Under the lag a faster vehicle needs more room, every distance
+    /// includes the reaction allowance, and the speed rule inverts the
+    /// table; under the ideal response it is the default mapper.
+    #[test]
+    fn stopping_distances_grow_with_speed_and_the_rule_inverts_them() {
+        let env = px4_like();
+        let stops = Stops::for_env(&env, LOOP_STOP_MARGIN_M).unwrap();
+        let d = &stops.distance_m;
+        assert!(d.windows(2).all(|w| w[0] <= w[1]), "{d:?}");
+        let at = |v: f32| d[(v / STOPS_STEP_MPS).round() as usize];
+        // Through a 0.5 s loop from 3 m/s: about 4.9 m, plus 3 s at 3 m/s.
+        assert!(
+            (at(3.0) - (4.9 + 3.0 * LOOP_REACTION_S)).abs() < 0.2,
+            "{}",
+            at(3.0)
+        );
+        assert!(at(3.0) > 3.0 * LOOP_REACTION_S && at(1.0) < at(2.0));
+        for room in [0.0, 2.0, 5.0, 9.0, 30.0] {
+            let v = stops.stopping_speed(room);
+            assert!(at(v) <= room || v == 0.0, "{room} m: {v} m/s");
+        }
+        assert_eq!(stops.stopping_speed(100.0), 3.0);
+        let ideal = Mapper::braking_through_loop(&EnvConfig::default());
+        assert!(ideal.stops.is_none());
+        assert_eq!(ideal.name(), "mapper");
+        assert_eq!(Mapper::braking_through_loop(&env).name(), "mapper-loop");
+    }
+
+    /// With room ahead it asks for full throttle from rest; with a wall
+    /// inside its stopping distance it brakes.
+    #[test]
+    fn the_loop_rule_hurries_in_the_open_and_brakes_near_a_wall() {
+        let stops = Stops::for_env(&px4_like(), LOOP_STOP_MARGIN_M).unwrap();
+        assert_eq!(stops.throttle(0.0, 100.0, 0.0), 1.0);
+        assert_eq!(stops.throttle(3.0, 3.0, 0.0), -1.0);
+        assert!(stops.throttle(2.0, 100.0, 1.5) < stops.throttle(2.0, 100.0, 0.0));
+    }
+
     #[test]
     fn hits_mark_cells_and_misses_clear_them() {
         let mut m = SensedMap::new([0.0, 0.0], [20.0, 20.0]);

@@ -271,8 +271,9 @@ impl Demonstrator {
 }
 
 impl Demos {
+    /// Neither demonstrations nor labels: nothing for the card to record.
     fn is_off(&self) -> bool {
-        self.every == 0
+        self.every == 0 && self.labellers().next().is_none()
     }
 
     /// How the demonstrating oracle plans.
@@ -809,5 +810,38 @@ mod tests {
         assert!(e.to_string().contains("unknown variant `pilot`"), "{e}");
         let e = toml::from_str::<TrainConfig>("[demos]\nevry = 3\n").unwrap_err();
         assert!(e.to_string().contains("evry"), "{e}");
+    }
+
+    #[test]
+    fn a_labeller_per_scenario_replaces_label_by_there_and_is_checked() {
+        let text = "[demos]\nlabel_by = \"reactive\"\n[demos.label_by_scenario]\n\"ENV-III\" = \"mapper-loop\"\n";
+        let cfg: TrainConfig = toml::from_str(text).unwrap();
+        let d = &cfg.demos;
+        assert_eq!(d.labeller_in("ENV-III"), Some(Demonstrator::MapperLoop));
+        assert_eq!(d.labeller_in("ENV-I"), Some(Demonstrator::Reactive));
+        assert!(!d.uses_policy());
+        d.check_scenarios(&["ENV-I", "ENV-III"]).unwrap();
+        let e = d.check_scenarios(&["ENV-I", "ENV-II"]).unwrap_err();
+        let e = e.to_string();
+        assert!(
+            e.contains("demos.label_by_scenario") && e.contains("ENV-III"),
+            "{e}"
+        );
+        cfg.clone().validated().unwrap();
+        // The oracle cannot label here either, and a policy here needs its file.
+        let oracle = text.replace("mapper-loop", "oracle");
+        let e = toml::from_str::<TrainConfig>(&oracle)
+            .unwrap()
+            .validated()
+            .unwrap_err();
+        assert!(e.to_string().contains("demos.label_by"), "{e}");
+        let policy = text.replace("mapper-loop", "policy");
+        let e = toml::from_str::<TrainConfig>(&policy)
+            .unwrap()
+            .validated()
+            .unwrap_err();
+        assert!(e.to_string().contains("demos.policy"), "{e}");
+        let e = toml::from_str::<TrainConfig>(&text.replace("mapper-loop", "bird")).unwrap_err();
+        assert!(e.to_string().contains("bird"), "{e}");
     }
 }

@@ -389,3 +389,36 @@ fn same_seed_same_curve_and_a_killed_run_resumes() {
     let o = train(&tmp.path().join("none"), &cfg, 5, &["--resume"]);
     assert_eq!(o.status.code(), Some(2));
 }
+
+/// A labeller per scenario trains where the scenario is the run's, and a
+/// scenario the run does not fly is refused before anything is written
+/// but the run directory.
+#[test]
+fn a_labeller_per_scenario_is_checked_against_the_run_s_worlds() {
+    let tmp = tempfile::tempdir().unwrap();
+    let with = |scenario: &str| {
+        format!("{EASY}\n[demos]\nlabel_by = \"reactive\"\n[demos.label_by_scenario]\n\"{scenario}\" = \"mapper-loop\"\n")
+    };
+    let bad = write(tmp.path(), "bad.toml", &with("ENV-V"));
+    let out = train(&tmp.path().join("bad"), &bad, 2, &[]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("demos.label_by_scenario") && err.contains("ENV-V"),
+        "{err}"
+    );
+    assert!(!tmp.path().join("bad/metrics.csv").exists());
+    let good = write(tmp.path(), "good.toml", &with("ENV-I"));
+    let out = train(&tmp.path().join("good"), &good, 2, &[]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let card = json(&tmp.path().join("good/frsvg0.json"));
+    let demos = &card["training"]["config"]["demos"];
+    assert_eq!(
+        demos["label_by_scenario"]["ENV-I"], "mapper-loop",
+        "{demos}"
+    );
+}

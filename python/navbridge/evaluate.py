@@ -19,11 +19,14 @@ ControllerLike = Any
 def controller_spec(controller: ControllerLike) -> dict[str, Any] | None:
     """The Rust controller a value names, as the core's JSON spec, or None
     for a Python callable: None or "bundled" (the bundled FRSVG(0)),
-    "reactive", "bug", "mapper", a :class:`navbridge.Policy`, or a policy file path."""
+    "reactive", "bug", "mapper", "mapper-loop", a :class:`navbridge.Policy`, or a
+    policy file path."""
     if controller is None or controller == "bundled":
         return {"kind": "bundled"}
     if controller in ("reactive", "bug", "mapper"):
         return {"kind": controller}
+    if controller == "mapper-loop":
+        return {"kind": "mapper_loop"}
     if isinstance(controller, Policy):
         if controller.is_bundled:
             return {"kind": "bundled"}
@@ -33,7 +36,7 @@ def controller_spec(controller: ControllerLike) -> dict[str, Any] | None:
     if callable(controller) or callable(getattr(controller, "act", None)):
         return None
     raise TypeError(
-        f"invalid controller: {controller!r}: expected None, 'bundled', 'reactive', 'bug', 'mapper', "
+        f"invalid controller: {controller!r}: expected None, 'bundled', 'reactive', 'bug', 'mapper', 'mapper-loop', "
         "a navbridge.Policy, a policy file, or a callable obs -> action"
     )
 
@@ -97,7 +100,8 @@ def evaluate(
     returns the same report as ``navbridge eval --json`` (as a dict).
 
     ``controller``: None / "bundled" (the bundled FRSVG(0)), "reactive", "bug",
-    "mapper" (plans on a map of its own readings, docs/oracle.md), a
+    "mapper" (plans on a map of its own readings, docs/oracle.md),
+    "mapper-loop" (the mapper braking through the vehicle's velocity loop), a
     :class:`navbridge.Policy` or a policy file (these run in Rust on all
     cores, or ``threads``), or any Python object that maps a float32
     observation of the config's layout (38 floats; 41 or 42 with

@@ -27,6 +27,7 @@ enum ControllerSpec {
     Reactive,
     Bug,
     Mapper,
+    MapperLoop,
     Bundled,
     Policy { path: PathBuf },
 }
@@ -53,6 +54,7 @@ impl Plan {
             ControllerSpec::Reactive => Choice::Reactive,
             ControllerSpec::Bug => Choice::Bug,
             ControllerSpec::Mapper => Choice::Mapper,
+            ControllerSpec::MapperLoop => Choice::MapperLoop,
             ControllerSpec::Bundled => Choice::Bundled,
             ControllerSpec::Policy { path } => Choice::Policy(path),
         };

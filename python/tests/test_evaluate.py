@@ -15,6 +15,12 @@ def test_evaluate_equals_the_cli_json(cli_eval, root) -> None:
     assert navbridge.evaluate("reactive", **kw) == cli_eval("--controller", "reactive", *args)
     assert navbridge.evaluate("bug", **kw) == cli_eval("--controller", "bug", *args)
     assert navbridge.evaluate("mapper", **kw) == cli_eval("--controller", "mapper", *args)
+    # Under a lag, where it is not the plain mapper.
+    lag = ("--realism", "px4-like")
+    looped = navbridge.evaluate("mapper-loop", realism="px4-like", **kw)
+    assert looped == cli_eval("--controller", "mapper-loop", *args, *lag)
+    assert looped["policy"] == "mapper-loop"
+    assert looped != navbridge.evaluate("mapper", realism="px4-like", **kw)
     assert navbridge.evaluate(None, **kw) == cli_eval(*args)
     policy = str(root / "policies" / "frsvg0.safetensors")
     cli = cli_eval("--policy", policy, *args)

@@ -810,6 +810,10 @@ fn the_oracle_flies_in_eval_only_and_unsolvable_scenarios_exit_2() {
         &["--controller", "mapper", "true state"],
     );
     expect_usage_error(
+        &["demo", "--controller", "mapper-loop"],
+        &["--controller", "mapper-loop", "true state"],
+    );
+    expect_usage_error(
         &[
             "fly",
             "--controller",

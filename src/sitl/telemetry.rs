@@ -158,21 +158,7 @@ impl Streams {
 /// position and velocity are valid (else only attitude and height are, as
 /// after a GNSS loss without optical flow).
 pub fn estimator_status(id: u32, usec: u64, horiz_m: f32, vert_m: f32, owned: bool) -> Msg {
-    use dialect::{EkfStatusFlags as E, EstimatorStatusFlags as S};
-    if id == ids::EKF_STATUS_REPORT {
-        let mut flags = E::EKF_ATTITUDE | E::EKF_VELOCITY_VERT | E::EKF_POS_VERT_ABS;
-        if owned {
-            flags |= E::EKF_VELOCITY_HORIZ
-                | E::EKF_POS_HORIZ_REL
-                | E::EKF_POS_HORIZ_ABS
-                | E::EKF_PRED_POS_HORIZ_REL
-                | E::EKF_PRED_POS_HORIZ_ABS;
-        }
-        return Msg::EKF_STATUS_REPORT(dialect::EKF_STATUS_REPORT_DATA {
-            flags,
-            ..Default::default()
-        });
-    }
+    use dialect::EstimatorStatusFlags as S;
     let mut flags = S::ESTIMATOR_ATTITUDE | S::ESTIMATOR_VELOCITY_VERT | S::ESTIMATOR_POS_VERT_ABS;
     if owned {
         flags |= S::ESTIMATOR_VELOCITY_HORIZ
@@ -180,6 +166,13 @@ pub fn estimator_status(id: u32, usec: u64, horiz_m: f32, vert_m: f32, owned: bo
             | S::ESTIMATOR_POS_HORIZ_ABS
             | S::ESTIMATOR_PRED_POS_HORIZ_REL
             | S::ESTIMATOR_PRED_POS_HORIZ_ABS;
+    }
+    if id == ids::EKF_STATUS_REPORT {
+        // ArduPilot's EKF_STATUS_FLAGS share these bits' layout.
+        return Msg::EKF_STATUS_REPORT(dialect::EKF_STATUS_REPORT_DATA {
+            flags: dialect::EkfStatusFlags::from_bits_truncate(flags.bits()),
+            ..Default::default()
+        });
     }
     Msg::ESTIMATOR_STATUS(dialect::ESTIMATOR_STATUS_DATA {
         time_usec: usec,

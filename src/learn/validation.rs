@@ -126,11 +126,17 @@ impl CandidateRow {
 
 impl Candidate {
     /// Better than `other` by the selection rule: higher mean success,
-    /// then fewer collisions, then (a tie) the later candidate.
+    /// then fewer collisions, then (a tie) the later candidate. The rates
+    /// are compared to 1e-9: a mean of per-world rates carries round-off
+    /// (0.11 against 0.11000000000000001 for the same 11 collisions in
+    /// 100), which must not break a tie.
     fn beats(&self, other: &Candidate) -> bool {
-        let (a, b) = (&self.average.summary, &other.average.summary);
-        (a.success_rate, -a.collision_rate, self.episode)
-            > (b.success_rate, -b.collision_rate, other.episode)
+        let key = |c: &Candidate| {
+            let a = &c.average.summary;
+            let nano = |r: f64| (r * 1e9).round() as i64;
+            (nano(a.success_rate), -nano(a.collision_rate), c.episode)
+        };
+        key(self) > key(other)
     }
 
     fn score(&self) -> CandidateScore {
@@ -503,5 +509,15 @@ mod tests {
         assert!(!candidate(20, 0.9, 0.08).beats(&a));
         assert!(candidate(20, 0.9, 0.05).beats(&a));
         assert!(!a.beats(&candidate(20, 0.9, 0.05)));
+        // The same 11 collisions in 100, as two means of four rates give
+        // them (results/mloop2-s7/: episode 400 kept over 800 by it).
+        let mean = |r: [f64; 4]| r.iter().sum::<f64>() / 4.0;
+        let early = candidate(400, 0.68, mean([0.04, 0.28, 0.08, 0.04]));
+        let late = candidate(800, 0.68, mean([0.08, 0.2, 0.16, 0.0]));
+        assert_ne!(
+            early.average.summary.collision_rate,
+            late.average.summary.collision_rate
+        );
+        assert!(late.beats(&early), "a tie goes to the later candidate");
     }
 }

@@ -337,6 +337,10 @@ pub struct Report {
     /// `eval --memory-steps`); absent: the whole episode.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub memory_steps: Option<usize>,
+    /// Whether the speed governor capped the controller's speed
+    /// (`--governor`, [`crate::governor`]); absent: it did not.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub governed: bool,
 }
 
 /// Short row name: "I" for ENV-I, else the scenario's name.
@@ -597,6 +601,7 @@ pub fn summarize(cfg: &EvalConfig, policy: &str, algo: &str, records: &[EpisodeR
         average,
         lineage: None,
         memory_steps: None,
+        governed: false,
         realism: Some(cfg.env.realism()).filter(|r| !r.is_ideal()),
     }
 }

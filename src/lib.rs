@@ -23,6 +23,7 @@ pub mod env;
 pub mod error;
 pub mod eval;
 pub mod fsutil;
+pub mod governor;
 pub mod learn;
 pub mod link;
 pub mod mapper;

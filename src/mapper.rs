@@ -24,6 +24,7 @@ use crate::env::{EnvConfig, EpisodeSpec};
 use crate::observation::{Normalisation, Observation};
 use crate::oracle::Band;
 use crate::reactive::Reactive;
+use crate::realism::Realism;
 use crate::sensing::{beam_index, SensorConfig, AZIMUTHS_DEG, ELEVATIONS_DEG};
 use crate::vehicle::response::{Command, Motion, Response};
 use crate::vehicle::{wrap_angle, Action, VehicleState};
@@ -189,11 +190,11 @@ pub struct Mapper {
 /// reactive rule's believed speed under lag"); this one reads the true
 /// speed and simulates the brake through the env's response model.
 #[derive(Debug, Clone)]
-struct Stops {
+pub(crate) struct Stops {
     /// Stopping distance from speed `k * STOPS_STEP_MPS`, m.
     distance_m: Vec<f32>,
     /// Keep at least this much range when stopped, m.
-    margin_m: f32,
+    pub(crate) margin_m: f32,
     /// One full throttle step, m/s per control step.
     step_mps: f32,
     max_speed_mps: f32,
@@ -216,7 +217,17 @@ impl Stops {
     /// with [`LOOP_REACTION_S`] of travel added; `None` under the ideal
     /// response (eq. 7: the reactive rule's formula is exact).
     fn for_env(env: &EnvConfig, margin_m: f32) -> Option<Self> {
-        let realism = env.realism();
+        Self::through(env, &env.realism(), margin_m, LOOP_REACTION_S)
+    }
+
+    /// [`Stops::for_env`] through `realism`'s loop (in place of `env`'s)
+    /// with `reaction_s` of travel in place of [`LOOP_REACTION_S`].
+    pub(crate) fn through(
+        env: &EnvConfig,
+        realism: &Realism,
+        margin_m: f32,
+        reaction_s: f32,
+    ) -> Option<Self> {
         let response = realism.response();
         if response.is_ideal() {
             return None;
@@ -227,7 +238,7 @@ impl Stops {
         let distance_m = (0..n)
             .map(|k| {
                 let v = k as f32 * STOPS_STEP_MPS;
-                brake_distance(&response, v, step_mps, env.dt_s, latency_s) + v * LOOP_REACTION_S
+                brake_distance(&response, v, step_mps, env.dt_s, latency_s) + v * reaction_s
             })
             .collect();
         Some(Stops {
@@ -239,7 +250,7 @@ impl Stops {
     }
 
     /// The fastest speed that stops within `room` m.
-    fn stopping_speed(&self, room: f32) -> f32 {
+    pub(crate) fn stopping_speed(&self, room: f32) -> f32 {
         let k = self.distance_m.iter().take_while(|&&d| d <= room).count();
         k.saturating_sub(1) as f32 * STOPS_STEP_MPS
     }

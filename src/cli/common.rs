@@ -7,9 +7,10 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 
 use navbridge::bridge::{BridgeConfig, FlightEnd, FlightReport};
-use navbridge::controller::{Choice, Kind};
+use navbridge::controller::{Choice, Controller, Kind};
 use navbridge::env::EnvConfig;
 use navbridge::error::InputError;
+use navbridge::governor::Governed;
 use navbridge::link::Flavour;
 use navbridge::realism::Preset;
 use navbridge::vehicle::Response;
@@ -159,12 +160,25 @@ pub struct ControllerArgs {
     /// Policy file (NAME.safetensors with NAME.json next to it); implies --controller policy.
     #[arg(long)]
     pub policy: Option<PathBuf>,
+    /// Cap the commanded speed at what PX4's default velocity loop can
+    /// stop short of the beams ahead (docs/deploy.md, "The speed governor").
+    #[arg(long)]
+    pub governor: bool,
 }
 
 impl ControllerArgs {
     /// The choice these flags make.
     pub fn choice(&self) -> Result<Choice, InputError> {
         Choice::from_flags(self.controller, self.policy.clone())
+    }
+
+    /// `controller` under the speed governor when `--governor` asked for it.
+    pub fn govern(&self, controller: Box<dyn Controller>, env: &EnvConfig) -> Box<dyn Controller> {
+        if self.governor {
+            Governed::wrap(controller, env)
+        } else {
+            controller
+        }
     }
 
     /// [`ControllerArgs::choice`] for a flight over MAVLink, where the

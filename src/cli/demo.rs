@@ -67,6 +67,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     sitl.speed = a.speed;
     sitl.signing = a.signing.setup()?;
     let controller = a.controller.blind_choice()?.build(&sitl.env)?;
+    let controller = a.controller.govern(controller, &sitl.env);
     if let Some(dir) = a.png.parent().filter(|d| !d.as_os_str().is_empty()) {
         common::create_dir(dir)?;
     }

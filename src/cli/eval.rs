@@ -94,13 +94,13 @@ struct Plan {
 /// Runs the evaluation, prints the table, writes the report (and pictures).
 pub fn run(a: Args) -> Result<ExitCode> {
     let plan = plan(&a)?;
-    println!("controller: {}", plan.flier.boxed().name());
+    let make = || a.controller.govern(plan.flier.boxed(), &plan.cfg.env);
+    println!("controller: {}", make().name());
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(plan.threads)
         .build()
         .context("building the worker pool")?;
     let bar = progress_bar((plan.cfg.scenarios.len() * a.episodes) as u64);
-    let make = || plan.flier.boxed();
     let measures = eval::Measures {
         efficiency: !a.no_efficiency,
     };
@@ -112,6 +112,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let (name, algo) = plan.flier.report_names();
     let mut report = eval::summarize(&plan.cfg, &name, &algo, &records);
     report.describe_policy(plan.flier.policy().map(Policy::card));
+    report.governed = a.controller.governor;
     if let Some(l) = &report.lineage {
         println!("{}", l.line());
     }
@@ -219,6 +220,12 @@ fn check_policy_flags(a: &Args, choice: &Choice, flier: &Flier) -> Result<(), In
     if a.memory_steps.is_some() && a.record_in_card {
         return Err(InputError::invalid(
             "--memory-steps",
+            "given with --record-in-card: the card records how the policy flies as shipped",
+        ));
+    }
+    if a.controller.governor && a.record_in_card {
+        return Err(InputError::invalid(
+            "--governor",
             "given with --record-in-card: the card records how the policy flies as shipped",
         ));
     }

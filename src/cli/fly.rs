@@ -157,6 +157,7 @@ fn config(a: &Args) -> Result<BridgeConfig, InputError> {
 pub fn run(a: Args) -> Result<ExitCode> {
     let cfg = config(&a)?;
     let controller = a.controller.blind_choice()?.build(&cfg.env)?;
+    let controller = a.controller.govern(controller, &cfg.env);
     println!("controller: {}", controller.name());
     let rt = common::runtime()?;
     let report = rt.block_on(navbridge::bridge::fly(cfg, controller, common::signals()))?;

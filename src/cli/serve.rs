@@ -75,6 +75,7 @@ fn config(a: &Args) -> Result<ServeConfig, InputError> {
         gcs_sysids,
         status: a.status_file.clone().map_or(Sink::Stdout, Sink::File),
         backoff_max: secs("--backoff-max", a.backoff_max)?,
+        governor: a.controller.governor,
     })
 }
 
@@ -82,7 +83,8 @@ fn config(a: &Args) -> Result<ServeConfig, InputError> {
 pub fn run(a: Args) -> Result<ExitCode> {
     let cfg = config(&a)?;
     let flier = cfg.controller.load(&cfg.bridge.env)?;
-    eprintln!("controller: {}", flier.boxed().name());
+    let governed = if cfg.governor { "+governor" } else { "" };
+    eprintln!("controller: {}{governed}", flier.boxed().name());
     let rt = common::runtime()?;
     let summary = rt.block_on(async {
         let (tx, rx) = mpsc::channel(4);

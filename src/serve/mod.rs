@@ -27,6 +27,7 @@ use crate::bridge::mission::MissionSource;
 use crate::bridge::shutdown::{self, Shutdown};
 use crate::bridge::{BridgeConfig, BridgeError, FlightEnd, Goal, Session};
 use crate::controller::{Choice, Flier};
+use crate::governor::Governed;
 use crate::link::dialect::{MavCmd, MavResult, MavSeverity};
 use crate::mission::Mission;
 pub use notify::Notifier;
@@ -52,6 +53,8 @@ pub struct ServeConfig {
     pub status: Sink,
     /// The longest wait between two reconnection tries (vehicle time).
     pub backoff_max: Duration,
+    /// Fly every flight under the speed governor ([`crate::governor`]).
+    pub governor: bool,
 }
 
 /// What a run of the daemon did.
@@ -322,7 +325,10 @@ impl Daemon<'_> {
             }
         };
         self.status(State::Flying, format!("flying a {what}"));
-        let controller = self.flier.boxed();
+        let mut controller = self.flier.boxed();
+        if self.cfg.governor {
+            controller = Governed::wrap(controller, &self.cfg.bridge.env);
+        }
         let mut s = stop.clone();
         let stopped = async move { s.wait().await };
         tokio::pin!(stopped);

@@ -414,7 +414,67 @@ fn bad_eval_arguments_exit_2() {
         ],
         &["--memory-steps", "--record-in-card"],
     );
+    expect_usage_error(
+        &[
+            "eval",
+            "--policy",
+            "policies/frsvg0.safetensors",
+            "--governor",
+            "--record-in-card",
+            "--json",
+            json,
+        ],
+        &["--governor", "--record-in-card"],
+    );
     expect_usage_error(&["eval", "--json"], &["--json"]);
+}
+
+/// `--governor` caps the bundled policy's speed under px4-like: the
+/// report says so, and the same missions are flown slower.
+#[test]
+fn the_governor_is_recorded_and_slows_the_flight() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |name: &str, extra: &[&str]| {
+        let j = dir.path().join(name);
+        let mut args = vec![
+            "eval",
+            "--envs",
+            "II",
+            "--episodes",
+            "4",
+            "--seed",
+            "7",
+            "--realism",
+            "px4-like",
+            "--no-efficiency",
+            "--json",
+        ];
+        let js = j.to_str().unwrap().to_string();
+        args.push(&js);
+        args.extend_from_slice(extra);
+        let o = navbridge(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let text = std::fs::read_to_string(&j).unwrap();
+        (
+            String::from_utf8_lossy(&o.stdout).to_string(),
+            serde_json::from_str::<serde_json::Value>(&text).unwrap(),
+        )
+    };
+    let (out, plain) = run("plain.json", &[]);
+    assert!(!out.contains("+governor"), "{out}");
+    assert!(plain.get("governed").is_none());
+    let (out, governed) = run("governed.json", &["--governor"]);
+    assert!(
+        out.contains("controller: frsvg0") && out.contains("+governor"),
+        "{out}"
+    );
+    assert_eq!(governed["governed"], true);
+    let steps = |r: &serde_json::Value| r["average"]["mean_steps"].as_f64().unwrap();
+    assert_ne!(
+        steps(&plain),
+        steps(&governed),
+        "the governor changed nothing"
+    );
 }
 
 /// Realism's bad input (docs/realism.md): exit 2, the field named, on

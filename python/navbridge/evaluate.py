@@ -95,6 +95,7 @@ def evaluate(
     threads: int | None = None,
     name: str | None = None,
     efficiency: bool = False,
+    governor: bool = False,
 ) -> dict[str, Any]:
     """Scores a controller with ``navbridge eval``'s harness on its seeds and
     returns the same report as ``navbridge eval --json`` (as a dict).
@@ -115,14 +116,18 @@ def evaluate(
     plans every mission with the oracle for the path efficiency, as
     ``navbridge eval`` does by default (off here: on the dense worlds the
     planning costs more than the flight; the report then equals
-    ``navbridge eval --no-efficiency``).
+    ``navbridge eval --no-efficiency``). ``governor=True`` flies the
+    controller under the speed governor, as ``navbridge eval --governor``
+    (docs/deploy.md, "The speed governor").
     """
+    if not isinstance(governor, bool):
+        raise ValueError(f"invalid governor: {governor!r} is not True or False")
     if execution is None:
         execution = controller.execution if isinstance(controller, Policy) else "mean"
     spec = controller_spec(controller)
     s = json.dumps(
         setup(envs, episodes, seed, realism, density, scale, scenario, config, execution, threads)
-        | {"efficiency": bool(efficiency)}
+        | {"efficiency": bool(efficiency), "governor": governor}
     )
     if spec is not None:
         return json.loads(_navbridge.evaluate(json.dumps(spec), s))

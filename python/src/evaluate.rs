@@ -8,6 +8,7 @@ use std::sync::{Arc, Mutex};
 
 use navbridge::controller::{Choice, Controller, Flier};
 use navbridge::eval::{self, EpisodeRecord, EvalConfig};
+use navbridge::governor::Governed;
 use navbridge::observation::Observation;
 use navbridge::plot::RateChart;
 use navbridge::policy::Execution;
@@ -86,10 +87,21 @@ impl Plan {
         }
     }
 
+    /// `controller` under the speed governor when the setup asks for it
+    /// (`navbridge eval --governor`).
+    fn govern(&self, controller: Box<dyn Controller>) -> Box<dyn Controller> {
+        if self.setup.governor {
+            Governed::wrap(controller, &self.cfg.env)
+        } else {
+            controller
+        }
+    }
+
     fn report(&self, flier: &Flier, records: &[EpisodeRecord]) -> PyResult<String> {
         let (name, algo) = flier.report_names();
         let mut report = eval::summarize(&self.cfg, &name, &algo, records);
         report.describe_policy(flier.policy().map(|p| p.card()));
+        report.governed = self.setup.governor;
         serde_json::to_string(&report).map_err(py_err)
     }
 }
@@ -104,7 +116,13 @@ pub fn evaluate(py: Python<'_>, controller: &str, setup: &str) -> PyResult<Strin
     let records = py
         .detach(|| {
             pool.install(|| {
-                eval::evaluate_measured(&plan.cfg, &jobs, plan.measures(), || flier.boxed(), &|| {})
+                eval::evaluate_measured(
+                    &plan.cfg,
+                    &jobs,
+                    plan.measures(),
+                    || plan.govern(flier.boxed()),
+                    &|| {},
+                )
             })
         })
         .map_err(py_err)?;
@@ -134,7 +152,13 @@ pub fn evaluate_batch(
     let records = py
         .detach(|| {
             pool.install(|| {
-                eval::evaluate_measured(&plan.cfg, &jobs, plan.measures(), || flier.boxed(), &|| {})
+                eval::evaluate_measured(
+                    &plan.cfg,
+                    &jobs,
+                    plan.measures(),
+                    || plan.govern(flier.boxed()),
+                    &|| {},
+                )
             })
         })
         .map_err(py_err)?;
@@ -189,12 +213,12 @@ pub fn evaluate_python(
         .map_err(py_err)?;
     let make = || {
         let obj = Python::attach(|py| controller.clone_ref(py));
-        Box::new(PyController {
+        plan.govern(Box::new(PyController {
             obj,
             failure: Arc::clone(&failure),
             name: name.to_string(),
             width: plan.cfg.env.observation_layout.width(),
-        }) as Box<dyn Controller>
+        }))
     };
     let jobs = eval::jobs(&plan.cfg);
     let records = py.detach(|| {
@@ -204,7 +228,8 @@ pub fn evaluate_python(
         return Err(e);
     }
     let records = records.map_err(py_err)?;
-    let report = eval::summarize(&plan.cfg, name, "python", &records);
+    let mut report = eval::summarize(&plan.cfg, name, "python", &records);
+    report.governed = plan.setup.governor;
     serde_json::to_string(&report).map_err(py_err)
 }
 

@@ -85,6 +85,9 @@ pub struct Setup {
     /// `navbridge eval` does unless `--no-efficiency`); default off.
     #[serde(default)]
     pub efficiency: bool,
+    /// `--governor`: the speed governor over the controller; default off.
+    #[serde(default)]
+    pub governor: bool,
 }
 
 impl Setup {

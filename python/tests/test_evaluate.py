@@ -22,6 +22,12 @@ def test_evaluate_equals_the_cli_json(cli_eval, root) -> None:
     assert looped["policy"] == "mapper-loop"
     assert looped != navbridge.evaluate("mapper", realism="px4-like", **kw)
     assert navbridge.evaluate(None, **kw) == cli_eval(*args)
+    governed = navbridge.evaluate(None, realism="px4-like", governor=True, **kw)
+    assert governed == cli_eval(*args, *lag, "--governor")
+    assert governed["governed"] is True
+    assert governed != navbridge.evaluate(None, realism="px4-like", **kw)
+    with pytest.raises(ValueError, match="governor"):
+        navbridge.evaluate(None, governor="yes", **kw)
     policy = str(root / "policies" / "frsvg0.safetensors")
     cli = cli_eval("--policy", policy, *args)
     assert navbridge.evaluate(navbridge.Policy.load(policy), **kw) == cli

@@ -54,10 +54,14 @@ impl Governed {
     /// env's own realism: a vehicle's loop is not known to the bridge, so
     /// the governor assumes the one PX4 ships.
     pub fn wrap(inner: Box<dyn Controller>, env: &EnvConfig) -> Box<dyn Controller> {
+        Box::new(Governed::new(inner, env))
+    }
+
+    fn new(inner: Box<dyn Controller>, env: &EnvConfig) -> Governed {
         let px4 = Realism::preset(Preset::Px4Like);
         let stops = Stops::through(env, &px4, GOVERNOR_STOP_MARGIN_M, GOVERNOR_REACTION_S)
             .expect("px4-like has a lagging response");
-        Box::new(Governed {
+        Governed {
             inner,
             stops,
             normalisation: env.normalisation.clone(),
@@ -66,7 +70,7 @@ impl Governed {
             corridor_m: env.vehicle.radius_m + GOVERNOR_CORRIDOR_MARGIN_M,
             commanded_mps: 0.0,
             before_mps: 0.0,
-        })
+        }
     }
 
     /// How far ahead along `travel` (rad from the heading, positive left,
@@ -188,17 +192,7 @@ mod tests {
     }
 
     fn governed(env: &EnvConfig) -> Governed {
-        let px4 = Realism::preset(Preset::Px4Like);
-        Governed {
-            inner: Box::new(Dash),
-            stops: Stops::through(env, &px4, GOVERNOR_STOP_MARGIN_M, GOVERNOR_REACTION_S).unwrap(),
-            normalisation: env.normalisation.clone(),
-            vehicle: env.vehicle.clone(),
-            dt_s: env.dt_s,
-            corridor_m: env.vehicle.radius_m + GOVERNOR_CORRIDOR_MARGIN_M,
-            commanded_mps: 0.0,
-            before_mps: 0.0,
-        }
+        Governed::new(Box::new(Dash), env)
     }
 
     /// A hit straight ahead is in the path at its range; one 60 degrees

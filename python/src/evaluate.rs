@@ -97,6 +97,29 @@ impl Plan {
         }
     }
 
+    /// Flies `jobs` with `flier` (governed as the setup says) on the
+    /// setup's threads, the GIL released.
+    fn fly(
+        &self,
+        py: Python<'_>,
+        flier: &Flier,
+        jobs: &[(usize, usize)],
+    ) -> PyResult<Vec<EpisodeRecord>> {
+        let pool = self.setup.pool()?;
+        py.detach(|| {
+            pool.install(|| {
+                eval::evaluate_measured(
+                    &self.cfg,
+                    jobs,
+                    self.measures(),
+                    || self.govern(flier.boxed()),
+                    &|| {},
+                )
+            })
+        })
+        .map_err(py_err)
+    }
+
     fn report(&self, flier: &Flier, records: &[EpisodeRecord]) -> PyResult<String> {
         let (name, algo) = flier.report_names();
         let mut report = eval::summarize(&self.cfg, &name, &algo, records);
@@ -111,21 +134,7 @@ impl Plan {
 pub fn evaluate(py: Python<'_>, controller: &str, setup: &str) -> PyResult<String> {
     let plan = Plan::new(setup)?;
     let flier = plan.flier(controller)?;
-    let pool = plan.setup.pool()?;
-    let jobs = eval::jobs(&plan.cfg);
-    let records = py
-        .detach(|| {
-            pool.install(|| {
-                eval::evaluate_measured(
-                    &plan.cfg,
-                    &jobs,
-                    plan.measures(),
-                    || plan.govern(flier.boxed()),
-                    &|| {},
-                )
-            })
-        })
-        .map_err(py_err)?;
+    let records = plan.fly(py, &flier, &eval::jobs(&plan.cfg))?;
     plan.report(&flier, &records)
 }
 
@@ -148,20 +157,7 @@ pub fn evaluate_batch(
             ));
         }
     }
-    let pool = plan.setup.pool()?;
-    let records = py
-        .detach(|| {
-            pool.install(|| {
-                eval::evaluate_measured(
-                    &plan.cfg,
-                    &jobs,
-                    plan.measures(),
-                    || plan.govern(flier.boxed()),
-                    &|| {},
-                )
-            })
-        })
-        .map_err(py_err)?;
+    let records = plan.fly(py, &flier, &jobs)?;
     serde_json::to_string(&records).map_err(py_err)
 }
 

@@ -24,13 +24,19 @@ use crate::world::World;
 /// speed governor").
 pub const GOVERNOR_REACTION_S: f32 = 1.0;
 /// Range the governor keeps when stopped, m.
-pub const GOVERNOR_STOP_MARGIN_M: f32 = 2.5;
+pub const GOVERNOR_STOP_MARGIN_M: f32 = 2.0;
 /// Clearance beside the vehicle's radius that counts as in its path, m.
 pub const GOVERNOR_CORRIDOR_MARGIN_M: f32 = 0.5;
 
 /// Below this measured speed, m/s, the direction of travel is the
 /// commanded heading alone (the velocity's direction is noise).
 const MOVING_MPS: f32 = 0.5;
+/// A turn of more than this, rad, looks somewhere new: the last step's
+/// clearance says nothing of it. Below it, the clearance is the smaller
+/// of this step's and the last one's, so that a return that reads far
+/// where the last step saw something near (an outlier: multipath, a
+/// glancing surface) is not believed until the next step says so too.
+const SAME_HEADING_RAD: f32 = 0.26;
 
 /// A controller whose commanded speed is capped by the beams ahead.
 pub struct Governed {
@@ -41,11 +47,9 @@ pub struct Governed {
     dt_s: f32,
     /// Half the width of the path that counts, m.
     corridor_m: f32,
-    /// The speed last commanded (eq. 7 integrated, as the env and the
-    /// bridge integrate it), m/s.
-    commanded_mps: f32,
-    /// The same before this step's action.
-    before_mps: f32,
+    /// The last step's clearance as seen, m (`None` at the start of an
+    /// episode).
+    last_clear: Option<f32>,
 }
 
 impl Governed {
@@ -68,8 +72,7 @@ impl Governed {
             vehicle: env.vehicle.clone(),
             dt_s: env.dt_s,
             corridor_m: env.vehicle.radius_m + GOVERNOR_CORRIDOR_MARGIN_M,
-            commanded_mps: 0.0,
-            before_mps: 0.0,
+            last_clear: None,
         }
     }
 
@@ -98,36 +101,31 @@ impl Governed {
         clear
     }
 
+    /// The measured horizontal velocity in the observation, (forward,
+    /// right), m/s.
+    fn velocity(&self, obs: &Observation) -> (f32, f32) {
+        let v = self.normalisation.velocity_scale_mps;
+        (obs.0[NUM_BEAMS + 3] * v, obs.0[NUM_BEAMS + 4] * v)
+    }
+
     /// The tighter clearance of the commanded heading and of the measured
     /// velocity's direction (under the lag they differ).
     fn path_clearance(&self, obs: &Observation, steer: f32) -> f32 {
         let turn = steer.clamp(-1.0, 1.0) * self.vehicle.max_turn_rate_rps * self.dt_s;
         let clear = self.clearance(obs, turn);
-        let v = self.normalisation.velocity_scale_mps;
-        let (fwd, right) = (obs.0[NUM_BEAMS + 3] * v, obs.0[NUM_BEAMS + 4] * v);
+        let (fwd, right) = self.velocity(obs);
         if fwd.hypot(right) > MOVING_MPS {
             clear.min(self.clearance(obs, (-right).atan2(fwd)))
         } else {
             clear
         }
     }
-
-    fn step_mps(&self) -> f32 {
-        self.vehicle.max_accel_mps2 * self.dt_s
-    }
-
-    /// The speed commanded by `throttle` from the speed before this step.
-    fn commanded_after(&self, throttle: f32) -> f32 {
-        (self.before_mps + throttle.clamp(-1.0, 1.0) * self.step_mps())
-            .clamp(0.0, self.vehicle.max_speed_mps)
-    }
 }
 
 impl Controller for Governed {
     fn reset(&mut self) {
         self.inner.reset();
-        self.commanded_mps = 0.0;
-        self.before_mps = 0.0;
+        self.last_clear = None;
     }
     fn seed_episode(&mut self, seed: u64) {
         self.inner.seed_episode(seed);
@@ -141,20 +139,31 @@ impl Controller for Governed {
     fn flies_on_true_pose(&self) -> bool {
         self.inner.flies_on_true_pose()
     }
+    /// Eq. 7's throttle adds to the measured speed (the env's
+    /// `VehicleState::speed` under realism, the bridge's telemetry), so the
+    /// cap is taken from the speed the observation reports.
     fn act(&mut self, obs: &Observation) -> Action {
         let mut a = self.inner.act(obs);
-        self.before_mps = self.commanded_mps;
-        let room = (self.path_clearance(obs, a[0]) - self.stops.margin_m).max(0.0);
+        let seen = self.path_clearance(obs, a[0]);
+        let turn = a[0].clamp(-1.0, 1.0) * self.vehicle.max_turn_rate_rps * self.dt_s;
+        let clear = match self.last_clear.filter(|_| turn.abs() < SAME_HEADING_RAD) {
+            Some(last) => seen.min(last),
+            None => seen,
+        };
+        self.last_clear = Some(seen);
+        let room = (clear - self.stops.margin_m).max(0.0);
         let cap = self.stops.stopping_speed(room);
-        if self.commanded_after(a[1]) > cap {
-            a[1] = ((cap - self.before_mps) / self.step_mps()).clamp(-1.0, 1.0);
+        let (fwd, right) = self.velocity(obs);
+        let speed = fwd.hypot(right);
+        let step = self.vehicle.max_accel_mps2 * self.dt_s;
+        let want = (speed + a[1].clamp(-1.0, 1.0) * step).clamp(0.0, self.vehicle.max_speed_mps);
+        if want > cap {
+            a[1] = ((cap - speed) / step).clamp(-1.0, 1.0);
         }
-        self.commanded_mps = self.commanded_after(a[1]);
         a
     }
     fn flown(&mut self, action: &Action) {
         self.inner.flown(action);
-        self.commanded_mps = self.commanded_after(action[1]);
     }
     fn name(&self) -> String {
         format!("{}+governor", self.inner.name())
@@ -217,42 +226,72 @@ mod tests {
     }
 
     /// In the open the inner controller's throttle passes untouched up to
-    /// the speed that stops inside the sensor's range; with
-    /// a wall 3 m ahead the command falls towards what stops short of it.
+    /// the speed that stops inside the sensor's range; at that speed with
+    /// a wall 3 m ahead, it brakes as hard as eq. 7 allows, and nearer
+    /// the cap the throttle lands the command on it.
     #[test]
     fn full_throttle_passes_in_the_open_and_is_cut_near_a_wall() {
         let env = EnvConfig::default();
         let mut g = governed(&env);
-        let o = open_obs();
-        // The open is the sensor's range: the cap is what stops inside it.
-        let open_cap = g
-            .stops
-            .stopping_speed(env.normalisation.range_max_m - GOVERNOR_STOP_MARGIN_M);
-        assert!(open_cap > 2.5, "{open_cap}");
-        for _ in 0..2 {
-            assert_eq!(g.act(&o)[1], 1.0);
-        }
-        for _ in 0..3 {
-            g.act(&o);
-        }
-        assert!(
-            (g.commanded_mps - open_cap).abs() < 1e-4,
-            "{}",
-            g.commanded_mps
-        );
-        let mut near = open_obs();
-        near.0[FORWARD_BEAM] = 3.0 / env.normalisation.range_max_m;
-        let a = g.act(&near);
-        assert!(a[1] < 0.0, "brakes: {a:?}");
-        // Down towards the cap, as fast as eq. 7 lets the command fall.
-        let cap = g.stops.stopping_speed(3.0 - GOVERNOR_STOP_MARGIN_M);
-        let floor = (open_cap - g.step_mps()).max(cap);
-        assert!(
-            (g.commanded_mps - floor).abs() < 1e-4,
-            "{} against {floor}",
-            g.commanded_mps
-        );
+        let range = env.normalisation.range_max_m;
+        let open_cap = g.stops.stopping_speed(range - GOVERNOR_STOP_MARGIN_M);
+        assert!(open_cap > 2.5 && open_cap < 3.0, "{open_cap}");
+        let moving = |v: f32, wall_m: Option<f32>| {
+            let mut o = open_obs();
+            o.0[NUM_BEAMS + 3] = v / env.normalisation.velocity_scale_mps;
+            if let Some(d) = wall_m {
+                o.0[FORWARD_BEAM] = d / range;
+            }
+            o
+        };
+        assert_eq!(g.act(&moving(0.0, None))[1], 1.0);
+        assert_eq!(g.act(&moving(1.5, None))[1], 1.0);
+        let a = g.act(&moving(2.5, None))[1];
+        assert!((2.5 + a - open_cap).abs() < 1e-4, "lands on the cap: {a}");
+        assert_eq!(g.act(&moving(open_cap, Some(3.0)))[1], -1.0);
+        g.reset();
+        let cap = g.stops.stopping_speed(6.0 - GOVERNOR_STOP_MARGIN_M);
+        let a = g.act(&moving(cap + 0.5, Some(6.0)))[1];
+        assert!((a + 0.5).abs() < 1e-4, "down to the cap: {a}");
         assert_eq!(g.name(), "dash+governor");
+    }
+
+    /// A far return one step after a near one, on the same heading, is
+    /// not believed until the next step repeats it; after a turn it is.
+    #[test]
+    fn one_far_return_does_not_lift_the_cap() {
+        let env = EnvConfig::default();
+        let mut g = governed(&env);
+        let range = env.normalisation.range_max_m;
+        let wall = |d: f32| {
+            let mut o = open_obs();
+            o.0[FORWARD_BEAM] = d / range;
+            o
+        };
+        let near = g.act(&wall(2.5))[1];
+        assert!(near < 0.5, "{near}");
+        assert_eq!(g.act(&open_obs())[1], near, "the outlier is not believed");
+        assert_eq!(g.act(&open_obs())[1], 1.0, "twice is believed");
+        let mut turning = Governed::new(Box::new(Turn), &env);
+        turning.act(&wall(2.5));
+        assert_eq!(
+            turning.act(&open_obs())[1],
+            1.0,
+            "a turn looks somewhere new"
+        );
+    }
+
+    /// Full throttle, turning hard left.
+    struct Turn;
+
+    impl Controller for Turn {
+        fn reset(&mut self) {}
+        fn act(&mut self, _obs: &Observation) -> Action {
+            [1.0, 1.0, 0.0]
+        }
+        fn name(&self) -> String {
+            "turn".into()
+        }
     }
 
     /// Flown at the U's bottom wall under px4-like's loop, latency,
@@ -268,12 +307,9 @@ mod tests {
         let mut px4 = Realism::preset(Preset::Px4Like);
         px4.beam_dropout = 0.0;
         px4.range_dropout_fraction = 0.0;
-        // 25 s: the dash reaches the wall in about 15; stopped, the
-        // steady wind's residual (0.1 m/s) takes a stopped vehicle into
-        // it after some 20 s more, and eq. 7 has no reverse to back off.
+        // The whole 300 s: it stops and holds there, gusts and all.
         let cfg = EnvConfig {
             realism: crate::realism::RealismSpec::pinned(&px4),
-            max_time_s: 25.0,
             ..EnvConfig::default()
         };
         let mut env = Env::paper(cfg.clone(), &[EnvKind::I], Knobs::default()).unwrap();

@@ -38,9 +38,9 @@ const MOVING_MPS: f32 = 0.5;
 /// glancing surface) is not believed until the next step says so too.
 const SAME_HEADING_RAD: f32 = 0.26;
 
-/// A controller whose commanded speed is capped by the beams ahead.
-pub struct Governed {
-    inner: Box<dyn Controller>,
+/// The rule: one episode's governor, for a vehicle, sensor and time step.
+#[derive(Debug, Clone)]
+pub struct Governor {
     stops: Stops,
     normalisation: Normalisation,
     vehicle: VehicleConfig,
@@ -52,21 +52,32 @@ pub struct Governed {
     last_clear: Option<f32>,
 }
 
-impl Governed {
-    /// `inner` governed for `env`'s vehicle, sensor and time step, through
-    /// the px4-like loop (PX4's defaults: docs/realism.md) whatever the
-    /// env's own realism: a vehicle's loop is not known to the bridge, so
-    /// the governor assumes the one PX4 ships.
-    pub fn wrap(inner: Box<dyn Controller>, env: &EnvConfig) -> Box<dyn Controller> {
-        Box::new(Governed::new(inner, env))
-    }
+/// A controller whose commanded speed is capped by the beams ahead.
+pub struct Governed {
+    inner: Box<dyn Controller>,
+    governor: Governor,
+}
 
-    fn new(inner: Box<dyn Controller>, env: &EnvConfig) -> Governed {
+impl Governed {
+    /// `inner` under [`Governor::for_env`].
+    pub fn wrap(inner: Box<dyn Controller>, env: &EnvConfig) -> Box<dyn Controller> {
+        Box::new(Governed {
+            inner,
+            governor: Governor::for_env(env),
+        })
+    }
+}
+
+impl Governor {
+    /// The governor for `env`'s vehicle, sensor and time step, through the
+    /// px4-like loop (PX4's defaults: docs/realism.md) whatever the env's
+    /// own realism: a vehicle's loop is not known to the bridge, so the
+    /// governor assumes the one PX4 ships.
+    pub fn for_env(env: &EnvConfig) -> Governor {
         let px4 = Realism::preset(Preset::Px4Like);
         let stops = Stops::through(env, &px4, GOVERNOR_STOP_MARGIN_M, GOVERNOR_REACTION_S)
             .expect("px4-like has a lagging response");
-        Governed {
-            inner,
+        Governor {
             stops,
             normalisation: env.normalisation.clone(),
             vehicle: env.vehicle.clone(),
@@ -74,6 +85,35 @@ impl Governed {
             corridor_m: env.vehicle.radius_m + GOVERNOR_CORRIDOR_MARGIN_M,
             last_clear: None,
         }
+    }
+
+    /// Forgets the last episode's clearance.
+    pub fn reset(&mut self) {
+        self.last_clear = None;
+    }
+
+    /// `a`, the action for `obs`, with its throttle lowered where needed.
+    /// Eq. 7's throttle adds to the measured speed (the env's
+    /// `VehicleState::speed` under realism, the bridge's telemetry), so
+    /// the cap is taken from the speed the observation reports.
+    pub fn limit(&mut self, obs: &Observation, mut a: Action) -> Action {
+        let seen = self.path_clearance(obs, a[0]);
+        let turn = a[0].clamp(-1.0, 1.0) * self.vehicle.max_turn_rate_rps * self.dt_s;
+        let clear = match self.last_clear.filter(|_| turn.abs() < SAME_HEADING_RAD) {
+            Some(last) => seen.min(last),
+            None => seen,
+        };
+        self.last_clear = Some(seen);
+        let room = (clear - self.stops.margin_m).max(0.0);
+        let cap = self.stops.stopping_speed(room);
+        let (fwd, right) = self.velocity(obs);
+        let speed = fwd.hypot(right);
+        let step = self.vehicle.max_accel_mps2 * self.dt_s;
+        let want = (speed + a[1].clamp(-1.0, 1.0) * step).clamp(0.0, self.vehicle.max_speed_mps);
+        if want > cap {
+            a[1] = ((cap - speed) / step).clamp(-1.0, 1.0);
+        }
+        a
     }
 
     /// How far ahead along `travel` (rad from the heading, positive left,
@@ -125,7 +165,7 @@ impl Governed {
 impl Controller for Governed {
     fn reset(&mut self) {
         self.inner.reset();
-        self.last_clear = None;
+        self.governor.reset();
     }
     fn seed_episode(&mut self, seed: u64) {
         self.inner.seed_episode(seed);
@@ -139,28 +179,9 @@ impl Controller for Governed {
     fn flies_on_true_pose(&self) -> bool {
         self.inner.flies_on_true_pose()
     }
-    /// Eq. 7's throttle adds to the measured speed (the env's
-    /// `VehicleState::speed` under realism, the bridge's telemetry), so the
-    /// cap is taken from the speed the observation reports.
     fn act(&mut self, obs: &Observation) -> Action {
-        let mut a = self.inner.act(obs);
-        let seen = self.path_clearance(obs, a[0]);
-        let turn = a[0].clamp(-1.0, 1.0) * self.vehicle.max_turn_rate_rps * self.dt_s;
-        let clear = match self.last_clear.filter(|_| turn.abs() < SAME_HEADING_RAD) {
-            Some(last) => seen.min(last),
-            None => seen,
-        };
-        self.last_clear = Some(seen);
-        let room = (clear - self.stops.margin_m).max(0.0);
-        let cap = self.stops.stopping_speed(room);
-        let (fwd, right) = self.velocity(obs);
-        let speed = fwd.hypot(right);
-        let step = self.vehicle.max_accel_mps2 * self.dt_s;
-        let want = (speed + a[1].clamp(-1.0, 1.0) * step).clamp(0.0, self.vehicle.max_speed_mps);
-        if want > cap {
-            a[1] = ((cap - speed) / step).clamp(-1.0, 1.0);
-        }
-        a
+        let a = self.inner.act(obs);
+        self.governor.limit(obs, a)
     }
     fn flown(&mut self, action: &Action) {
         self.inner.flown(action);
@@ -201,7 +222,10 @@ mod tests {
     }
 
     fn governed(env: &EnvConfig) -> Governed {
-        Governed::new(Box::new(Dash), env)
+        Governed {
+            inner: Box::new(Dash),
+            governor: Governor::for_env(env),
+        }
     }
 
     /// A hit straight ahead is in the path at its range; one 60 degrees
@@ -213,16 +237,19 @@ mod tests {
         let g = governed(&env);
         let range = env.normalisation.range_max_m;
         let mut o = open_obs();
-        assert_eq!(g.clearance(&o, 0.0), range);
+        assert_eq!(g.governor.clearance(&o, 0.0), range);
         o.0[FORWARD_BEAM] = 4.0 / range;
-        assert!((g.clearance(&o, 0.0) - 4.0).abs() < 1e-4);
+        assert!((g.governor.clearance(&o, 0.0) - 4.0).abs() < 1e-4);
         let mut o = open_obs();
         o.0[beam_index(5, 2)] = 8.0 / range;
-        assert_eq!(g.clearance(&o, 0.0), range, "60 degrees left, 8 m");
-        assert!(g.clearance(&o, 1.0) < 8.0, "but ahead when turning left");
+        assert_eq!(g.governor.clearance(&o, 0.0), range, "60 degrees left, 8 m");
+        assert!(
+            g.governor.clearance(&o, 1.0) < 8.0,
+            "but ahead when turning left"
+        );
         let mut o = open_obs();
         o.0[beam_index(4, 2)] = 1.0 / range;
-        assert!((g.clearance(&o, 0.0) - 30f32.to_radians().cos()).abs() < 1e-4);
+        assert!((g.governor.clearance(&o, 0.0) - 30f32.to_radians().cos()).abs() < 1e-4);
     }
 
     /// In the open the inner controller's throttle passes untouched up to
@@ -234,7 +261,10 @@ mod tests {
         let env = EnvConfig::default();
         let mut g = governed(&env);
         let range = env.normalisation.range_max_m;
-        let open_cap = g.stops.stopping_speed(range - GOVERNOR_STOP_MARGIN_M);
+        let open_cap = g
+            .governor
+            .stops
+            .stopping_speed(range - GOVERNOR_STOP_MARGIN_M);
         let top = env.vehicle.max_speed_mps;
         assert!(open_cap > 2.5 && open_cap <= top, "{open_cap}");
         let moving = |v: f32, wall_m: Option<f32>| {
@@ -252,7 +282,10 @@ mod tests {
         assert!(a > 0.0 && flown <= open_cap + 1e-4, "up to the cap: {a}");
         assert_eq!(g.act(&moving(open_cap, Some(3.0)))[1], -1.0);
         g.reset();
-        let cap = g.stops.stopping_speed(6.0 - GOVERNOR_STOP_MARGIN_M);
+        let cap = g
+            .governor
+            .stops
+            .stopping_speed(6.0 - GOVERNOR_STOP_MARGIN_M);
         let a = g.act(&moving(cap + 0.5, Some(6.0)))[1];
         assert!((a + 0.5).abs() < 1e-4, "down to the cap: {a}");
         assert_eq!(g.name(), "dash+governor");
@@ -274,7 +307,7 @@ mod tests {
         assert!(near < 0.5, "{near}");
         assert_eq!(g.act(&open_obs())[1], near, "the outlier is not believed");
         assert_eq!(g.act(&open_obs())[1], 1.0, "twice is believed");
-        let mut turning = Governed::new(Box::new(Turn), &env);
+        let mut turning = Governed::wrap(Box::new(Turn), &env);
         turning.act(&wall(2.5));
         assert_eq!(
             turning.act(&open_obs())[1],

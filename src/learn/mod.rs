@@ -452,6 +452,12 @@ pub struct TrainConfig {
     /// window gives the actor.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub memory_steps: Option<usize>,
+    /// Train under the speed governor ([`crate::governor`]): every action
+    /// flown (the actor's, a demonstrator's) passes it, the replay keeps
+    /// the governed action, and validation flies governed, as `--governor`
+    /// flies the policy.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub governor: bool,
     /// Which weights to ship: "last" or "best-validation".
     #[serde(skip_serializing_if = "Select::is_last")]
     pub select: Select,
@@ -491,6 +497,7 @@ impl Default for TrainConfig {
             init_policy: None,
             demos: Demos::default(),
             memory_steps: None,
+            governor: false,
             select: Select::Last,
             curriculum: vec![],
             env: EnvConfig::default(),

@@ -20,10 +20,12 @@ use std::path::{Path, PathBuf};
 use candle_core::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
+use crate::controller::Controller;
 use crate::env::Outcome;
 use crate::error::InputError;
 use crate::eval::{self, EnvSummary, EpisodeRecord, EvalConfig};
 use crate::fsutil;
+use crate::governor::Governed;
 use crate::learn::error::LearnError;
 use crate::learn::{Select, TrainConfig};
 use crate::policy::file::{self, PolicyCard};
@@ -162,6 +164,8 @@ pub(crate) struct At {
 /// The run's validation: episodes, schedule, file.
 pub(crate) struct Validator {
     eval: EvalConfig,
+    /// Fly the candidates under the speed governor (`governor = true`).
+    governed: bool,
     every: u64,
     dir: PathBuf,
     file: ValidationFile,
@@ -215,6 +219,7 @@ impl Validator {
         }
         Ok(Some(Validator {
             eval,
+            governed: cfg.governor,
             every,
             dir: out.to_path_buf(),
             file,
@@ -293,7 +298,14 @@ impl Validator {
                 &self.eval,
                 &jobs,
                 &seeds,
-                || Box::new(policy.clone()),
+                || {
+                    let c: Box<dyn Controller> = Box::new(policy.clone());
+                    if self.governed {
+                        Governed::wrap(c, &self.eval.env)
+                    } else {
+                        c
+                    }
+                },
                 &|| {},
             )
         })?;

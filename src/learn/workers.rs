@@ -12,6 +12,7 @@ use rayon::prelude::*;
 use crate::controller::Controller;
 use crate::env::{Env, EnvError, Outcome, StepResult};
 use crate::eval::row_name;
+use crate::governor::Governor;
 use crate::learn::agent::{normal, ActorCritic};
 use crate::learn::error::LearnError;
 use crate::learn::replay::Episode;
@@ -79,11 +80,15 @@ struct Slot {
     /// The labeller of the actor's flight (`demos.label_by`): it sees every
     /// state the actor reaches and says what it would do there.
     labeller: Option<Box<dyn Controller>>,
+    /// The speed governor every flown action passes (`governor = true`).
+    governor: Option<Governor>,
 }
 
 impl Slot {
-    fn new(env: Env, stage: usize) -> Self {
+    fn new(env: Env, stage: usize, governed: bool) -> Self {
+        let governor = governed.then(|| Governor::for_env(env.config()));
         Slot {
+            governor,
             env,
             stage,
             index: 0,
@@ -125,6 +130,9 @@ impl Slot {
         self.ret = 0.0;
         self.noise = seed::training_action_noise(s);
         self.fresh = true;
+        if let Some(g) = self.governor.as_mut() {
+            g.reset();
+        }
         Ok(())
     }
 
@@ -166,14 +174,18 @@ impl Slot {
         ask(&mut self.demonstrator, &self.env, &self.obs)
     }
 
-    /// Flies `a` for this step, labelled when a labeller follows: the
-    /// label, then the step.
-    fn step(&mut self, a: Action) -> (Option<Action>, Result<StepResult, EnvError>) {
+    /// Flies `a` for this step, governed when the run is and labelled
+    /// when a labeller follows: the action flown, the label, the step.
+    fn step(&mut self, a: Action) -> (Action, Option<Action>, Result<StepResult, EnvError>) {
+        let a = match self.governor.as_mut() {
+            Some(g) => g.limit(&self.obs, a),
+            None => a,
+        };
         let label = ask(&mut self.labeller, &self.env, &self.obs);
         if let Some(l) = self.labeller.as_mut() {
             l.flown(&a);
         }
-        (label, self.env.step(a))
+        (a, label, self.env.step(a))
     }
 
     fn record(&mut self, a: Action, label: Option<Action>, r: &StepResult) {
@@ -248,7 +260,13 @@ impl<'a> Workers<'a> {
         }
         let stage = stage_of(&cfg.curriculum, episodes);
         let mut slots = (0..cfg.workers)
-            .map(|_| Ok(Slot::new(make_env(cfg, scenarios, stage)?, stage)))
+            .map(|_| {
+                Ok(Slot::new(
+                    make_env(cfg, scenarios, stage)?,
+                    stage,
+                    cfg.governor,
+                ))
+            })
             .collect::<Result<Vec<_>, LearnError>>()?;
         for (i, s) in slots.iter_mut().enumerate() {
             let index = first.get(i).copied().unwrap_or_else(|| {
@@ -293,8 +311,7 @@ impl<'a> Workers<'a> {
                 .zip(actions.par_iter())
                 .map(|(s, a)| {
                     let a = s.demonstration().unwrap_or(*a);
-                    let (label, r) = s.step(a);
-                    (a, label, r)
+                    s.step(a)
                 })
                 .collect()
         });

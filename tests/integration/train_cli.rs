@@ -422,3 +422,28 @@ fn a_labeller_per_scenario_is_checked_against_the_run_s_worlds() {
         "{demos}"
     );
 }
+
+/// `governor = true` trains under the speed governor and the card's
+/// lineage says so; anything but a bool is refused, the field named.
+#[test]
+fn a_governed_run_is_recorded_in_the_card() {
+    let tmp = tempfile::tempdir().unwrap();
+    let bad = write(
+        tmp.path(),
+        "bad.toml",
+        &format!("governor = \"yes\"\n{EASY}"),
+    );
+    let out = train(&tmp.path().join("bad"), &bad, 2, &[]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("governor"), "{err}");
+    let good = write(tmp.path(), "good.toml", &format!("governor = true\n{EASY}"));
+    let out = train(&tmp.path().join("good"), &good, 2, &[]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let card = json(&tmp.path().join("good/frsvg0.json"));
+    assert_eq!(card["training"]["config"]["governor"], true, "{card}");
+}

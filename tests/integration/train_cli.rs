@@ -393,6 +393,19 @@ fn same_seed_same_curve_and_a_killed_run_resumes() {
 /// A labeller per scenario trains where the scenario is the run's, and a
 /// scenario the run does not fly is refused before anything is written
 /// but the run directory.
+/// Trains two episodes of `config` in `dir/good`, which must succeed, and
+/// returns the policy's card.
+fn card_of_a_short_run(dir: &Path, config: &str) -> serde_json::Value {
+    let good = write(dir, "good.toml", config);
+    let out = train(&dir.join("good"), &good, 2, &[]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    json(&dir.join("good/frsvg0.json"))
+}
+
 #[test]
 fn a_labeller_per_scenario_is_checked_against_the_run_s_worlds() {
     let tmp = tempfile::tempdir().unwrap();
@@ -408,14 +421,7 @@ fn a_labeller_per_scenario_is_checked_against_the_run_s_worlds() {
         "{err}"
     );
     assert!(!tmp.path().join("bad/metrics.csv").exists());
-    let good = write(tmp.path(), "good.toml", &with("ENV-I"));
-    let out = train(&tmp.path().join("good"), &good, 2, &[]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let card = json(&tmp.path().join("good/frsvg0.json"));
+    let card = card_of_a_short_run(tmp.path(), &with("ENV-I"));
     let demos = &card["training"]["config"]["demos"];
     assert_eq!(
         demos["label_by_scenario"]["ENV-I"], "mapper-loop",
@@ -437,13 +443,6 @@ fn a_governed_run_is_recorded_in_the_card() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(err.contains("governor"), "{err}");
-    let good = write(tmp.path(), "good.toml", &format!("governor = true\n{EASY}"));
-    let out = train(&tmp.path().join("good"), &good, 2, &[]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let card = json(&tmp.path().join("good/frsvg0.json"));
+    let card = card_of_a_short_run(tmp.path(), &format!("governor = true\n{EASY}"));
     assert_eq!(card["training"]["config"]["governor"], true, "{card}");
 }

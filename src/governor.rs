@@ -15,7 +15,7 @@ use crate::observation::{Normalisation, Observation, NUM_BEAMS};
 use crate::oracle::Band;
 use crate::realism::{Preset, Realism};
 use crate::sensing::beam_angles;
-use crate::vehicle::{Action, VehicleConfig, VehicleState};
+use crate::vehicle::{Action, VehicleState};
 use crate::world::World;
 
 /// Travel at the current speed added to each stopping distance, s: an
@@ -43,7 +43,8 @@ const SAME_HEADING_RAD: f32 = 0.26;
 pub struct Governor {
     stops: Stops,
     normalisation: Normalisation,
-    vehicle: VehicleConfig,
+    /// The vehicle's turn rate at full steer, rad/s.
+    max_turn_rate_rps: f32,
     dt_s: f32,
     /// Half the width of the path that counts, m.
     corridor_m: f32,
@@ -66,6 +67,20 @@ impl Governed {
             governor: Governor::for_env(env),
         })
     }
+
+    /// [`Governed::wrap`] when `governed` (`--governor`, `governor = true`,
+    /// `governor=True`), else `inner` as it is.
+    pub fn wrap_if(
+        governed: bool,
+        inner: Box<dyn Controller>,
+        env: &EnvConfig,
+    ) -> Box<dyn Controller> {
+        if governed {
+            Governed::wrap(inner, env)
+        } else {
+            inner
+        }
+    }
 }
 
 impl Governor {
@@ -80,7 +95,7 @@ impl Governor {
         Governor {
             stops,
             normalisation: env.normalisation.clone(),
-            vehicle: env.vehicle.clone(),
+            max_turn_rate_rps: env.vehicle.max_turn_rate_rps,
             dt_s: env.dt_s,
             corridor_m: env.vehicle.radius_m + GOVERNOR_CORRIDOR_MARGIN_M,
             last_clear: None,
@@ -97,8 +112,10 @@ impl Governor {
     /// `VehicleState::speed` under realism, the bridge's telemetry), so
     /// the cap is taken from the speed the observation reports.
     pub fn limit(&mut self, obs: &Observation, mut a: Action) -> Action {
-        let seen = self.path_clearance(obs, a[0]);
-        let turn = a[0].clamp(-1.0, 1.0) * self.vehicle.max_turn_rate_rps * self.dt_s;
+        // The heading change the steer commands over the step (eq. 7).
+        let turn = a[0].clamp(-1.0, 1.0) * self.max_turn_rate_rps * self.dt_s;
+        let velocity = self.velocity(obs);
+        let seen = self.path_clearance(obs, turn, velocity);
         let clear = match self.last_clear.filter(|_| turn.abs() < SAME_HEADING_RAD) {
             Some(last) => seen.min(last),
             None => seen,
@@ -106,12 +123,9 @@ impl Governor {
         self.last_clear = Some(seen);
         let room = (clear - self.stops.margin_m).max(0.0);
         let cap = self.stops.stopping_speed(room);
-        let (fwd, right) = self.velocity(obs);
-        let speed = fwd.hypot(right);
-        let step = self.vehicle.max_accel_mps2 * self.dt_s;
-        let want = (speed + a[1].clamp(-1.0, 1.0) * step).clamp(0.0, self.vehicle.max_speed_mps);
-        if want > cap {
-            a[1] = ((cap - speed) / step).clamp(-1.0, 1.0);
+        let speed = velocity.0.hypot(velocity.1);
+        if self.stops.commanded(speed, a[1]) > cap {
+            a[1] = self.stops.throttle_towards(speed, cap);
         }
         a
     }
@@ -148,12 +162,11 @@ impl Governor {
         (obs.0[NUM_BEAMS + 3] * v, obs.0[NUM_BEAMS + 4] * v)
     }
 
-    /// The tighter clearance of the commanded heading and of the measured
-    /// velocity's direction (under the lag they differ).
-    fn path_clearance(&self, obs: &Observation, steer: f32) -> f32 {
-        let turn = steer.clamp(-1.0, 1.0) * self.vehicle.max_turn_rate_rps * self.dt_s;
+    /// The tighter clearance of the commanded heading (`turn` rad from
+    /// the heading) and of the measured `(forward, right)` velocity's
+    /// direction (under the lag they differ).
+    fn path_clearance(&self, obs: &Observation, turn: f32, (fwd, right): (f32, f32)) -> f32 {
         let clear = self.clearance(obs, turn);
-        let (fwd, right) = self.velocity(obs);
         if fwd.hypot(right) > MOVING_MPS {
             clear.min(self.clearance(obs, (-right).atan2(fwd)))
         } else {
@@ -333,9 +346,9 @@ mod tests {
     /// noise and wind, the dash crashes on every seed; governed, it stops
     /// short of the wall on every one. (With the forward beam dead, as
     /// px4-like's dropouts make it now and then, the wall's middle is
-    /// unseen, and the governor, which reads only this step's beams, lets
-    /// the dash into it: the beams beside it hit the wall outside the
-    /// path. Hence no dropouts here.)
+    /// unseen, and the governor, which reads only the last two steps'
+    /// beams, lets the dash into it: the beams beside it hit the wall
+    /// outside the path. Hence no dropouts here.)
     #[test]
     fn the_governor_stops_a_dash_short_of_a_wall_under_px4_like() {
         let (world, spec) = u_trap();

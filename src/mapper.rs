@@ -261,7 +261,18 @@ impl Stops {
         let room = (clearance - self.margin_m).max(0.0);
         let turning = 1.0 - 0.6 * (steer_to.abs() / std::f32::consts::FRAC_PI_2).min(1.0);
         let target = (self.stopping_speed(room) * turning).min(self.max_speed_mps);
+        self.throttle_towards(v, target)
+    }
+
+    /// The throttle that takes speed `v` to `target` in one control step,
+    /// as far as eq. 7's full throttle step reaches.
+    pub(crate) fn throttle_towards(&self, v: f32, target: f32) -> f32 {
         ((target - v) / self.step_mps).clamp(-1.0, 1.0)
+    }
+
+    /// The speed eq. 7 commands from `v` with `throttle` (in [-1, 1]).
+    pub(crate) fn commanded(&self, v: f32, throttle: f32) -> f32 {
+        (v + throttle.clamp(-1.0, 1.0) * self.step_mps).clamp(0.0, self.max_speed_mps)
     }
 }
 

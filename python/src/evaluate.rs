@@ -90,11 +90,7 @@ impl Plan {
     /// `controller` under the speed governor when the setup asks for it
     /// (`navbridge eval --governor`).
     fn govern(&self, controller: Box<dyn Controller>) -> Box<dyn Controller> {
-        if self.setup.governor {
-            Governed::wrap(controller, &self.cfg.env)
-        } else {
-            controller
-        }
+        Governed::wrap_if(self.setup.governor, controller, &self.cfg.env)
     }
 
     /// Flies `jobs` with `flier` (governed as the setup says) on the

@@ -174,11 +174,7 @@ impl ControllerArgs {
 
     /// `controller` under the speed governor when `--governor` asked for it.
     pub fn govern(&self, controller: Box<dyn Controller>, env: &EnvConfig) -> Box<dyn Controller> {
-        if self.governor {
-            Governed::wrap(controller, env)
-        } else {
-            controller
-        }
+        Governed::wrap_if(self.governor, controller, env)
     }
 
     /// [`ControllerArgs::choice`] for a flight over MAVLink, where the

@@ -836,18 +836,13 @@ mod tests {
         );
         cfg.clone().validated().unwrap();
         // The oracle cannot label here either, and a policy here needs its file.
-        let oracle = text.replace("mapper-loop", "oracle");
-        let e = toml::from_str::<TrainConfig>(&oracle)
-            .unwrap()
-            .validated()
-            .unwrap_err();
-        assert!(e.to_string().contains("demos.label_by"), "{e}");
-        let policy = text.replace("mapper-loop", "policy");
-        let e = toml::from_str::<TrainConfig>(&policy)
-            .unwrap()
-            .validated()
-            .unwrap_err();
-        assert!(e.to_string().contains("demos.policy"), "{e}");
+        for (labeller, field) in [("oracle", "demos.label_by"), ("policy", "demos.policy")] {
+            let e = toml::from_str::<TrainConfig>(&text.replace("mapper-loop", labeller))
+                .unwrap()
+                .validated()
+                .unwrap_err();
+            assert!(e.to_string().contains(field), "{labeller}: {e}");
+        }
         let e = toml::from_str::<TrainConfig>(&text.replace("mapper-loop", "bird")).unwrap_err();
         assert!(e.to_string().contains("bird"), "{e}");
     }

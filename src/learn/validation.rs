@@ -20,7 +20,6 @@ use std::path::{Path, PathBuf};
 use candle_core::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
-use crate::controller::Controller;
 use crate::env::Outcome;
 use crate::error::InputError;
 use crate::eval::{self, EnvSummary, EpisodeRecord, EvalConfig};
@@ -298,14 +297,7 @@ impl Validator {
                 &self.eval,
                 &jobs,
                 &seeds,
-                || {
-                    let c: Box<dyn Controller> = Box::new(policy.clone());
-                    if self.governed {
-                        Governed::wrap(c, &self.eval.env)
-                    } else {
-                        c
-                    }
-                },
+                || Governed::wrap_if(self.governed, Box::new(policy.clone()), &self.eval.env),
                 &|| {},
             )
         })?;

@@ -325,10 +325,8 @@ impl Daemon<'_> {
             }
         };
         self.status(State::Flying, format!("flying a {what}"));
-        let mut controller = self.flier.boxed();
-        if self.cfg.governor {
-            controller = Governed::wrap(controller, &self.cfg.bridge.env);
-        }
+        let controller =
+            Governed::wrap_if(self.cfg.governor, self.flier.boxed(), &self.cfg.bridge.env);
         let mut s = stop.clone();
         let stopped = async move { s.wait().await };
         tokio::pin!(stopped);

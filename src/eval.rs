@@ -341,6 +341,10 @@ pub struct Report {
     /// (`--governor`, [`crate::governor`]); absent: it did not.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub governed: bool,
+    /// Whether the mapper took over whenever the controller stalled
+    /// (`--escape`, [`crate::escape`]); absent: it did not.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub escaped: bool,
 }
 
 /// Short row name: "I" for ENV-I, else the scenario's name.
@@ -602,6 +606,7 @@ pub fn summarize(cfg: &EvalConfig, policy: &str, algo: &str, records: &[EpisodeR
         lineage: None,
         memory_steps: None,
         governed: false,
+        escaped: false,
         realism: Some(cfg.env.realism()).filter(|r| !r.is_ideal()),
     }
 }

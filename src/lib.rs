@@ -21,6 +21,7 @@ pub mod controller;
 pub mod demo;
 pub mod env;
 pub mod error;
+pub mod escape;
 pub mod eval;
 pub mod fsutil;
 pub mod governor;

@@ -439,6 +439,24 @@ impl Mapper {
         a
     }
 
+    /// This step's readings on the map, a new plan when due, and the
+    /// bearing along the path (rad from the heading); `None` before the
+    /// first state or the episode's map. [`crate::escape::Escape`] calls
+    /// it while another controller flies, so the map is whole when it hands
+    /// over.
+    pub(crate) fn bearing(&mut self, obs: &Observation) -> Option<f32> {
+        let s = self.state?;
+        if self.map.score.is_empty() {
+            return None;
+        }
+        let changed = self.sense(&s, obs);
+        self.since_plan += 1;
+        if self.since_plan >= REPLAN_STEPS || (changed && self.path_is_stale(&s)) {
+            self.plan(&s);
+        }
+        Some(self.aim(&s))
+    }
+
     /// Whether the path's next cells cross something seen since it was
     /// planned, or the vehicle has left it.
     fn path_is_stale(&self, s: &VehicleState) -> bool {
@@ -541,19 +559,10 @@ impl Controller for Mapper {
     }
 
     fn act(&mut self, obs: &Observation) -> Action {
-        let Some(s) = self.state else {
-            return self.reactive.act(obs);
-        };
-        if self.map.score.is_empty() {
-            return self.reactive.act(obs);
+        match (self.state, self.bearing(obs)) {
+            (Some(s), Some(bearing)) => self.fly_towards(obs, &s, bearing),
+            _ => self.reactive.act(obs),
         }
-        let changed = self.sense(&s, obs);
-        self.since_plan += 1;
-        if self.since_plan >= REPLAN_STEPS || (changed && self.path_is_stale(&s)) {
-            self.plan(&s);
-        }
-        let bearing = self.aim(&s);
-        self.fly_towards(obs, &s, bearing)
     }
 
     fn flown(&mut self, action: &Action) {

@@ -22,6 +22,11 @@ impl Progress {
         self.best = None;
     }
 
+    /// The best distance so far, m (`None` before the first call).
+    pub fn best_m(&self) -> Option<f32> {
+        self.best.map(|(best, _)| best)
+    }
+
     /// Seconds stalled at time `t_s`, `distance_m` from the goal: 0 when
     /// this is a new best by at least [`PROGRESS_M`] (or the first call).
     pub fn stalled_s(&mut self, t_s: f32, distance_m: f32) -> f32 {

@@ -11,6 +11,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use navbridge::controller::{Choice, Flier};
 use navbridge::env::{Env, EnvError};
 use navbridge::error::InputError;
+use navbridge::escape::Escape;
 use navbridge::eval::{self, EpisodeRecord, EvalConfig, Report};
 use navbridge::fsutil;
 use navbridge::plot::{view_around, MapPlot, Track};
@@ -25,6 +26,12 @@ use super::common::{self, ControllerArgs, EnvConfigArg, RealismArg};
 pub struct Args {
     #[command(flatten)]
     controller: ControllerArgs,
+    /// Hand the flight to the mapper braking through the loop whenever the
+    /// controller stalls, and back after its progress: what a map of the
+    /// vehicle's own ranges adds (it reads the true pose, so `eval` only;
+    /// docs/results.md, "The policy with the mapper's escape").
+    #[arg(long)]
+    escape: bool,
     /// Record the result in the policy's card (with --policy).
     #[arg(long)]
     record_in_card: bool,
@@ -94,7 +101,10 @@ struct Plan {
 /// Runs the evaluation, prints the table, writes the report (and pictures).
 pub fn run(a: Args) -> Result<ExitCode> {
     let plan = plan(&a)?;
-    let make = || a.controller.govern(plan.flier.boxed(), &plan.cfg.env);
+    let make = || {
+        let escaping = Escape::wrap_if(a.escape, plan.flier.boxed(), &plan.cfg.env);
+        a.controller.govern(escaping, &plan.cfg.env)
+    };
     println!("controller: {}", make().name());
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(plan.threads)
@@ -113,6 +123,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let mut report = eval::summarize(&plan.cfg, &name, &algo, &records);
     report.describe_policy(plan.flier.policy().map(Policy::card));
     report.governed = a.controller.governor;
+    report.escaped = a.escape;
     if let Some(l) = &report.lineage {
         println!("{}", l.line());
     }
@@ -227,6 +238,18 @@ fn check_policy_flags(a: &Args, choice: &Choice, flier: &Flier) -> Result<(), In
         return Err(InputError::invalid(
             "--governor",
             "given with --record-in-card: the card records how the policy flies as shipped",
+        ));
+    }
+    if a.escape && a.record_in_card {
+        return Err(InputError::invalid(
+            "--escape",
+            "given with --record-in-card: the card records how the policy flies as shipped",
+        ));
+    }
+    if a.escape && matches!(choice, Choice::Oracle | Choice::Mapper | Choice::MapperLoop) {
+        return Err(InputError::invalid(
+            "--escape",
+            "hands a stalled controller to the mapper: give it a policy, `reactive` or `bug`, not a planner",
         ));
     }
     if a.memory_steps.is_some() && flier.policy().is_none() {

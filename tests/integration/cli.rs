@@ -429,52 +429,96 @@ fn bad_eval_arguments_exit_2() {
     expect_usage_error(&["eval", "--json"], &["--json"]);
 }
 
+/// Runs `eval` on `missions` under px4-like, seed 7, with `extra`: its
+/// stdout and its JSON report.
+fn eval_px4_like(
+    dir: &std::path::Path,
+    name: &str,
+    missions: &[&str],
+    extra: &[&str],
+) -> (String, serde_json::Value) {
+    let j = dir.join(name);
+    let js = j.to_str().unwrap().to_string();
+    let mut args = vec!["eval", "--seed", "7", "--realism", "px4-like"];
+    args.extend_from_slice(&["--no-efficiency", "--json", &js]);
+    args.extend_from_slice(missions);
+    args.extend_from_slice(extra);
+    let o = navbridge(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(&j).unwrap();
+    (
+        String::from_utf8_lossy(&o.stdout).to_string(),
+        serde_json::from_str::<serde_json::Value>(&text).unwrap(),
+    )
+}
+
+fn mean_steps(r: &serde_json::Value) -> f64 {
+    r["average"]["mean_steps"].as_f64().unwrap()
+}
+
 /// `--governor` caps the bundled policy's speed under px4-like: the
 /// report says so, and the same missions are flown slower.
 #[test]
 fn the_governor_is_recorded_and_slows_the_flight() {
     let dir = tempfile::tempdir().unwrap();
-    let run = |name: &str, extra: &[&str]| {
-        let j = dir.path().join(name);
-        let mut args = vec![
-            "eval",
-            "--envs",
-            "II",
-            "--episodes",
-            "4",
-            "--seed",
-            "7",
-            "--realism",
-            "px4-like",
-            "--no-efficiency",
-            "--json",
-        ];
-        let js = j.to_str().unwrap().to_string();
-        args.push(&js);
-        args.extend_from_slice(extra);
-        let o = navbridge(&args);
-        assert!(o.status.success(), "{}", stderr(&o));
-        let text = std::fs::read_to_string(&j).unwrap();
-        (
-            String::from_utf8_lossy(&o.stdout).to_string(),
-            serde_json::from_str::<serde_json::Value>(&text).unwrap(),
-        )
-    };
-    let (out, plain) = run("plain.json", &[]);
+    let missions = ["--envs", "II", "--episodes", "4"];
+    let (out, plain) = eval_px4_like(dir.path(), "plain.json", &missions, &[]);
     assert!(!out.contains("+governor"), "{out}");
     assert!(plain.get("governed").is_none());
-    let (out, governed) = run("governed.json", &["--governor"]);
+    let (out, governed) = eval_px4_like(dir.path(), "governed.json", &missions, &["--governor"]);
     assert!(
         out.contains("controller: frsvg0") && out.contains("+governor"),
         "{out}"
     );
     assert_eq!(governed["governed"], true);
-    let steps = |r: &serde_json::Value| r["average"]["mean_steps"].as_f64().unwrap();
     assert_ne!(
-        steps(&plain),
-        steps(&governed),
+        mean_steps(&plain),
+        mean_steps(&governed),
         "the governor changed nothing"
     );
+}
+
+/// `--escape` hands the stalled bundled policy to the mapper: the report
+/// says so, and the mission it stalled in (ENV-III's second on seed 7,
+/// trapped without) is flown otherwise. Planners, the card and the
+/// commands that fly over MAVLink refuse it.
+#[test]
+fn the_escape_is_recorded_and_changes_a_stalled_flight() {
+    let dir = tempfile::tempdir().unwrap();
+    let missions = ["--envs", "III", "--episodes", "2"];
+    let (_, plain) = eval_px4_like(dir.path(), "plain.json", &missions, &[]);
+    assert!(plain.get("escaped").is_none());
+    let (out, escaped) = eval_px4_like(dir.path(), "escaped.json", &missions, &["--escape"]);
+    assert!(out.contains("+escape"), "{out}");
+    assert_eq!(escaped["escaped"], true);
+    assert_ne!(
+        mean_steps(&plain),
+        mean_steps(&escaped),
+        "the escape changed nothing"
+    );
+    let json = dir.path().join("x.json");
+    let json = json.to_str().unwrap();
+    for planner in ["oracle", "mapper", "mapper-loop"] {
+        expect_usage_error(
+            &["eval", "--escape", "--controller", planner, "--json", json],
+            &["--escape", "planner"],
+        );
+    }
+    expect_usage_error(
+        &[
+            "eval",
+            "--escape",
+            "--policy",
+            "policies/frsvg0.safetensors",
+            "--record-in-card",
+            "--json",
+            json,
+        ],
+        &["--escape", "--record-in-card"],
+    );
+    for cmd in ["fly", "demo", "serve"] {
+        expect_usage_error(&[cmd, "--escape"], &["--escape"]);
+    }
 }
 
 /// Realism's bad input (docs/realism.md): exit 2, the field named, on

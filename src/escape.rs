@@ -1,0 +1,186 @@
+//! `eval --escape`: a controller (the policy) that hands the flight to the
+//! mapper braking through the loop ([`Mapper::braking_through_loop`]) when
+//! it stalls, and takes it back once the mapper has made progress. The
+//! mapper keeps its map of the ranges all along, so at the handover it
+//! knows the dead end the policy flew into; the policy's 32-step recurrent
+//! state does not (docs/results.md, "The policy with the mapper's
+//! escape").
+//!
+//! It reads the true pose, as the mapper does, so it flies only in `eval`:
+//! it measures what a map of the vehicle's own ranges adds to a policy, not
+//! a controller for the wire.
+
+use std::sync::Arc;
+
+use crate::controller::Controller;
+use crate::env::{EnvConfig, EpisodeSpec};
+use crate::mapper::Mapper;
+use crate::observation::{Normalisation, Observation};
+use crate::oracle::Band;
+use crate::progress::Progress;
+use crate::vehicle::{Action, VehicleState};
+use crate::world::World;
+
+/// Hand over after this long without [`crate::progress::PROGRESS_M`] of
+/// progress, vehicle seconds: the best of 10-80 s on the tuning seeds
+/// (docs/results.md, "The policy with the mapper's escape").
+pub const ESCAPE_AFTER_S: f32 = 20.0;
+/// Hand back once the mapper has come this much closer to the goal than
+/// where it took over, m (the best of 10, 20 and 50 m on the tuning seeds).
+pub const RESUME_AFTER_M: f32 = 10.0;
+
+/// Who flies, by the goal distances seen: the inner controller until it
+/// stalls for [`ESCAPE_AFTER_S`], the mapper until it is more than
+/// [`RESUME_AFTER_M`] closer than its best at the handover.
+#[derive(Debug, Clone, Default)]
+struct Handover {
+    progress: Progress,
+    t_s: f32,
+    /// The best goal distance when the mapper took over.
+    escaping_from: Option<f32>,
+}
+
+impl Handover {
+    /// Whether the mapper flies this step, `distance_m` from the goal,
+    /// `dt_s` after the previous call.
+    fn escaping(&mut self, distance_m: f32, dt_s: f32) -> bool {
+        let stalled_s = self.progress.stalled_s(self.t_s, distance_m);
+        self.t_s += dt_s;
+        let best_m = self.progress.best_m().unwrap_or(distance_m);
+        match self.escaping_from {
+            Some(from) if best_m < from - RESUME_AFTER_M => {
+                self.escaping_from = None;
+                false
+            }
+            Some(_) => true,
+            None if stalled_s >= ESCAPE_AFTER_S => {
+                self.escaping_from = Some(best_m);
+                true
+            }
+            None => false,
+        }
+    }
+}
+
+/// `inner` with the mapper's escape from dead ends.
+pub struct Escape {
+    inner: Box<dyn Controller>,
+    mapper: Mapper,
+    normalisation: Normalisation,
+    dt_s: f32,
+    handover: Handover,
+}
+
+impl Escape {
+    /// `inner` escaping through [`Mapper::braking_through_loop`] for `env`.
+    pub fn wrap(inner: Box<dyn Controller>, env: &EnvConfig) -> Box<dyn Controller> {
+        Box::new(Escape {
+            inner,
+            mapper: Mapper::braking_through_loop(env),
+            normalisation: env.normalisation.clone(),
+            dt_s: env.dt_s,
+            handover: Handover::default(),
+        })
+    }
+
+    /// [`Escape::wrap`] when `escape`, else `inner` as it is.
+    pub fn wrap_if(
+        escape: bool,
+        inner: Box<dyn Controller>,
+        env: &EnvConfig,
+    ) -> Box<dyn Controller> {
+        if escape {
+            Escape::wrap(inner, env)
+        } else {
+            inner
+        }
+    }
+}
+
+impl Controller for Escape {
+    fn reset(&mut self) {
+        self.inner.reset();
+        self.mapper.reset();
+        self.handover = Handover::default();
+    }
+    fn seed_episode(&mut self, seed: u64) {
+        self.inner.seed_episode(seed);
+        self.mapper.seed_episode(seed);
+    }
+    fn plan_episode(&mut self, world: &Arc<World>, spec: &EpisodeSpec, band: Band) {
+        self.inner.plan_episode(world, spec, band);
+        self.mapper.plan_episode(world, spec, band);
+    }
+    fn see_state(&mut self, state: &VehicleState) {
+        self.inner.see_state(state);
+        self.mapper.see_state(state);
+    }
+    fn flies_on_true_pose(&self) -> bool {
+        true
+    }
+    fn act(&mut self, obs: &Observation) -> Action {
+        let distance_m = self.normalisation.goal(obs).distance_m;
+        // The inner controller acts every step, so its recurrent state has
+        // seen the whole flight when it takes over again.
+        let inner = self.inner.act(obs);
+        if self.handover.escaping(distance_m, self.dt_s) {
+            return self.mapper.act(obs);
+        }
+        // The map and the path kept up while the inner controller flies;
+        // the reactive rule inside the mapper follows its commands.
+        let _ = self.mapper.bearing(obs);
+        self.mapper.flown(&inner);
+        inner
+    }
+    fn flown(&mut self, action: &Action) {
+        self.inner.flown(action);
+        self.mapper.flown(action);
+    }
+    fn name(&self) -> String {
+        format!("{}+escape", self.inner.name())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::{Env, Outcome};
+    use crate::oracle::follow::tests::{escapes_the_u_trap_under_px4_like, fly, u_trap};
+    use crate::reactive::Reactive;
+    use crate::world::generate::Knobs;
+    use crate::world::EnvKind;
+
+    #[test]
+    fn hands_over_after_the_stall_and_back_after_the_progress() {
+        let mut h = Handover::default();
+        for _ in 0..10 {
+            assert!(!h.escaping(50.0, 1.0), "closing in, the inner flies");
+        }
+        assert!(!h.escaping(40.0, 1.0));
+        let stall_steps = (1..100).find(|_| h.escaping(40.5, 1.0)).unwrap();
+        assert_eq!(stall_steps as f32, ESCAPE_AFTER_S, "steps stalled");
+        assert!(h.escaping(45.0, 1.0), "backing off round the wall");
+        assert!(h.escaping(31.0, 1.0), "9 m is not yet enough");
+        assert!(h.escaping(30.0, 1.0), "nor is 10 m");
+        assert!(!h.escaping(29.0, 1.0), "11 m is: the inner takes it back");
+        for _ in 1..20 {
+            assert!(!h.escaping(29.0, 1.0), "the stall counts afresh");
+        }
+        assert!(h.escaping(29.0, 1.0), "and hands over again at its end");
+    }
+
+    #[test]
+    fn the_reactive_rule_escapes_the_u_trap_with_the_mapper() {
+        let (world, spec) = u_trap();
+        let cfg = EnvConfig::default()
+            .with_realism_preset(Some(crate::realism::Preset::Px4Like))
+            .unwrap();
+        let mut env = Env::paper(cfg.clone(), &[EnvKind::I], Knobs::default()).unwrap();
+        let mut alone = Reactive::for_env(&cfg);
+        let (o, _) = fly(&mut env, &mut alone, &world, &spec);
+        assert_ne!(o, Outcome::Success, "the trap should hold the rule alone");
+        escapes_the_u_trap_under_px4_like(|cfg| {
+            Escape::wrap(Box::new(Reactive::for_env(cfg)), cfg)
+        });
+    }
+}

@@ -123,12 +123,12 @@ impl Controller for Escape {
         // The inner controller acts every step, so its recurrent state has
         // seen the whole flight when it takes over again.
         let inner = self.inner.act(obs);
+        // The map and the path kept up while the inner controller flies.
+        let bearing = self.mapper.bearing(obs);
         if self.handover.escaping(distance_m, self.dt_s) {
-            return self.mapper.act(obs);
+            return self.mapper.fly_bearing(obs, bearing);
         }
-        // The map and the path kept up while the inner controller flies;
-        // the reactive rule inside the mapper follows its commands.
-        let _ = self.mapper.bearing(obs);
+        // The reactive rule inside the mapper follows the inner's commands.
         self.mapper.flown(&inner);
         inner
     }

@@ -457,6 +457,15 @@ impl Mapper {
         Some(self.aim(&s))
     }
 
+    /// The action that flies this step's [`Mapper::bearing`]: the
+    /// reactive rule's own where there is none.
+    pub(crate) fn fly_bearing(&mut self, obs: &Observation, bearing: Option<f32>) -> Action {
+        match (self.state, bearing) {
+            (Some(s), Some(bearing)) => self.fly_towards(obs, &s, bearing),
+            _ => self.reactive.act(obs),
+        }
+    }
+
     /// Whether the path's next cells cross something seen since it was
     /// planned, or the vehicle has left it.
     fn path_is_stale(&self, s: &VehicleState) -> bool {
@@ -559,10 +568,8 @@ impl Controller for Mapper {
     }
 
     fn act(&mut self, obs: &Observation) -> Action {
-        match (self.state, self.bearing(obs)) {
-            (Some(s), Some(bearing)) => self.fly_towards(obs, &s, bearing),
-            _ => self.reactive.act(obs),
-        }
+        let bearing = self.bearing(obs);
+        self.fly_bearing(obs, bearing)
     }
 
     fn flown(&mut self, action: &Action) {

@@ -115,8 +115,13 @@ impl Controller for Escape {
         self.inner.see_state(state);
         self.mapper.see_state(state);
     }
+    /// The inner controller's: the mapper steers by the true pose while
+    /// it flies, but the flight is judged to end where the estimate puts
+    /// the goal, as the inner's own flight is (under harsh this is 15
+    /// points of believed arrivals that are not: docs/results.md, "The
+    /// policy with the mapper's escape").
     fn flies_on_true_pose(&self) -> bool {
-        true
+        self.inner.flies_on_true_pose()
     }
     fn act(&mut self, obs: &Observation) -> Action {
         let distance_m = self.normalisation.goal(obs).distance_m;

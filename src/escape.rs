@@ -2,9 +2,9 @@
 //! mapper braking through the loop ([`Mapper::braking_through_loop`]) when
 //! it stalls, and takes it back once the mapper has made progress. The
 //! mapper keeps its map of the ranges all along, so at the handover it
-//! knows the dead end the policy flew into; the policy's 32-step recurrent
-//! state does not (docs/results.md, "The policy with the mapper's
-//! escape").
+//! plans on everything the flight has seen, which the policy's 32-step
+//! recurrent state has forgotten (docs/results.md, "The policy with the
+//! mapper's escape").
 //!
 //! It reads the true pose, as the mapper does, so it flies only in `eval`:
 //! it measures what a map of the vehicle's own ranges adds to a policy, not

@@ -479,22 +479,24 @@ fn the_governor_is_recorded_and_slows_the_flight() {
 }
 
 /// `--escape` hands the stalled bundled policy to the mapper: the report
-/// says so, and the mission it stalled in (ENV-III's second on seed 7,
-/// trapped without) is flown otherwise. Planners, the card and the
-/// commands that fly over MAVLink refuse it.
+/// says so, and the mission it is trapped in without (ENV-III's eleventh
+/// on seed 7) is flown out of. Planners, the card and the commands that
+/// fly over MAVLink refuse it.
 #[test]
-fn the_escape_is_recorded_and_changes_a_stalled_flight() {
+fn the_escape_is_recorded_and_frees_a_trapped_flight() {
     let dir = tempfile::tempdir().unwrap();
-    let missions = ["--envs", "III", "--episodes", "2"];
+    let missions = ["--envs", "III", "--episodes", "11"];
     let (_, plain) = eval_px4_like(dir.path(), "plain.json", &missions, &[]);
     assert!(plain.get("escaped").is_none());
     let (out, escaped) = eval_px4_like(dir.path(), "escaped.json", &missions, &["--escape"]);
     assert!(out.contains("+escape"), "{out}");
     assert_eq!(escaped["escaped"], true);
-    assert_ne!(
-        mean_steps(&plain),
-        mean_steps(&escaped),
-        "the escape changed nothing"
+    let trapped = |r: &serde_json::Value| r["average"]["trapped_rate"].as_f64().unwrap();
+    assert!(
+        trapped(&escaped) < trapped(&plain),
+        "trapped {} with the escape, {} without",
+        trapped(&escaped),
+        trapped(&plain)
     );
     let json = dir.path().join("x.json");
     let json = json.to_str().unwrap();

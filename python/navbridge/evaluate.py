@@ -96,6 +96,7 @@ def evaluate(
     name: str | None = None,
     efficiency: bool = False,
     governor: bool = False,
+    escape: bool = False,
 ) -> dict[str, Any]:
     """Scores a controller with ``navbridge eval``'s harness on its seeds and
     returns the same report as ``navbridge eval --json`` (as a dict).
@@ -118,16 +119,20 @@ def evaluate(
     planning costs more than the flight; the report then equals
     ``navbridge eval --no-efficiency``). ``governor=True`` flies the
     controller under the speed governor, as ``navbridge eval --governor``
-    (docs/deploy.md, "The speed governor").
+    (docs/deploy.md, "The speed governor"). ``escape=True`` hands the
+    controller's 20 s stalls to the mapper braking through the loop, as
+    ``navbridge eval --escape`` (docs/oracle.md, "The policy with the
+    mapper's escape"; not with "mapper" or "mapper-loop").
     """
-    if not isinstance(governor, bool):
-        raise ValueError(f"invalid governor: {governor!r} is not True or False")
+    for flag, value in (("governor", governor), ("escape", escape)):
+        if not isinstance(value, bool):
+            raise ValueError(f"invalid {flag}: {value!r} is not True or False")
     if execution is None:
         execution = controller.execution if isinstance(controller, Policy) else "mean"
     spec = controller_spec(controller)
     s = json.dumps(
         setup(envs, episodes, seed, realism, density, scale, scenario, config, execution, threads)
-        | {"efficiency": bool(efficiency), "governor": governor}
+        | {"efficiency": bool(efficiency), "governor": governor, "escape": escape}
     )
     if spec is not None:
         return json.loads(_navbridge.evaluate(json.dumps(spec), s))

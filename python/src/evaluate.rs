@@ -7,6 +7,7 @@ use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 
 use navbridge::controller::{Choice, Controller, Flier};
+use navbridge::escape::Escape;
 use navbridge::eval::{self, EpisodeRecord, EvalConfig};
 use navbridge::governor::Governed;
 use navbridge::observation::Observation;
@@ -59,6 +60,12 @@ impl Plan {
             ControllerSpec::Bundled => Choice::Bundled,
             ControllerSpec::Policy { path } => Choice::Policy(path),
         };
+        if self.setup.escape && matches!(choice, Choice::Mapper | Choice::MapperLoop) {
+            return Err(bad_arg(
+                "escape",
+                "hands a stalled controller to the mapper: give it a policy, `reactive` or `bug`, not a planner",
+            ));
+        }
         let execution = self.setup.execution()?;
         match choice.load(&self.cfg.env).map_err(py_err)? {
             Flier::Policy { path, policy } => Ok(Flier::Policy {
@@ -87,10 +94,11 @@ impl Plan {
         }
     }
 
-    /// `controller` under the speed governor when the setup asks for it
-    /// (`navbridge eval --governor`).
-    fn govern(&self, controller: Box<dyn Controller>) -> Box<dyn Controller> {
-        Governed::wrap_if(self.setup.governor, controller, &self.cfg.env)
+    /// `controller` with the mapper's escape and under the speed governor
+    /// when the setup asks for them (`navbridge eval --escape --governor`).
+    fn wrap(&self, controller: Box<dyn Controller>) -> Box<dyn Controller> {
+        let escaping = Escape::wrap_if(self.setup.escape, controller, &self.cfg.env);
+        Governed::wrap_if(self.setup.governor, escaping, &self.cfg.env)
     }
 
     /// Flies `jobs` with `flier` (governed as the setup says) on the
@@ -108,7 +116,7 @@ impl Plan {
                     &self.cfg,
                     jobs,
                     self.measures(),
-                    || self.govern(flier.boxed()),
+                    || self.wrap(flier.boxed()),
                     &|| {},
                 )
             })
@@ -121,6 +129,7 @@ impl Plan {
         let mut report = eval::summarize(&self.cfg, &name, &algo, records);
         report.describe_policy(flier.policy().map(|p| p.card()));
         report.governed = self.setup.governor;
+        report.escaped = self.setup.escape;
         serde_json::to_string(&report).map_err(py_err)
     }
 }
@@ -205,7 +214,7 @@ pub fn evaluate_python(
         .map_err(py_err)?;
     let make = || {
         let obj = Python::attach(|py| controller.clone_ref(py));
-        plan.govern(Box::new(PyController {
+        plan.wrap(Box::new(PyController {
             obj,
             failure: Arc::clone(&failure),
             name: name.to_string(),
@@ -222,6 +231,7 @@ pub fn evaluate_python(
     let records = records.map_err(py_err)?;
     let mut report = eval::summarize(&plan.cfg, name, "python", &records);
     report.governed = plan.setup.governor;
+    report.escaped = plan.setup.escape;
     serde_json::to_string(&report).map_err(py_err)
 }
 

@@ -88,6 +88,9 @@ pub struct Setup {
     /// `--governor`: the speed governor over the controller; default off.
     #[serde(default)]
     pub governor: bool,
+    /// `--escape`: the mapper takes over the controller's stalls; default off.
+    #[serde(default)]
+    pub escape: bool,
 }
 
 impl Setup {

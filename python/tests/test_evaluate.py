@@ -28,6 +28,13 @@ def test_evaluate_equals_the_cli_json(cli_eval, root) -> None:
     assert governed != navbridge.evaluate(None, realism="px4-like", **kw)
     with pytest.raises(ValueError, match="governor"):
         navbridge.evaluate(None, governor="yes", **kw)
+    escaped = navbridge.evaluate(None, realism="px4-like", escape=True, **kw)
+    assert escaped == cli_eval(*args, *lag, "--escape")
+    assert escaped["escaped"] is True
+    with pytest.raises(ValueError, match="escape"):
+        navbridge.evaluate(None, escape=1, **kw)
+    with pytest.raises(ValueError, match="escape.*planner"):
+        navbridge.evaluate("mapper-loop", escape=True, **kw)
     policy = str(root / "policies" / "frsvg0.safetensors")
     cli = cli_eval("--policy", policy, *args)
     assert navbridge.evaluate(navbridge.Policy.load(policy), **kw) == cli

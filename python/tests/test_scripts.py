@@ -1,5 +1,6 @@
 """The statistics of scripts/ that docs/results.md quotes: the Wilson
-interval against published values, and the wire runs' paired gap."""
+interval against published values, the wire runs' paired gap, and the
+success binned by the oracle's time."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scripts"))
 
+import by_oracle_time  # noqa: E402
 import results_ci  # noqa: E402
 import wire_vs_harness  # noqa: E402
 
@@ -74,3 +76,23 @@ def test_pooled_reports_are_one_setup_on_different_seeds() -> None:
         wire_vs_harness.pooled([a, report(1, "ideal", [win])])
     with pytest.raises(ValueError, match="eval seeds"):
         wire_vs_harness.pooled([a, report(0, "px4-like", [win])])
+
+
+def test_success_is_binned_by_the_oracle_s_time_on_the_same_missions() -> None:
+    """Each mission the oracle solved counts in the bin of the oracle's
+    steps; the ones it did not are left out; other missions are refused."""
+    import pytest
+
+    def rec(env: str, index: int, outcome: str, steps: int) -> dict:
+        return {"env": env, "index": index, "seed": 100 + index, "outcome": outcome, "steps": steps}
+
+    oracle = [rec("I", 0, "success", 50), rec("I", 1, "success", 120), rec("I", 2, "success", 100),
+              rec("IV", 0, "success", 250), rec("IV", 1, "collision", 80)]
+    flown = [rec("I", 0, "success", 90), rec("I", 1, "trapped", 300), rec("I", 2, "success", 200),
+             rec("IV", 0, "trapped", 300), rec("IV", 1, "success", 99)]
+    cells = by_oracle_time.binned(oracle, flown, [100, 200])
+    assert cells == {("I", "< 100"): [1, 1], ("I", "100-200"): [1, 2], ("IV", ">= 200"): [0, 1]}
+    table = by_oracle_time.table(cells, ["I", "IV"], [100, 200])
+    assert "| 100-200 | 50 (2) [" in table and "| < 100 | 100 (1) [" in table, table
+    with pytest.raises(ValueError, match="same missions"):
+        by_oracle_time.binned(oracle, flown[:-1], [100, 200])

@@ -189,6 +189,20 @@ impl Choice {
         Err(InputError::invalid("--controller", why))
     }
 
+    /// Refuses the planners as the controller that `--escape` (`flag`:
+    /// the flag's name where it is given) hands to the mapper when it
+    /// stalls ([`crate::escape`]): a planner has no stall to escape by
+    /// another one.
+    pub fn check_escapable(&self, flag: &str) -> Result<(), InputError> {
+        match self {
+            Choice::Oracle | Choice::Mapper | Choice::MapperLoop => Err(InputError::invalid(
+                flag,
+                "hands a stalled controller to the mapper: give it a policy, `reactive` or `bug`, not a planner",
+            )),
+            _ => Ok(()),
+        }
+    }
+
     /// [`Choice::load`], boxed for a single flight.
     pub fn build(&self, env: &EnvConfig) -> Result<Box<dyn Controller>, PolicyError> {
         Ok(self.load(env)?.boxed())

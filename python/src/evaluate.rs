@@ -60,11 +60,8 @@ impl Plan {
             ControllerSpec::Bundled => Choice::Bundled,
             ControllerSpec::Policy { path } => Choice::Policy(path),
         };
-        if self.setup.escape && matches!(choice, Choice::Mapper | Choice::MapperLoop) {
-            return Err(bad_arg(
-                "escape",
-                "hands a stalled controller to the mapper: give it a policy, `reactive` or `bug`, not a planner",
-            ));
+        if self.setup.escape {
+            choice.check_escapable("escape").map_err(py_err)?;
         }
         let execution = self.setup.execution()?;
         match choice.load(&self.cfg.env).map_err(py_err)? {

@@ -246,11 +246,8 @@ fn check_policy_flags(a: &Args, choice: &Choice, flier: &Flier) -> Result<(), In
             "given with --record-in-card: the card records how the policy flies as shipped",
         ));
     }
-    if a.escape && matches!(choice, Choice::Oracle | Choice::Mapper | Choice::MapperLoop) {
-        return Err(InputError::invalid(
-            "--escape",
-            "hands a stalled controller to the mapper: give it a policy, `reactive` or `bug`, not a planner",
-        ));
+    if a.escape {
+        choice.check_escapable("--escape")?;
     }
     if a.memory_steps.is_some() && flier.policy().is_none() {
         return Err(InputError::invalid(

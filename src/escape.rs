@@ -130,11 +130,11 @@ impl Controller for Escape {
         let inner = self.inner.act(obs);
         // The map and the path kept up while the inner controller flies.
         let bearing = self.mapper.bearing(obs);
+        // The mapper brakes by the true speed (mapper-loop), so it needs no
+        // history of the inner's throttle.
         if self.handover.escaping(distance_m, self.dt_s) {
             return self.mapper.fly_bearing(obs, bearing);
         }
-        // The reactive rule inside the mapper follows the inner's commands.
-        self.mapper.flown(&inner);
         inner
     }
     fn flown(&mut self, action: &Action) {

@@ -390,9 +390,6 @@ fn same_seed_same_curve_and_a_killed_run_resumes() {
     assert_eq!(o.status.code(), Some(2));
 }
 
-/// A labeller per scenario trains where the scenario is the run's, and a
-/// scenario the run does not fly is refused before anything is written
-/// but the run directory.
 /// Trains two episodes of `config` in `dir/good`, which must succeed, and
 /// returns the policy's card.
 fn card_of_a_short_run(dir: &Path, config: &str) -> serde_json::Value {
@@ -406,6 +403,9 @@ fn card_of_a_short_run(dir: &Path, config: &str) -> serde_json::Value {
     json(&dir.join("good/frsvg0.json"))
 }
 
+/// A labeller per scenario trains where the scenario is the run's, and a
+/// scenario the run does not fly is refused before anything is written
+/// but the run directory.
 #[test]
 fn a_labeller_per_scenario_is_checked_against_the_run_s_worlds() {
     let tmp = tempfile::tempdir().unwrap();

@@ -4,13 +4,15 @@
 //! memory it has itself; the one exception is the oracle, which is given
 //! the map and the true state through two hooks that every other
 //! controller ignores ([`Controller::plan_episode`],
-//! [`Controller::see_state`]). [`Choice`] is how a command picks one.
+//! [`Controller::see_state`]). The mapper is shown the vehicle's own
+//! estimate of its state ([`Controller::see_estimate`]), which `eval` and
+//! `fly` both have. [`Choice`] is how a command picks one.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use crate::bug::Bug;
-use crate::env::{EnvConfig, EpisodeSpec};
+use crate::env::{Env, EnvConfig, EpisodeSpec};
 use crate::error::InputError;
 use crate::mapper::Mapper;
 use crate::observation::Observation;
@@ -35,8 +37,14 @@ pub trait Controller: Send {
     /// Shows the vehicle's true state before each `act`: only the oracle's
     /// path follower looks; the others act on the observation alone.
     fn see_state(&mut self, _state: &VehicleState) {}
-    /// Whether it steers by the true state it is shown (the oracle, the
-    /// mapper) rather than by the estimate in the observation: the env then
+    /// Shows the vehicle's own estimate of its state before each `act`
+    /// (after `see_state`): the pose the observation was built from, as
+    /// the env's realism draws it ([`crate::env::Env::believed_state`]) or
+    /// as `fly` reads it from telemetry. The mapper puts its ranges on a
+    /// map by it; the others ignore it.
+    fn see_estimate(&mut self, _believed: &VehicleState) {}
+    /// Whether it steers by the true state it is shown (the oracle)
+    /// rather than by the estimate in the observation: the env then
     /// judges its arrival on the truth ([`crate::env::Env::judge_arrival_on_truth`]).
     fn flies_on_true_pose(&self) -> bool {
         false
@@ -50,6 +58,45 @@ pub trait Controller: Send {
     fn flown(&mut self, _action: &Action) {}
     /// A short name for reports ("reactive", "frsvg0", ...).
     fn name(&self) -> String;
+}
+
+/// Shows `c` what `env` knows of the step about to be flown, before its
+/// `act`: the true state (the oracle's) and the vehicle's estimate (the
+/// mapper's). Every loop that flies a controller in the env calls it.
+pub fn show_step(c: &mut dyn Controller, env: &Env) {
+    c.see_state(env.state());
+    c.see_estimate(env.believed_state());
+}
+
+/// What may be added round the controller that flies (`--escape`,
+/// `--governor`): the mapper's escape inside ([`crate::escape`]), the
+/// speed governor outside ([`crate::governor`]), so that the governor caps
+/// whichever of the two flies. The same in `eval`, `fly`, `demo`, `serve`
+/// and Python's `evaluate`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Aids {
+    /// Hand a stalled flight to the mapper braking through the loop.
+    pub escape: bool,
+    /// Cap the speed at what the velocity loop stops short of the beams ahead.
+    pub governor: bool,
+}
+
+impl Aids {
+    /// `fly`'s default give-up time under these aids, vehicle seconds
+    /// (`--no-progress-after` overrides it).
+    pub fn no_progress_after_s(self) -> f32 {
+        if self.escape {
+            crate::progress::ESCAPING_NO_PROGRESS_AFTER_S
+        } else {
+            crate::progress::NO_PROGRESS_AFTER_S
+        }
+    }
+
+    /// `controller` with these aids for `env`'s vehicle.
+    pub fn wrap(self, controller: Box<dyn Controller>, env: &EnvConfig) -> Box<dyn Controller> {
+        let escaping = crate::escape::Escape::wrap_if(self.escape, controller, env);
+        crate::governor::Governed::wrap_if(self.governor, escaping, env)
+    }
 }
 
 /// The policy that flies when no controller is named: FRSVG(0) as shipped,
@@ -68,12 +115,11 @@ pub enum Kind {
     Policy,
     /// The oracle: plans on the whole map, follows its path (`eval` only).
     Oracle,
-    /// The mapping baseline: plans on a map of its own range readings,
-    /// flies the path with the reactive rule (`eval` only: it reads its
-    /// pose from the simulator).
+    /// The mapping baseline: plans on a map of its own range readings
+    /// placed by its pose estimate, flies the path with the reactive rule.
     Mapper,
     /// The mapper braking through the vehicle's velocity loop: faster in
-    /// the cities, more crashes in the forests (`eval` only).
+    /// the cities, more crashes in the forests.
     MapperLoop,
 }
 
@@ -90,9 +136,9 @@ pub enum Choice {
     Bundled,
     /// The oracle (needs the simulator's map: `eval` only).
     Oracle,
-    /// The mapping baseline (reads its pose from the simulator: `eval` only).
+    /// The mapping baseline.
     Mapper,
-    /// The mapper braking through the velocity loop (`eval` only).
+    /// The mapper braking through the velocity loop.
     MapperLoop,
 }
 
@@ -176,17 +222,17 @@ impl Choice {
         })
     }
 
-    /// Refuses the oracle and the mapper where no simulator exists (`fly`, `demo`,
-    /// `serve`: the controller flies over MAVLink on observations alone).
+    /// Refuses the oracle where no simulator exists (`fly`, `demo`,
+    /// `serve`: the controller flies over MAVLink on what the vehicle
+    /// senses and estimates, and only the oracle needs the world's map).
     pub fn check_flies_blind(&self) -> Result<(), InputError> {
-        let why = match self {
-            Choice::Oracle => "`oracle` plans on the simulator's map, so it flies only in `eval`",
-            Choice::Mapper | Choice::MapperLoop => {
-                "`mapper` and `mapper-loop` read their pose from the simulator's true state, so they fly only in `eval`"
-            }
-            _ => return Ok(()),
-        };
-        Err(InputError::invalid("--controller", why))
+        match self {
+            Choice::Oracle => Err(InputError::invalid(
+                "--controller",
+                "`oracle` plans on the simulator's map, so it flies only in `eval`",
+            )),
+            _ => Ok(()),
+        }
     }
 
     /// Refuses the planners as the controller that `--escape` (`flag`:
@@ -275,8 +321,9 @@ mod tests {
         let e = Choice::from_flags(Some(Kind::Bug), p()).unwrap_err();
         assert!(e.to_string().contains("--controller bug"), "{e}");
         assert!(Choice::Bug.check_flies_blind().is_ok());
-        let e = Choice::Mapper.check_flies_blind().unwrap_err();
-        assert!(e.to_string().contains("`mapper`"), "{e}");
+        assert!(Choice::MapperLoop.check_flies_blind().is_ok());
+        let e = Choice::Oracle.check_flies_blind().unwrap_err();
+        assert!(e.to_string().contains("`oracle`"), "{e}");
     }
 
     #[test]

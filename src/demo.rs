@@ -25,6 +25,9 @@ pub struct DemoConfig {
     pub time_limit_s: f32,
     /// The bridge sends OBSTACLE_DISTANCE to the SITL.
     pub forward_obstacles: bool,
+    /// The bridge's give-up time, vehicle seconds (as `fly
+    /// --no-progress-after`: [`crate::controller::Aids::no_progress_after_s`]).
+    pub no_progress_after_s: f32,
 }
 
 /// What happened.
@@ -125,7 +128,8 @@ pub async fn run(
         let _ = sitl_stopped.await;
     }));
     let connect: Address = format!("udpout:127.0.0.1:{port}").parse()?;
-    let bcfg = bridge_config(connect, &mission, &sitl_cfg, cfg.forward_obstacles);
+    let mut bcfg = bridge_config(connect, &mission, &sitl_cfg, cfg.forward_obstacles);
+    bcfg.safety.no_progress_after = Duration::from_secs_f32(cfg.no_progress_after_s);
     // The limit is simulated time: a loaded machine slows the simulation
     // (it never skips ticks) and the mission gets the same vehicle seconds.
     let limit_s = f64::from(cfg.time_limit_s);

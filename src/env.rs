@@ -329,6 +329,10 @@ pub struct Env {
     world_key: Option<(usize, u64)>,
     spec: EpisodeSpec,
     state: VehicleState,
+    /// The vehicle's own estimate of `state` at the latest observation:
+    /// what the observation was built from, and what `fly` reads from
+    /// telemetry.
+    believed: VehicleState,
     step_count: usize,
     outcome: Outcome,
     goal_distance: f32,
@@ -371,6 +375,7 @@ impl Env {
             world_key: None,
             spec,
             state,
+            believed: state,
             step_count: 0,
             outcome: Outcome::Running,
             goal_distance: 0.0,
@@ -427,6 +432,15 @@ impl Env {
     /// The vehicle's state after the latest step.
     pub fn state(&self) -> &VehicleState {
         &self.state
+    }
+
+    /// The vehicle's estimate of its state at the latest observation
+    /// (under realism the noisy, drifting pose and the velocity the loop
+    /// flies; without it the true state): what `fly` builds from the
+    /// autopilot's telemetry, shown to controllers through
+    /// [`crate::controller::Controller::see_estimate`].
+    pub fn believed_state(&self) -> &VehicleState {
+        &self.believed
     }
 
     /// Steps taken in this episode.
@@ -640,6 +654,12 @@ impl Env {
                 },
             ),
         };
+        self.believed = VehicleState::believed(
+            position,
+            heading,
+            &velocity.to_world(heading),
+            self.config.vehicle.max_speed_mps,
+        );
         let goal = GoalVector::new(&position, heading, &self.spec.goal)
             .expect("simulated state is finite");
         let headroom_m = self.world.operating_ceiling() - position.z;

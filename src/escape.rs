@@ -1,4 +1,4 @@
-//! `eval --escape`: a controller (the policy) that hands the flight to the
+//! `--escape`: a controller (the policy) that hands the flight to the
 //! mapper braking through the loop ([`Mapper::braking_through_loop`]) when
 //! it stalls, and takes it back once the mapper has made progress. The
 //! mapper keeps its map of the ranges all along, so at the handover it
@@ -6,9 +6,9 @@
 //! recurrent state has forgotten (docs/results.md, "The policy with the
 //! mapper's escape").
 //!
-//! It reads the true pose, as the mapper does, so it flies only in `eval`:
-//! it measures what a map of the vehicle's own ranges adds to a policy, not
-//! a controller for the wire.
+//! The mapper places its ranges by the vehicle's pose estimate, which
+//! `eval` and `fly` both have, so the escape flies over MAVLink as it flies
+//! in `eval` (`fly`, `demo` and `serve` take the flag too).
 
 use std::sync::Arc;
 
@@ -109,11 +109,13 @@ impl Controller for Escape {
     }
     fn plan_episode(&mut self, world: &Arc<World>, spec: &EpisodeSpec, band: Band) {
         self.inner.plan_episode(world, spec, band);
-        self.mapper.plan_episode(world, spec, band);
     }
     fn see_state(&mut self, state: &VehicleState) {
         self.inner.see_state(state);
-        self.mapper.see_state(state);
+    }
+    fn see_estimate(&mut self, believed: &VehicleState) {
+        self.inner.see_estimate(believed);
+        self.mapper.see_estimate(believed);
     }
     /// The inner controller's: the mapper steers by the true pose while
     /// it flies, but the flight is judged to end where the estimate puts

@@ -373,7 +373,7 @@ pub fn run_episode(
     progress.stalled_s(0.0, env.goal_distance_m());
     let mut longest_stall_s = 0f32;
     loop {
-        controller.see_state(env.state());
+        crate::controller::show_step(controller, env);
         let action = controller.act(&obs);
         let step = env.step(action)?;
         ret += step.reward;

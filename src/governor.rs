@@ -189,6 +189,9 @@ impl Controller for Governed {
     fn see_state(&mut self, state: &VehicleState) {
         self.inner.see_state(state);
     }
+    fn see_estimate(&mut self, believed: &VehicleState) {
+        self.inner.see_estimate(believed);
+    }
     fn flies_on_true_pose(&self) -> bool {
         self.inner.flies_on_true_pose()
     }

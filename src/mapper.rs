@@ -1,12 +1,15 @@
 //! A mapping baseline: the planner that a robot with a memory of its own
-//! sensing would run. It sees what the policies see (the 35 ranges) and
-//! its own position and heading (what a vehicle's EKF reports; here the
-//! true state, through [`Controller::see_state`]), never the world's map.
+//! sensing would run. It sees what the policies see (the 35 ranges and the
+//! goal vector) and its own position estimate and heading (what a
+//! vehicle's EKF reports: the env's realism draws it, `fly` reads it from
+//! telemetry, through [`Controller::see_estimate`]), never the world's map.
 //! Every range reading goes into a 2-D occupancy grid of the altitudes it
-//! flies; A* on that grid, with cells it has not seen taken as free, gives
-//! a path to the goal; the reactive rule flies towards a point a few
-//! metres along that path. A dead end it has seen is a wall on its map, so
-//! it plans out of traps that hold the reactive rule and Bug.
+//! flies, over the mission's area; A* on that grid, with cells it has not
+//! seen taken as free, gives a path to the goal; the reactive rule flies
+//! towards a point a few metres along that path. A dead end it has seen is
+//! a wall on its map, so it plans out of traps that hold the reactive rule
+//! and Bug. It needs nothing a vehicle lacks, so it flies over MAVLink as
+//! it flies in `eval`.
 //!
 //! Why it exists: it bounds what memory of local sensing can buy on a
 //! world (the oracle bounds what the whole map buys), and it is a
@@ -14,24 +17,27 @@
 //! which a recurrent policy can in principle carry (docs/oracle.md,
 //! "The mapping baseline").
 
-use std::sync::Arc;
-
 use nalgebra::{Point3, Vector3};
 use pathfinding::directed::astar::astar;
 
 use crate::controller::Controller;
-use crate::env::{EnvConfig, EpisodeSpec};
+use crate::env::EnvConfig;
 use crate::observation::{Normalisation, Observation};
-use crate::oracle::Band;
 use crate::reactive::Reactive;
 use crate::realism::Realism;
 use crate::sensing::{beam_index, SensorConfig, AZIMUTHS_DEG, ELEVATIONS_DEG};
 use crate::vehicle::response::{Command, Motion, Response};
 use crate::vehicle::{wrap_angle, Action, VehicleState};
-use crate::world::World;
 
 /// Side of a map cell, m.
 const CELL_M: f32 = 1.0;
+/// The map covers the box round the start and the goal this much wider on
+/// every side, m: room for detours round the largest dead ends the worlds
+/// have (150 m: docs/worlds.md).
+const MAP_MARGIN_M: f32 = 200.0;
+/// The goal the observation points at has moved (a new waypoint) when it
+/// is this far from the one the map was planned to, m.
+const GOAL_MOVED_M: f32 = 1.0;
 /// Cells within this of a seen obstacle are not planned through, m (the
 /// vehicle's 0.5 m radius plus a margin the reactive rule keeps anyway).
 const INFLATE_M: f32 = 1.5;
@@ -104,6 +110,11 @@ impl SensedMap {
             self.origin[0] + c.0 as f32 * CELL_M,
             self.origin[1] + c.1 as f32 * CELL_M,
         ]
+    }
+
+    /// Whether `p` is on the map.
+    fn covers(&self, p: &Point3<f32>) -> bool {
+        self.index(self.cell(p.x, p.y)).is_some()
     }
 
     fn index(&self, c: Cell) -> Option<usize> {
@@ -439,16 +450,38 @@ impl Mapper {
         a
     }
 
+    /// Takes the goal the observation points at from the estimate `s`;
+    /// makes a map over the mission's area (the box round the vehicle and
+    /// the goal, [`MAP_MARGIN_M`] wider) at the first step, and again when
+    /// a new goal lies off the map.
+    fn follow_goal(&mut self, s: &VehicleState, obs: &Observation) {
+        let goal = self
+            .normalisation
+            .goal(obs)
+            .target_from(&s.position, s.heading);
+        let first = self.map.score.is_empty();
+        if !first && (goal - self.goal).norm() <= GOAL_MOVED_M {
+            return;
+        }
+        if first || !self.map.covers(&goal) {
+            let m = MAP_MARGIN_M;
+            let (p, g) = (s.position, goal);
+            let lo = [p.x.min(g.x) - m, p.y.min(g.y) - m];
+            let hi = [p.x.max(g.x) + m, p.y.max(g.y) + m];
+            self.map = SensedMap::new(lo, hi);
+        }
+        self.goal = goal;
+        self.path.clear();
+        self.since_plan = REPLAN_STEPS;
+    }
+
     /// This step's readings on the map, a new plan when due, and the
     /// bearing along the path (rad from the heading); `None` before the
-    /// first state or the episode's map. [`crate::escape::Escape`] calls
-    /// it while another controller flies, so the map is whole when it hands
-    /// over.
+    /// first estimate. [`crate::escape::Escape`] calls it while another
+    /// controller flies, so the map is whole when it hands over.
     pub(crate) fn bearing(&mut self, obs: &Observation) -> Option<f32> {
         let s = self.state?;
-        if self.map.score.is_empty() {
-            return None;
-        }
+        self.follow_goal(&s, obs);
         let changed = self.sense(&s, obs);
         self.since_plan += 1;
         if self.since_plan >= REPLAN_STEPS || (changed && self.path_is_stale(&s)) {
@@ -551,20 +584,8 @@ impl Controller for Mapper {
         self.since_plan = REPLAN_STEPS;
     }
 
-    /// Takes the mission's goal and the world's extent (a geofence, as a
-    /// real mission has); never the obstacles.
-    fn plan_episode(&mut self, world: &Arc<World>, spec: &EpisodeSpec, _band: Band) {
-        let e = world.half_extent;
-        self.map = SensedMap::new([-e[0], -e[1]], [e[0], e[1]]);
-        self.goal = spec.goal;
-    }
-
-    fn see_state(&mut self, state: &VehicleState) {
-        self.state = Some(*state);
-    }
-
-    fn flies_on_true_pose(&self) -> bool {
-        true
+    fn see_estimate(&mut self, believed: &VehicleState) {
+        self.state = Some(*believed);
     }
 
     fn act(&mut self, obs: &Observation) -> Action {

@@ -220,6 +220,16 @@ impl GoalVector {
             },
         })
     }
+
+    /// The goal this vector points at from `position` at `heading`:
+    /// [`GoalVector::new`] undone (exact up to rounding, as the
+    /// observation's goal is built from the same pose).
+    pub fn target_from(&self, position: &Point3<f32>, heading: f32) -> Point3<f32> {
+        let (up, level) = self.vertical_rad.sin_cos();
+        let (e, n) = (heading + self.horizontal_rad).sin_cos();
+        let horizontal = self.distance_m * level;
+        position + Vector3::new(n * horizontal, e * horizontal, self.distance_m * up)
+    }
 }
 
 /// The vehicle's velocity in its own frame: what layout 2 appends.
@@ -245,6 +255,17 @@ impl BodyVelocity {
             right_mps: -v.x * s + v.y * c,
             up_mps: v.z,
         })
+    }
+
+    /// The world-frame velocity (north, east, up) that reads as this from
+    /// `heading`: [`BodyVelocity::from_world`] undone.
+    pub fn to_world(&self, heading: f32) -> Vector3<f32> {
+        let (s, c) = heading.sin_cos();
+        Vector3::new(
+            self.forward_mps * c - self.right_mps * s,
+            self.forward_mps * s + self.right_mps * c,
+            self.up_mps,
+        )
     }
 }
 
@@ -365,6 +386,26 @@ mod tests {
         assert!((g.horizontal_rad - std::f32::consts::FRAC_PI_2).abs() < 1e-6);
         assert!(g.vertical_rad < 0.0);
         assert!(GoalVector::new(&p, f32::NAN, &p).is_err());
+    }
+
+    #[test]
+    fn the_goal_is_found_again_from_its_vector() {
+        let p = Point3::new(12.0, -40.0, 9.0);
+        for (heading, goal) in [
+            (0.3, Point3::new(250.0, 130.0, 15.0)),
+            (-2.9, Point3::new(-80.0, -390.0, 4.0)),
+            (1.6, Point3::new(12.0, -40.0, 20.0)),
+        ] {
+            let n = Normalisation::default();
+            let obs = n.observe(
+                &RangeScan::from_measurements([4.0; NUM_BEAMS], 10.0).unwrap(),
+                &GoalVector::new(&p, heading, &goal).unwrap(),
+                &BodyVelocity::default(),
+                10.0,
+            );
+            let back = n.goal(&obs).target_from(&p, heading);
+            assert!((back - goal).norm() < 0.05, "{goal} came back as {back}");
+        }
     }
 
     #[test]

@@ -9,6 +9,13 @@
 pub const PROGRESS_M: f32 = 1.0;
 /// `fly`'s default give-up time, vehicle seconds.
 pub const NO_PROGRESS_AFTER_S: f32 = 60.0;
+/// `fly`'s default give-up time with `--escape`, vehicle seconds: the
+/// mapper takes over after 20 s of stall ([`crate::escape::ESCAPE_AFTER_S`])
+/// and its detour round a dead end comes no closer for a while. On the
+/// tuning seeds (eval seed 7, px4-like) 60 s would keep 64.6 of the
+/// escape's 75.1 % arrivals, 120 s keeps 74.0 % (docs/deploy.md, "The
+/// mapper's escape").
+pub const ESCAPING_NO_PROGRESS_AFTER_S: f32 = 120.0;
 
 /// The best distance so far and when it was reached.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]

@@ -71,6 +71,25 @@ impl VehicleState {
         }
     }
 
+    /// The state a vehicle believes it is in from its estimate: at
+    /// `position` facing `heading`, moving at the world-frame `velocity`
+    /// (its horizontal speed capped at `max_speed_mps`, as eq. 7 knows no
+    /// faster one). `fly` builds it from telemetry and the env from its
+    /// estimate, the same way.
+    pub fn believed(
+        position: Point3<f32>,
+        heading: f32,
+        velocity: &nalgebra::Vector3<f32>,
+        max_speed_mps: f32,
+    ) -> Self {
+        VehicleState {
+            position,
+            heading: wrap_angle(heading),
+            speed: velocity.xy().norm().min(max_speed_mps),
+            climb: velocity.z,
+        }
+    }
+
     /// World-frame velocity (north, east, up), m/s.
     pub fn velocity(&self) -> nalgebra::Vector3<f32> {
         nalgebra::Vector3::new(

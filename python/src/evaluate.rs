@@ -6,10 +6,8 @@
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 
-use navbridge::controller::{Choice, Controller, Flier};
-use navbridge::escape::Escape;
+use navbridge::controller::{Aids, Choice, Controller, Flier};
 use navbridge::eval::{self, EpisodeRecord, EvalConfig};
-use navbridge::governor::Governed;
 use navbridge::observation::Observation;
 use navbridge::plot::RateChart;
 use navbridge::policy::Execution;
@@ -94,8 +92,11 @@ impl Plan {
     /// `controller` with the mapper's escape and under the speed governor
     /// when the setup asks for them (`navbridge eval --escape --governor`).
     fn wrap(&self, controller: Box<dyn Controller>) -> Box<dyn Controller> {
-        let escaping = Escape::wrap_if(self.setup.escape, controller, &self.cfg.env);
-        Governed::wrap_if(self.setup.governor, escaping, &self.cfg.env)
+        let aids = Aids {
+            escape: self.setup.escape,
+            governor: self.setup.governor,
+        };
+        aids.wrap(controller, &self.cfg.env)
     }
 
     /// Flies `jobs` with `flier` (governed as the setup says) on the

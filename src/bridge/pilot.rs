@@ -75,15 +75,9 @@ impl Pilot {
         let obs = self
             .normalisation
             .observe(&scan, &goal_vec, &velocity, headroom_m);
+        let state = VehicleState::believed(p, yaw.value, &v, self.vehicle.max_speed_mps);
+        self.controller.see_estimate(&state);
         let action = sanitize(self.controller.act(&obs)).unwrap_or([0.0, -1.0, 0.0]);
-        let state = VehicleState {
-            position: p,
-            heading: crate::vehicle::wrap_angle(yaw.value),
-            speed: (v.x * v.x + v.y * v.y)
-                .sqrt()
-                .min(self.vehicle.max_speed_mps),
-            climb: v.z,
-        };
         let (velocity, heading) = self.vehicle.setpoint(&state, action, self.dt_s);
         Ok(Setpoint {
             velocity,
@@ -106,11 +100,15 @@ mod tests {
     use crate::world::generate::Knobs;
     use crate::world::EnvKind;
 
-    /// A controller that keeps what it was shown.
-    struct Recorder(Arc<Mutex<Vec<Observation>>>);
+    /// A controller that keeps what it was shown: the observations and the
+    /// estimates.
+    struct Recorder(Arc<Mutex<Vec<Observation>>>, Arc<Mutex<Vec<VehicleState>>>);
 
     impl Controller for Recorder {
         fn reset(&mut self) {}
+        fn see_estimate(&mut self, believed: &VehicleState) {
+            self.1.lock().unwrap().push(*believed);
+        }
         fn act(&mut self, o: &Observation) -> Action {
             self.0.lock().unwrap().push(*o);
             [0.0; 3]
@@ -122,8 +120,9 @@ mod tests {
 
     /// Telemetry that reports the env's state gives the controller the
     /// env's observation, float for float, the velocity (layout 2) and the
-    /// headroom (layout 3) included: in ENV-IV with the fence `sitl` gives
-    /// `fly`, in ENV-I (no band) with fly's default geofence.
+    /// headroom (layout 3) included, and the env's estimate of the state
+    /// (the mapper's pose): in ENV-IV with the fence `sitl` gives `fly`, in
+    /// ENV-I (no band) with fly's default geofence.
     #[test]
     fn the_bridge_observes_what_the_env_observes() {
         for (kind, fence) in [(EnvKind::IV, true), (EnvKind::I, false)] {
@@ -145,8 +144,9 @@ mod tests {
         env.reset(seed).unwrap();
         env.step([0.4, 1.0, 0.0]).unwrap();
         let want = env.step([-0.3, 1.0, 0.6]).unwrap().observation;
-        let seen = Arc::new(Mutex::new(Vec::new()));
-        let mut pilot = Pilot::new(Box::new(Recorder(Arc::clone(&seen))), &cfg);
+        let (seen, believed) = (Arc::new(Mutex::new(Vec::new())), Arc::default());
+        let recorder = Recorder(Arc::clone(&seen), Arc::clone(&believed));
+        let mut pilot = Pilot::new(Box::new(recorder), &cfg);
         if fence {
             pilot = pilot.with_ceiling(env.world().fence().expect("a band"));
         }
@@ -172,5 +172,13 @@ mod tests {
         assert!(got.0[38] > 0.1 && got.0[40] > 0.1, "{:?}", &got.0[38..]);
         let headroom = got.0[41];
         assert!(!fence || headroom < 1.0, "{kind:?}: headroom {headroom}");
+        let (want, got) = (env.believed_state(), believed.lock().unwrap()[0]);
+        assert_eq!(got.position, want.position);
+        assert!(
+            (got.heading - want.heading).abs() < 1e-6,
+            "{got:?} {want:?}"
+        );
+        assert!((got.speed - want.speed).abs() < 1e-5, "{got:?} {want:?}");
+        assert!(got.speed > 0.1, "moving: {got:?}");
     }
 }

@@ -7,10 +7,9 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 
 use navbridge::bridge::{BridgeConfig, FlightEnd, FlightReport};
-use navbridge::controller::{Choice, Controller, Kind};
+use navbridge::controller::{Aids, Choice, Controller, Kind};
 use navbridge::env::EnvConfig;
 use navbridge::error::InputError;
-use navbridge::governor::Governed;
 use navbridge::link::Flavour;
 use navbridge::realism::Preset;
 use navbridge::vehicle::Response;
@@ -22,14 +21,14 @@ use navbridge::world::{EnvKind, Scenario};
 #[derive(clap::Args, Debug, Clone)]
 pub struct WatchdogArgs {
     /// Hold and report "no_progress" after this many seconds (vehicle time)
-    /// without coming 1 m closer to the goal (`--trapped-after` is the old name).
+    /// without coming 1 m closer to the goal (default 60, 120 with
+    /// `--escape`; `--trapped-after` is the old name).
     #[arg(
         long = "no-progress-after",
         alias = "trapped-after",
-        default_value_t = navbridge::progress::NO_PROGRESS_AFTER_S,
         allow_negative_numbers = true
     )]
-    no_progress_after: f32,
+    no_progress_after: Option<f32>,
     /// Stop commanding after this long without a heartbeat, s (vehicle time).
     #[arg(long, default_value_t = 3.0, allow_negative_numbers = true)]
     heartbeat_timeout: f32,
@@ -49,9 +48,13 @@ pub struct WatchdogArgs {
 impl WatchdogArgs {
     /// Writes the watchdogs, the arrival margin and the time scale into
     /// `b`, checked (the margin against the goal radius in
-    /// `BridgeConfig::validated`, which knows the env).
-    pub fn apply(&self, b: &mut BridgeConfig) -> Result<(), InputError> {
-        b.safety.no_progress_after = secs("--no-progress-after", self.no_progress_after)?;
+    /// `BridgeConfig::validated`, which knows the env); the give-up time
+    /// by default is the one for `aids`.
+    pub fn apply(&self, b: &mut BridgeConfig, aids: Aids) -> Result<(), InputError> {
+        let no_progress = self
+            .no_progress_after
+            .unwrap_or_else(|| aids.no_progress_after_s());
+        b.safety.no_progress_after = secs("--no-progress-after", no_progress)?;
         b.safety.heartbeat_timeout = secs("--heartbeat-timeout", self.heartbeat_timeout)?;
         if self.stale_ranges_ms == 0 {
             return Err(InputError::invalid("--stale-ranges-ms", "must be positive"));
@@ -152,8 +155,8 @@ impl RealismArg {
 /// Which controller flies (default: the bundled FRSVG(0) policy).
 #[derive(clap::Args, Debug, Clone)]
 pub struct ControllerArgs {
-    /// Controller: reactive, bug, policy, oracle or mapper (the last two
-    /// `eval` only) (default: the bundled FRSVG(0), policies/frsvg0.safetensors
+    /// Controller: reactive, bug, policy, oracle (`eval` only), mapper or
+    /// mapper-loop (default: the bundled FRSVG(0), policies/frsvg0.safetensors
     /// as built into this binary).
     #[arg(long, value_enum)]
     pub controller: Option<Kind>,
@@ -164,6 +167,12 @@ pub struct ControllerArgs {
     /// stop short of the beams ahead (docs/deploy.md, "The speed governor").
     #[arg(long)]
     pub governor: bool,
+    /// Hand the flight to the mapper braking through the loop whenever the
+    /// controller stalls for 20 s, and back after 10 m of its progress: a
+    /// map of the vehicle's own ranges, placed by its pose estimate
+    /// (docs/deploy.md, "The mapper's escape").
+    #[arg(long)]
+    pub escape: bool,
 }
 
 impl ControllerArgs {
@@ -172,15 +181,33 @@ impl ControllerArgs {
         Choice::from_flags(self.controller, self.policy.clone())
     }
 
-    /// `controller` under the speed governor when `--governor` asked for it.
-    pub fn govern(&self, controller: Box<dyn Controller>, env: &EnvConfig) -> Box<dyn Controller> {
-        Governed::wrap_if(self.governor, controller, env)
+    /// `controller` with the mapper's escape when `--escape` asked for
+    /// it, under the speed governor when `--governor` did.
+    pub fn wrap(&self, controller: Box<dyn Controller>, env: &EnvConfig) -> Box<dyn Controller> {
+        self.aids().wrap(controller, env)
     }
 
-    /// [`ControllerArgs::choice`] for a flight over MAVLink, where the
-    /// oracle has no map to plan on.
-    pub fn blind_choice(&self) -> Result<Choice, InputError> {
+    /// What `--escape` and `--governor` add round the controller.
+    pub fn aids(&self) -> Aids {
+        Aids {
+            escape: self.escape,
+            governor: self.governor,
+        }
+    }
+
+    /// [`ControllerArgs::choice`], refusing a planner with `--escape`.
+    pub fn checked_choice(&self) -> Result<Choice, InputError> {
         let choice = self.choice()?;
+        if self.escape {
+            choice.check_escapable("--escape")?;
+        }
+        Ok(choice)
+    }
+
+    /// [`ControllerArgs::checked_choice`] for a flight over MAVLink, where
+    /// the oracle has no map to plan on.
+    pub fn blind_choice(&self) -> Result<Choice, InputError> {
+        let choice = self.checked_choice()?;
         choice.check_flies_blind()?;
         Ok(choice)
     }

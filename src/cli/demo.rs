@@ -67,7 +67,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     sitl.speed = a.speed;
     sitl.signing = a.signing.setup()?;
     let controller = a.controller.blind_choice()?.build(&sitl.env)?;
-    let controller = a.controller.govern(controller, &sitl.env);
+    let controller = a.controller.wrap(controller, &sitl.env);
     if let Some(dir) = a.png.parent().filter(|d| !d.as_os_str().is_empty()) {
         common::create_dir(dir)?;
     }
@@ -78,6 +78,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         png: Some(a.png.clone()),
         time_limit_s: 400.0,
         forward_obstacles: a.forward_obstacles,
+        no_progress_after_s: a.controller.aids().no_progress_after_s(),
     };
     let r = common::runtime()?.block_on(demo::run(cfg, controller, common::signals()))?;
     print_report(&r);

@@ -11,7 +11,6 @@ use indicatif::{ProgressBar, ProgressStyle};
 use navbridge::controller::{Choice, Flier};
 use navbridge::env::{Env, EnvError};
 use navbridge::error::InputError;
-use navbridge::escape::Escape;
 use navbridge::eval::{self, EpisodeRecord, EvalConfig, Report};
 use navbridge::fsutil;
 use navbridge::plot::{view_around, MapPlot, Track};
@@ -26,12 +25,6 @@ use super::common::{self, ControllerArgs, EnvConfigArg, RealismArg};
 pub struct Args {
     #[command(flatten)]
     controller: ControllerArgs,
-    /// Hand the flight to the mapper braking through the loop whenever the
-    /// controller stalls, and back after its progress: what a map of the
-    /// vehicle's own ranges adds (it reads the true pose, so `eval` only;
-    /// docs/results.md, "The policy with the mapper's escape").
-    #[arg(long)]
-    escape: bool,
     /// Record the result in the policy's card (with --policy).
     #[arg(long)]
     record_in_card: bool,
@@ -101,10 +94,7 @@ struct Plan {
 /// Runs the evaluation, prints the table, writes the report (and pictures).
 pub fn run(a: Args) -> Result<ExitCode> {
     let plan = plan(&a)?;
-    let make = || {
-        let escaping = Escape::wrap_if(a.escape, plan.flier.boxed(), &plan.cfg.env);
-        a.controller.govern(escaping, &plan.cfg.env)
-    };
+    let make = || a.controller.wrap(plan.flier.boxed(), &plan.cfg.env);
     println!("controller: {}", make().name());
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(plan.threads)
@@ -123,7 +113,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let mut report = eval::summarize(&plan.cfg, &name, &algo, &records);
     report.describe_policy(plan.flier.policy().map(Policy::card));
     report.governed = a.controller.governor;
-    report.escaped = a.escape;
+    report.escaped = a.controller.escape;
     if let Some(l) = &report.lineage {
         println!("{}", l.line());
     }
@@ -165,7 +155,7 @@ fn plan(a: &Args) -> Result<Plan> {
     eval::check_episodes(a.episodes)?;
     let scenarios = eval::scenarios(&a.envs, &a.scenario)?;
     let env = a.realism.apply(a.env_config.load()?)?;
-    let choice = a.controller.choice()?;
+    let choice = a.controller.checked_choice()?;
     let flier = match choice.load(&env)? {
         Flier::Policy { path, policy } => Flier::Policy {
             policy: Box::new(
@@ -240,14 +230,11 @@ fn check_policy_flags(a: &Args, choice: &Choice, flier: &Flier) -> Result<(), In
             "given with --record-in-card: the card records how the policy flies as shipped",
         ));
     }
-    if a.escape && a.record_in_card {
+    if a.controller.escape && a.record_in_card {
         return Err(InputError::invalid(
             "--escape",
             "given with --record-in-card: the card records how the policy flies as shipped",
         ));
-    }
-    if a.escape {
-        choice.check_escapable("--escape")?;
     }
     if a.memory_steps.is_some() && flier.policy().is_none() {
         return Err(InputError::invalid(

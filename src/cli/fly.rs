@@ -133,7 +133,7 @@ fn config(a: &Args) -> Result<BridgeConfig, InputError> {
     cfg.land = a.land;
     cfg.record = a.record.clone();
     cfg.env = a.env_config.load()?;
-    a.watchdogs.apply(&mut cfg)?;
+    a.watchdogs.apply(&mut cfg, a.controller.aids())?;
     cfg.safety.max_time = a.max_time.map(|t| secs("--max-time", t)).transpose()?;
     cfg.safety.geofence = Geofence {
         min_alt_m: a.fence_min_alt,
@@ -157,7 +157,7 @@ fn config(a: &Args) -> Result<BridgeConfig, InputError> {
 pub fn run(a: Args) -> Result<ExitCode> {
     let cfg = config(&a)?;
     let controller = a.controller.blind_choice()?.build(&cfg.env)?;
-    let controller = a.controller.govern(controller, &cfg.env);
+    let controller = a.controller.wrap(controller, &cfg.env);
     println!("controller: {}", controller.name());
     let rt = common::runtime()?;
     let report = rt.block_on(navbridge::bridge::fly(cfg, controller, common::signals()))?;

@@ -58,7 +58,7 @@ fn config(a: &Args) -> Result<ServeConfig, InputError> {
     let mut b = BridgeConfig::new(connect, Goal::Local(nalgebra::Point3::origin()));
     b.takeoff_alt_m = Some(a.takeoff_alt);
     b.env = a.env_config.load()?;
-    a.watchdogs.apply(&mut b)?;
+    a.watchdogs.apply(&mut b, a.controller.aids())?;
     // The one allowed-GCS notion (bridge/trust.rs): the link denies the
     // others in flight too; serve's idle loop checks the same list.
     b.trust = a.trust.trust()?;
@@ -75,7 +75,7 @@ fn config(a: &Args) -> Result<ServeConfig, InputError> {
         gcs_sysids,
         status: a.status_file.clone().map_or(Sink::Stdout, Sink::File),
         backoff_max: secs("--backoff-max", a.backoff_max)?,
-        governor: a.controller.governor,
+        aids: a.controller.aids(),
     })
 }
 
@@ -83,8 +83,10 @@ fn config(a: &Args) -> Result<ServeConfig, InputError> {
 pub fn run(a: Args) -> Result<ExitCode> {
     let cfg = config(&a)?;
     let flier = cfg.controller.load(&cfg.bridge.env)?;
-    let governed = if cfg.governor { "+governor" } else { "" };
-    eprintln!("controller: {}{governed}", flier.boxed().name());
+    eprintln!(
+        "controller: {}",
+        cfg.aids.wrap(flier.boxed(), &cfg.bridge.env).name()
+    );
     let rt = common::runtime()?;
     let summary = rt.block_on(async {
         let (tx, rx) = mpsc::channel(4);

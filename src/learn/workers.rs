@@ -201,10 +201,11 @@ impl Slot {
 }
 
 /// What `who` (a demonstrator or a labeller, when there is one) would do
-/// in this step's state: shown the true state, then the observation.
+/// in this step's state: shown the true state and the estimate, then the
+/// observation.
 fn ask(who: &mut Option<Box<dyn Controller>>, env: &Env, obs: &Observation) -> Option<Action> {
     let c = who.as_mut()?;
-    c.see_state(env.state());
+    crate::controller::show_step(c.as_mut(), env);
     Some(c.act(obs))
 }
 

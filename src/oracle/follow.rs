@@ -287,7 +287,7 @@ pub(crate) mod tests {
         env.judge_arrival_on_truth(c.flies_on_true_pose());
         let mut obs = env.reset_in(Arc::clone(world), spec.clone());
         loop {
-            c.see_state(env.state());
+            crate::controller::show_step(c, env);
             let step = env.step(c.act(&obs)).unwrap();
             obs = step.observation;
             if step.outcome.is_done() {

@@ -26,8 +26,7 @@ use crate::bridge::connection::InboundCommand;
 use crate::bridge::mission::MissionSource;
 use crate::bridge::shutdown::{self, Shutdown};
 use crate::bridge::{BridgeConfig, BridgeError, FlightEnd, Goal, Session};
-use crate::controller::{Choice, Flier};
-use crate::governor::Governed;
+use crate::controller::{Aids, Choice, Flier};
 use crate::link::dialect::{MavCmd, MavResult, MavSeverity};
 use crate::mission::Mission;
 pub use notify::Notifier;
@@ -53,8 +52,9 @@ pub struct ServeConfig {
     pub status: Sink,
     /// The longest wait between two reconnection tries (vehicle time).
     pub backoff_max: Duration,
-    /// Fly every flight under the speed governor ([`crate::governor`]).
-    pub governor: bool,
+    /// What every flight adds round the controller (`--escape`,
+    /// `--governor`).
+    pub aids: Aids,
 }
 
 /// What a run of the daemon did.
@@ -325,8 +325,7 @@ impl Daemon<'_> {
             }
         };
         self.status(State::Flying, format!("flying a {what}"));
-        let controller =
-            Governed::wrap_if(self.cfg.governor, self.flier.boxed(), &self.cfg.bridge.env);
+        let controller = self.cfg.aids.wrap(self.flier.boxed(), &self.cfg.bridge.env);
         let mut s = stop.clone();
         let stopped = async move { s.wait().await };
         tokio::pin!(stopped);

@@ -480,8 +480,8 @@ fn the_governor_is_recorded_and_slows_the_flight() {
 
 /// `--escape` hands the stalled bundled policy to the mapper: the report
 /// says so, and the mission it is trapped in without (ENV-III's eleventh
-/// on seed 7) is flown out of. Planners, the card and the commands that
-/// fly over MAVLink refuse it.
+/// on seed 7) is flown out of. Planners and the card refuse it, in `eval`
+/// and in the commands that fly over MAVLink.
 #[test]
 fn the_escape_is_recorded_and_frees_a_trapped_flight() {
     let dir = tempfile::tempdir().unwrap();
@@ -518,8 +518,15 @@ fn the_escape_is_recorded_and_frees_a_trapped_flight() {
         ],
         &["--escape", "--record-in-card"],
     );
-    for cmd in ["fly", "demo", "serve"] {
-        expect_usage_error(&[cmd, "--escape"], &["--escape"]);
+    let to = "udpout:127.0.0.1:9";
+    for cmd in [
+        &["fly", "--connect", to, "--goal", "10,0,5"][..],
+        &["demo"],
+        &["serve", "--connect", to],
+    ] {
+        let mut args = cmd.to_vec();
+        args.extend(["--escape", "--controller", "mapper-loop"]);
+        expect_usage_error(&args, &["--escape", "planner"]);
     }
 }
 
@@ -912,24 +919,16 @@ fn the_oracle_flies_in_eval_only_and_unsolvable_scenarios_exit_2() {
         &["--controller", "oracle"],
     );
     expect_usage_error(
-        &["demo", "--controller", "mapper"],
-        &["--controller", "mapper", "true state"],
-    );
-    expect_usage_error(
-        &["demo", "--controller", "mapper-loop"],
-        &["--controller", "mapper-loop", "true state"],
-    );
-    expect_usage_error(
         &[
             "fly",
             "--controller",
-            "mapper",
+            "oracle",
             "--connect",
             "udpout:127.0.0.1:9",
             "--goal",
             "10,0,5",
         ],
-        &["--controller", "mapper"],
+        &["--controller", "oracle"],
     );
     expect_usage_error(
         &[

@@ -24,7 +24,7 @@ use crate::controller::Controller;
 use crate::env::EnvConfig;
 use crate::observation::{Normalisation, Observation};
 use crate::reactive::Reactive;
-use crate::realism::Realism;
+use crate::realism::{Preset, Realism};
 use crate::sensing::{beam_index, SensorConfig, AZIMUTHS_DEG, ELEVATIONS_DEG};
 use crate::vehicle::response::{Command, Motion, Response};
 use crate::vehicle::{wrap_angle, Action, VehicleState};
@@ -224,11 +224,16 @@ pub const LOOP_REACTION_S: f32 = 3.0;
 const STOPS_STEP_MPS: f32 = 0.05;
 
 impl Stops {
-    /// The table for `env`'s response, latency and limits, each distance
-    /// with [`LOOP_REACTION_S`] of travel added; `None` under the ideal
-    /// response (eq. 7: the reactive rule's formula is exact).
-    fn for_env(env: &EnvConfig, margin_m: f32) -> Option<Self> {
-        Self::through(env, &env.realism(), margin_m, LOOP_REACTION_S)
+    /// The table for `env`'s vehicle limits through PX4's default loop
+    /// (px4-like's lag and latency) whatever `env`'s realism, each
+    /// distance with [`LOOP_REACTION_S`] of travel added: the bridge cannot
+    /// know a vehicle's tuning, and `fly`'s env has no realism of its own,
+    /// so the mapper assumes the loop PX4 ships, as the speed governor
+    /// does ([`crate::governor::Governor::for_env`]).
+    fn for_env(env: &EnvConfig, margin_m: f32) -> Self {
+        let px4 = Realism::preset(Preset::Px4Like);
+        Self::through(env, &px4, margin_m, LOOP_REACTION_S)
+            .expect("px4-like has a lagging response")
     }
 
     /// [`Stops::for_env`] through `realism`'s loop (in place of `env`'s)
@@ -338,16 +343,16 @@ impl Mapper {
         }
     }
 
-    /// A mapper that reads its true speed and brakes through `env`'s
-    /// velocity loop (lag and latency), keeping [`LOOP_STOP_MARGIN_M`]
-    /// when stopped: it flies as fast as the loop lets it stop, where the
-    /// default one flies the reactive rule's believed speed, which is
-    /// slower under a lag. It solves more of the city worlds and crashes
-    /// more in the forests (docs/results.md, "The mapper braking through
-    /// the loop"). Under the ideal response it is the default mapper.
+    /// A mapper that reads its measured speed and brakes through PX4's
+    /// default velocity loop (lag and latency: [`Stops::for_env`]),
+    /// keeping [`LOOP_STOP_MARGIN_M`] when stopped: it flies as fast as the
+    /// loop lets it stop, where the default one flies the reactive rule's
+    /// believed speed, which is slower under a lag. It solves more of the
+    /// city worlds and crashes more in the forests (docs/results.md, "The
+    /// mapper braking through the loop").
     pub fn braking_through_loop(env: &EnvConfig) -> Self {
         Mapper {
-            stops: Stops::for_env(env, LOOP_STOP_MARGIN_M),
+            stops: Some(Stops::for_env(env, LOOP_STOP_MARGIN_M)),
             ..Mapper::for_env(env)
         }
     }
@@ -655,11 +660,12 @@ mod tests {
 
     /// Under the lag a faster vehicle needs more room, every distance
     /// includes the reaction allowance, and the speed rule inverts the
-    /// table; under the ideal response it is the default mapper.
+    /// table; the table is PX4's loop's whatever the env's realism (`fly`'s
+    /// env has none), so `eval` under px4-like and `fly` brake alike.
     #[test]
     fn stopping_distances_grow_with_speed_and_the_rule_inverts_them() {
         let env = px4_like();
-        let stops = Stops::for_env(&env, LOOP_STOP_MARGIN_M).unwrap();
+        let stops = Stops::for_env(&env, LOOP_STOP_MARGIN_M);
         let d = &stops.distance_m;
         assert!(d.windows(2).all(|w| w[0] <= w[1]), "{d:?}");
         let at = |v: f32| d[(v / STOPS_STEP_MPS).round() as usize];
@@ -675,17 +681,22 @@ mod tests {
             assert!(at(v) <= room || v == 0.0, "{room} m: {v} m/s");
         }
         assert_eq!(stops.stopping_speed(100.0), 3.0);
-        let ideal = Mapper::braking_through_loop(&EnvConfig::default());
-        assert!(ideal.stops.is_none());
-        assert_eq!(ideal.name(), "mapper");
-        assert_eq!(Mapper::braking_through_loop(&env).name(), "mapper-loop");
+        let harsh = EnvConfig::default()
+            .with_realism_preset(Some(Preset::Harsh))
+            .unwrap();
+        for other in [EnvConfig::default(), harsh] {
+            let m = Mapper::braking_through_loop(&other);
+            assert_eq!(m.stops.as_ref().map(|s| &s.distance_m), Some(d));
+            assert_eq!(m.name(), "mapper-loop");
+        }
+        assert_eq!(Mapper::for_env(&env).name(), "mapper");
     }
 
     /// With room ahead it asks for full throttle from rest; with a wall
     /// inside its stopping distance it brakes.
     #[test]
     fn the_loop_rule_hurries_in_the_open_and_brakes_near_a_wall() {
-        let stops = Stops::for_env(&px4_like(), LOOP_STOP_MARGIN_M).unwrap();
+        let stops = Stops::for_env(&px4_like(), LOOP_STOP_MARGIN_M);
         assert_eq!(stops.throttle(0.0, 100.0, 0.0), 1.0);
         assert_eq!(stops.throttle(3.0, 3.0, 0.0), -1.0);
         assert!(stops.throttle(2.0, 100.0, 1.5) < stops.throttle(2.0, 100.0, 0.0));

@@ -327,6 +327,28 @@ fn the_demo_succeeds_with_the_reactive_controller() {
     assert!(std::fs::metadata(&png).unwrap().len() > 10_000);
 }
 
+/// `--escape` flies over MAVLink as in `eval`: the bundled policy with the
+/// mapper beside it, its map placed by the telemetry's pose, flies the
+/// default mission to the goal.
+#[test]
+fn the_demo_flies_the_escape_over_the_wire() {
+    let dir = tempfile::tempdir().unwrap();
+    let png = dir.path().join("demo.png");
+    let o = navbridge(&["demo", "--escape", "--png", png.to_str().unwrap()]);
+    let out = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{out}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(
+        out.contains("controller: frsvg0") && out.contains("+escape"),
+        "{out}"
+    );
+    assert!(out.contains("demo: SUCCESS"), "{out}");
+}
+
 #[test]
 fn the_default_demo_flies_the_bundled_policy() {
     // README's main job: no flags but the picture's path.

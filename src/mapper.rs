@@ -718,4 +718,49 @@ mod tests {
         assert!(!m.occupied(c) && m.passable(c) && m.passable((11, 11)));
         assert!(m.near.iter().all(|&n| n == 0), "the inflation is undone");
     }
+
+    /// The goal comes from the observation and the estimate alone: the map
+    /// is the box round the vehicle and the goal, kept for a next goal on
+    /// it (a mission's next waypoint), made afresh for one off it.
+    #[test]
+    fn the_goal_and_the_map_come_from_the_observation_and_the_estimate() {
+        use crate::observation::{BodyVelocity, GoalVector, RangeScan, NUM_BEAMS};
+        let cfg = EnvConfig::default();
+        let mut m = Mapper::for_env(&cfg);
+        let obs_to = |s: &VehicleState, goal: Point3<f32>| {
+            cfg.normalisation.observe(
+                &RangeScan::from_measurements([10.0; NUM_BEAMS], 10.0).unwrap(),
+                &GoalVector::new(&s.position, s.heading, &goal).unwrap(),
+                &BodyVelocity::default(),
+                10.0,
+            )
+        };
+        let s = VehicleState::at_rest(Point3::new(-50.0, 20.0, 8.0), 0.7);
+        let first = Point3::new(150.0, -80.0, 12.0);
+        assert_eq!(m.bearing(&obs_to(&s, first)), None, "no estimate yet");
+        m.see_estimate(&s);
+        m.bearing(&obs_to(&s, first)).expect("a bearing");
+        assert!((m.goal - first).norm() < 0.05, "{}", m.goal);
+        let box_m = |m: &Mapper| m.map.dims.map(|d| (d - 1) as f32 * CELL_M);
+        let want = [200.0 + 2.0 * MAP_MARGIN_M, 100.0 + 2.0 * MAP_MARGIN_M];
+        let got = box_m(&m);
+        assert!(
+            (0..2).all(|i| (got[i] - want[i]).abs() <= CELL_M),
+            "{got:?}"
+        );
+        m.map.add((3, 3), HIT);
+        let near = Point3::new(170.0, -60.0, 12.0);
+        m.bearing(&obs_to(&s, near));
+        assert!(
+            (m.goal - near).norm() < 0.05 && m.map.occupied((3, 3)),
+            "map kept"
+        );
+        let far = Point3::new(900.0, 600.0, 12.0);
+        m.bearing(&obs_to(&s, far));
+        assert!(
+            (m.goal - far).norm() < 0.1 && !m.map.occupied((3, 3)),
+            "a new map"
+        );
+        assert!(m.map.covers(&far) && m.map.covers(&s.position));
+    }
 }

@@ -92,11 +92,6 @@ impl EnvConfig {
             .unwrap_or(ARRIVAL_MARGIN_M.min(0.5 * self.goal_radius_m))
     }
 
-    /// Steps an episode may take: the time limit over the step, at least 1.
-    pub fn max_steps(&self) -> usize {
-        (self.max_time_s / self.dt_s).round().max(1.0) as usize
-    }
-
     /// The constants in a TOML file (the defaults without one), checked:
     /// what `--env-config FILE` and the Python `config=` argument read.
     pub fn load(path: Option<&std::path::Path>) -> Result<Self, InputError> {
@@ -443,6 +438,17 @@ impl Env {
         &self.believed
     }
 
+    /// The episode's time limit, s: the config's `max_time_s`, longer in a
+    /// scaled-up world ([`Knobs::time_factor`]).
+    pub fn time_limit_s(&self) -> f32 {
+        self.config.max_time_s * self.knobs.time_factor()
+    }
+
+    /// [`Env::time_limit_s`] in control steps.
+    pub fn max_steps(&self) -> usize {
+        (self.time_limit_s() / self.config.dt_s).round().max(1.0) as usize
+    }
+
     /// Steps taken in this episode.
     pub fn steps(&self) -> usize {
         self.step_count
@@ -748,7 +754,7 @@ impl Env {
     /// Counts the step, applies the time limit, observes and scores.
     fn finish_step(&mut self, mut outcome: Outcome) -> StepResult {
         self.step_count += 1;
-        if outcome == Outcome::Running && self.step_count >= self.config.max_steps() {
+        if outcome == Outcome::Running && self.step_count >= self.max_steps() {
             outcome = Outcome::Trapped;
         }
         self.outcome = outcome;
@@ -1043,6 +1049,23 @@ mod tests {
             assert_eq!(env.last_contact(), Some(Contact::Fence), "{preset:?}");
             assert!(env.state().position.z <= 30.0 + 1e-3, "{preset:?}");
         }
+    }
+
+    /// Missions in a world scaled up are longer by the side's factor, and
+    /// so is the time they may take; a smaller world keeps the limit.
+    #[test]
+    fn the_time_limit_grows_with_the_missions_of_a_scaled_world() {
+        let limit = |scale: f32| {
+            let knobs = Knobs {
+                scale,
+                ..Knobs::default()
+            };
+            let env = Env::paper(EnvConfig::default(), &[EnvKind::I], knobs).unwrap();
+            (env.time_limit_s(), env.max_steps())
+        };
+        assert_eq!(limit(1.0), (300.0, 300));
+        assert_eq!(limit(4.0), (600.0, 600));
+        assert_eq!(limit(0.25), (300.0, 300));
     }
 
     #[test]

@@ -186,7 +186,7 @@ impl Env {
     /// Steps per episode before the time limit truncates it.
     #[getter]
     fn max_steps(&self) -> usize {
-        self.slot.env.config().max_steps()
+        self.slot.env.max_steps()
     }
 
     /// Floats per observation: the config's `observation_layout` (38 for

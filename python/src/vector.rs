@@ -190,7 +190,7 @@ impl VectorEnv {
     /// Steps per episode before the time limit truncates it.
     #[getter]
     fn max_steps(&self) -> usize {
-        self.slots[0].env.config().max_steps()
+        self.slots[0].env.max_steps()
     }
 
     /// Floats per observation row: the config's `observation_layout`.

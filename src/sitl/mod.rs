@@ -225,6 +225,9 @@ pub struct Mission {
     pub takeoff_alt_m: f32,
     /// Seeds skipped because the take-off column was blocked.
     pub skipped: u64,
+    /// The harness's time limit for it, s, where that is not `fly`'s
+    /// default (a world scaled up: [`crate::world::generate::Knobs::time_factor`]).
+    pub max_time_s: Option<f32>,
 }
 
 impl Mission {
@@ -255,6 +258,7 @@ impl Mission {
                     world,
                     spec,
                     skipped,
+                    max_time_s: (cfg.knobs.time_factor() > 1.0).then(|| env.time_limit_s()),
                 });
             }
         }
@@ -278,6 +282,9 @@ impl Mission {
         // is on the ground, so altitude above home is above ground here).
         if let Some(top) = self.world.fence() {
             args.push_str(&format!(" --fence-max-alt {top:.1}"));
+        }
+        if let Some(t) = self.max_time_s {
+            args.push_str(&format!(" --max-time {t:.0}"));
         }
         args
     }
@@ -1086,6 +1093,25 @@ mod tests {
         );
         let open = Mission::draw(&SitlConfig::new(EnvKind::I.scenario(), 1)).unwrap();
         assert!(!open.fly_args().contains("--fence-max-alt"));
+        assert!(
+            !open.fly_args().contains("--max-time"),
+            "fly's default limit"
+        );
+    }
+
+    /// In a world scaled up the harness allows longer episodes, and the
+    /// printed `fly` arguments carry that limit.
+    #[test]
+    fn fly_args_carry_the_longer_time_limit_of_a_scaled_world() {
+        let mut cfg = SitlConfig::new(EnvKind::I.scenario(), 1);
+        cfg.knobs.scale = 4.0;
+        let m = Mission::draw(&cfg).unwrap();
+        assert_eq!(m.max_time_s, Some(600.0));
+        assert!(
+            m.fly_args().ends_with(" --max-time 600"),
+            "{}",
+            m.fly_args()
+        );
     }
 
     #[test]

@@ -39,6 +39,16 @@ impl Knobs {
     /// scaling table of docs/benchmarks.md measures up to there).
     pub const MAX_SCALE: f32 = 100.0;
 
+    /// How much longer than at scale 1 an episode may last: the square
+    /// root of the scale, as the mission distances grow, and never less
+    /// than 1 (a smaller world keeps its limit). With a fixed limit the
+    /// oracle itself ran out of time on 9.50 % of the scale ×4 missions
+    /// (eval seed 7, px4-like, 400 missions), with this 0.00 %
+    /// (docs/results.md, "The time limit at scale ×4").
+    pub fn time_factor(self) -> f32 {
+        self.scale.sqrt().max(1.0)
+    }
+
     /// Checks the knobs, naming the flag that is off.
     pub fn validated(self) -> Result<Self, InputError> {
         if !(self.density.is_finite() && (0.0..=Self::MAX_DENSITY).contains(&self.density)) {

@@ -240,7 +240,7 @@ fn an_idle_vehicle_is_trapped_at_the_time_limit() {
             Point3::new(60.0, 0.0, 10.0),
         ),
     );
-    let limit = e.config().max_steps();
+    let limit = e.max_steps();
     assert_eq!(limit, 300);
     for k in 1..=limit {
         let s = e.step([0.0, -1.0, 0.0]).unwrap();

@@ -90,7 +90,8 @@ pub struct WorldArgs {
     /// Obstacle density multiplier (paper Fig. 10).
     #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
     pub density: f32,
-    /// Area multiplier (paper Fig. 11).
+    /// Area multiplier (paper Fig. 11); mission distances and, above 1, the
+    /// time limit grow by its square root.
     #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
     pub scale: f32,
 }

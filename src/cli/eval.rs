@@ -43,7 +43,9 @@ pub struct Args {
     /// Obstacle density multiplier.
     #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
     density: f32,
-    /// Area multiplier.
+    /// Area multiplier (paper Fig. 11); mission distances and, above 1, the
+    /// time limit grow by its square root (docs/results.md, "The time limit
+    /// at scale ×4").
     #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
     scale: f32,
     #[command(flatten)]

@@ -26,6 +26,13 @@ use crate::world::World;
 pub trait Controller: Send {
     /// Forgets everything about the previous episode.
     fn reset(&mut self);
+    /// Takes the flight back after the bridge held the vehicle (its inputs
+    /// went stale): what it remembers of its motion is wrong, what it has
+    /// sensed of the world is not. By default it forgets everything, as
+    /// [`Controller::reset`]; the mapper keeps its map.
+    fn resume(&mut self) {
+        self.reset();
+    }
     /// Seeds whatever randomness the controller has for the episode about
     /// to start (called after `reset`), so that a stochastic controller
     /// flies the same episode the same way. Deterministic ones ignore it.

@@ -13,6 +13,8 @@
 use std::sync::Arc;
 
 use crate::controller::Controller;
+use nalgebra::Point3;
+
 use crate::env::{EnvConfig, EpisodeSpec};
 use crate::mapper::Mapper;
 use crate::observation::{Normalisation, Observation};
@@ -69,6 +71,8 @@ pub struct Escape {
     normalisation: Normalisation,
     dt_s: f32,
     handover: Handover,
+    /// The goal the handover's stall is counted towards (the mapper's).
+    goal: Option<Point3<f32>>,
 }
 
 impl Escape {
@@ -80,6 +84,7 @@ impl Escape {
             normalisation: env.normalisation.clone(),
             dt_s: env.dt_s,
             handover: Handover::default(),
+            goal: None,
         })
     }
 
@@ -102,6 +107,13 @@ impl Controller for Escape {
         self.inner.reset();
         self.mapper.reset();
         self.handover = Handover::default();
+        self.goal = None;
+    }
+    /// Both take the flight back as they would; the handover keeps its
+    /// count (the vehicle was held, no step was flown).
+    fn resume(&mut self) {
+        self.inner.resume();
+        self.mapper.resume();
     }
     fn seed_episode(&mut self, seed: u64) {
         self.inner.seed_episode(seed);
@@ -117,11 +129,11 @@ impl Controller for Escape {
         self.inner.see_estimate(believed);
         self.mapper.see_estimate(believed);
     }
-    /// The inner controller's: the mapper steers by the true pose while
-    /// it flies, but the flight is judged to end where the estimate puts
-    /// the goal, as the inner's own flight is (under harsh this is 15
-    /// points of believed arrivals that are not: docs/results.md, "The
-    /// policy with the mapper's escape").
+    /// The inner controller's (the estimate's, for every controller the
+    /// escape takes): the mapper steers by the estimate too, and before it
+    /// did, judging its flights on the truth hid 15 points of believed
+    /// arrivals under harsh that were not (docs/results.md, "The policy
+    /// with the mapper's escape").
     fn flies_on_true_pose(&self) -> bool {
         self.inner.flies_on_true_pose()
     }
@@ -132,8 +144,14 @@ impl Controller for Escape {
         let inner = self.inner.act(obs);
         // The map and the path kept up while the inner controller flies.
         let bearing = self.mapper.bearing(obs);
-        // The mapper brakes by the true speed (mapper-loop), so it needs no
-        // history of the inner's throttle.
+        // A new goal (a mission's next leg) is a new flight: the stall
+        // and the progress count afresh, the policy flies.
+        if self.mapper.goal() != self.goal {
+            self.goal = self.mapper.goal();
+            self.handover = Handover::default();
+        }
+        // The mapper brakes by the measured speed (mapper-loop), so it
+        // needs no history of the inner's throttle.
         if self.handover.escaping(distance_m, self.dt_s) {
             return self.mapper.fly_bearing(obs, bearing);
         }
@@ -174,6 +192,47 @@ mod tests {
             assert!(!h.escaping(29.0, 1.0), "the stall counts afresh");
         }
         assert!(h.escaping(29.0, 1.0), "and hands over again at its end");
+    }
+
+    /// An inner controller that always asks for the same thing.
+    struct Fixed;
+
+    const FIXED: Action = [0.31, 0.27, -0.11];
+
+    impl Controller for Fixed {
+        fn reset(&mut self) {}
+        fn act(&mut self, _: &Observation) -> Action {
+            FIXED
+        }
+        fn name(&self) -> String {
+            "fixed".into()
+        }
+    }
+
+    /// A stalled flight is the mapper's; the next leg of a mission (a new
+    /// goal) is the policy's again, its stall counted afresh.
+    #[test]
+    fn a_new_goal_hands_the_flight_back_to_the_policy() {
+        use crate::observation::{BodyVelocity, GoalVector, RangeScan, NUM_BEAMS};
+        let cfg = EnvConfig::default();
+        let mut e = Escape::wrap(Box::new(Fixed), &cfg);
+        let s = VehicleState::at_rest(Point3::new(0.0, 0.0, 10.0), 0.0);
+        let mut step = |goal: Point3<f32>| {
+            let obs = cfg.normalisation.observe(
+                &RangeScan::from_measurements([10.0; NUM_BEAMS], 10.0).unwrap(),
+                &GoalVector::new(&s.position, s.heading, &goal).unwrap(),
+                &BodyVelocity::default(),
+                10.0,
+            );
+            e.see_estimate(&s);
+            e.act(&obs)
+        };
+        let first = Point3::new(100.0, 0.0, 10.0);
+        let flown: Vec<Action> = (0..25).map(|_| step(first)).collect();
+        assert!(flown[..20].iter().all(|&a| a == FIXED), "{flown:?}");
+        assert_ne!(flown[24], FIXED, "the stall is the mapper's");
+        let next = Point3::new(0.0, 150.0, 10.0);
+        assert_eq!(step(next), FIXED, "the next leg is the policy's");
     }
 
     #[test]

@@ -13,7 +13,6 @@ use crate::env::{EnvConfig, EpisodeSpec};
 use crate::mapper::Stops;
 use crate::observation::{Normalisation, Observation, NUM_BEAMS};
 use crate::oracle::Band;
-use crate::realism::{Preset, Realism};
 use crate::sensing::beam_angles;
 use crate::vehicle::{Action, VehicleState};
 use crate::world::World;
@@ -89,9 +88,7 @@ impl Governor {
     /// own realism: a vehicle's loop is not known to the bridge, so the
     /// governor assumes the one PX4 ships.
     pub fn for_env(env: &EnvConfig) -> Governor {
-        let px4 = Realism::preset(Preset::Px4Like);
-        let stops = Stops::through(env, &px4, GOVERNOR_STOP_MARGIN_M, GOVERNOR_REACTION_S)
-            .expect("px4-like has a lagging response");
+        let stops = Stops::px4(env, GOVERNOR_STOP_MARGIN_M, GOVERNOR_REACTION_S);
         Governor {
             stops,
             normalisation: env.normalisation.clone(),
@@ -180,6 +177,10 @@ impl Controller for Governed {
         self.inner.reset();
         self.governor.reset();
     }
+    fn resume(&mut self) {
+        self.inner.resume();
+        self.governor.reset();
+    }
     fn seed_episode(&mut self, seed: u64) {
         self.inner.seed_episode(seed);
     }
@@ -212,6 +213,7 @@ mod tests {
     use super::*;
     use crate::env::{Env, Outcome};
     use crate::oracle::follow::tests::{fly, u_trap};
+    use crate::realism::{Preset, Realism};
     use crate::sensing::{beam_index, FORWARD_BEAM};
     use crate::world::generate::Knobs;
     use crate::world::EnvKind;

@@ -198,8 +198,8 @@ pub struct Mapper {
 /// rule in [`Mapper::braking_through_loop`]. The reactive rule's own
 /// formula assumes eq. 7's one-step response and its own believed speed,
 /// which under a lag is slower than it thinks (docs/results.md, "The
-/// reactive rule's believed speed under lag"); this one reads the true
-/// speed and simulates the brake through the env's response model.
+/// reactive rule's believed speed under lag"); this one reads the
+/// measured speed and simulates the brake through PX4's default loop.
 #[derive(Debug, Clone)]
 pub(crate) struct Stops {
     /// Stopping distance from speed `k * STOPS_STEP_MPS`, m.
@@ -226,18 +226,22 @@ const STOPS_STEP_MPS: f32 = 0.05;
 impl Stops {
     /// The table for `env`'s vehicle limits through PX4's default loop
     /// (px4-like's lag and latency) whatever `env`'s realism, each
-    /// distance with [`LOOP_REACTION_S`] of travel added: the bridge cannot
-    /// know a vehicle's tuning, and `fly`'s env has no realism of its own,
-    /// so the mapper assumes the loop PX4 ships, as the speed governor
-    /// does ([`crate::governor::Governor::for_env`]).
-    fn for_env(env: &EnvConfig, margin_m: f32) -> Self {
+    /// distance with `reaction_s` of travel added: the bridge cannot know
+    /// a vehicle's tuning, and `fly`'s env has no realism of its own, so
+    /// the mapper-loop and the speed governor assume the loop PX4 ships.
+    pub(crate) fn px4(env: &EnvConfig, margin_m: f32, reaction_s: f32) -> Self {
         let px4 = Realism::preset(Preset::Px4Like);
-        Self::through(env, &px4, margin_m, LOOP_REACTION_S)
-            .expect("px4-like has a lagging response")
+        Self::through(env, &px4, margin_m, reaction_s).expect("px4-like has a lagging response")
     }
 
-    /// [`Stops::for_env`] through `realism`'s loop (in place of `env`'s)
-    /// with `reaction_s` of travel in place of [`LOOP_REACTION_S`].
+    /// [`Stops::px4`] with the mapper-loop's [`LOOP_REACTION_S`].
+    fn for_env(env: &EnvConfig, margin_m: f32) -> Self {
+        Self::px4(env, margin_m, LOOP_REACTION_S)
+    }
+
+    /// The table for `env`'s vehicle limits through `realism`'s loop,
+    /// each distance with `reaction_s` of travel added; `None` under the
+    /// ideal response (eq. 7: the reactive rule's formula is exact).
     pub(crate) fn through(
         env: &EnvConfig,
         realism: &Realism,
@@ -271,7 +275,7 @@ impl Stops {
         k.saturating_sub(1) as f32 * STOPS_STEP_MPS
     }
 
-    /// The throttle from true speed `v` towards the fastest speed that
+    /// The throttle from measured speed `v` towards the fastest speed that
     /// stops short of `clearance`, slower while turning by `steer_to` rad.
     fn throttle(&self, v: f32, clearance: f32, steer_to: f32) -> f32 {
         let room = (clearance - self.margin_m).max(0.0);
@@ -480,6 +484,11 @@ impl Mapper {
         self.since_plan = REPLAN_STEPS;
     }
 
+    /// The goal it plans to, once the first step has shown it one.
+    pub(crate) fn goal(&self) -> Option<Point3<f32>> {
+        (!self.map.score.is_empty()).then_some(self.goal)
+    }
+
     /// This step's readings on the map, a new plan when due, and the
     /// bearing along the path (rad from the heading); `None` before the
     /// first estimate. [`crate::escape::Escape`] calls it while another
@@ -584,6 +593,15 @@ impl Controller for Mapper {
     fn reset(&mut self) {
         self.reactive.reset();
         self.map = SensedMap::default();
+        self.state = None;
+        self.path.clear();
+        self.since_plan = REPLAN_STEPS;
+    }
+
+    /// Keeps the map and the goal; forgets the path and the reactive
+    /// rule's motion.
+    fn resume(&mut self) {
+        self.reactive.reset();
         self.state = None;
         self.path.clear();
         self.since_plan = REPLAN_STEPS;
@@ -762,5 +780,12 @@ mod tests {
             "a new map"
         );
         assert!(m.map.covers(&far) && m.map.covers(&s.position));
+        let (i, j) = m.map.cell(s.position.x + 5.0, s.position.y);
+        m.map.add((i, j), HIT);
+        m.resume();
+        assert!(m.map.occupied((i, j)), "a resume keeps the map");
+        assert_eq!(m.goal(), Some(m.goal));
+        m.reset();
+        assert!(m.goal().is_none(), "a reset forgets it");
     }
 }

@@ -61,7 +61,7 @@ impl Flight {
                 }
                 Verdict::Brake(h) => self.brake(h, &mut braking).await,
                 Verdict::Go if braking.take().is_some() => {
-                    self.pilot.get_mut().expect("pilot lock").reset();
+                    self.pilot.get_mut().expect("pilot lock").resume();
                     let text = "navbridge: inputs back: resuming".into();
                     self.event(MavSeverity::MAV_SEVERITY_INFO, text).await;
                     // Resume on the next control step; keep holding till then.

@@ -43,11 +43,17 @@ impl Pilot {
         self
     }
 
-    /// Starts the controller afresh (after the bridge overrode it: the
-    /// vehicle was braked, so whatever the controller remembers of its
-    /// motion is wrong).
+    /// Starts the controller afresh (at the engage).
     pub fn reset(&mut self) {
         self.controller.reset();
+    }
+
+    /// Hands the flight back to the controller after the bridge overrode
+    /// it: the vehicle was braked, so whatever the controller remembers of
+    /// its motion is wrong, but not what it has sensed (the mapper's map:
+    /// [`Controller::resume`]).
+    pub fn resume(&mut self) {
+        self.controller.resume();
     }
 
     /// The controller's name.

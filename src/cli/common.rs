@@ -370,3 +370,39 @@ pub fn collision_text(collision: Option<&str>) -> String {
         format!("collision with {c}")
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use clap::Parser;
+    use navbridge::bridge::Goal;
+
+    use super::*;
+
+    #[derive(clap::Parser)]
+    struct Flags {
+        #[command(flatten)]
+        watchdogs: WatchdogArgs,
+    }
+
+    /// The give-up time that `args` and `--escape` (`escape`) give `fly`.
+    fn give_up_s(args: &[&str], escape: bool) -> f32 {
+        let flags = Flags::try_parse_from(["fly"].iter().chain(args)).unwrap();
+        let goal = Goal::Local(nalgebra::Point3::new(10.0, 0.0, 5.0));
+        let mut b = BridgeConfig::new("udpout:127.0.0.1:9".parse().unwrap(), goal);
+        let aids = Aids {
+            escape,
+            governor: false,
+        };
+        flags.watchdogs.apply(&mut b, aids).unwrap();
+        b.safety.no_progress_after.as_secs_f32()
+    }
+
+    /// 60 s by default, 120 s with the escape, whatever the flag says when given.
+    #[test]
+    fn the_escape_waits_longer_before_giving_up_unless_told() {
+        assert_eq!(give_up_s(&[], false), 60.0);
+        assert_eq!(give_up_s(&[], true), 120.0);
+        assert_eq!(give_up_s(&["--no-progress-after", "45"], true), 45.0);
+        assert_eq!(give_up_s(&["--no-progress-after", "45"], false), 45.0);
+    }
+}

@@ -72,8 +72,8 @@ pub struct Arrival {
     /// How far inside the radius the estimate must be, m (used only where
     /// the estimate has noise or drift).
     pub margin_m: f32,
-    /// The controller flies on the true pose (the oracle, the mapper), so
-    /// its arrival is judged on the truth, whatever the estimate says.
+    /// The controller flies on the true pose (the oracle), so its arrival
+    /// is judged on the truth, whatever the estimate says.
     pub on_truth: bool,
 }
 

@@ -269,6 +269,9 @@ async fn serve_flies_an_uploaded_mission_then_a_goal_from_the_ground_station() {
         &format!("udpin:127.0.0.1:{port}"),
         "--controller",
         "reactive",
+        // The escape's map and handover across the mission's legs and a
+        // new goal from the ground (docs/deploy.md, "The mapper's escape").
+        "--escape",
         "--gcs-sysid",
         "200",
         "--gcs-sysid",

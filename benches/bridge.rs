@@ -25,7 +25,7 @@ use std::time::Instant;
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use navbridge::bridge::telemetry::TelemetryCache;
 use navbridge::bridge::{offboard, Pilot};
-use navbridge::controller::{Choice, Controller};
+use navbridge::controller::{Aids, Choice, Controller};
 use navbridge::env::EnvConfig;
 use navbridge::link::dialect::{self, MavAutopilot, MavModeFlag, MavState, MavType};
 use navbridge::link::ranges::distance_sensor;
@@ -139,6 +139,15 @@ fn sensor_to_setpoint(c: &mut Criterion) {
     bench_pipeline(c, "sensor_to_setpoint", bundled);
     let reactive = Choice::Reactive.build(&env).expect("reactive");
     bench_pipeline(c, "sensor_to_setpoint_reactive", reactive);
+    // The bundled policy with the mapper's escape (`--escape`): the map,
+    // A* every 4 steps and, once the stationary bench vehicle has stalled
+    // for 20 steps, the mapper's flight beside the policy's step.
+    let escaping = Aids {
+        escape: true,
+        governor: false,
+    }
+    .wrap(Choice::Bundled.build(&env).expect("bundled"), &env);
+    bench_pipeline(c, "sensor_to_setpoint_escape", escaping);
 }
 
 fn decode(c: &mut Criterion) {

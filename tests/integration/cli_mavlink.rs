@@ -303,8 +303,7 @@ fn the_demo_succeeds_with_the_reactive_controller() {
     // controller flies (the recalibrated ENV-I traps it in about a third of
     // its missions); the controller named because the default is the
     // bundled policy.
-    let o = navbridge(&[
-        "demo",
+    let out = demo_succeeds(&[
         "--controller",
         "reactive",
         "--scenario",
@@ -312,6 +311,17 @@ fn the_demo_succeeds_with_the_reactive_controller() {
         "--png",
         png.to_str().unwrap(),
     ]);
+    assert!(out.contains("controller: reactive"), "{out}");
+    assert!(
+        out.contains("demo: SUCCESS") && out.contains("goal reached"),
+        "{out}"
+    );
+    assert!(std::fs::metadata(&png).unwrap().len() > 10_000);
+}
+
+/// `navbridge demo ARGS`, asserted to exit 0: its standard output.
+fn demo_succeeds(args: &[&str]) -> String {
+    let o = navbridge(&[&["demo"], args].concat());
     let out = String::from_utf8_lossy(&o.stdout).into_owned();
     assert_eq!(
         o.status.code(),
@@ -319,12 +329,7 @@ fn the_demo_succeeds_with_the_reactive_controller() {
         "{out}\n{}",
         String::from_utf8_lossy(&o.stderr)
     );
-    assert!(out.contains("controller: reactive"), "{out}");
-    assert!(
-        out.contains("demo: SUCCESS") && out.contains("goal reached"),
-        "{out}"
-    );
-    assert!(std::fs::metadata(&png).unwrap().len() > 10_000);
+    out
 }
 
 /// `--escape` flies over MAVLink as in `eval`: the bundled policy with the
@@ -334,14 +339,7 @@ fn the_demo_succeeds_with_the_reactive_controller() {
 fn the_demo_flies_the_escape_over_the_wire() {
     let dir = tempfile::tempdir().unwrap();
     let png = dir.path().join("demo.png");
-    let o = navbridge(&["demo", "--escape", "--png", png.to_str().unwrap()]);
-    let out = String::from_utf8_lossy(&o.stdout).into_owned();
-    assert_eq!(
-        o.status.code(),
-        Some(0),
-        "{out}\n{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    let out = demo_succeeds(&["--escape", "--png", png.to_str().unwrap()]);
     assert!(
         out.contains("controller: frsvg0") && out.contains("+escape"),
         "{out}"
@@ -354,14 +352,7 @@ fn the_default_demo_flies_the_bundled_policy() {
     // README's main job: no flags but the picture's path.
     let dir = tempfile::tempdir().unwrap();
     let png = dir.path().join("demo.png");
-    let o = navbridge(&["demo", "--png", png.to_str().unwrap()]);
-    let out = String::from_utf8_lossy(&o.stdout).into_owned();
-    assert_eq!(
-        o.status.code(),
-        Some(0),
-        "{out}\n{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    let out = demo_succeeds(&["--png", png.to_str().unwrap()]);
     assert!(out.contains("controller: frsvg0"), "{out}");
     assert!(out.contains("demo: SUCCESS"), "{out}");
     assert!(png.exists());

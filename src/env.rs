@@ -92,6 +92,12 @@ impl EnvConfig {
             .unwrap_or(ARRIVAL_MARGIN_M.min(0.5 * self.goal_radius_m))
     }
 
+    /// An episode's time limit in a world of `knobs`, s: `max_time_s`,
+    /// longer in a scaled-up world ([`Knobs::time_factor`]).
+    pub fn time_limit_s(&self, knobs: Knobs) -> f32 {
+        self.max_time_s * knobs.time_factor()
+    }
+
     /// The constants in a TOML file (the defaults without one), checked:
     /// what `--env-config FILE` and the Python `config=` argument read.
     pub fn load(path: Option<&std::path::Path>) -> Result<Self, InputError> {
@@ -438,10 +444,10 @@ impl Env {
         &self.believed
     }
 
-    /// The episode's time limit, s: the config's `max_time_s`, longer in a
-    /// scaled-up world ([`Knobs::time_factor`]).
+    /// The episode's time limit, s: [`EnvConfig::time_limit_s`] for this
+    /// env's knobs.
     pub fn time_limit_s(&self) -> f32 {
-        self.config.max_time_s * self.knobs.time_factor()
+        self.config.time_limit_s(self.knobs)
     }
 
     /// [`Env::time_limit_s`] in control steps.

@@ -345,6 +345,11 @@ pub struct Report {
     /// (`--escape`, [`crate::escape`]); absent: it did not.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub escaped: bool,
+    /// Each episode's time limit, s (`max_time_s`, times √scale above
+    /// scale 1); absent in reports from before 2026-12-24 (evening), whose
+    /// limit was `max_time_s` at every scale.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time_limit_s: Option<f32>,
 }
 
 /// Short row name: "I" for ENV-I, else the scenario's name.
@@ -607,6 +612,7 @@ pub fn summarize(cfg: &EvalConfig, policy: &str, algo: &str, records: &[EpisodeR
         memory_steps: None,
         governed: false,
         escaped: false,
+        time_limit_s: Some(cfg.env.time_limit_s(cfg.knobs)),
         realism: Some(cfg.env.realism()).filter(|r| !r.is_ideal()),
     }
 }

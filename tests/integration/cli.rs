@@ -798,6 +798,12 @@ fn record_in_card_records_how_it_evaluated() {
     assert_eq!(setup["scale"], 0.75);
     assert_eq!(setup["execution"], "sample");
     assert_eq!(setup["env"]["max_time_s"], 8.0);
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(
+        report["time_limit_s"], 8.0,
+        "a smaller world keeps its limit"
+    );
     // The card still loads.
     let again = navbridge(&[
         "eval",

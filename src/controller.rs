@@ -101,8 +101,16 @@ impl Aids {
 
     /// `controller` with these aids for `env`'s vehicle.
     pub fn wrap(self, controller: Box<dyn Controller>, env: &EnvConfig) -> Box<dyn Controller> {
-        let escaping = crate::escape::Escape::wrap_if(self.escape, controller, env);
-        crate::governor::Governed::wrap_if(self.governor, escaping, env)
+        let escaping = if self.escape {
+            crate::escape::Escape::wrap(controller, env)
+        } else {
+            controller
+        };
+        if self.governor {
+            crate::governor::Governed::wrap(escaping, env)
+        } else {
+            escaping
+        }
     }
 }
 

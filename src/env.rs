@@ -92,12 +92,6 @@ impl EnvConfig {
             .unwrap_or(ARRIVAL_MARGIN_M.min(0.5 * self.goal_radius_m))
     }
 
-    /// An episode's time limit in a world of `knobs`, s: `max_time_s`,
-    /// longer in a scaled-up world ([`Knobs::time_factor`]).
-    pub fn time_limit_s(&self, knobs: Knobs) -> f32 {
-        self.max_time_s * knobs.time_factor()
-    }
-
     /// The constants in a TOML file (the defaults without one), checked:
     /// what `--env-config FILE` and the Python `config=` argument read.
     pub fn load(path: Option<&std::path::Path>) -> Result<Self, InputError> {
@@ -444,10 +438,10 @@ impl Env {
         &self.believed
     }
 
-    /// The episode's time limit, s: [`EnvConfig::time_limit_s`] for this
-    /// env's knobs.
+    /// The episode's time limit, s: the config's `max_time_s`, longer in a
+    /// scaled-up world ([`Knobs::time_limit_s`]).
     pub fn time_limit_s(&self) -> f32 {
-        self.config.time_limit_s(self.knobs)
+        self.knobs.time_limit_s(self.config.max_time_s)
     }
 
     /// [`Env::time_limit_s`] in control steps.

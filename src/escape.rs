@@ -12,9 +12,9 @@
 
 use std::sync::Arc;
 
-use crate::controller::Controller;
 use nalgebra::Point3;
 
+use crate::controller::Controller;
 use crate::env::{EnvConfig, EpisodeSpec};
 use crate::mapper::Mapper;
 use crate::observation::{Normalisation, Observation};
@@ -86,19 +86,6 @@ impl Escape {
             handover: Handover::default(),
             goal: None,
         })
-    }
-
-    /// [`Escape::wrap`] when `escape`, else `inner` as it is.
-    pub fn wrap_if(
-        escape: bool,
-        inner: Box<dyn Controller>,
-        env: &EnvConfig,
-    ) -> Box<dyn Controller> {
-        if escape {
-            Escape::wrap(inner, env)
-        } else {
-            inner
-        }
     }
 }
 

@@ -612,7 +612,7 @@ pub fn summarize(cfg: &EvalConfig, policy: &str, algo: &str, records: &[EpisodeR
         memory_steps: None,
         governed: false,
         escaped: false,
-        time_limit_s: Some(cfg.env.time_limit_s(cfg.knobs)),
+        time_limit_s: Some(cfg.knobs.time_limit_s(cfg.env.max_time_s)),
         realism: Some(cfg.env.realism()).filter(|r| !r.is_ideal()),
     }
 }

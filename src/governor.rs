@@ -66,20 +66,6 @@ impl Governed {
             governor: Governor::for_env(env),
         })
     }
-
-    /// [`Governed::wrap`] when `governed` (`--governor`, `governor = true`,
-    /// `governor=True`), else `inner` as it is.
-    pub fn wrap_if(
-        governed: bool,
-        inner: Box<dyn Controller>,
-        env: &EnvConfig,
-    ) -> Box<dyn Controller> {
-        if governed {
-            Governed::wrap(inner, env)
-        } else {
-            inner
-        }
-    }
 }
 
 impl Governor {

@@ -91,13 +91,12 @@ pub(crate) fn stage_spans(cfg: &TrainConfig, from: u64, to: u64) -> Vec<StageSpa
                 density: s.density,
                 scale: s.scale,
                 // The limit the stage's episodes flew under (longer in a
-                // world scaled up: Knobs::time_factor).
-                max_time_s: s.max_time_s.unwrap_or(cfg.env.max_time_s)
-                    * crate::world::generate::Knobs {
-                        density: s.density,
-                        scale: s.scale,
-                    }
-                    .time_factor(),
+                // world scaled up).
+                max_time_s: crate::world::generate::Knobs {
+                    density: s.density,
+                    scale: s.scale,
+                }
+                .time_limit_s(s.max_time_s.unwrap_or(cfg.env.max_time_s)),
             });
         }
         start = s.until_episode;

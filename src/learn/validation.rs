@@ -20,11 +20,11 @@ use std::path::{Path, PathBuf};
 use candle_core::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
+use crate::controller::Aids;
 use crate::env::Outcome;
 use crate::error::InputError;
 use crate::eval::{self, EnvSummary, EpisodeRecord, EvalConfig};
 use crate::fsutil;
-use crate::governor::Governed;
 use crate::learn::error::LearnError;
 use crate::learn::{Select, TrainConfig};
 use crate::policy::file::{self, PolicyCard};
@@ -297,7 +297,13 @@ impl Validator {
                 &self.eval,
                 &jobs,
                 &seeds,
-                || Governed::wrap_if(self.governed, Box::new(policy.clone()), &self.eval.env),
+                || {
+                    let aids = Aids {
+                        escape: false,
+                        governor: self.governed,
+                    };
+                    aids.wrap(Box::new(policy.clone()), &self.eval.env)
+                },
                 &|| {},
             )
         })?;

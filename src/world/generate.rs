@@ -49,6 +49,13 @@ impl Knobs {
         self.scale.sqrt().max(1.0)
     }
 
+    /// An episode's time limit in a world of these knobs, s, for the
+    /// unscaled limit `max_time_s`: the one formula the env, `eval`'s
+    /// report and a policy card's lineage use.
+    pub fn time_limit_s(self, max_time_s: f32) -> f32 {
+        max_time_s * self.time_factor()
+    }
+
     /// Checks the knobs, naming the flag that is off.
     pub fn validated(self) -> Result<Self, InputError> {
         if !(self.density.is_finite() && (0.0..=Self::MAX_DENSITY).contains(&self.density)) {

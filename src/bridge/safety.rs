@@ -76,7 +76,7 @@ impl Default for SafetyConfig {
     fn default() -> Self {
         SafetyConfig {
             stale_ranges: Duration::from_millis(500),
-            heartbeat_timeout: Duration::from_secs(3),
+            heartbeat_timeout: Duration::from_secs(HEARTBEAT_TIMEOUT_S),
             stale_state: Duration::from_secs(1),
             no_progress_after: Duration::from_secs_f32(NO_PROGRESS_AFTER_S),
             max_time: None,
@@ -87,6 +87,14 @@ impl Default for SafetyConfig {
         }
     }
 }
+
+/// The default heartbeat timeout, s (vehicle time): five missed 1 Hz
+/// heartbeats, as MAVLink's heartbeat protocol says RF links count ("four
+/// or five messages", mavlink.io/en/services/heartbeat.html). Three (the
+/// old default, MAVSDK's) end about one 300 s flight in 30 at 5 % loss:
+/// P(3 in a row) = 1.25e-4 a second (docs/deploy.md, "The heartbeat
+/// timeout").
+pub const HEARTBEAT_TIMEOUT_S: u64 = 5;
 
 /// How recent an alarm must be to explain a mode change or a disarm as a
 /// crash (vehicle time): the autopilot says it, then acts.
@@ -429,7 +437,8 @@ mod tests {
     async fn lost_heartbeat_ends_the_flight() {
         let mut m = engaged();
         let t = fresh(Instant::now());
-        tokio::time::advance(Duration::from_millis(2900)).await;
+        // Four missed 1 Hz heartbeats are a lossy radio, not a lost link.
+        tokio::time::advance(Duration::from_millis(4900)).await;
         assert!(!matches!(
             m.check(Instant::now(), &t, &GOAL),
             Verdict::End(FlightEnd::LinkLost, _)
@@ -523,13 +532,13 @@ mod tests {
             matches!(&v, Verdict::End(FlightEnd::NoProgress, s) if s.contains("for 61 s")),
             "{v:?}"
         );
-        // 0.7 s of wall time without a heartbeat is 3.5 s of vehicle time.
+        // 1.1 s of wall time without a heartbeat is 5.5 s of vehicle time.
         let mut m = Monitor::at_time_scale(SafetyConfig::default(), 5.0);
         let t = fresh(Instant::now());
-        tokio::time::advance(Duration::from_millis(700)).await;
+        tokio::time::advance(Duration::from_millis(1100)).await;
         let v = m.check(Instant::now(), &t, &GOAL);
         assert!(
-            matches!(&v, Verdict::End(FlightEnd::LinkLost, s) if s.contains("for 3.5 s")),
+            matches!(&v, Verdict::End(FlightEnd::LinkLost, s) if s.contains("for 5.5 s")),
             "{v:?}"
         );
     }

@@ -29,8 +29,9 @@ pub struct WatchdogArgs {
         allow_negative_numbers = true
     )]
     no_progress_after: Option<f32>,
-    /// Stop commanding after this long without a heartbeat, s (vehicle time).
-    #[arg(long, default_value_t = 3.0, allow_negative_numbers = true)]
+    /// Stop commanding after this long without a heartbeat, s (vehicle
+    /// time): five missed 1 Hz heartbeats, as MAVLink counts on RF links.
+    #[arg(long, default_value_t = navbridge::bridge::safety::HEARTBEAT_TIMEOUT_S as f32, allow_negative_numbers = true)]
     heartbeat_timeout: f32,
     /// Brake when no range message came for this long, ms (vehicle time).
     #[arg(long, default_value_t = 500)]

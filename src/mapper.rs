@@ -59,6 +59,22 @@ const REPLAN_STEPS: u32 = 4;
 /// The reactive rule's choice counts as turning away from the path when
 /// it is this far from the path's bearing, rad.
 const TURN_AWAY_RAD: f32 = 0.7;
+/// What a move into a cell not yet seen costs near the vehicle, percent
+/// of its length. A seen-free cell is one a beam has passed through; an
+/// unseen one may hide a stem between the beams, and a way through it may
+/// end in a pocket not yet looked into, so the plan takes a seen corridor
+/// over an unseen one up to half as long again. The best of 100-200 % on
+/// the tuning seeds (docs/results.md, "The mapper prefers what it has
+/// seen").
+pub const UNSEEN_COST_PERCENT: u32 = 150;
+/// How far from the vehicle an unseen cell costs [`UNSEEN_COST_PERCENT`],
+/// m (twice the sensing range): nearby is where an unseen stem or pocket
+/// costs a crash or a detour; beyond it every cell costs its length, as
+/// before, which keeps the search close to the octile heuristic (over the
+/// whole map a plan expanded most of the ellipse round the start and the
+/// goal, 15 times the time, for the same success). The best of 10-40 m on
+/// the tuning seeds.
+pub const UNSEEN_COST_RADIUS_M: f32 = 20.0;
 /// Fly straight into a gap the reactive rule refuses when its plane reads
 /// at least this, m.
 const GAP_CLEAR_M: f32 = 3.0;
@@ -170,6 +186,12 @@ impl SensedMap {
             );
             self.passable(c)
         })
+    }
+
+    /// Whether no beam has hit or passed through `c` (or its evidence has
+    /// come back to none).
+    fn unseen(&self, c: Cell) -> bool {
+        self.index(c).is_some_and(|k| self.score[k] == 0)
     }
 
     /// Whether `c` holds a seen obstacle (not only its inflation).
@@ -529,7 +551,9 @@ impl Mapper {
 
 /// A* on `map` from `start` to `goal`; with `inflated`, through cells
 /// clear of the inflation, else through any cell not seen occupied. The
-/// start and the cells within two of the goal are always open.
+/// start and the cells within two of the goal are always open. A move
+/// into a cell not yet seen within [`UNSEEN_COST_RADIUS_M`] of the start
+/// costs [`UNSEEN_COST_PERCENT`] of its length ([`move_cost`]).
 fn search(map: &SensedMap, start: Cell, goal: Cell, inflated: bool) -> Option<Vec<Cell>> {
     let near_goal = |c: Cell| (c.0 - goal.0).abs().max((c.1 - goal.1).abs()) <= 2;
     let open = |c: Cell| {
@@ -542,21 +566,33 @@ fn search(map: &SensedMap, start: Cell, goal: Cell, inflated: bool) -> Option<Ve
                     !map.occupied(c)
                 })
     };
+    let wary = (UNSEEN_COST_RADIUS_M / CELL_M).round() as i32;
+    let unseen =
+        |c: Cell| (c.0 - start.0).abs().max((c.1 - start.1).abs()) <= wary && map.unseen(c);
     let found = astar(
         &start,
         |&c| {
-            let open = &open;
+            let (open, unseen) = (&open, &unseen);
             NEIGHBOURS.iter().filter_map(move |&(di, dj, cost)| {
                 let n = (c.0 + di, c.1 + dj);
                 // A diagonal step needs both of its sides open too.
                 let corner = di == 0 || dj == 0 || (open((c.0 + di, c.1)) && open((c.0, c.1 + dj)));
-                (open(n) && corner).then_some((n, cost))
+                (open(n) && corner).then(|| (n, move_cost(cost, unseen(n))))
             })
         },
         |c| octile(*c, goal),
         |&c| c == goal,
     );
     found.map(|(p, _)| p)
+}
+
+/// The cost of a move of length `len` into a cell, seen or `unseen`.
+fn move_cost(len: u32, unseen: bool) -> u32 {
+    if unseen {
+        len * UNSEEN_COST_PERCENT / 100
+    } else {
+        len
+    }
 }
 
 /// The eight moves and their lengths, cells.
@@ -735,6 +771,32 @@ mod tests {
         }
         assert!(!m.occupied(c) && m.passable(c) && m.passable((11, 11)));
         assert!(m.near.iter().all(|&n| n == 0), "the inflation is undone");
+    }
+
+    /// Near the vehicle the plan takes a corridor it has seen over a
+    /// shorter unseen way, up to half as long again; a seen corridor far
+    /// from the vehicle buys nothing, and a detour too long is not taken.
+    #[test]
+    fn the_plan_prefers_seen_cells_near_the_vehicle_only() {
+        let mut m = SensedMap::new([0.0, 0.0], [120.0, 20.0]);
+        // Seen-free cells 4 rows off the straight way: x 0-40 and 60-100.
+        for x in (0..=40).chain(60..=100) {
+            m.add((x, 4), -MISS);
+        }
+        let on_row = |p: &[Cell]| p.iter().filter(|c| c.1 == 4).count();
+        // 20 unseen moves cost 300; the detour 4 rows off costs 281.
+        let near = search(&m, (0, 0), (20, 0), true).expect("a path");
+        assert!(on_row(&near) >= 10, "{near:?}");
+        // From x = 0 to 120 the row at 60-100 is over 20 m off: its cells
+        // cost what unseen ones do there, and the detour is longer.
+        let far = search(&m, (0, 0), (120, 0), true).expect("a path");
+        assert!(far.iter().all(|c| c.0 < 50 || c.1 == 0), "{far:?}");
+        let short = search(&m, (0, 0), (6, 0), true).expect("a path");
+        assert_eq!(
+            on_row(&short),
+            0,
+            "a detour over half as long again: {short:?}"
+        );
     }
 
     /// The goal comes from the observation and the estimate alone: the map

@@ -177,7 +177,7 @@ impl SensedMap {
     /// Whether every cell on the straight line from `a` to `b` (after
     /// `a`) is passable.
     fn line_passable(&self, a: Cell, b: Cell) -> bool {
-        let n = (b.0 - a.0).abs().max((b.1 - a.1).abs()).max(1);
+        let n = chebyshev(a, b).max(1);
         (1..=n).all(|k| {
             let t = k as f32 / n as f32;
             let c = (
@@ -555,7 +555,7 @@ impl Mapper {
 /// into a cell not yet seen within [`UNSEEN_COST_RADIUS_M`] of the start
 /// costs [`UNSEEN_COST_PERCENT`] of its length ([`move_cost`]).
 fn search(map: &SensedMap, start: Cell, goal: Cell, inflated: bool) -> Option<Vec<Cell>> {
-    let near_goal = |c: Cell| (c.0 - goal.0).abs().max((c.1 - goal.1).abs()) <= 2;
+    let near_goal = |c: Cell| chebyshev(c, goal) <= 2;
     let open = |c: Cell| {
         map.index(c).is_some()
             && (c == start
@@ -567,8 +567,7 @@ fn search(map: &SensedMap, start: Cell, goal: Cell, inflated: bool) -> Option<Ve
                 })
     };
     let wary = (UNSEEN_COST_RADIUS_M / CELL_M).round() as i32;
-    let unseen =
-        |c: Cell| (c.0 - start.0).abs().max((c.1 - start.1).abs()) <= wary && map.unseen(c);
+    let unseen = |c: Cell| chebyshev(c, start) <= wary && map.unseen(c);
     let found = astar(
         &start,
         |&c| {
@@ -619,6 +618,11 @@ fn nearest_plane(bearing: f32) -> usize {
         .unwrap_or(3)
 }
 
+/// The number of king's moves between two cells.
+fn chebyshev(a: Cell, b: Cell) -> i32 {
+    (a.0 - b.0).abs().max((a.1 - b.1).abs())
+}
+
 /// The octile distance between two cells, in the moves' units.
 fn octile(a: Cell, b: Cell) -> u32 {
     let (dx, dy) = ((a.0 - b.0).unsigned_abs(), (a.1 - b.1).unsigned_abs());
@@ -627,11 +631,8 @@ fn octile(a: Cell, b: Cell) -> u32 {
 
 impl Controller for Mapper {
     fn reset(&mut self) {
-        self.reactive.reset();
+        self.resume();
         self.map = SensedMap::default();
-        self.state = None;
-        self.path.clear();
-        self.since_plan = REPLAN_STEPS;
     }
 
     /// Keeps the map and the goal; forgets the path and the reactive

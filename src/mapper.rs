@@ -75,6 +75,16 @@ pub const UNSEEN_COST_PERCENT: u32 = 150;
 /// goal, 15 times the time, for the same success). The best of 10-40 m on
 /// the tuning seeds.
 pub const UNSEEN_COST_RADIUS_M: f32 = 20.0;
+/// What a move into a cell within [`INFLATE_M`] of a seen obstacle costs
+/// on the inflated map, percent of its length, where beams have passed
+/// through the cell more often than they hit it: a gap narrower than the
+/// inflation that the sensor has seen open (a courtyard's 2 m gate, a
+/// way between two trees of a bay). Without it such a gap was planned
+/// through only once every other way was closed, on the bare map, whose
+/// unseen cells beside the stems the vehicle then flew into. The best of
+/// 150-250 % on the tuning seeds (docs/results.md, "Gaps the sensor has
+/// seen open").
+pub const GAP_COST_PERCENT: u32 = 200;
 /// Fly straight into a gap the reactive rule refuses when its plane reads
 /// at least this, m.
 const GAP_CLEAR_M: f32 = 3.0;
@@ -192,6 +202,11 @@ impl SensedMap {
     /// come back to none).
     fn unseen(&self, c: Cell) -> bool {
         self.index(c).is_some_and(|k| self.score[k] == 0)
+    }
+
+    /// Whether beams have passed through `c` more often than they hit it.
+    fn seen_clear(&self, c: Cell) -> bool {
+        self.index(c).is_some_and(|k| self.score[k] < 0)
     }
 
     /// Whether `c` holds a seen obstacle (not only its inflation).
@@ -411,9 +426,10 @@ impl Mapper {
     }
 
     /// A path from the vehicle's cell to the goal's on the map, unseen
-    /// cells free: kept off what it has seen by [`INFLATE_M`]; where that
-    /// closes every way (a gap narrower than the inflation), only off the
-    /// seen cells themselves; where even that finds none, the map is
+    /// cells free: kept off what it has seen by [`INFLATE_M`] but through
+    /// gaps seen clear ([`GAP_COST_PERCENT`]); where that closes every
+    /// way (a gap narrower than the inflation, not yet seen through), only
+    /// off the seen cells themselves; where even that finds none, the map is
     /// forgotten (noise can wall it in) and it flies for the goal.
     fn plan(&mut self, s: &VehicleState) {
         let start = self.map.cell(s.position.x, s.position.y);
@@ -550,10 +566,11 @@ impl Mapper {
 }
 
 /// A* on `map` from `start` to `goal`; with `inflated`, through cells
-/// clear of the inflation, else through any cell not seen occupied. The
-/// start and the cells within two of the goal are always open. A move
-/// into a cell not yet seen within [`UNSEEN_COST_RADIUS_M`] of the start
-/// costs [`UNSEEN_COST_PERCENT`] of its length ([`move_cost`]).
+/// clear of the inflation or seen clear inside it (at
+/// [`GAP_COST_PERCENT`] of their length), else through any cell not seen
+/// occupied. The start and the cells within two of the goal are always
+/// open. A move into a cell not yet seen within [`UNSEEN_COST_RADIUS_M`]
+/// of the start costs [`UNSEEN_COST_PERCENT`] of its length.
 fn search(map: &SensedMap, start: Cell, goal: Cell, inflated: bool) -> Option<Vec<Cell>> {
     let near_goal = |c: Cell| chebyshev(c, goal) <= 2;
     let open = |c: Cell| {
@@ -561,37 +578,36 @@ fn search(map: &SensedMap, start: Cell, goal: Cell, inflated: bool) -> Option<Ve
             && (c == start
                 || near_goal(c)
                 || if inflated {
-                    map.passable(c)
+                    map.passable(c) || map.seen_clear(c)
                 } else {
                     !map.occupied(c)
                 })
     };
     let wary = (UNSEEN_COST_RADIUS_M / CELL_M).round() as i32;
-    let unseen = |c: Cell| chebyshev(c, start) <= wary && map.unseen(c);
+    let percent = |c: Cell| {
+        if chebyshev(c, start) <= wary && map.unseen(c) {
+            UNSEEN_COST_PERCENT
+        } else if inflated && !map.passable(c) {
+            GAP_COST_PERCENT
+        } else {
+            100
+        }
+    };
     let found = astar(
         &start,
         |&c| {
-            let (open, unseen) = (&open, &unseen);
+            let (open, percent) = (&open, &percent);
             NEIGHBOURS.iter().filter_map(move |&(di, dj, cost)| {
                 let n = (c.0 + di, c.1 + dj);
                 // A diagonal step needs both of its sides open too.
                 let corner = di == 0 || dj == 0 || (open((c.0 + di, c.1)) && open((c.0, c.1 + dj)));
-                (open(n) && corner).then(|| (n, move_cost(cost, unseen(n))))
+                (open(n) && corner).then(|| (n, cost * percent(n) / 100))
             })
         },
         |c| octile(*c, goal),
         |&c| c == goal,
     );
     found.map(|(p, _)| p)
-}
-
-/// The cost of a move of length `len` into a cell, seen or `unseen`.
-fn move_cost(len: u32, unseen: bool) -> u32 {
-    if unseen {
-        len * UNSEEN_COST_PERCENT / 100
-    } else {
-        len
-    }
 }
 
 /// The eight moves and their lengths, cells.
@@ -798,6 +814,39 @@ mod tests {
             0,
             "a detour over half as long again: {short:?}"
         );
+    }
+
+    /// A gap narrower than the inflation is planned through once beams
+    /// have passed through it, not before: until then the way round the
+    /// wall's end, though longer and unseen, is the plan.
+    #[test]
+    fn the_plan_takes_a_narrow_gap_only_once_it_is_seen_clear() {
+        let wall = |seen_through: bool| {
+            let mut m = SensedMap::new([0.0, 0.0], [30.0, 25.0]);
+            for j in (0..=8).chain(11..=14) {
+                m.add((10, j), HIT);
+            }
+            if seen_through {
+                for x in 0..=20 {
+                    m.add((x, 9), -MISS);
+                    m.add((x, 10), -MISS);
+                }
+            }
+            m
+        };
+        let crossing = |m: &SensedMap| {
+            let path = search(m, (5, 10), (15, 10), true).expect("a path");
+            path.iter()
+                .find(|c| c.0 == 10)
+                .expect("it crosses x = 10")
+                .1
+        };
+        assert!(
+            !wall(true).passable((10, 9)),
+            "the gap is inside the inflation"
+        );
+        assert!((9..=10).contains(&crossing(&wall(true))), "through the gap");
+        assert!(crossing(&wall(false)) >= 15, "round the wall's end");
     }
 
     /// The goal comes from the observation and the estimate alone: the map

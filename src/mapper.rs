@@ -25,7 +25,7 @@ use crate::env::EnvConfig;
 use crate::observation::{Normalisation, Observation};
 use crate::reactive::Reactive;
 use crate::realism::{Preset, Realism};
-use crate::sensing::{beam_index, SensorConfig, AZIMUTHS_DEG, ELEVATIONS_DEG};
+use crate::sensing::{beam_index, SensorConfig, AZIMUTHS_DEG};
 use crate::vehicle::response::{Command, Motion, Response};
 use crate::vehicle::{wrap_angle, Action, VehicleState};
 
@@ -44,6 +44,13 @@ const INFLATE_M: f32 = 1.5;
 /// A reading counts for the map when it hit within this of the vehicle's
 /// altitude, m (the ground and canopies far above or below do not block).
 const LAYER_M: f32 = 3.0;
+/// A beam clears the cells it crosses within this of the vehicle's
+/// altitude, m: the level beams all along, the ±30° ones for their first
+/// 2 m (a beam that passed a cell's column at that height saw it free,
+/// as a hit within [`LAYER_M`] sees it occupied). The best of 0 (level
+/// beams only, before), 1, 1.5, 2 and 3 m on the tuning seeds
+/// (docs/results.md, "Gaps the sensor has seen open").
+const CLEAR_LAYER_M: f32 = 1.5;
 /// Readings this close to the ground are the ground, m.
 const GROUND_M: f32 = 0.5;
 /// Evidence a hit adds to its cell, and the most a cell holds.
@@ -399,20 +406,13 @@ impl Mapper {
     }
 
     /// Puts this step's readings on the map: hits near the flight
-    /// altitude add evidence, level beams clear the cells they cross.
+    /// altitude add evidence, beams clear the cells they cross near it.
     fn sense(&mut self, s: &VehicleState, obs: &Observation) -> bool {
         let dirs = SensorConfig::beam_directions(s.heading);
-        let level = ELEVATIONS_DEG.len() / 2;
         let mut changed = false;
         for (i, dir) in dirs.iter().enumerate() {
             let r = self.normalisation.range_m(obs, i);
-            if i % ELEVATIONS_DEG.len() == level {
-                let passes = (r / CELL_M).floor() as i32 - 1;
-                for k in 1..passes.max(1) {
-                    let p = s.position + dir * (k as f32 * CELL_M);
-                    changed |= self.map.add(self.map.cell(p.x, p.y), -MISS);
-                }
-            }
+            changed |= self.clear_along(s, dir, r);
             if r >= 0.98 * self.range_m {
                 continue;
             }
@@ -421,6 +421,28 @@ impl Mapper {
                 continue;
             }
             changed |= self.map.add(self.map.cell(p.x, p.y), HIT);
+        }
+        changed
+    }
+
+    /// Clears the cells a beam along `dir` that read `r` m crossed while
+    /// within [`CLEAR_LAYER_M`] of the vehicle's altitude, short of the
+    /// cell it ended in; whether a cell turned free.
+    fn clear_along(&mut self, s: &VehicleState, dir: &Vector3<f32>, r: f32) -> bool {
+        // A level beam crosses a cell a metre exactly (its norm can round
+        // below 1 and cost the last cell of a beam at full range).
+        let horizontal = if dir.z == 0.0 { 1.0 } else { dir.xy().norm() };
+        if horizontal < 1e-3 {
+            return false;
+        }
+        let passes = (r * horizontal / CELL_M).floor() as i32 - 1;
+        let mut changed = false;
+        for k in 1..passes.max(1) {
+            let p = s.position + dir * (k as f32 * CELL_M / horizontal);
+            if (p.z - s.position.z).abs() > CLEAR_LAYER_M {
+                break;
+            }
+            changed |= self.map.add(self.map.cell(p.x, p.y), -MISS);
         }
         changed
     }
@@ -814,6 +836,35 @@ mod tests {
             0,
             "a detour over half as long again: {short:?}"
         );
+    }
+
+    /// A level beam clears every cell short of the one it ended in; a
+    /// beam 30° down only the first two, while it is within
+    /// [`CLEAR_LAYER_M`] of the vehicle's altitude; one 60° down none.
+    #[test]
+    fn beams_clear_the_cells_they_cross_near_the_flight_altitude() {
+        let mut m = Mapper::for_env(&EnvConfig::default());
+        m.map = SensedMap::new([0.0, 0.0], [40.0, 40.0]);
+        let s = VehicleState::at_rest(Point3::new(10.0, 10.0, 10.0), 0.0);
+        let beam = |deg: f32| {
+            let e = deg.to_radians();
+            Vector3::new(e.cos(), 0.0, e.sin())
+        };
+        let cleared = |m: &Mapper, j: i32| -> Vec<i32> {
+            (0..=40).filter(|&i| m.map.seen_clear((i, j))).collect()
+        };
+        m.map.add((12, 10), MISS);
+        assert!(m.clear_along(&s, &beam(0.0), 10.0), "(12, 10) turned free");
+        assert_eq!(cleared(&m, 10), [11, 13, 14, 15, 16, 17, 18]);
+        assert!(!m.clear_along(&s, &beam(0.0), 10.0), "none turned free");
+        let mut m = Mapper {
+            map: SensedMap::new([0.0, 0.0], [40.0, 40.0]),
+            ..m
+        };
+        m.clear_along(&s, &beam(-30.0), 10.0);
+        assert_eq!(cleared(&m, 10), vec![11, 12]);
+        m.clear_along(&s, &beam(-60.0), 10.0);
+        assert_eq!(cleared(&m, 10), vec![11, 12]);
     }
 
     /// A gap narrower than the inflation is planned through once beams

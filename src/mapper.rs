@@ -49,7 +49,7 @@ const LAYER_M: f32 = 3.0;
 /// 2 m (a beam that passed a cell's column at that height saw it free,
 /// as a hit within [`LAYER_M`] sees it occupied). The best of 0 (level
 /// beams only, before), 1, 1.5, 2 and 3 m on the tuning seeds
-/// (docs/results.md, "Gaps the sensor has seen open").
+/// (docs/results.md, "The slanted beams clear the cells they cross").
 const CLEAR_LAYER_M: f32 = 1.5;
 /// Readings this close to the ground are the ground, m.
 const GROUND_M: f32 = 0.5;

@@ -4,7 +4,10 @@
 //! mapper keeps its map of the ranges all along, so at the handover it
 //! plans on everything the flight has seen, which the policy's 32-step
 //! recurrent state has forgotten (docs/results.md, "The policy with the
-//! mapper's escape").
+//! mapper's escape"). While the policy flies, each of its actions goes
+//! through the mapper's dynamic window ([`Mapper::vet`]), which halved
+//! its collisions on the tuning seeds (docs/results.md, "A dynamic window
+//! on the mapper's actions").
 //!
 //! The mapper places its ranges by the vehicle's pose estimate, which
 //! `eval` and `fly` both have, so the escape flies over MAVLink as it flies
@@ -142,7 +145,9 @@ impl Controller for Escape {
         if self.handover.escaping(distance_m, self.dt_s) {
             return self.mapper.fly_bearing(obs, bearing);
         }
-        inner
+        // The inner controller flies what the mapper's dynamic window lets
+        // through: its stops and turns are vetted against the map too.
+        self.mapper.vet(obs, inner)
     }
     fn flown(&mut self, action: &Action) {
         self.inner.flown(action);
@@ -220,6 +225,41 @@ mod tests {
         assert_ne!(flown[24], FIXED, "the stall is the mapper's");
         let next = Point3::new(0.0, 150.0, 10.0);
         assert_eq!(step(next), FIXED, "the next leg is the policy's");
+    }
+
+    /// Full throttle, straight on, whatever it sees.
+    struct Straight;
+
+    impl Controller for Straight {
+        fn reset(&mut self) {}
+        fn act(&mut self, _: &Observation) -> Action {
+            [0.0, 1.0, 0.0]
+        }
+        fn name(&self) -> String {
+            "straight".into()
+        }
+    }
+
+    /// The dynamic window stops a controller that flies at a wall before
+    /// it hits, under px4-like's lag, where alone it crashes.
+    #[test]
+    fn the_mapper_window_stops_a_controller_flying_at_a_wall() {
+        let (world, spec) = u_trap();
+        let cfg = EnvConfig::default()
+            .with_realism_preset(Some(crate::realism::Preset::Px4Like))
+            .unwrap();
+        let mut env = Env::paper(cfg.clone(), &[EnvKind::I], Knobs::default()).unwrap();
+        for seed in [1, 2] {
+            let spec = EpisodeSpec {
+                seed,
+                ..spec.clone()
+            };
+            let (alone, _) = fly(&mut env, &mut Straight, &world, &spec);
+            assert_eq!(alone, Outcome::Collision, "episode seed {seed}");
+            let mut vetted = Escape::wrap(Box::new(Straight), &cfg);
+            let (o, _) = fly(&mut env, vetted.as_mut(), &world, &spec);
+            assert_ne!(o, Outcome::Collision, "episode seed {seed}");
+        }
     }
 
     #[test]

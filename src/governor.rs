@@ -141,8 +141,8 @@ impl Governor {
     /// The measured horizontal velocity in the observation, (forward,
     /// right), m/s.
     fn velocity(&self, obs: &Observation) -> (f32, f32) {
-        let v = self.normalisation.velocity_scale_mps;
-        (obs.0[NUM_BEAMS + 3] * v, obs.0[NUM_BEAMS + 4] * v)
+        let v = self.normalisation.velocity(obs);
+        (v.forward_mps, v.right_mps)
     }
 
     /// The tighter clearance of the commanded heading (`turn` rad from

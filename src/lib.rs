@@ -43,6 +43,7 @@ pub mod serve;
 pub mod sitl;
 pub mod stats;
 pub mod vehicle;
+pub mod window;
 pub mod world;
 
 /// Whether `err` (one link of an error chain) is the user's fault: bad

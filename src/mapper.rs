@@ -25,9 +25,10 @@ use crate::env::EnvConfig;
 use crate::observation::{Normalisation, Observation};
 use crate::reactive::Reactive;
 use crate::realism::{Preset, Realism};
-use crate::sensing::{beam_index, SensorConfig, AZIMUTHS_DEG};
+use crate::sensing::{beam_index, SensorConfig, AZIMUTHS_DEG, ELEVATIONS_DEG};
 use crate::vehicle::response::{Command, Motion, Response};
 use crate::vehicle::{wrap_angle, Action, VehicleState};
+use crate::window::{DynamicWindow, Obstacle};
 
 /// Side of a map cell, m.
 const CELL_M: f32 = 1.0;
@@ -51,6 +52,25 @@ const LAYER_M: f32 = 3.0;
 /// beams only, before), 1, 1.5, 2 and 3 m on the tuning seeds
 /// (docs/results.md, "The slanted beams clear the cells they cross").
 const CLEAR_LAYER_M: f32 = 1.5;
+/// A hit within this of the vehicle's altitude is an obstacle for the
+/// dynamic window, m (the window tests the motion in the plane).
+const WINDOW_LAYER_M: f32 = 1.5;
+/// The map's occupied cells within this of the vehicle are obstacles for
+/// the dynamic window, m: more than a stop from 3 m/s and a step.
+const WINDOW_RADIUS_M: f32 = 12.0;
+/// How far round its centre an occupied cell stands for the dynamic
+/// window, m: a hit may lie anywhere in its 1 m cell, but the mapper's
+/// plans pass seen gaps closer than half a cell plus the window's
+/// clearance, and under the ideal response the window then held the
+/// vehicle at their mouths. The best of 0.15, 0.3 and 0.5 m on the
+/// tuning seeds (docs/results.md, "A dynamic window on the mapper's
+/// actions").
+const WINDOW_CELL_SPREAD_M: f32 = 0.3;
+/// Neighbouring level hits this close in range are one surface for the
+/// dynamic window, m ([`Mapper::join_level_hits`]).
+const SAME_SURFACE_M: f32 = 1.0;
+/// The spacing of the points joined between them, m.
+const JOIN_STEP_M: f32 = 0.5;
 /// Readings this close to the ground are the ground, m.
 const GROUND_M: f32 = 0.5;
 /// Evidence a hit adds to its cell, and the most a cell holds.
@@ -236,6 +256,10 @@ pub struct Mapper {
     /// Braking through the velocity loop ([`Mapper::braking_through_loop`]);
     /// `None`: the reactive rule's speed.
     stops: Option<Stops>,
+    /// The dynamic window on every action (with `stops`).
+    window: Option<DynamicWindow>,
+    /// This step's hits near the flight altitude.
+    hits: Vec<Obstacle>,
 }
 
 /// Stopping distances through a lagging velocity loop: the mapper's speed
@@ -261,8 +285,10 @@ pub const LOOP_STOP_MARGIN_M: f32 = 1.0;
 /// adds to each stopping distance, s: an allowance for stems seen late
 /// between the beams and for the 1 s control step. With the margin, the
 /// best of 0-4 s and 0.5-3 m on the tuning seeds (docs/results.md, "The
-/// mapper braking through the loop").
-pub const LOOP_REACTION_S: f32 = 3.0;
+/// mapper braking through the loop"): 3 s then, 2.5 s (of 1-3 s) since
+/// the dynamic window vets every action (docs/results.md, "A dynamic
+/// window on the mapper's actions").
+pub const LOOP_REACTION_S: f32 = 2.5;
 
 /// The speed resolution of [`Stops`], m/s.
 const STOPS_STEP_MPS: f32 = 0.05;
@@ -388,6 +414,8 @@ impl Mapper {
             path: Vec::new(),
             since_plan: REPLAN_STEPS,
             stops: None,
+            window: None,
+            hits: Vec::new(),
         }
     }
 
@@ -397,10 +425,12 @@ impl Mapper {
     /// loop lets it stop, where the default one flies the reactive rule's
     /// believed speed, which is slower under a lag. It solves more of the
     /// city worlds and crashes more in the forests (docs/results.md, "The
-    /// mapper braking through the loop").
+    /// mapper braking through the loop"). A dynamic window vets each of
+    /// its actions against what it has seen ([`Mapper::vet`]).
     pub fn braking_through_loop(env: &EnvConfig) -> Self {
         Mapper {
             stops: Some(Stops::for_env(env, LOOP_STOP_MARGIN_M)),
+            window: Some(DynamicWindow::px4(env)),
             ..Mapper::for_env(env)
         }
     }
@@ -410,6 +440,7 @@ impl Mapper {
     fn sense(&mut self, s: &VehicleState, obs: &Observation) -> bool {
         let dirs = SensorConfig::beam_directions(s.heading);
         let mut changed = false;
+        self.hits.clear();
         for (i, dir) in dirs.iter().enumerate() {
             let r = self.normalisation.range_m(obs, i);
             changed |= self.clear_along(s, dir, r);
@@ -420,9 +451,49 @@ impl Mapper {
             if p.z < GROUND_M || (p.z - s.position.z).abs() > LAYER_M {
                 continue;
             }
+            if (p.z - s.position.z).abs() <= WINDOW_LAYER_M {
+                self.hits.push(Obstacle {
+                    at: [p.x, p.y],
+                    spread_m: 0.0,
+                });
+            }
             changed |= self.map.add(self.map.cell(p.x, p.y), HIT);
         }
+        self.join_level_hits(s, obs);
         changed
+    }
+
+    /// Adds obstacle points for the dynamic window between neighbouring
+    /// level beams whose hits lie within [`SAME_SURFACE_M`] of each
+    /// other's range: a wall seen by beams 30° apart is a few points
+    /// metres apart, which a predicted motion threaded between.
+    fn join_level_hits(&mut self, s: &VehicleState, obs: &Observation) {
+        let level = ELEVATIONS_DEG.iter().position(|&e| e == 0.0).unwrap_or(2);
+        let ends: Vec<Option<[f32; 2]>> = (0..AZIMUTHS_DEG.len())
+            .map(|a| {
+                let r = self.normalisation.range_m(obs, beam_index(a, level));
+                let az = s.heading + AZIMUTHS_DEG[a].to_radians();
+                (r < 0.98 * self.range_m)
+                    .then(|| [s.position.x + r * az.cos(), s.position.y + r * az.sin()])
+            })
+            .collect();
+        for a in 1..ends.len() {
+            let (Some(p), Some(q)) = (ends[a - 1], ends[a]) else {
+                continue;
+            };
+            let r = |e: [f32; 2]| (e[0] - s.position.x).hypot(e[1] - s.position.y);
+            if (r(p) - r(q)).abs() > SAME_SURFACE_M {
+                continue;
+            }
+            let n = ((p[0] - q[0]).hypot(p[1] - q[1]) / JOIN_STEP_M).ceil() as usize;
+            for k in 1..n {
+                let t = k as f32 / n as f32;
+                self.hits.push(Obstacle {
+                    at: [p[0] + t * (q[0] - p[0]), p[1] + t * (q[1] - p[1])],
+                    spread_m: 0.0,
+                });
+            }
+        }
     }
 
     /// Clears the cells a beam along `dir` that read `r` m crossed while
@@ -510,6 +581,7 @@ impl Mapper {
             let clearance = ahead.min(clear[3]).min(clear[2].max(clear[4]));
             a[1] = stops.throttle(s.speed, clearance, steer_to);
         }
+        a = self.vet(obs, a);
         let r = |i| self.normalisation.range_m(obs, i);
         let facing = r(beam_index(3, 1)).min(r(beam_index(3, 3))) < 2.0 * LAYER_M;
         let (below, above) = (r(beam_index(3, 0)), r(beam_index(3, 4)));
@@ -542,6 +614,33 @@ impl Mapper {
         self.goal = goal;
         self.path.clear();
         self.since_plan = REPLAN_STEPS;
+    }
+
+    /// `a` through the dynamic window, against this step's hits and the
+    /// map's occupied cells within [`WINDOW_RADIUS_M`]: what the
+    /// mapper-loop flies, and what [`crate::escape::Escape`] lets the
+    /// controller it wraps fly. Unchanged without a window (the plain
+    /// mapper) or an estimate.
+    pub(crate) fn vet(&self, obs: &Observation, a: Action) -> Action {
+        let (Some(window), Some(s)) = (&self.window, &self.state) else {
+            return a;
+        };
+        let velocity = self.normalisation.velocity(obs).to_world(s.heading).xy();
+        let mut obstacles = self.hits.clone();
+        let here = self.map.cell(s.position.x, s.position.y);
+        let r = (WINDOW_RADIUS_M / CELL_M).round() as i32;
+        for i in -r..=r {
+            for j in -r..=r {
+                let c = (here.0 + i, here.1 + j);
+                if self.map.occupied(c) {
+                    obstacles.push(Obstacle {
+                        at: self.map.centre(c),
+                        spread_m: WINDOW_CELL_SPREAD_M,
+                    });
+                }
+            }
+        }
+        window.filter(s, velocity, a, &obstacles)
     }
 
     /// The goal it plans to, once the first step has shown it one.

@@ -338,6 +338,16 @@ impl Normalisation {
         obs.0[i] * self.range_max_m
     }
 
+    /// The vehicle's own velocity, read back from an observation.
+    pub fn velocity(&self, obs: &Observation) -> BodyVelocity {
+        let v = |k: usize| obs.0[NUM_BEAMS + 3 + k] * self.velocity_scale_mps;
+        BodyVelocity {
+            forward_mps: v(0),
+            right_mps: v(1),
+            up_mps: v(2),
+        }
+    }
+
     /// `obs` with the goal's bearing replaced by `horizontal_rad` (from
     /// the heading): how the mapper aims the reactive rule at a waypoint.
     pub fn with_goal_bearing(&self, obs: &Observation, horizontal_rad: f32) -> Observation {

@@ -171,7 +171,8 @@ pub struct ControllerArgs {
     pub governor: bool,
     /// Hand the flight to the mapper braking through the loop whenever the
     /// controller stalls for 20 s, and back after 10 m of its progress: a
-    /// map of the vehicle's own ranges, placed by its pose estimate
+    /// map of the vehicle's own ranges, placed by its pose estimate; the
+    /// controller's own actions go through the mapper's dynamic window
     /// (docs/deploy.md, "The mapper's escape").
     #[arg(long)]
     pub escape: bool,

@@ -162,6 +162,7 @@ impl Controller for Escape {
 mod tests {
     use super::*;
     use crate::env::{Env, Outcome};
+    use crate::governor::tests::Dash;
     use crate::oracle::follow::tests::{escapes_the_u_trap_under_px4_like, fly, u_trap};
     use crate::reactive::Reactive;
     use crate::world::generate::Knobs;
@@ -227,36 +228,29 @@ mod tests {
         assert_eq!(step(next), FIXED, "the next leg is the policy's");
     }
 
-    /// Full throttle, straight on, whatever it sees.
-    struct Straight;
-
-    impl Controller for Straight {
-        fn reset(&mut self) {}
-        fn act(&mut self, _: &Observation) -> Action {
-            [0.0, 1.0, 0.0]
-        }
-        fn name(&self) -> String {
-            "straight".into()
-        }
-    }
-
-    /// The dynamic window stops a controller that flies at a wall before
-    /// it hits, under px4-like's lag, where alone it crashes.
-    #[test]
-    fn the_mapper_window_stops_a_controller_flying_at_a_wall() {
+    /// The U trap, and an env that flies it under px4-like.
+    fn u_trap_under_px4_like() -> (Arc<World>, EpisodeSpec, EnvConfig, Env) {
         let (world, spec) = u_trap();
         let cfg = EnvConfig::default()
             .with_realism_preset(Some(crate::realism::Preset::Px4Like))
             .unwrap();
-        let mut env = Env::paper(cfg.clone(), &[EnvKind::I], Knobs::default()).unwrap();
+        let env = Env::paper(cfg.clone(), &[EnvKind::I], Knobs::default()).unwrap();
+        (world, spec, cfg, env)
+    }
+
+    /// The dynamic window stops a controller that dashes at a wall before
+    /// it hits, under px4-like's lag, where alone it crashes.
+    #[test]
+    fn the_mapper_window_stops_a_controller_flying_at_a_wall() {
+        let (world, spec, cfg, mut env) = u_trap_under_px4_like();
         for seed in [1, 2] {
             let spec = EpisodeSpec {
                 seed,
                 ..spec.clone()
             };
-            let (alone, _) = fly(&mut env, &mut Straight, &world, &spec);
+            let (alone, _) = fly(&mut env, &mut Dash, &world, &spec);
             assert_eq!(alone, Outcome::Collision, "episode seed {seed}");
-            let mut vetted = Escape::wrap(Box::new(Straight), &cfg);
+            let mut vetted = Escape::wrap(Box::new(Dash), &cfg);
             let (o, _) = fly(&mut env, vetted.as_mut(), &world, &spec);
             assert_ne!(o, Outcome::Collision, "episode seed {seed}");
         }
@@ -264,11 +258,7 @@ mod tests {
 
     #[test]
     fn the_reactive_rule_escapes_the_u_trap_with_the_mapper() {
-        let (world, spec) = u_trap();
-        let cfg = EnvConfig::default()
-            .with_realism_preset(Some(crate::realism::Preset::Px4Like))
-            .unwrap();
-        let mut env = Env::paper(cfg.clone(), &[EnvKind::I], Knobs::default()).unwrap();
+        let (world, spec, cfg, mut env) = u_trap_under_px4_like();
         let mut alone = Reactive::for_env(&cfg);
         let (o, _) = fly(&mut env, &mut alone, &world, &spec);
         assert_ne!(o, Outcome::Success, "the trap should hold the rule alone");

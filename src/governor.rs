@@ -195,7 +195,7 @@ impl Controller for Governed {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::env::{Env, Outcome};
     use crate::oracle::follow::tests::{fly, u_trap};
@@ -205,7 +205,7 @@ mod tests {
     use crate::world::EnvKind;
 
     /// Full throttle at the goal's bearing, whatever is in the way.
-    struct Dash;
+    pub(crate) struct Dash;
 
     impl Controller for Dash {
         fn reset(&mut self) {}

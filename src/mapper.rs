@@ -25,7 +25,7 @@ use crate::env::EnvConfig;
 use crate::observation::{Normalisation, Observation};
 use crate::reactive::Reactive;
 use crate::realism::{Preset, Realism};
-use crate::sensing::{beam_index, SensorConfig, AZIMUTHS_DEG, ELEVATIONS_DEG};
+use crate::sensing::{beam_index, SensorConfig, AZIMUTHS_DEG, ELEVATIONS_DEG, LEVEL_ELEVATION};
 use crate::vehicle::response::{Command, Motion, Response};
 use crate::vehicle::{wrap_angle, Action, VehicleState};
 use crate::window::{DynamicWindow, Obstacle};
@@ -441,6 +441,8 @@ impl Mapper {
         let dirs = SensorConfig::beam_directions(s.heading);
         let mut changed = false;
         self.hits.clear();
+        // Each azimuth plane's level hit, and its range.
+        let mut level: [Option<([f32; 2], f32)>; AZIMUTHS_DEG.len()] = [None; AZIMUTHS_DEG.len()];
         for (i, dir) in dirs.iter().enumerate() {
             let r = self.normalisation.range_m(obs, i);
             changed |= self.clear_along(s, dir, r);
@@ -448,6 +450,9 @@ impl Mapper {
                 continue;
             }
             let p = s.position + dir * r;
+            if i % ELEVATIONS_DEG.len() == LEVEL_ELEVATION {
+                level[i / ELEVATIONS_DEG.len()] = Some(([p.x, p.y], r));
+            }
             if p.z < GROUND_M || (p.z - s.position.z).abs() > LAYER_M {
                 continue;
             }
@@ -459,7 +464,7 @@ impl Mapper {
             }
             changed |= self.map.add(self.map.cell(p.x, p.y), HIT);
         }
-        self.join_level_hits(s, obs);
+        self.join_level_hits(&level);
         changed
     }
 
@@ -467,22 +472,12 @@ impl Mapper {
     /// level beams whose hits lie within [`SAME_SURFACE_M`] of each
     /// other's range: a wall seen by beams 30° apart is a few points
     /// metres apart, which a predicted motion threaded between.
-    fn join_level_hits(&mut self, s: &VehicleState, obs: &Observation) {
-        let level = ELEVATIONS_DEG.iter().position(|&e| e == 0.0).unwrap_or(2);
-        let ends: Vec<Option<[f32; 2]>> = (0..AZIMUTHS_DEG.len())
-            .map(|a| {
-                let r = self.normalisation.range_m(obs, beam_index(a, level));
-                let az = s.heading + AZIMUTHS_DEG[a].to_radians();
-                (r < 0.98 * self.range_m)
-                    .then(|| [s.position.x + r * az.cos(), s.position.y + r * az.sin()])
-            })
-            .collect();
-        for a in 1..ends.len() {
-            let (Some(p), Some(q)) = (ends[a - 1], ends[a]) else {
+    fn join_level_hits(&mut self, level: &[Option<([f32; 2], f32)>]) {
+        for pair in level.windows(2) {
+            let [Some((p, rp)), Some((q, rq))] = [pair[0], pair[1]] else {
                 continue;
             };
-            let r = |e: [f32; 2]| (e[0] - s.position.x).hypot(e[1] - s.position.y);
-            if (r(p) - r(q)).abs() > SAME_SURFACE_M {
+            if (rp - rq).abs() > SAME_SURFACE_M {
                 continue;
             }
             let n = ((p[0] - q[0]).hypot(p[1] - q[1]) / JOIN_STEP_M).ceil() as usize;

@@ -15,8 +15,11 @@ use crate::world::{Scratch, World};
 pub const AZIMUTHS_DEG: [f32; 7] = [-90.0, -60.0, -30.0, 0.0, 30.0, 60.0, 90.0];
 /// Elevations within each plane, degrees, positive up.
 pub const ELEVATIONS_DEG: [f32; 5] = [-60.0, -30.0, 0.0, 30.0, 60.0];
+/// Index of the level elevation (0°) within each plane.
+pub const LEVEL_ELEVATION: usize = 2;
+const _: () = assert!(ELEVATIONS_DEG[LEVEL_ELEVATION] == 0.0);
 /// Index of the forward, level beam.
-pub const FORWARD_BEAM: usize = 3 * 5 + 2;
+pub const FORWARD_BEAM: usize = beam_index(3, LEVEL_ELEVATION);
 
 /// Index of the beam at azimuth index `az` (0..7), elevation index `el` (0..5).
 pub const fn beam_index(az: usize, el: usize) -> usize {

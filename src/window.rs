@@ -106,13 +106,16 @@ impl DynamicWindow {
         // its motion gains on the nearest distance by its end: a vehicle
         // stopped inside the margin then backs out instead of staying put.
         let keeps = |d: f32, end: f32| d.min(now) + (end - now).max(0.0);
-        let mut throttles = vec![wanted[1], wanted[1].min(0.0), -0.5, -1.0];
-        throttles.dedup();
+        let steers = distinct(wanted[0], &STEERS);
+        let throttles = distinct(wanted[1], &[wanted[1].min(0.0), -0.5, -1.0]);
         let mut nearest_clear: Option<(f32, Action)> = None;
         let mut farthest = (keeps(d, end), wanted);
-        for &steer in std::iter::once(&wanted[0]).chain(STEERS.iter()) {
+        for &steer in &steers {
             for &throttle in &throttles {
                 let a = [steer, throttle, wanted[2]];
+                if a == wanted {
+                    continue; // Flown above: not clear, and `farthest` so far.
+                }
                 let (d, end) = self.least_distance(s, velocity, a, obstacles);
                 if keeps(d, end) > farthest.0 {
                     farthest = (keeps(d, end), a);
@@ -181,6 +184,17 @@ impl DynamicWindow {
             yaw_rate: 0.0,
         }
     }
+}
+
+/// `first`, then each of `more` not yet in the list.
+fn distinct(first: f32, more: &[f32]) -> Vec<f32> {
+    let mut v = vec![first];
+    for &x in more {
+        if !v.contains(&x) {
+            v.push(x);
+        }
+    }
+    v
 }
 
 /// The distance from `p` to the nearest obstacle's surface, m.

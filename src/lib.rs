@@ -34,6 +34,7 @@ pub mod oracle;
 pub mod plot;
 pub mod policy;
 pub mod progress;
+pub mod ranges;
 pub mod reactive;
 pub mod realism;
 pub mod reward;

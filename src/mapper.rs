@@ -23,6 +23,7 @@ use pathfinding::directed::astar::astar;
 use crate::controller::Controller;
 use crate::env::EnvConfig;
 use crate::observation::{Normalisation, Observation};
+use crate::ranges::{self, StemRate};
 use crate::reactive::Reactive;
 use crate::realism::{Preset, Realism};
 use crate::sensing::{beam_index, SensorConfig, AZIMUTHS_DEG, ELEVATIONS_DEG, LEVEL_ELEVATION};
@@ -255,7 +256,9 @@ pub struct Mapper {
     since_plan: u32,
     /// Braking through the velocity loop ([`Mapper::braking_through_loop`]);
     /// `None`: the reactive rule's speed.
-    stops: Option<Stops>,
+    brake: Option<LoopBrake>,
+    /// How often thin obstacles have stood in the scans lately.
+    stem_rate: StemRate,
     /// The dynamic window on every action (with `stops`).
     window: Option<DynamicWindow>,
     /// This step's hits near the flight altitude.
@@ -289,6 +292,12 @@ pub const LOOP_STOP_MARGIN_M: f32 = 1.0;
 /// the dynamic window vets every action (docs/results.md, "A dynamic
 /// window on the mapper's actions").
 pub const LOOP_REACTION_S: f32 = 2.5;
+/// The allowance of [`LOOP_REACTION_S`] where the scans have shown no
+/// thin obstacle lately ([`StemRate`]): walls are seen along the beams,
+/// stems between them. The best of 0.5, 1 and 1.5 s on tuning seeds 7
+/// and 8 for collisions (docs/results.md, "Dead beams read from their
+/// neighbours, and an allowance that follows the stems").
+pub const OPEN_REACTION_S: f32 = 1.5;
 
 /// The speed resolution of [`Stops`], m/s.
 const STOPS_STEP_MPS: f32 = 0.05;
@@ -305,6 +314,7 @@ impl Stops {
     }
 
     /// [`Stops::px4`] with the mapper-loop's [`LOOP_REACTION_S`].
+    #[cfg(test)]
     fn for_env(env: &EnvConfig, margin_m: f32) -> Self {
         Self::px4(env, margin_m, LOOP_REACTION_S)
     }
@@ -345,13 +355,18 @@ impl Stops {
         k.saturating_sub(1) as f32 * STOPS_STEP_MPS
     }
 
-    /// The throttle from measured speed `v` towards the fastest speed that
-    /// stops short of `clearance`, slower while turning by `steer_to` rad.
+    /// The throttle from measured speed `v` towards [`Stops::target`].
+    #[cfg(test)]
     fn throttle(&self, v: f32, clearance: f32, steer_to: f32) -> f32 {
+        self.throttle_towards(v, self.target(clearance, steer_to))
+    }
+
+    /// The fastest speed that stops short of `clearance`, slower while
+    /// turning by `steer_to` rad.
+    fn target(&self, clearance: f32, steer_to: f32) -> f32 {
         let room = (clearance - self.margin_m).max(0.0);
         let turning = 1.0 - 0.6 * (steer_to.abs() / std::f32::consts::FRAC_PI_2).min(1.0);
-        let target = (self.stopping_speed(room) * turning).min(self.max_speed_mps);
-        self.throttle_towards(v, target)
+        (self.stopping_speed(room) * turning).min(self.max_speed_mps)
     }
 
     /// The throttle that takes speed `v` to `target` in one control step,
@@ -363,6 +378,34 @@ impl Stops {
     /// The speed eq. 7 commands from `v` with `throttle` (in [-1, 1]).
     pub(crate) fn commanded(&self, v: f32, throttle: f32) -> f32 {
         (v + throttle.clamp(-1.0, 1.0) * self.step_mps).clamp(0.0, self.max_speed_mps)
+    }
+}
+
+/// The mapper-loop's speed rule: stopping distances through PX4's loop
+/// with [`LOOP_REACTION_S`] of travel among stems and
+/// [`OPEN_REACTION_S`] in the open, the two targets blended by how far
+/// the stem rate is between open and among stems.
+#[derive(Debug, Clone)]
+struct LoopBrake {
+    stems: Stops,
+    open: Stops,
+}
+
+impl LoopBrake {
+    fn for_env(env: &EnvConfig) -> Self {
+        LoopBrake {
+            stems: Stops::px4(env, LOOP_STOP_MARGIN_M, LOOP_REACTION_S),
+            open: Stops::px4(env, LOOP_STOP_MARGIN_M, OPEN_REACTION_S),
+        }
+    }
+
+    /// The throttle from measured speed `v` towards the blended target;
+    /// `among_stems` in [0, 1] ([`StemRate::among_stems`]).
+    fn throttle(&self, v: f32, clearance: f32, steer_to: f32, among_stems: f32) -> f32 {
+        let stems = self.stems.target(clearance, steer_to);
+        let open = self.open.target(clearance, steer_to);
+        let target = among_stems * stems + (1.0 - among_stems) * open;
+        self.stems.throttle_towards(v, target)
     }
 }
 
@@ -413,7 +456,8 @@ impl Mapper {
             state: None,
             path: Vec::new(),
             since_plan: REPLAN_STEPS,
-            stops: None,
+            brake: None,
+            stem_rate: StemRate::default(),
             window: None,
             hits: Vec::new(),
         }
@@ -429,7 +473,7 @@ impl Mapper {
     /// its actions against what it has seen ([`Mapper::vet`]).
     pub fn braking_through_loop(env: &EnvConfig) -> Self {
         Mapper {
-            stops: Some(Stops::for_env(env, LOOP_STOP_MARGIN_M)),
+            brake: Some(LoopBrake::for_env(env)),
             window: Some(DynamicWindow::px4(env)),
             ..Mapper::for_env(env)
         }
@@ -572,9 +616,9 @@ impl Mapper {
             (steer_to, ahead) = (bearing, aimed);
         }
         let mut a = self.reactive.drive(&steered, &clear, steer_to, ahead);
-        if let Some(stops) = &self.stops {
+        if let Some(brake) = &self.brake {
             let clearance = ahead.min(clear[3]).min(clear[2].max(clear[4]));
-            a[1] = stops.throttle(s.speed, clearance, steer_to);
+            a[1] = brake.throttle(s.speed, clearance, steer_to, self.stem_rate.among_stems());
         }
         a = self.vet(obs, a);
         let r = |i| self.normalisation.range_m(obs, i);
@@ -649,6 +693,12 @@ impl Mapper {
     /// controller flies, so the map is whole when it hands over.
     pub(crate) fn bearing(&mut self, obs: &Observation) -> Option<f32> {
         let s = self.state?;
+        let read = self.read(obs);
+        let obs = &read;
+        if self.brake.is_some() {
+            self.stem_rate
+                .see(ranges::sees_thin_obstacle(&self.normalisation, obs));
+        }
         self.follow_goal(&s, obs);
         let changed = self.sense(&s, obs);
         self.since_plan += 1;
@@ -661,9 +711,23 @@ impl Mapper {
     /// The action that flies this step's [`Mapper::bearing`]: the
     /// reactive rule's own where there is none.
     pub(crate) fn fly_bearing(&mut self, obs: &Observation, bearing: Option<f32>) -> Action {
+        let read = self.read(obs);
+        let obs = &read;
         match (self.state, bearing) {
             (Some(s), Some(bearing)) => self.fly_towards(obs, &s, bearing),
             _ => self.reactive.act(obs),
+        }
+    }
+
+    /// The scan as the mapper reads it: with the loop, a dead-looking level
+    /// beam reads the wall its elevation neighbours hit
+    /// ([`ranges::with_dead_level_beams_read`]); the plain mapper reads
+    /// the ranges as they are.
+    fn read(&self, obs: &Observation) -> Observation {
+        if self.brake.is_some() {
+            ranges::with_dead_level_beams_read(&self.normalisation, obs)
+        } else {
+            obs.clone()
         }
     }
 
@@ -765,6 +829,7 @@ impl Controller for Mapper {
     fn reset(&mut self) {
         self.resume();
         self.map = SensedMap::default();
+        self.stem_rate = StemRate::default();
     }
 
     /// Keeps the map and the goal; forgets the path and the reactive
@@ -790,7 +855,7 @@ impl Controller for Mapper {
     }
 
     fn name(&self) -> String {
-        if self.stops.is_some() {
+        if self.brake.is_some() {
             "mapper-loop"
         } else {
             "mapper"
@@ -873,10 +938,28 @@ mod tests {
             .unwrap();
         for other in [EnvConfig::default(), harsh] {
             let m = Mapper::braking_through_loop(&other);
-            assert_eq!(m.stops.as_ref().map(|s| &s.distance_m), Some(d));
+            assert_eq!(m.brake.as_ref().map(|b| &b.stems.distance_m), Some(d));
             assert_eq!(m.name(), "mapper-loop");
         }
         assert_eq!(Mapper::for_env(&env).name(), "mapper");
+    }
+
+    /// In the open the rule flies nearly top speed with the whole range
+    /// ahead clear; among stems it keeps the longer allowance's speed.
+    #[test]
+    fn the_loop_rule_flies_faster_where_no_stem_has_stood_lately() {
+        let brake = LoopBrake::for_env(&px4_like());
+        let (range, v) = (10.0, 2.0);
+        let open = brake.open.commanded(v, brake.throttle(v, range, 0.0, 0.0));
+        let stems = brake.stems.commanded(v, brake.throttle(v, range, 0.0, 1.0));
+        let half = brake.stems.commanded(v, brake.throttle(v, range, 0.0, 0.5));
+        assert!(open > 2.7, "open: {open} m/s");
+        assert!(stems < 2.5, "among stems: {stems} m/s");
+        assert!(stems < half && half < open, "{stems} {half} {open}");
+        assert_eq!(
+            brake.stems.target(range, 0.0),
+            brake.stems.stopping_speed(9.0)
+        );
     }
 
     /// With room ahead it asks for full throttle from rest; with a wall

@@ -290,8 +290,11 @@ pub const LOOP_STOP_MARGIN_M: f32 = 1.0;
 /// best of 0-4 s and 0.5-3 m on the tuning seeds (docs/results.md, "The
 /// mapper braking through the loop"): 3 s then, 2.5 s (of 1-3 s) since
 /// the dynamic window vets every action (docs/results.md, "A dynamic
-/// window on the mapper's actions").
-pub const LOOP_REACTION_S: f32 = 2.5;
+/// window on the mapper's actions"), 3 s again (of 2.5-3.5 s) among stems
+/// since it flies [`OPEN_REACTION_S`] in the open (docs/results.md, "Dead
+/// beams read from their neighbours, and an allowance that follows the
+/// stems").
+pub const LOOP_REACTION_S: f32 = 3.0;
 /// The allowance of [`LOOP_REACTION_S`] where the scans have shown no
 /// thin obstacle lately ([`StemRate`]): walls are seen along the beams,
 /// stems between them. The best of 0.5, 1 and 1.5 s on tuning seeds 7
@@ -942,6 +945,22 @@ mod tests {
             assert_eq!(m.name(), "mapper-loop");
         }
         assert_eq!(Mapper::for_env(&env).name(), "mapper");
+    }
+
+    /// The loop mapper reads a dead forward beam from its elevation
+    /// neighbours; the plain mapper reads the ranges as they are.
+    #[test]
+    fn only_the_loop_mapper_reads_a_dead_beam_from_its_neighbours() {
+        use crate::observation::OBS_DIM;
+        let env = px4_like();
+        let norm = &env.normalisation;
+        let mut obs = Observation([1.0; OBS_DIM]);
+        let slant = 5.0 / 30f32.to_radians().cos() / norm.range_max_m;
+        obs.0[beam_index(3, LEVEL_ELEVATION - 1)] = slant;
+        obs.0[beam_index(3, LEVEL_ELEVATION + 1)] = slant;
+        let forward = |m: &Mapper| norm.range_m(&m.read(&obs), beam_index(3, LEVEL_ELEVATION));
+        assert!((forward(&Mapper::braking_through_loop(&env)) - 5.0).abs() < 0.01);
+        assert_eq!(forward(&Mapper::for_env(&env)), norm.range_max_m);
     }
 
     /// In the open the rule flies nearly top speed with the whole range

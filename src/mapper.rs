@@ -730,7 +730,7 @@ impl Mapper {
         if self.brake.is_some() {
             ranges::with_dead_level_beams_read(&self.normalisation, obs)
         } else {
-            obs.clone()
+            *obs
         }
     }
 

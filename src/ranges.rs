@@ -40,7 +40,7 @@ pub const STEMS_RATE: f32 = 0.32;
 /// [`SAME_WALL_M`], reads the nearer of them. A vertical surface that
 /// both of them hit crosses the level beam too, unless the beam is dead.
 pub fn with_dead_level_beams_read(norm: &Normalisation, obs: &Observation) -> Observation {
-    let mut out = obs.clone();
+    let mut out = *obs;
     let max = norm.range_max_m;
     let (below, above) = (LEVEL_ELEVATION - 1, LEVEL_ELEVATION + 1);
     let horizontal = |e: usize| ELEVATIONS_DEG[e].to_radians().cos();

@@ -259,7 +259,7 @@ pub struct Mapper {
     brake: Option<LoopBrake>,
     /// How often thin obstacles have stood in the scans lately.
     stem_rate: StemRate,
-    /// The dynamic window on every action (with `stops`).
+    /// The dynamic window on every action (with `brake`).
     window: Option<DynamicWindow>,
     /// This step's hits near the flight altitude.
     hits: Vec<Obstacle>,
@@ -295,11 +295,12 @@ pub const LOOP_STOP_MARGIN_M: f32 = 1.0;
 /// beams read from their neighbours, and an allowance that follows the
 /// stems").
 pub const LOOP_REACTION_S: f32 = 3.0;
-/// The allowance of [`LOOP_REACTION_S`] where the scans have shown no
-/// thin obstacle lately ([`StemRate`]): walls are seen along the beams,
-/// stems between them. The best of 0.5, 1 and 1.5 s on tuning seeds 7
-/// and 8 for collisions (docs/results.md, "Dead beams read from their
-/// neighbours, and an allowance that follows the stems").
+/// The travel added instead of [`LOOP_REACTION_S`] where the scans have
+/// shown no thin obstacle lately ([`StemRate`]): walls are seen along the
+/// beams, stems between them. Of 0.5, 1, 1.5 and 2 s on the tuning seeds,
+/// the one with the fewest crashes for most of the time gained
+/// (docs/results.md, "Dead beams read from their neighbours, and an
+/// allowance that follows the stems").
 pub const OPEN_REACTION_S: f32 = 1.5;
 
 /// The speed resolution of [`Stops`], m/s.
@@ -467,13 +468,15 @@ impl Mapper {
     }
 
     /// A mapper that reads its measured speed and brakes through PX4's
-    /// default velocity loop (lag and latency: [`Stops::for_env`]),
-    /// keeping [`LOOP_STOP_MARGIN_M`] when stopped: it flies as fast as the
-    /// loop lets it stop, where the default one flies the reactive rule's
+    /// default velocity loop (lag and latency: [`Stops::px4`]), keeping
+    /// [`LOOP_STOP_MARGIN_M`] when stopped: it flies as fast as the loop
+    /// lets it stop, where the default one flies the reactive rule's
     /// believed speed, which is slower under a lag. It solves more of the
     /// city worlds and crashes more in the forests (docs/results.md, "The
-    /// mapper braking through the loop"). A dynamic window vets each of
-    /// its actions against what it has seen ([`Mapper::vet`]).
+    /// mapper braking through the loop"); faster still where no stem has
+    /// stood in its scans lately ([`LoopBrake`]). It reads dead level beams
+    /// from their neighbours ([`Mapper::read`]), and a dynamic window vets
+    /// each of its actions against what it has seen ([`Mapper::vet`]).
     pub fn braking_through_loop(env: &EnvConfig) -> Self {
         Mapper {
             brake: Some(LoopBrake::for_env(env)),

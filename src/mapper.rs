@@ -25,7 +25,7 @@ use crate::env::EnvConfig;
 use crate::observation::{Normalisation, Observation};
 use crate::ranges::{self, StemRate};
 use crate::reactive::Reactive;
-use crate::realism::{Preset, Realism};
+use crate::realism::Realism;
 use crate::sensing::{beam_index, SensorConfig, AZIMUTHS_DEG, ELEVATIONS_DEG, LEVEL_ELEVATION};
 use crate::vehicle::response::{Command, Motion, Response};
 use crate::vehicle::{wrap_angle, Action, VehicleState};
@@ -307,20 +307,12 @@ pub const OPEN_REACTION_S: f32 = 1.5;
 const STOPS_STEP_MPS: f32 = 0.05;
 
 impl Stops {
-    /// The table for `env`'s vehicle limits through PX4's default loop
-    /// (px4-like's lag and latency) whatever `env`'s realism, each
-    /// distance with `reaction_s` of travel added: the bridge cannot know
-    /// a vehicle's tuning, and `fly`'s env has no realism of its own, so
-    /// the mapper-loop and the speed governor assume the loop PX4 ships.
+    /// The table for `env`'s vehicle limits through the loop the bridge
+    /// assumes ([`Realism::assumed_loop`]: PX4's default), each distance
+    /// with `reaction_s` of travel added.
     pub(crate) fn px4(env: &EnvConfig, margin_m: f32, reaction_s: f32) -> Self {
-        let px4 = Realism::preset(Preset::Px4Like);
-        Self::through(env, &px4, margin_m, reaction_s).expect("px4-like has a lagging response")
-    }
-
-    /// [`Stops::px4`] with the mapper-loop's [`LOOP_REACTION_S`].
-    #[cfg(test)]
-    fn for_env(env: &EnvConfig, margin_m: f32) -> Self {
-        Self::px4(env, margin_m, LOOP_REACTION_S)
+        Self::through(env, &Realism::assumed_loop(), margin_m, reaction_s)
+            .expect("px4-like has a lagging response")
     }
 
     /// The table for `env`'s vehicle limits through `realism`'s loop,
@@ -357,12 +349,6 @@ impl Stops {
     pub(crate) fn stopping_speed(&self, room: f32) -> f32 {
         let k = self.distance_m.iter().take_while(|&&d| d <= room).count();
         k.saturating_sub(1) as f32 * STOPS_STEP_MPS
-    }
-
-    /// The throttle from measured speed `v` towards [`Stops::target`].
-    #[cfg(test)]
-    fn throttle(&self, v: f32, clearance: f32, steer_to: f32) -> f32 {
-        self.throttle_towards(v, self.target(clearance, steer_to))
     }
 
     /// The fastest speed that stops short of `clearance`, slower while
@@ -875,6 +861,7 @@ mod tests {
     use super::*;
     use crate::env::{Env, Outcome};
     use crate::oracle::follow::tests::{escapes_the_u_trap_under_px4_like, fly, u_trap};
+    use crate::realism::Preset;
     use crate::world::generate::Knobs;
     use crate::world::EnvKind;
 
@@ -909,7 +896,7 @@ mod tests {
     }
 
     fn px4_like() -> EnvConfig {
-        use crate::realism::{Preset, Realism, RealismSpec};
+        use crate::realism::{Realism, RealismSpec};
         EnvConfig {
             realism: RealismSpec::pinned(&Realism::preset(Preset::Px4Like)),
             ..EnvConfig::default()
@@ -923,7 +910,7 @@ mod tests {
     #[test]
     fn stopping_distances_grow_with_speed_and_the_rule_inverts_them() {
         let env = px4_like();
-        let stops = Stops::for_env(&env, LOOP_STOP_MARGIN_M);
+        let stops = Stops::px4(&env, LOOP_STOP_MARGIN_M, LOOP_REACTION_S);
         let d = &stops.distance_m;
         assert!(d.windows(2).all(|w| w[0] <= w[1]), "{d:?}");
         let at = |v: f32| d[(v / STOPS_STEP_MPS).round() as usize];
@@ -988,10 +975,12 @@ mod tests {
     /// inside its stopping distance it brakes.
     #[test]
     fn the_loop_rule_hurries_in_the_open_and_brakes_near_a_wall() {
-        let stops = Stops::for_env(&px4_like(), LOOP_STOP_MARGIN_M);
-        assert_eq!(stops.throttle(0.0, 100.0, 0.0), 1.0);
-        assert_eq!(stops.throttle(3.0, 3.0, 0.0), -1.0);
-        assert!(stops.throttle(2.0, 100.0, 1.5) < stops.throttle(2.0, 100.0, 0.0));
+        let stops = Stops::px4(&px4_like(), LOOP_STOP_MARGIN_M, LOOP_REACTION_S);
+        let throttle =
+            |v, clearance, steer| stops.throttle_towards(v, stops.target(clearance, steer));
+        assert_eq!(throttle(0.0, 100.0, 0.0), 1.0);
+        assert_eq!(throttle(3.0, 3.0, 0.0), -1.0);
+        assert!(throttle(2.0, 100.0, 1.5) < throttle(2.0, 100.0, 0.0));
     }
 
     #[test]

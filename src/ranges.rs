@@ -20,6 +20,9 @@ use crate::sensing::{beam_index, AZIMUTHS_DEG, ELEVATIONS_DEG, LEVEL_ELEVATION};
 pub const SAME_WALL_M: f32 = 0.3;
 /// A reading within this of the maximum range is no return, m.
 const NO_RETURN_M: f32 = 0.05;
+/// A level reading at least this much short of the maximum range is a
+/// hit for [`sees_thin_obstacle`], m.
+const THIN_HIT_SHORT_M: f32 = 0.5;
 /// A level hit with both azimuth neighbours reading at least this much
 /// farther is a thin obstacle, m.
 pub const THIN_BEYOND_M: f32 = 2.0;
@@ -68,7 +71,9 @@ pub fn sees_thin_obstacle(norm: &Normalisation, obs: &Observation) -> bool {
     (0..n).any(|az| {
         let r = level(az);
         let beyond = |other: Option<usize>| other.is_none_or(|o| level(o) >= r + THIN_BEYOND_M);
-        r < max - 0.5 && beyond(az.checked_sub(1)) && beyond((az + 1 < n).then_some(az + 1))
+        r < max - THIN_HIT_SHORT_M
+            && beyond(az.checked_sub(1))
+            && beyond((az + 1 < n).then_some(az + 1))
     })
 }
 

@@ -15,7 +15,7 @@ use nalgebra::{Point3, Vector2, Vector3};
 
 use crate::env::EnvConfig;
 use crate::realism::flight::ENV_SUBSTEP_S;
-use crate::realism::{Preset, Realism};
+use crate::realism::Realism;
 use crate::vehicle::response::{Command, Motion, Response};
 use crate::vehicle::{Action, VehicleConfig, VehicleState};
 
@@ -65,12 +65,11 @@ pub struct DynamicWindow {
 }
 
 impl DynamicWindow {
-    /// The window for `env`'s vehicle and step through PX4's default loop
-    /// (px4-like's lag) whatever `env`'s realism: the bridge cannot know a
-    /// vehicle's tuning, as [`crate::mapper::Stops::px4`] assumes too.
+    /// The window for `env`'s vehicle and step through the loop the
+    /// bridge assumes ([`Realism::assumed_loop`]: PX4's default lag).
     pub fn px4(env: &EnvConfig) -> Self {
         DynamicWindow {
-            response: Realism::preset(Preset::Px4Like).response(),
+            response: Realism::assumed_loop().response(),
             vehicle: env.vehicle.clone(),
             dt_s: env.dt_s,
             clearance_m: env.vehicle.radius_m + WINDOW_MARGIN_M,

@@ -258,6 +258,15 @@ impl Default for Realism {
 }
 
 impl Realism {
+    /// The velocity loop that the bridge's own safety rules assume for
+    /// every vehicle (the mapper-loop's stopping table and dynamic window,
+    /// the speed governor): PX4's default, px4-like's lag and latency,
+    /// whatever the env's realism. The bridge cannot know a vehicle's
+    /// tuning, and `fly`'s env has no realism of its own.
+    pub fn assumed_loop() -> Self {
+        Realism::preset(Preset::Px4Like)
+    }
+
     /// A preset's values (docs/realism.md gives each one's source).
     pub fn preset(preset: Preset) -> Self {
         let deg = |d: f32| d.to_radians();

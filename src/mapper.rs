@@ -46,6 +46,19 @@ const INFLATE_M: f32 = 1.5;
 /// A reading counts for the map when it hit within this of the vehicle's
 /// altitude, m (the ground and canopies far above or below do not block).
 const LAYER_M: f32 = 3.0;
+/// The altitude the loop mapper flies among stems, m: under the crowns,
+/// where a thicket or a forest bay is a row of trunks with gaps rather
+/// than a wall of merged canopies (the stands' crowns start at 6 m, a lone
+/// tree's at 3.25 m at the lowest), above the reactive rule's 2.5 m ground
+/// margin. The best of 3, 3.5 and 4 m on the tuning seeds (docs/results.md,
+/// "Under the canopy").
+pub const UNDER_CANOPY_M: f32 = 3.5;
+/// Under the canopy (and down there) a reading counts for the map within
+/// this of the vehicle's altitude, m: the trunks, not the crowns above.
+const UNDER_CANOPY_LAYER_M: f32 = 2.0;
+/// Under the canopy, the mapper climbs to the goal's altitude once the
+/// goal is this near (horizontally), m.
+const CLIMB_TO_GOAL_M: f32 = 20.0;
 /// A beam clears the cells it crosses within this of the vehicle's
 /// altitude, m: the level beams all along, the ±30° ones for their first
 /// 2 m (a beam that passed a cell's column at that height saw it free,
@@ -257,6 +270,9 @@ pub struct Mapper {
     /// Braking through the velocity loop ([`Mapper::braking_through_loop`]);
     /// `None`: the reactive rule's speed.
     brake: Option<LoopBrake>,
+    /// Whether it flies under the canopy this step (the loop mapper among
+    /// stems: [`Mapper::stays_under_canopy`]).
+    under_canopy: bool,
     /// How often thin obstacles have stood in the scans lately.
     stem_rate: StemRate,
     /// The dynamic window on every action (with `brake`).
@@ -447,6 +463,7 @@ impl Mapper {
             path: Vec::new(),
             since_plan: REPLAN_STEPS,
             brake: None,
+            under_canopy: false,
             stem_rate: StemRate::default(),
             window: None,
             hits: Vec::new(),
@@ -477,6 +494,8 @@ impl Mapper {
         let dirs = SensorConfig::beam_directions(s.heading);
         let mut changed = false;
         self.hits.clear();
+        let under = self.under_canopy && s.position.z <= UNDER_CANOPY_M + UNDER_CANOPY_LAYER_M;
+        let layer = if under { UNDER_CANOPY_LAYER_M } else { LAYER_M };
         // Each azimuth plane's level hit, and its range.
         let mut level: [Option<([f32; 2], f32)>; AZIMUTHS_DEG.len()] = [None; AZIMUTHS_DEG.len()];
         for (i, dir) in dirs.iter().enumerate() {
@@ -489,7 +508,7 @@ impl Mapper {
             if i % ELEVATIONS_DEG.len() == LEVEL_ELEVATION {
                 level[i / ELEVATIONS_DEG.len()] = Some(([p.x, p.y], r));
             }
-            if p.z < GROUND_M || (p.z - s.position.z).abs() > LAYER_M {
+            if p.z < GROUND_M || (p.z - s.position.z).abs() > layer {
                 continue;
             }
             if (p.z - s.position.z).abs() <= WINDOW_LAYER_M {
@@ -607,7 +626,10 @@ impl Mapper {
         if wrap_angle(steer_to - bearing).abs() > TURN_AWAY_RAD && aimed >= GAP_CLEAR_M {
             (steer_to, ahead) = (bearing, aimed);
         }
-        let mut a = self.reactive.drive(&steered, &clear, steer_to, ahead);
+        let dz = self.climb_wanted(obs, s);
+        let mut a = self
+            .reactive
+            .drive_climbing(&steered, &clear, steer_to, ahead, dz);
         if let Some(brake) = &self.brake {
             let clearance = ahead.min(clear[3]).min(clear[2].max(clear[4]));
             a[1] = brake.throttle(s.speed, clearance, steer_to, self.stem_rate.among_stems());
@@ -620,6 +642,32 @@ impl Mapper {
             a[2] = 0.0;
         }
         a
+    }
+
+    /// Whether to fly under the canopy: once the stem rate is at stems
+    /// ([`StemRate::among_stems`] at 1, as its prior is at the start), until
+    /// the scans show open ground (at 0). Without the hysteresis it would
+    /// dive and climb among a city's lamp posts.
+    fn stays_under_canopy(&self) -> bool {
+        let among = self.stem_rate.among_stems();
+        if self.under_canopy {
+            among > 0.0
+        } else {
+            among >= 1.0
+        }
+    }
+
+    /// How far to climb, m: to the goal's altitude, or under the canopy
+    /// to [`UNDER_CANOPY_M`] until the goal is [`CLIMB_TO_GOAL_M`] near.
+    fn climb_wanted(&self, obs: &Observation, s: &VehicleState) -> f32 {
+        let goal = self.normalisation.goal(obs);
+        let to_goal = goal.distance_m * goal.vertical_rad.sin();
+        let across = goal.distance_m * goal.vertical_rad.cos();
+        if self.under_canopy && across > CLIMB_TO_GOAL_M {
+            UNDER_CANOPY_M - s.position.z
+        } else {
+            to_goal
+        }
     }
 
     /// Takes the goal the observation points at from the estimate `s`;
@@ -691,6 +739,7 @@ impl Mapper {
             self.stem_rate
                 .see(ranges::sees_thin_obstacle(&self.normalisation, obs));
         }
+        self.under_canopy = self.brake.is_some() && self.stays_under_canopy();
         self.follow_goal(&s, obs);
         let changed = self.sense(&s, obs);
         self.since_plan += 1;
@@ -822,6 +871,7 @@ impl Controller for Mapper {
         self.resume();
         self.map = SensedMap::default();
         self.stem_rate = StemRate::default();
+        self.under_canopy = false;
     }
 
     /// Keeps the map and the goal; forgets the path and the reactive

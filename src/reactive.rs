@@ -188,6 +188,20 @@ impl Reactive {
         ahead_clear: f32,
     ) -> Action {
         let goal = self.normalisation.goal(obs);
+        let dz = goal.distance_m * goal.vertical_rad.sin();
+        self.drive_climbing(obs, clear, steer_to, ahead_clear, dz)
+    }
+
+    /// [`Reactive::drive`] climbing `dz` m (up positive) instead of to the
+    /// goal's altitude: the mapper flies under the canopy this way.
+    pub(crate) fn drive_climbing(
+        &mut self,
+        obs: &Observation,
+        clear: &[f32; AZIMUTHS_DEG.len()],
+        steer_to: f32,
+        ahead_clear: f32,
+        dz: f32,
+    ) -> Action {
         let turn_per_step = self.vehicle.max_turn_rate_rps * self.dt_s;
         let steer = (steer_to / turn_per_step).clamp(-1.0, 1.0);
         // Speed: the fastest speed from which we can still stop inside the
@@ -204,8 +218,7 @@ impl Reactive {
         let throttle = ((target - v) / a).clamp(-1.0, 1.0);
         self.speed_before_mps = v;
         self.believe(throttle);
-        // Climb towards the goal's altitude, away from the ground and ceiling.
-        let dz = goal.distance_m * goal.vertical_rad.sin();
+        // Climb by dz, away from the ground and ceiling.
         let mut climb = (dz / (self.vehicle.max_climb_mps * self.dt_s)).clamp(-1.0, 1.0);
         let below = self.normalisation.range_m(obs, beam_index(3, 0)) * 0.866;
         let above = self.normalisation.range_m(obs, beam_index(3, 4)) * 0.866;

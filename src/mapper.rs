@@ -1142,6 +1142,49 @@ mod tests {
     /// is the box round the vehicle and the goal, kept for a next goal on
     /// it (a mission's next waypoint), made afresh for one off it.
     #[test]
+    fn the_loop_mapper_dives_under_the_canopy_among_stems_and_climbs_near_the_goal() {
+        use crate::observation::{BodyVelocity, GoalVector, RangeScan, NUM_BEAMS};
+        let cfg = px4_like();
+        let obs_to = |s: &VehicleState, goal: Point3<f32>| {
+            cfg.normalisation.observe(
+                &RangeScan::from_measurements([10.0; NUM_BEAMS], 10.0).unwrap(),
+                &GoalVector::new(&s.position, s.heading, &goal).unwrap(),
+                &BodyVelocity::default(),
+                10.0,
+            )
+        };
+        let s = VehicleState::at_rest(Point3::new(0.0, 0.0, 11.0), 0.0);
+        let (far, near) = (Point3::new(200.0, 0.0, 11.0), Point3::new(15.0, 0.0, 11.0));
+        let climb = |m: &mut Mapper, goal| {
+            let obs = obs_to(&s, goal);
+            m.see_estimate(&s);
+            let bearing = m.bearing(&obs);
+            m.fly_bearing(&obs, bearing)[2]
+        };
+        // The stem rate's prior says stems: the loop mapper sinks, the
+        // plain one holds the goal's altitude, and near the goal both do.
+        let mut looped = Mapper::braking_through_loop(&cfg);
+        assert!(climb(&mut looped, far) < -0.5 && looped.under_canopy);
+        assert!(climb(&mut looped, near).abs() < 0.05, "near the goal");
+        let mut plain = Mapper::for_env(&cfg);
+        assert!(climb(&mut plain, far).abs() < 0.05 && !plain.under_canopy);
+        // Open scans bring the rate down to open ground: it climbs back,
+        // and does not dive again before the rate is back at stems.
+        for _ in 0..30 {
+            climb(&mut looped, far);
+        }
+        assert!(!looped.under_canopy, "{:?}", looped.stem_rate);
+        while looped.stem_rate.among_stems() == 0.0 {
+            looped.stem_rate.see(true);
+        }
+        assert!(!looped.stays_under_canopy(), "between open and stems");
+        while looped.stem_rate.among_stems() < 1.0 {
+            looped.stem_rate.see(true);
+        }
+        assert!(looped.stays_under_canopy(), "at stems again");
+    }
+
+    #[test]
     fn the_goal_and_the_map_come_from_the_observation_and_the_estimate() {
         use crate::observation::{BodyVelocity, GoalVector, RangeScan, NUM_BEAMS};
         let cfg = EnvConfig::default();

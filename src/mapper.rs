@@ -1138,21 +1138,10 @@ mod tests {
         assert!(crossing(&wall(false)) >= 15, "round the wall's end");
     }
 
-    /// The goal comes from the observation and the estimate alone: the map
-    /// is the box round the vehicle and the goal, kept for a next goal on
-    /// it (a mission's next waypoint), made afresh for one off it.
     #[test]
     fn the_loop_mapper_dives_under_the_canopy_among_stems_and_climbs_near_the_goal() {
-        use crate::observation::{BodyVelocity, GoalVector, RangeScan, NUM_BEAMS};
         let cfg = px4_like();
-        let obs_to = |s: &VehicleState, goal: Point3<f32>| {
-            cfg.normalisation.observe(
-                &RangeScan::from_measurements([10.0; NUM_BEAMS], 10.0).unwrap(),
-                &GoalVector::new(&s.position, s.heading, &goal).unwrap(),
-                &BodyVelocity::default(),
-                10.0,
-            )
-        };
+        let obs_to = |s: &VehicleState, goal| open_scan_to(&cfg, s, goal);
         let s = VehicleState::at_rest(Point3::new(0.0, 0.0, 11.0), 0.0);
         let (far, near) = (Point3::new(200.0, 0.0, 11.0), Point3::new(15.0, 0.0, 11.0));
         let climb = |m: &mut Mapper, goal| {
@@ -1184,19 +1173,26 @@ mod tests {
         assert!(looped.stays_under_canopy(), "at stems again");
     }
 
+    /// What a vehicle at rest at `s` reads with nothing in range, the
+    /// goal at `goal`.
+    fn open_scan_to(cfg: &EnvConfig, s: &VehicleState, goal: Point3<f32>) -> Observation {
+        use crate::observation::{BodyVelocity, GoalVector, RangeScan, NUM_BEAMS};
+        cfg.normalisation.observe(
+            &RangeScan::from_measurements([10.0; NUM_BEAMS], 10.0).unwrap(),
+            &GoalVector::new(&s.position, s.heading, &goal).unwrap(),
+            &BodyVelocity::default(),
+            10.0,
+        )
+    }
+
+    /// The goal comes from the observation and the estimate alone: the map
+    /// is the box round the vehicle and the goal, kept for a next goal on
+    /// it (a mission's next waypoint), made afresh for one off it.
     #[test]
     fn the_goal_and_the_map_come_from_the_observation_and_the_estimate() {
-        use crate::observation::{BodyVelocity, GoalVector, RangeScan, NUM_BEAMS};
         let cfg = EnvConfig::default();
         let mut m = Mapper::for_env(&cfg);
-        let obs_to = |s: &VehicleState, goal: Point3<f32>| {
-            cfg.normalisation.observe(
-                &RangeScan::from_measurements([10.0; NUM_BEAMS], 10.0).unwrap(),
-                &GoalVector::new(&s.position, s.heading, &goal).unwrap(),
-                &BodyVelocity::default(),
-                10.0,
-            )
-        };
+        let obs_to = |s: &VehicleState, goal| open_scan_to(&cfg, s, goal);
         let s = VehicleState::at_rest(Point3::new(-50.0, 20.0, 8.0), 0.7);
         let first = Point3::new(150.0, -80.0, 12.0);
         assert_eq!(m.bearing(&obs_to(&s, first)), None, "no estimate yet");

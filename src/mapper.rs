@@ -59,11 +59,6 @@ const UNDER_CANOPY_LAYER_M: f32 = 2.0;
 /// Under the canopy, the mapper climbs to the goal's altitude once the
 /// goal is this near (horizontally), m.
 const CLIMB_TO_GOAL_M: f32 = 20.0;
-/// Under the canopy the loop mapper flies no faster than this, m/s: the
-/// trunks leave it a few tenths of a metre, and over the wire the ranges
-/// and the pose arrive later than in the harness (docs/results.md, "Under
-/// the canopy": no cost on the tuning seeds, fewer crashes over the wire).
-pub const UNDER_CANOPY_MAX_SPEED_MPS: f32 = 2.0;
 /// A beam clears the cells it crosses within this of the vehicle's
 /// altitude, m: the level beams all along, the ±30° ones for their first
 /// 2 m (a beam that passed a cell's column at that height saw it free,
@@ -410,22 +405,13 @@ impl LoopBrake {
         }
     }
 
-    /// The throttle from measured speed `v` towards the blended target,
-    /// no faster than `cap` (m/s) when given; `among_stems` in [0, 1]
-    /// ([`StemRate::among_stems`]).
-    fn throttle(
-        &self,
-        v: f32,
-        clearance: f32,
-        steer_to: f32,
-        among_stems: f32,
-        cap: Option<f32>,
-    ) -> f32 {
+    /// The throttle from measured speed `v` towards the blended target;
+    /// `among_stems` in [0, 1] ([`StemRate::among_stems`]).
+    fn throttle(&self, v: f32, clearance: f32, steer_to: f32, among_stems: f32) -> f32 {
         let stems = self.stems.target(clearance, steer_to);
         let open = self.open.target(clearance, steer_to);
         let target = among_stems * stems + (1.0 - among_stems) * open;
-        self.stems
-            .throttle_towards(v, cap.map_or(target, |c| target.min(c)))
+        self.stems.throttle_towards(v, target)
     }
 }
 
@@ -646,14 +632,7 @@ impl Mapper {
             .drive_climbing(&steered, &clear, steer_to, ahead, dz);
         if let Some(brake) = &self.brake {
             let clearance = ahead.min(clear[3]).min(clear[2].max(clear[4]));
-            let cap = self.under_canopy.then_some(UNDER_CANOPY_MAX_SPEED_MPS);
-            a[1] = brake.throttle(
-                s.speed,
-                clearance,
-                steer_to,
-                self.stem_rate.among_stems(),
-                cap,
-            );
+            a[1] = brake.throttle(s.speed, clearance, steer_to, self.stem_rate.among_stems());
         }
         a = self.vet(obs, a);
         let r = |i| self.normalisation.range_m(obs, i);
@@ -1030,25 +1009,12 @@ mod tests {
     fn the_loop_rule_flies_faster_where_no_stem_has_stood_lately() {
         let brake = LoopBrake::for_env(&px4_like());
         let (range, v) = (10.0, 2.0);
-        let open = brake
-            .open
-            .commanded(v, brake.throttle(v, range, 0.0, 0.0, None));
-        let stems = brake
-            .stems
-            .commanded(v, brake.throttle(v, range, 0.0, 1.0, None));
-        let half = brake
-            .stems
-            .commanded(v, brake.throttle(v, range, 0.0, 0.5, None));
+        let open = brake.open.commanded(v, brake.throttle(v, range, 0.0, 0.0));
+        let stems = brake.stems.commanded(v, brake.throttle(v, range, 0.0, 1.0));
+        let half = brake.stems.commanded(v, brake.throttle(v, range, 0.0, 0.5));
         assert!(open > 2.7, "open: {open} m/s");
         assert!(stems < 2.5, "among stems: {stems} m/s");
         assert!(stems < half && half < open, "{stems} {half} {open}");
-        let capped = brake
-            .stems
-            .commanded(v, brake.throttle(v, range, 0.0, 0.0, Some(1.5)));
-        assert!(
-            capped < v && capped >= 1.5 - 1e-3,
-            "under the canopy: {capped} m/s"
-        );
         assert_eq!(
             brake.stems.target(range, 0.0),
             brake.stems.stopping_speed(9.0)

@@ -319,6 +319,18 @@ pub const LOOP_REACTION_S: f32 = 3.0;
 /// allowance that follows the stems").
 pub const OPEN_REACTION_S: f32 = 1.5;
 
+/// The fraction of its stopping speed that [`Mapper::braking_through_loop`]
+/// gives up among stems turning by 90° (in proportion below): a turn sweeps
+/// the wedges between the beams, where a trunk not yet seen may stand. The
+/// reactive rule's 0.6 before; of 0.6, 0.8, 0.9, 1.0, 1.2 and 1.5 on the
+/// tuning seeds the most arrivals for the fewest crashes (docs/results.md,
+/// "Slower turns among stems, faster in the open").
+pub const LOOP_TURN_SLOWING: f32 = 0.9;
+/// The fraction given up instead of [`LOOP_TURN_SLOWING`] in the open,
+/// where walls are seen along the beams: of 0.2-0.6 on the tuning seeds,
+/// with 0.9 among stems, the most arrivals.
+pub const OPEN_TURN_SLOWING: f32 = 0.4;
+
 /// The speed resolution of [`Stops`], m/s.
 const STOPS_STEP_MPS: f32 = 0.05;
 
@@ -368,10 +380,11 @@ impl Stops {
     }
 
     /// The fastest speed that stops short of `clearance`, slower while
-    /// turning by `steer_to` rad.
-    fn target(&self, clearance: f32, steer_to: f32) -> f32 {
+    /// turning by `steer_to` rad: by the fraction `turn_slowing` of it at
+    /// 90° or more, in proportion below.
+    fn target(&self, clearance: f32, steer_to: f32, turn_slowing: f32) -> f32 {
         let room = (clearance - self.margin_m).max(0.0);
-        let turning = 1.0 - 0.6 * (steer_to.abs() / std::f32::consts::FRAC_PI_2).min(1.0);
+        let turning = 1.0 - turn_slowing * (steer_to.abs() / std::f32::consts::FRAC_PI_2).min(1.0);
         (self.stopping_speed(room) * turning).min(self.max_speed_mps)
     }
 
@@ -408,8 +421,8 @@ impl LoopBrake {
     /// The throttle from measured speed `v` towards the blended target;
     /// `among_stems` in [0, 1] ([`StemRate::among_stems`]).
     fn throttle(&self, v: f32, clearance: f32, steer_to: f32, among_stems: f32) -> f32 {
-        let stems = self.stems.target(clearance, steer_to);
-        let open = self.open.target(clearance, steer_to);
+        let stems = self.stems.target(clearance, steer_to, LOOP_TURN_SLOWING);
+        let open = self.open.target(clearance, steer_to, OPEN_TURN_SLOWING);
         let target = among_stems * stems + (1.0 - among_stems) * open;
         self.stems.throttle_towards(v, target)
     }
@@ -1016,9 +1029,26 @@ mod tests {
         assert!(stems < 2.5, "among stems: {stems} m/s");
         assert!(stems < half && half < open, "{stems} {half} {open}");
         assert_eq!(
-            brake.stems.target(range, 0.0),
+            brake.stems.target(range, 0.0, LOOP_TURN_SLOWING),
             brake.stems.stopping_speed(9.0)
         );
+    }
+
+    /// A hard turn costs more of the speed among stems, where it sweeps
+    /// the wedges between the beams, than in the open.
+    #[test]
+    fn the_loop_rule_turns_slower_among_stems_than_in_the_open() {
+        let brake = LoopBrake::for_env(&px4_like());
+        let kept = |stops: &Stops, slowing| {
+            stops.target(10.0, 1.2, slowing) / stops.target(10.0, 0.0, slowing)
+        };
+        let stems = kept(&brake.stems, LOOP_TURN_SLOWING);
+        let open = kept(&brake.open, OPEN_TURN_SLOWING);
+        assert!(stems < 0.35, "among stems {stems}");
+        assert!(open > 0.65, "in the open {open}");
+        let (v, turn) = (2.0, std::f32::consts::FRAC_PI_2);
+        assert_eq!(brake.throttle(v, 10.0, turn, 1.0), -1.0, "a full brake");
+        assert!(brake.throttle(v, 10.0, turn, 0.0) > -1.0, "in the open");
     }
 
     /// With room ahead it asks for full throttle from rest; with a wall
@@ -1026,8 +1056,9 @@ mod tests {
     #[test]
     fn the_loop_rule_hurries_in_the_open_and_brakes_near_a_wall() {
         let stops = Stops::px4(&px4_like(), LOOP_STOP_MARGIN_M, LOOP_REACTION_S);
-        let throttle =
-            |v, clearance, steer| stops.throttle_towards(v, stops.target(clearance, steer));
+        let throttle = |v, clearance, steer| {
+            stops.throttle_towards(v, stops.target(clearance, steer, LOOP_TURN_SLOWING))
+        };
         assert_eq!(throttle(0.0, 100.0, 0.0), 1.0);
         assert_eq!(throttle(3.0, 3.0, 0.0), -1.0);
         assert!(throttle(2.0, 100.0, 1.5) < throttle(2.0, 100.0, 0.0));

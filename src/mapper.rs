@@ -321,15 +321,15 @@ pub const OPEN_REACTION_S: f32 = 1.5;
 
 /// The fraction of its stopping speed that [`Mapper::braking_through_loop`]
 /// gives up among stems turning by 90° (in proportion below): a turn sweeps
-/// the wedges between the beams, where a trunk not yet seen may stand. The
-/// reactive rule's 0.6 before; of 0.6, 0.8, 0.9, 1.0, 1.2 and 1.5 on the
-/// tuning seeds the most arrivals for the fewest crashes (docs/results.md,
-/// "Slower turns among stems, faster in the open").
+/// the wedges between the beams, where a trunk not yet seen may stand. Of
+/// 0.6 (the reactive rule's, before), 0.8, 0.9, 1.0, 1.2 and 1.5 on the
+/// tuning seeds, the most arrivals for the fewest crashes
+/// (docs/results.md, "Slower turns among stems").
 pub const LOOP_TURN_SLOWING: f32 = 0.9;
-/// The fraction given up instead of [`LOOP_TURN_SLOWING`] in the open,
-/// where walls are seen along the beams: of 0.2-0.6 on the tuning seeds,
-/// with 0.9 among stems, the most arrivals.
-pub const OPEN_TURN_SLOWING: f32 = 0.4;
+/// The fraction given up instead of [`LOOP_TURN_SLOWING`] in the open: the
+/// reactive rule's. With 0.9 among stems, 0.2-0.5 here gave no more
+/// arrivals over 24 tuning seeds, and more crashes into the cities' walls.
+pub const OPEN_TURN_SLOWING: f32 = 0.6;
 
 /// The speed resolution of [`Stops`], m/s.
 const STOPS_STEP_MPS: f32 = 0.05;
@@ -1045,10 +1045,16 @@ mod tests {
         let stems = kept(&brake.stems, LOOP_TURN_SLOWING);
         let open = kept(&brake.open, OPEN_TURN_SLOWING);
         assert!(stems < 0.35, "among stems {stems}");
-        assert!(open > 0.65, "in the open {open}");
-        let (v, turn) = (2.0, std::f32::consts::FRAC_PI_2);
-        assert_eq!(brake.throttle(v, 10.0, turn, 1.0), -1.0, "a full brake");
-        assert!(brake.throttle(v, 10.0, turn, 0.0) > -1.0, "in the open");
+        assert!(open > 0.5, "in the open {open}");
+        let (v, turn) = (1.0, std::f32::consts::FRAC_PI_2);
+        let (among, away) = (
+            brake.throttle(v, 10.0, turn, 1.0),
+            brake.throttle(v, 10.0, turn, 0.0),
+        );
+        assert!(
+            among < -0.5 && away > 0.0,
+            "{among} among stems, {away} in the open"
+        );
     }
 
     /// With room ahead it asks for full throttle from rest; with a wall

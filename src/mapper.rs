@@ -309,8 +309,10 @@ pub const LOOP_STOP_MARGIN_M: f32 = 1.0;
 /// window on the mapper's actions"), 3 s again (of 2.5-3.5 s) among stems
 /// since it flies [`OPEN_REACTION_S`] in the open (docs/results.md, "Dead
 /// beams read from their neighbours, and an allowance that follows the
-/// stems").
-pub const LOOP_REACTION_S: f32 = 3.0;
+/// stems"), 3.5 s (of 2.5-4.5 s) since it flies under the canopy and turns
+/// slower there: as many arrivals as 3 s, a quarter fewer crashes
+/// (docs/results.md, "Slower turns among stems").
+pub const LOOP_REACTION_S: f32 = 3.5;
 /// The travel added instead of [`LOOP_REACTION_S`] where the scans have
 /// shown no thin obstacle lately ([`StemRate`]): walls are seen along the
 /// beams, stems between them. Of 0.5, 1, 1.5 and 2 s on the tuning seeds,

@@ -329,8 +329,9 @@ pub const OPEN_REACTION_S: f32 = 1.5;
 /// (docs/results.md, "Slower turns among stems").
 pub const LOOP_TURN_SLOWING: f32 = 0.9;
 /// The fraction given up instead of [`LOOP_TURN_SLOWING`] in the open: the
-/// reactive rule's. With 0.9 among stems, 0.2-0.5 here gave no more
-/// arrivals over 24 tuning seeds, and more crashes into the cities' walls.
+/// reactive rule's. With 0.9 among stems, 0.3-0.5 here gave no more
+/// arrivals on the tuning seeds (0.4 over all 24 of them) and more
+/// crashes into the cities' walls.
 pub const OPEN_TURN_SLOWING: f32 = 0.6;
 
 /// The speed resolution of [`Stops`], m/s.

@@ -24,7 +24,7 @@ use crate::controller::Controller;
 use crate::env::EnvConfig;
 use crate::observation::{Normalisation, Observation};
 use crate::ranges::{self, StemRate};
-use crate::reactive::Reactive;
+use crate::reactive::{self, Reactive};
 use crate::realism::Realism;
 use crate::sensing::{beam_index, SensorConfig, AZIMUTHS_DEG, ELEVATIONS_DEG, LEVEL_ELEVATION};
 use crate::vehicle::response::{Command, Motion, Response};
@@ -329,10 +329,10 @@ pub const OPEN_REACTION_S: f32 = 1.5;
 /// (docs/results.md, "Slower turns among stems").
 pub const LOOP_TURN_SLOWING: f32 = 0.9;
 /// The fraction given up instead of [`LOOP_TURN_SLOWING`] in the open: the
-/// reactive rule's. With 0.9 among stems, 0.3-0.5 here gave no more
+/// reactive rule's ([`reactive::TURN_SLOWING`]). With 0.9 among stems, 0.3-0.5 here gave no more
 /// arrivals on the tuning seeds (0.4 over all 24 of them) and more
 /// crashes into the cities' walls.
-pub const OPEN_TURN_SLOWING: f32 = 0.6;
+pub const OPEN_TURN_SLOWING: f32 = reactive::TURN_SLOWING;
 
 /// The speed resolution of [`Stops`], m/s.
 const STOPS_STEP_MPS: f32 = 0.05;
@@ -387,7 +387,7 @@ impl Stops {
     /// 90° or more, in proportion below.
     fn target(&self, clearance: f32, steer_to: f32, turn_slowing: f32) -> f32 {
         let room = (clearance - self.margin_m).max(0.0);
-        let turning = 1.0 - turn_slowing * (steer_to.abs() / std::f32::consts::FRAC_PI_2).min(1.0);
+        let turning = reactive::kept_in_turn(steer_to, turn_slowing);
         (self.stopping_speed(room) * turning).min(self.max_speed_mps)
     }
 

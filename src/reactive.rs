@@ -12,6 +12,16 @@ use crate::observation::{GoalVector, Normalisation, Observation};
 use crate::sensing::{beam_index, AZIMUTHS_DEG};
 use crate::vehicle::{wrap_angle, Action, VehicleConfig};
 
+/// The fraction of its stopping speed that the reactive rule gives up
+/// turning by 90° or more ([`kept_in_turn`]).
+pub(crate) const TURN_SLOWING: f32 = 0.6;
+
+/// The share of a stopping speed kept while turning by `steer_to` rad:
+/// `slowing` of it is given up at 90° or more, in proportion below.
+pub(crate) fn kept_in_turn(steer_to: f32, slowing: f32) -> f32 {
+    1.0 - slowing * (steer_to.abs() / std::f32::consts::FRAC_PI_2).min(1.0)
+}
+
 /// Tuning of the reactive controller.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -213,7 +223,7 @@ impl Reactive {
         let room = (clearance - self.tuning.stop_margin_m).max(0.0);
         // Stopping from v at a per step covers about v (v + a) / (2 a).
         let v_stop = 0.5 * (-a + (a * a + 8.0 * a * room).sqrt());
-        let turning = 1.0 - 0.6 * (steer_to.abs() / std::f32::consts::FRAC_PI_2).min(1.0);
+        let turning = kept_in_turn(steer_to, TURN_SLOWING);
         let target = (v_stop * turning).min(self.vehicle.max_speed_mps);
         let throttle = ((target - v) / a).clamp(-1.0, 1.0);
         self.speed_before_mps = v;

@@ -329,9 +329,9 @@ pub const OPEN_REACTION_S: f32 = 1.5;
 /// (docs/results.md, "Slower turns among stems").
 pub const LOOP_TURN_SLOWING: f32 = 0.9;
 /// The fraction given up instead of [`LOOP_TURN_SLOWING`] in the open: the
-/// reactive rule's ([`reactive::TURN_SLOWING`]). With 0.9 among stems, 0.3-0.5 here gave no more
-/// arrivals on the tuning seeds (0.4 over all 24 of them) and more
-/// crashes into the cities' walls.
+/// reactive rule's ([`reactive::TURN_SLOWING`]). With 0.9 among stems,
+/// 0.3-0.5 here gave no more arrivals on the tuning seeds (0.4 over all 24
+/// of them) and more crashes into the cities' walls.
 pub const OPEN_TURN_SLOWING: f32 = reactive::TURN_SLOWING;
 
 /// The speed resolution of [`Stops`], m/s.
@@ -383,8 +383,8 @@ impl Stops {
     }
 
     /// The fastest speed that stops short of `clearance`, slower while
-    /// turning by `steer_to` rad: by the fraction `turn_slowing` of it at
-    /// 90° or more, in proportion below.
+    /// turning by `steer_to` rad ([`reactive::kept_in_turn`] with
+    /// `turn_slowing`).
     fn target(&self, clearance: f32, steer_to: f32, turn_slowing: f32) -> f32 {
         let room = (clearance - self.margin_m).max(0.0);
         let turning = reactive::kept_in_turn(steer_to, turn_slowing);

@@ -23,7 +23,13 @@ fn main() -> anyhow::Result<()> {
     let spec = e.draw(seed)?;
     println!("start {:?} goal {:?}", spec.start, spec.goal);
     let mut oracle = Follower::for_env(&cfg, OracleConfig::default());
-    let r = run_episode(&mut e, &mut oracle as &mut dyn Controller, spec, false)?;
+    let r = run_episode(
+        &mut e,
+        &mut oracle as &mut dyn Controller,
+        spec,
+        false,
+        false,
+    )?;
     let s = e.state();
     println!(
         "{:?} after {} steps at [{:.2} {:.2} {:.2}] speed {:.2}, contact {:?}",

@@ -75,7 +75,8 @@ def run_eval(a, tmp: Path, realism: list[str]) -> list[dict]:
     records = tmp / "records.json"
     cmd = [a.bin, "eval", *world(a, "--envs"), "--episodes", str(a.episodes),
            "--seed", str(a.eval_seed), "--json", str(tmp / "eval.json"),
-           "--records", str(records), *a.controller, *realism]
+           "--records", str(records), *a.controller, *realism,
+           *(["--known-buildings"] if a.known_buildings else [])]
     print("harness:", " ".join(cmd), flush=True)
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
     return json.loads(records.read_text())
@@ -128,9 +129,12 @@ def fly_episode(a, rec: dict, tmp: Path, realism: list[str]) -> dict:
     seed = rec["seed"]
     out = {"index": rec["index"], "seed": seed, "harness": rec["outcome"],
            "harness_path_m": rec["path_length_m"], "harness_steps": rec["steps"]}
+    # With --known-buildings the SITL writes its mission's buildings and
+    # fly reads them, as eval shows them to the controller.
+    prior = ["--prior-map", str(tmp / f"prior-{rec['index']}.json")] if a.known_buildings else []
     sitl_cmd = [a.bin, "sitl", *world(a, "--env"), "--episode-seed", str(seed),
                 "--speed", str(a.speed), "--mavlink", "udpin:127.0.0.1:0", *realism,
-                *shlex.split(a.link)]
+                *shlex.split(a.link), *prior]
     sitl = subprocess.Popen(sitl_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     lines = Lines(sitl)
     try:
@@ -151,7 +155,7 @@ def fly_episode(a, rec: dict, tmp: Path, realism: list[str]) -> dict:
                    *goal.group(1).split(), "--time-scale", str(a.speed),
                    "--max-time", str(limit), "--json", str(report),
                    "--stale-ranges-ms", str(a.stale_ranges_ms),
-                   "--heartbeat-timeout", str(a.heartbeat_timeout), *a.controller]
+                   "--heartbeat-timeout", str(a.heartbeat_timeout), *a.controller, *prior]
         if not a.fly_defaults:
             fly_cmd += ["--no-progress-after", str(limit + 1)]
         started = time.monotonic()
@@ -340,6 +344,8 @@ def main() -> int:
     p.add_argument("--only", default="",
                    help="fly only these episode indices of the --episodes run (e.g. \"9,14,16\"), "
                         "to look at a disagreement again")
+    p.add_argument("--known-buildings", action="store_true",
+                   help="eval --known-buildings against sitl/fly --prior-map (docs/prior-map.md)")
     p.add_argument("--guard-s", type=float, default=600.0, help="wall-clock hang guard per mission")
     p.add_argument("--json", type=Path, required=True)
     p.add_argument("controller", nargs="*", help="controller flags for both sides, after --")

@@ -6,7 +6,8 @@
 //! controller ignores ([`Controller::plan_episode`],
 //! [`Controller::see_state`]). The mapper is shown the vehicle's own
 //! estimate of its state ([`Controller::see_estimate`]), which `eval` and
-//! `fly` both have. [`Choice`] is how a command picks one.
+//! `fly` both have, and, where they are known before the flight, the
+//! buildings' footprints ([`Controller::see_prior`]). [`Choice`] is how a command picks one.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -18,6 +19,7 @@ use crate::mapper::Mapper;
 use crate::observation::Observation;
 use crate::oracle::{self, Band, OracleConfig};
 use crate::policy::{Policy, PolicyError};
+use crate::prior::PriorMap;
 use crate::reactive::Reactive;
 use crate::vehicle::{Action, VehicleState};
 use crate::world::World;
@@ -50,6 +52,11 @@ pub trait Controller: Send {
     /// as `fly` reads it from telemetry. The mapper puts its ranges on a
     /// map by it; the others ignore it.
     fn see_estimate(&mut self, _believed: &VehicleState) {}
+    /// Shows what is known of the place before the flight (the buildings'
+    /// footprints, [`crate::prior`]), in the frame of the estimate: the
+    /// mapper marks it on its map; the others ignore it. Not the episode's
+    /// memory: `reset` keeps it, the next call replaces it.
+    fn see_prior(&mut self, _prior: &Arc<PriorMap>) {}
     /// Whether it steers by the true state it is shown (the oracle)
     /// rather than by the estimate in the observation: the env then
     /// judges its arrival on the truth ([`crate::env::Env::judge_arrival_on_truth`]).

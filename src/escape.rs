@@ -22,6 +22,7 @@ use crate::env::{EnvConfig, EpisodeSpec};
 use crate::mapper::Mapper;
 use crate::observation::{Normalisation, Observation};
 use crate::oracle::Band;
+use crate::prior::PriorMap;
 use crate::progress::Progress;
 use crate::vehicle::{Action, VehicleState};
 use crate::world::World;
@@ -114,6 +115,10 @@ impl Controller for Escape {
     }
     fn see_state(&mut self, state: &VehicleState) {
         self.inner.see_state(state);
+    }
+    fn see_prior(&mut self, prior: &Arc<PriorMap>) {
+        self.inner.see_prior(prior);
+        self.mapper.see_prior(prior);
     }
     fn see_estimate(&mut self, believed: &VehicleState) {
         self.inner.see_estimate(believed);

@@ -5,6 +5,7 @@
 //! gathered in index order, so the numbers do not depend on thread count.
 
 use std::collections::BTreeMap;
+use std::sync::Arc;
 
 use nalgebra::Point3;
 use rayon::prelude::*;
@@ -15,6 +16,7 @@ use crate::env::{Env, EnvConfig, EnvError, EpisodeSpec, Outcome};
 use crate::error::InputError;
 use crate::oracle::{self, Band, OracleConfig};
 use crate::policy::file::LineageSummary;
+use crate::prior::PriorMap;
 use crate::progress::{Progress, NO_PROGRESS_AFTER_S};
 use crate::seed;
 use crate::stats::{self, Interval};
@@ -63,6 +65,10 @@ pub struct EvalConfig {
     pub env: EnvConfig,
     /// Keep the trajectories of the first this-many episodes per environment.
     pub keep_trajectories: usize,
+    /// Show each controller its episode's buildings before it flies, as
+    /// `fly --prior-map` shows them from a file (`--known-buildings`;
+    /// [`crate::prior`]).
+    pub known_buildings: bool,
 }
 
 /// One evaluated episode (read back from JSON without its trajectory and
@@ -350,6 +356,10 @@ pub struct Report {
     /// limit was `max_time_s` at every scale.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub time_limit_s: Option<f32>,
+    /// Whether each controller was shown its episode's buildings' footprints
+    /// before it flew (`--known-buildings`); absent: it was not.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub known_buildings: bool,
 }
 
 /// Short row name: "I" for ENV-I, else the scenario's name.
@@ -357,12 +367,14 @@ pub fn row_name(s: &Scenario) -> String {
     s.name.strip_prefix("ENV-").unwrap_or(&s.name).to_string()
 }
 
-/// Flies one episode to its end.
+/// Flies one episode to its end (showing `controller` the world's
+/// buildings first when `known_buildings`).
 pub fn run_episode(
     env: &mut Env,
     controller: &mut dyn Controller,
     spec: EpisodeSpec,
     keep: bool,
+    known_buildings: bool,
 ) -> Result<EpisodeRecord, EnvError> {
     controller.reset();
     controller.seed_episode(spec.seed);
@@ -370,6 +382,9 @@ pub fn run_episode(
     let mut obs = env.reset_to(spec.clone());
     let band = Band::of(&env.scenarios()[spec.scenario]);
     controller.plan_episode(env.world(), &spec, band);
+    if known_buildings {
+        controller.see_prior(&Arc::new(PriorMap::of_world(env.world(), [0.0, 0.0])));
+    }
     let mut trajectory = keep.then(|| vec![env.state().position]);
     let mut altitudes = Vec::new();
     let mut ret = 0.0;
@@ -537,7 +552,13 @@ where
                     .efficiency
                     .then(|| oracle_length(env, &spec))
                     .flatten();
-                let mut r = run_episode(env, controller.as_mut(), spec, i < cfg.keep_trajectories);
+                let mut r = run_episode(
+                    env,
+                    controller.as_mut(),
+                    spec,
+                    i < cfg.keep_trajectories,
+                    cfg.known_buildings,
+                );
                 if let Ok(rec) = r.as_mut() {
                     rec.row = e;
                     rec.index = i;
@@ -614,6 +635,7 @@ pub fn summarize(cfg: &EvalConfig, policy: &str, algo: &str, records: &[EpisodeR
         escaped: false,
         time_limit_s: Some(cfg.knobs.time_limit_s(cfg.env.max_time_s)),
         realism: Some(cfg.env.realism()).filter(|r| !r.is_ideal()),
+        known_buildings: cfg.known_buildings,
     }
 }
 
@@ -718,6 +740,7 @@ mod tests {
             knobs: Knobs::default(),
             env: EnvConfig::default(),
             keep_trajectories: 0,
+            known_buildings: false,
         }
     }
 

@@ -13,6 +13,7 @@ use crate::env::{EnvConfig, EpisodeSpec};
 use crate::mapper::Stops;
 use crate::observation::{Normalisation, Observation, NUM_BEAMS};
 use crate::oracle::Band;
+use crate::prior::PriorMap;
 use crate::sensing::beam_angles;
 use crate::vehicle::{Action, VehicleState};
 use crate::world::World;
@@ -175,6 +176,9 @@ impl Controller for Governed {
     }
     fn see_state(&mut self, state: &VehicleState) {
         self.inner.see_state(state);
+    }
+    fn see_prior(&mut self, prior: &Arc<PriorMap>) {
+        self.inner.see_prior(prior);
     }
     fn see_estimate(&mut self, believed: &VehicleState) {
         self.inner.see_estimate(believed);

@@ -8,6 +8,7 @@
 //! [`reactive`]), and the evaluation harness ([`eval`]) with its pictures
 //! ([`plot`]); learning ([`learn`]: FRSVG(0), RSVG(0), DDPG) and the frozen
 //! policies it makes ([`policy`]); the MAVLink edge ([`link`]), the SITL emulator ([`sitl`]),
+//! what may be known of a place before the flight ([`prior`]: its buildings' footprints),
 //! the companion-computer bridge ([`bridge`]) with its missions ([`mission`]), the [`serve`] daemon, and the loopback [`demo`].
 //! Shared file helpers are in [`fsutil`], error types in [`error`], the
 //! Wilson interval every rate is reported with in [`stats`].
@@ -33,6 +34,7 @@ pub mod observation;
 pub mod oracle;
 pub mod plot;
 pub mod policy;
+pub mod prior;
 pub mod progress;
 pub mod ranges;
 pub mod reactive;

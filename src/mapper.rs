@@ -2,7 +2,9 @@
 //! sensing would run. It sees what the policies see (the 35 ranges and the
 //! goal vector) and its own position estimate and heading (what a
 //! vehicle's EKF reports: the env's realism draws it, `fly` reads it from
-//! telemetry, through [`Controller::see_estimate`]), never the world's map.
+//! telemetry, through [`Controller::see_estimate`]), never the world's map;
+//! it may be given the buildings' footprints beforehand, as a city map
+//! gives them ([`Controller::see_prior`], docs/prior-map.md).
 //! Every range reading goes into a 2-D occupancy grid of the altitudes it
 //! flies, over the mission's area; A* on that grid, with cells it has not
 //! seen taken as free, gives a path to the goal; the reactive rule flies
@@ -17,12 +19,15 @@
 //! which a recurrent policy can in principle carry (docs/oracle.md,
 //! "The mapping baseline").
 
+use std::sync::Arc;
+
 use nalgebra::{Point3, Vector3};
 use pathfinding::directed::astar::astar;
 
 use crate::controller::Controller;
 use crate::env::EnvConfig;
 use crate::observation::{Normalisation, Observation};
+use crate::prior::PriorMap;
 use crate::ranges::{self, StemRate};
 use crate::reactive::{self, Reactive};
 use crate::realism::Realism;
@@ -279,6 +284,8 @@ pub struct Mapper {
     window: Option<DynamicWindow>,
     /// This step's hits near the flight altitude.
     hits: Vec<Obstacle>,
+    /// The buildings known before the flight ([`Controller::see_prior`]).
+    prior: Option<Arc<PriorMap>>,
 }
 
 /// Stopping distances through a lagging velocity loop: the mapper's speed
@@ -483,6 +490,7 @@ impl Mapper {
             stem_rate: StemRate::default(),
             window: None,
             hits: Vec::new(),
+            prior: None,
         }
     }
 
@@ -598,6 +606,7 @@ impl Mapper {
         if found.is_none() {
             tracing::debug!("mapper: the map closes every way; forgetting it");
             self.map.forget();
+            self.mark_prior();
         }
         self.path = found.unwrap_or_default();
         self.since_plan = 0;
@@ -705,10 +714,30 @@ impl Mapper {
             let lo = [p.x.min(g.x) - m, p.y.min(g.y) - m];
             let hi = [p.x.max(g.x) + m, p.y.max(g.y) + m];
             self.map = SensedMap::new(lo, hi);
+            self.mark_prior();
         }
         self.goal = goal;
         self.path.clear();
         self.since_plan = REPLAN_STEPS;
+    }
+
+    /// Marks the prior's buildings on the map as seen obstacles, a cell
+    /// where its centre lies inside a footprint, at [`MAX_SCORE`]: as sure
+    /// as a wall seen four times, which beams clear only by passing
+    /// through it [`MAX_SCORE`] / [`MISS`] times.
+    fn mark_prior(&mut self) {
+        let Some(prior) = self.prior.clone() else {
+            return;
+        };
+        for b in &prior.buildings {
+            let [lo, hi] = b.bounds();
+            let (a, z) = (self.map.cell(lo[0], lo[1]), self.map.cell(hi[0], hi[1]));
+            for c in (a.0..=z.0).flat_map(|i| (a.1..=z.1).map(move |j| (i, j))) {
+                if self.map.index(c).is_some() && b.contains(self.map.centre(c)) {
+                    self.map.add(c, MAX_SCORE);
+                }
+            }
+        }
     }
 
     /// `a` through the dynamic window, against this step's hits and the
@@ -901,6 +930,10 @@ impl Controller for Mapper {
 
     fn see_estimate(&mut self, believed: &VehicleState) {
         self.state = Some(*believed);
+    }
+
+    fn see_prior(&mut self, prior: &Arc<PriorMap>) {
+        self.prior = Some(Arc::clone(prior));
     }
 
     fn act(&mut self, obs: &Observation) -> Action {
@@ -1267,5 +1300,50 @@ mod tests {
         assert_eq!(m.goal(), Some(m.goal));
         m.reset();
         assert!(m.goal().is_none(), "a reset forgets it");
+    }
+
+    /// Given a courtyard's buildings beforehand, the mapper plans out
+    /// through its gate, behind it, from its first step (and keeps them
+    /// over a reset); without them it heads straight for the goal through
+    /// walls it has not seen.
+    #[test]
+    fn known_buildings_send_the_plan_out_through_the_courtyard_gate() {
+        use crate::prior::Building;
+        let cfg = EnvConfig::default();
+        let rect = |n0: f32, n1: f32, e0: f32, e1: f32| Building {
+            footprint: vec![[n0, e0], [n1, e0], [n1, e1], [n0, e1]],
+        };
+        let prior = Arc::new(PriorMap {
+            buildings: vec![
+                rect(20.0, 30.0, -30.0, 30.0),
+                rect(-30.0, -20.0, -30.0, -3.0),
+                rect(-30.0, -20.0, 3.0, 30.0),
+                rect(-20.0, 20.0, -30.0, -20.0),
+                rect(-20.0, 20.0, 20.0, 30.0),
+            ],
+        });
+        let s = VehicleState::at_rest(Point3::new(0.0, 0.0, 8.0), 0.0);
+        let goal = Point3::new(60.0, 0.0, 8.0);
+        let plan = |prior: Option<&Arc<PriorMap>>| {
+            let mut m = Mapper::braking_through_loop(&cfg);
+            if let Some(p) = prior {
+                m.see_prior(p);
+            }
+            m.reset();
+            m.see_estimate(&s);
+            let bearing = m.bearing(&open_scan_to(&cfg, &s, goal)).expect("a bearing");
+            (bearing, m)
+        };
+        let (blind, _) = plan(None);
+        assert!(blind.abs() < 0.2, "{blind}");
+        let (known, m) = plan(Some(&prior));
+        assert!(known.abs() > std::f32::consts::FRAC_PI_2, "{known}");
+        let centres: Vec<[f32; 2]> = m.path.iter().map(|&c| m.map.centre(c)).collect();
+        assert!(centres
+            .iter()
+            .any(|p| p[0] < -20.0 && p[0] > -30.0 && p[1].abs() < 3.0));
+        assert!(!centres
+            .iter()
+            .any(|&p| prior.buildings.iter().any(|b| b.contains(p))));
     }
 }

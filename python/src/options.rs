@@ -115,6 +115,7 @@ impl Setup {
             knobs,
             env: env_config(self.config.as_deref(), self.realism.as_deref())?,
             keep_trajectories: 0,
+            known_buildings: false,
         })
     }
 

@@ -83,6 +83,12 @@ pub struct Args {
     /// (planning costs a few ms per episode; docs/oracle.md).
     #[arg(long)]
     no_efficiency: bool,
+    /// Show the controller each episode's buildings' footprints before it
+    /// flies, as `fly --prior-map FILE` does (what a city map such as
+    /// OpenStreetMap gives; only the mapper and the escape use them:
+    /// docs/prior-map.md).
+    #[arg(long)]
+    known_buildings: bool,
 }
 
 /// Everything checked and loaded before the first episode flies.
@@ -191,6 +197,7 @@ fn plan(a: &Args) -> Result<Plan> {
         knobs,
         env,
         keep_trajectories: if a.plot_dir.is_some() { a.plots } else { 0 },
+        known_buildings: a.known_buildings,
     };
     Ok(Plan {
         cfg,

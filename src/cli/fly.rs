@@ -11,6 +11,7 @@ use navbridge::error::InputError;
 use navbridge::fsutil;
 use navbridge::link::Address;
 use navbridge::mission::Mission;
+use navbridge::prior::PriorMap;
 
 use super::common::{self, secs, ControllerArgs, EnvConfigArg, WatchdogArgs};
 use super::security::TrustArgs;
@@ -73,6 +74,11 @@ pub struct Args {
     /// Write the flight report as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Buildings known before the flight (JSON footprints in the local
+    /// frame, as `sitl --prior-map` writes them): the mapper and the
+    /// escape plan round them from the start (docs/prior-map.md).
+    #[arg(long, value_name = "FILE")]
+    prior_map: Option<PathBuf>,
     /// Send what the level beams see to the autopilot as OBSTACLE_DISTANCE
     /// (72 sectors of 5°, body FRD, 10 Hz) for its collision prevention.
     #[arg(long)]
@@ -156,9 +162,18 @@ fn config(a: &Args) -> Result<BridgeConfig, InputError> {
 /// Flies to the goal; exit 0 on success or interrupt, 1 otherwise.
 pub fn run(a: Args) -> Result<ExitCode> {
     let cfg = config(&a)?;
+    let prior = a.prior_map.as_deref().map(PriorMap::load).transpose()?;
     let controller = a.controller.blind_choice()?.build(&cfg.env)?;
-    let controller = a.controller.wrap(controller, &cfg.env);
+    let mut controller = a.controller.wrap(controller, &cfg.env);
     println!("controller: {}", controller.name());
+    if let (Some(prior), Some(p)) = (prior, &a.prior_map) {
+        println!(
+            "prior map: {} buildings from {}",
+            prior.buildings.len(),
+            p.display()
+        );
+        controller.see_prior(&std::sync::Arc::new(prior));
+    }
     let rt = common::runtime()?;
     let report = rt.block_on(navbridge::bridge::fly(cfg, controller, common::signals()))?;
     common::print_flight(&report);

@@ -2,6 +2,7 @@
 //! flavour) flying in a generated world until a signal or `--duration`.
 
 use std::io::Write;
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -9,6 +10,7 @@ use anyhow::Result;
 
 use navbridge::error::InputError;
 use navbridge::link::AddressKind;
+use navbridge::prior::PriorMap;
 use navbridge::sitl::{EstimatorOutage, LinkFaults, SensorFaults, Sitl, SitlConfig};
 
 use super::common::{self, Autopilot, EnvConfigArg, RealismArg, ResponseArg, WorldArgs};
@@ -78,6 +80,10 @@ pub struct Args {
     /// Stop after this many wall-clock seconds (default: run until SIGINT/SIGTERM).
     #[arg(long, allow_negative_numbers = true)]
     duration: Option<f32>,
+    /// Write the mission's buildings' footprints here, in the vehicle's
+    /// local frame, for `fly --prior-map` (docs/prior-map.md).
+    #[arg(long, value_name = "FILE")]
+    prior_map: Option<PathBuf>,
 }
 
 /// The emulator's configuration from the flags, checked.
@@ -116,6 +122,9 @@ fn config(a: &Args) -> Result<SitlConfig, InputError> {
             .map(|[from_s, for_s]| EstimatorOutage { from_s, for_s }),
     };
     cfg.signing = a.signing.setup()?;
+    if let Some(p) = &a.prior_map {
+        navbridge::fsutil::check_writable(p)?;
+    }
     if let Some(d) = a.duration {
         if !(d.is_finite() && d > 0.0) {
             return Err(InputError::invalid(
@@ -151,6 +160,16 @@ pub fn run(a: Args) -> Result<ExitCode> {
         let sitl = Sitl::bind(cfg).await?;
         exact_episode(&a, sitl.mission())?;
         print!("{}", sitl.mission().describe());
+        if let Some(p) = &a.prior_map {
+            let m = sitl.mission();
+            let prior = PriorMap::of_world(&m.world, [m.origin.x, m.origin.y]);
+            prior.save(p)?;
+            println!(
+                "  prior map: {} buildings written to {f} (fly with --prior-map {f})",
+                prior.buildings.len(),
+                f = p.display()
+            );
+        }
         // UDP sockets as the bound address (what scripts read), a TCP
         // listener with the port it got, the others as given.
         let addrs: Vec<String> = endpoints

@@ -952,3 +952,90 @@ fn the_oracle_flies_in_eval_only_and_unsolvable_scenarios_exit_2() {
         &["tests/data/unsolvable.toml", "mission.solvable"],
     );
 }
+
+/// `--known-buildings` shows the mapper each episode's buildings: the
+/// report says so, and the courtyard mission it is trapped in without
+/// (ENV-IV's fourth on seed 7) is flown. A prior map file that `sitl`
+/// writes holds its mission's buildings in the local frame (the start, the
+/// origin, in none of them); a bad one stops `fly` with exit 2, naming the
+/// building, before it connects.
+#[test]
+fn known_buildings_are_recorded_free_a_courtyard_and_a_bad_prior_map_exits_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let missions = [
+        "--envs",
+        "IV",
+        "--episodes",
+        "4",
+        "--controller",
+        "mapper-loop",
+    ];
+    let (_, plain) = eval_px4_like(dir.path(), "plain.json", &missions, &[]);
+    assert!(plain.get("known_buildings").is_none());
+    let (_, known) = eval_px4_like(dir.path(), "known.json", &missions, &["--known-buildings"]);
+    assert_eq!(known["known_buildings"], true);
+    let rate = |r: &serde_json::Value, k: &str| r["average"][k].as_f64().unwrap();
+    assert_eq!(rate(&plain, "trapped_rate"), 0.25, "{plain}");
+    assert_eq!(rate(&known, "success_rate"), 1.0, "{known}");
+
+    let prior = dir.path().join("prior.json");
+    let o = navbridge(&[
+        "sitl",
+        "--env",
+        "IV",
+        "--seed",
+        "3",
+        "--mavlink",
+        "udpout:127.0.0.1:9",
+        "--duration",
+        "0.2",
+        "--prior-map",
+        prior.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let map = navbridge::prior::PriorMap::load(&prior).unwrap();
+    assert!(
+        map.buildings.len() > 100,
+        "{} buildings",
+        map.buildings.len()
+    );
+    // The start (the local origin) and the goal keep the missions' 3 m of
+    // clearance from every building: in another frame they would not.
+    let out = String::from_utf8_lossy(&o.stdout);
+    let goal: Vec<f32> = out
+        .split("--goal ")
+        .nth(1)
+        .and_then(|s| s.split_whitespace().next())
+        .expect("a fly with: line")
+        .split(',')
+        .map(|v| v.parse().unwrap())
+        .collect();
+    for p in [[0.0, 0.0], [goal[0], goal[1]]] {
+        for k in 0..16 {
+            let a = k as f32 * std::f32::consts::TAU / 16.0;
+            let q = [p[0] + 2.5 * a.cos(), p[1] + 2.5 * a.sin()];
+            assert!(
+                !map.buildings.iter().any(|b| b.contains(q)),
+                "{q:?} in a building"
+            );
+        }
+    }
+
+    let bad = write(
+        dir.path(),
+        "bad.json",
+        r#"{"buildings": [{"footprint": [[0, 0], [10, 0], [10, 10]]}, {"footprint": [[0, 0], [1, 1]]}]}"#,
+    );
+    let fly = ["fly", "--connect", "udpout:127.0.0.1:9", "--goal", "10,0,5"];
+    for (file, needles) in [
+        (
+            bad.as_str(),
+            &["bad.json", "buildings[1].footprint", "2 corners"][..],
+        ),
+        ("no/such/prior.json", &["no/such/prior.json"][..]),
+    ] {
+        let mut args = fly.to_vec();
+        args.extend(["--prior-map", file]);
+        expect_usage_error(&args, needles);
+    }
+}

@@ -97,6 +97,7 @@ def evaluate(
     efficiency: bool = False,
     governor: bool = False,
     escape: bool = False,
+    known_buildings: bool = False,
 ) -> dict[str, Any]:
     """Scores a controller with ``navbridge eval``'s harness on its seeds and
     returns the same report as ``navbridge eval --json`` (as a dict).
@@ -123,8 +124,11 @@ def evaluate(
     controller's 20 s stalls to the mapper braking through the loop, as
     ``navbridge eval --escape`` (docs/oracle.md, "The policy with the
     mapper's escape"; not with "mapper" or "mapper-loop").
+    ``known_buildings=True`` shows the controller each episode's buildings'
+    footprints before it flies, as ``navbridge eval --known-buildings``
+    (docs/prior-map.md; the mappers and the escape use them).
     """
-    for flag, value in (("governor", governor), ("escape", escape)):
+    for flag, value in (("governor", governor), ("escape", escape), ("known_buildings", known_buildings)):
         if not isinstance(value, bool):
             raise ValueError(f"invalid {flag}: {value!r} is not True or False")
     if execution is None:
@@ -132,7 +136,8 @@ def evaluate(
     spec = controller_spec(controller)
     s = json.dumps(
         setup(envs, episodes, seed, realism, density, scale, scenario, config, execution, threads)
-        | {"efficiency": bool(efficiency), "governor": governor, "escape": escape}
+        | {"efficiency": bool(efficiency), "governor": governor, "escape": escape,
+           "known_buildings": known_buildings}
     )
     if spec is not None:
         return json.loads(_navbridge.evaluate(json.dumps(spec), s))

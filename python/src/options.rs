@@ -91,6 +91,10 @@ pub struct Setup {
     /// `--escape`: the mapper takes over the controller's stalls; default off.
     #[serde(default)]
     pub escape: bool,
+    /// `--known-buildings`: each episode's buildings shown to the
+    /// controller beforehand; default off.
+    #[serde(default)]
+    pub known_buildings: bool,
 }
 
 impl Setup {
@@ -115,7 +119,7 @@ impl Setup {
             knobs,
             env: env_config(self.config.as_deref(), self.realism.as_deref())?,
             keep_trajectories: 0,
-            known_buildings: false,
+            known_buildings: self.known_buildings,
         })
     }
 

@@ -35,6 +35,11 @@ def test_evaluate_equals_the_cli_json(cli_eval, root) -> None:
         navbridge.evaluate(None, escape=1, **kw)
     with pytest.raises(ValueError, match="escape.*planner"):
         navbridge.evaluate("mapper-loop", escape=True, **kw)
+    known = navbridge.evaluate("mapper-loop", realism="px4-like", known_buildings=True, **kw)
+    assert known == cli_eval("--controller", "mapper-loop", *args, *lag, "--known-buildings")
+    assert known["known_buildings"] is True
+    with pytest.raises(ValueError, match="known_buildings"):
+        navbridge.evaluate("mapper-loop", known_buildings="yes", **kw)
     policy = str(root / "policies" / "frsvg0.safetensors")
     cli = cli_eval("--policy", policy, *args)
     assert navbridge.evaluate(navbridge.Policy.load(policy), **kw) == cli

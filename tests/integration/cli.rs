@@ -958,7 +958,7 @@ fn the_oracle_flies_in_eval_only_and_unsolvable_scenarios_exit_2() {
 /// (ENV-IV's fourth on seed 7) is flown. A prior map file that `sitl`
 /// writes holds its mission's buildings in the local frame (the start, the
 /// origin, in none of them); a bad one stops `fly` with exit 2, naming the
-/// building, before it connects.
+/// building, before it connects, and `sitl` refuses a path it cannot write.
 #[test]
 fn known_buildings_are_recorded_free_a_courtyard_and_a_bad_prior_map_exits_2() {
     let dir = tempfile::tempdir().unwrap();
@@ -1038,4 +1038,16 @@ fn known_buildings_are_recorded_free_a_courtyard_and_a_bad_prior_map_exits_2() {
         args.extend(["--prior-map", file]);
         expect_usage_error(&args, needles);
     }
+    expect_usage_error(
+        &[
+            "sitl",
+            "--env",
+            "IV",
+            "--prior-map",
+            "no/such/dir/prior.json",
+            "--duration",
+            "0.2",
+        ],
+        &["no/such/dir/prior.json"],
+    );
 }

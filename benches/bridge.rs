@@ -145,6 +145,7 @@ fn sensor_to_setpoint(c: &mut Criterion) {
     let escaping = Aids {
         escape: true,
         governor: false,
+        guide: false,
     }
     .wrap(Choice::Bundled.build(&env).expect("bundled"), &env);
     bench_pipeline(c, "sensor_to_setpoint_escape", escaping);

@@ -93,6 +93,9 @@ pub struct Aids {
     pub escape: bool,
     /// Cap the speed at what the velocity loop stops short of the beams ahead.
     pub governor: bool,
+    /// With the escape: the controller flies towards the escape's planned
+    /// path rather than straight at the goal ([`crate::escape`]).
+    pub guide: bool,
 }
 
 impl Aids {
@@ -109,7 +112,7 @@ impl Aids {
     /// `controller` with these aids for `env`'s vehicle.
     pub fn wrap(self, controller: Box<dyn Controller>, env: &EnvConfig) -> Box<dyn Controller> {
         let escaping = if self.escape {
-            crate::escape::Escape::wrap(controller, env)
+            crate::escape::Escape::wrap(controller, env, self.guide)
         } else {
             controller
         };

@@ -72,6 +72,9 @@ impl Handover {
 pub struct Escape {
     inner: Box<dyn Controller>,
     mapper: Mapper,
+    /// Whether `inner` is shown the mapper's bearing as its goal's
+    /// (`--guide`).
+    guide: bool,
     normalisation: Normalisation,
     dt_s: f32,
     handover: Handover,
@@ -80,11 +83,13 @@ pub struct Escape {
 }
 
 impl Escape {
-    /// `inner` escaping through [`Mapper::braking_through_loop`] for `env`.
-    pub fn wrap(inner: Box<dyn Controller>, env: &EnvConfig) -> Box<dyn Controller> {
+    /// `inner` escaping through [`Mapper::braking_through_loop`] for `env`;
+    /// `guide`: flying towards the mapper's path while it flies.
+    pub fn wrap(inner: Box<dyn Controller>, env: &EnvConfig, guide: bool) -> Box<dyn Controller> {
         Box::new(Escape {
             inner,
             mapper: Mapper::braking_through_loop(env),
+            guide,
             normalisation: env.normalisation.clone(),
             dt_s: env.dt_s,
             handover: Handover::default(),
@@ -134,11 +139,17 @@ impl Controller for Escape {
     }
     fn act(&mut self, obs: &Observation) -> Action {
         let distance_m = self.normalisation.goal(obs).distance_m;
-        // The inner controller acts every step, so its recurrent state has
-        // seen the whole flight when it takes over again.
-        let inner = self.inner.act(obs);
         // The map and the path kept up while the inner controller flies.
         let bearing = self.mapper.bearing(obs);
+        // Guided, the inner controller's goal lies the way the mapper's
+        // path leaves (its distance is the goal's): it flies the plan.
+        let seen = match bearing {
+            Some(b) if self.guide => self.normalisation.with_goal_bearing(obs, b),
+            _ => *obs,
+        };
+        // The inner controller acts every step, so its recurrent state has
+        // seen the whole flight when it takes over again.
+        let inner = self.inner.act(&seen);
         // A new goal (a mission's next leg) is a new flight: the stall
         // and the progress count afresh, the policy flies.
         if self.mapper.goal() != self.goal {
@@ -159,7 +170,8 @@ impl Controller for Escape {
         self.mapper.flown(action);
     }
     fn name(&self) -> String {
-        format!("{}+escape", self.inner.name())
+        let guide = if self.guide { "+guide" } else { "" };
+        format!("{}+escape{guide}", self.inner.name())
     }
 }
 
@@ -213,7 +225,7 @@ mod tests {
     fn a_new_goal_hands_the_flight_back_to_the_policy() {
         use crate::observation::{BodyVelocity, GoalVector, RangeScan, NUM_BEAMS};
         let cfg = EnvConfig::default();
-        let mut e = Escape::wrap(Box::new(Fixed), &cfg);
+        let mut e = Escape::wrap(Box::new(Fixed), &cfg, false);
         let s = VehicleState::at_rest(Point3::new(0.0, 0.0, 10.0), 0.0);
         let mut step = |goal: Point3<f32>| {
             let obs = cfg.normalisation.observe(
@@ -231,6 +243,53 @@ mod tests {
         assert_ne!(flown[24], FIXED, "the stall is the mapper's");
         let next = Point3::new(0.0, 150.0, 10.0);
         assert_eq!(step(next), FIXED, "the next leg is the policy's");
+    }
+
+    /// Guided (`--guide`), the inner controller is shown the goal the way
+    /// the mapper's path leaves: out of a courtyard through the gate behind
+    /// the vehicle when the buildings are known; unguided, the goal itself
+    /// (ahead, through the wall).
+    #[test]
+    fn guided_the_inner_controller_is_shown_the_mappers_way() {
+        use crate::observation::{BodyVelocity, GoalVector, RangeScan, NUM_BEAMS};
+        use std::sync::Mutex;
+        struct Seen(Arc<Mutex<f32>>);
+        impl Controller for Seen {
+            fn reset(&mut self) {}
+            fn act(&mut self, obs: &Observation) -> Action {
+                *self.0.lock().unwrap() = obs.0[NUM_BEAMS + 2] * std::f32::consts::PI;
+                [0.0; 3]
+            }
+            fn name(&self) -> String {
+                "seen".into()
+            }
+        }
+        let cfg = EnvConfig::default();
+        let prior = Arc::new(crate::prior::tests::courtyard());
+        let s = VehicleState::at_rest(Point3::new(0.0, 0.0, 8.0), 0.0);
+        let obs = cfg.normalisation.observe(
+            &RangeScan::from_measurements([10.0; NUM_BEAMS], 10.0).unwrap(),
+            &GoalVector::new(&s.position, s.heading, &Point3::new(60.0, 0.0, 8.0)).unwrap(),
+            &BodyVelocity::default(),
+            10.0,
+        );
+        let shown = |guide: bool| {
+            let bearing = Arc::new(Mutex::new(f32::NAN));
+            let mut e = Escape::wrap(Box::new(Seen(Arc::clone(&bearing))), &cfg, guide);
+            e.see_prior(&prior);
+            e.see_estimate(&s);
+            e.act(&obs);
+            let b = *bearing.lock().unwrap();
+            (b, e.name())
+        };
+        let (straight, name) = shown(false);
+        assert!(
+            straight.abs() < 1e-3 && name == "seen+escape",
+            "{straight} {name}"
+        );
+        let (guided, name) = shown(true);
+        assert!(guided.abs() > std::f32::consts::FRAC_PI_2, "{guided}");
+        assert_eq!(name, "seen+escape+guide");
     }
 
     /// The U trap, and an env that flies it under px4-like.
@@ -255,7 +314,7 @@ mod tests {
             };
             let (alone, _) = fly(&mut env, &mut Dash, &world, &spec);
             assert_eq!(alone, Outcome::Collision, "episode seed {seed}");
-            let mut vetted = Escape::wrap(Box::new(Dash), &cfg);
+            let mut vetted = Escape::wrap(Box::new(Dash), &cfg, false);
             let (o, _) = fly(&mut env, vetted.as_mut(), &world, &spec);
             assert_ne!(o, Outcome::Collision, "episode seed {seed}");
         }
@@ -268,7 +327,7 @@ mod tests {
         let (o, _) = fly(&mut env, &mut alone, &world, &spec);
         assert_ne!(o, Outcome::Success, "the trap should hold the rule alone");
         escapes_the_u_trap_under_px4_like(|cfg| {
-            Escape::wrap(Box::new(Reactive::for_env(cfg)), cfg)
+            Escape::wrap(Box::new(Reactive::for_env(cfg)), cfg, false)
         });
     }
 }

@@ -351,6 +351,10 @@ pub struct Report {
     /// (`--escape`, [`crate::escape`]); absent: it did not.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub escaped: bool,
+    /// Whether the controller flew towards the escape's planned path
+    /// (`--guide`); absent: straight at the goal.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub guided: bool,
     /// Each episode's time limit, s (`max_time_s`, times √scale above
     /// scale 1); absent in reports from before 2026-12-24 (evening), whose
     /// limit was `max_time_s` at every scale.
@@ -633,6 +637,7 @@ pub fn summarize(cfg: &EvalConfig, policy: &str, algo: &str, records: &[EpisodeR
         memory_steps: None,
         governed: false,
         escaped: false,
+        guided: false,
         time_limit_s: Some(cfg.knobs.time_limit_s(cfg.env.max_time_s)),
         realism: Some(cfg.env.realism()).filter(|r| !r.is_ideal()),
         known_buildings: cfg.known_buildings,

@@ -1308,20 +1308,8 @@ mod tests {
     /// walls it has not seen.
     #[test]
     fn known_buildings_send_the_plan_out_through_the_courtyard_gate() {
-        use crate::prior::Building;
         let cfg = EnvConfig::default();
-        let rect = |n0: f32, n1: f32, e0: f32, e1: f32| Building {
-            footprint: vec![[n0, e0], [n1, e0], [n1, e1], [n0, e1]],
-        };
-        let prior = Arc::new(PriorMap {
-            buildings: vec![
-                rect(20.0, 30.0, -30.0, 30.0),
-                rect(-30.0, -20.0, -30.0, -3.0),
-                rect(-30.0, -20.0, 3.0, 30.0),
-                rect(-20.0, 20.0, -30.0, -20.0),
-                rect(-20.0, 20.0, 20.0, 30.0),
-            ],
-        });
+        let prior = Arc::new(crate::prior::tests::courtyard());
         let s = VehicleState::at_rest(Point3::new(0.0, 0.0, 8.0), 0.0);
         let goal = Point3::new(60.0, 0.0, 8.0);
         let plan = |prior: Option<&Arc<PriorMap>>| {

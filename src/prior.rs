@@ -157,9 +157,26 @@ impl PriorMap {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::world::{FamilyKind, Obstacle};
+
+    /// A courtyard round the origin, its inside 40 m across, walls 10 m
+    /// deep, one 6 m gate in the south wall (north is +x).
+    pub(crate) fn courtyard() -> PriorMap {
+        let rect = |n0: f32, n1: f32, e0: f32, e1: f32| Building {
+            footprint: vec![[n0, e0], [n1, e0], [n1, e1], [n0, e1]],
+        };
+        PriorMap {
+            buildings: vec![
+                rect(20.0, 30.0, -30.0, 30.0),
+                rect(-30.0, -20.0, -30.0, -3.0),
+                rect(-30.0, -20.0, 3.0, 30.0),
+                rect(-20.0, 20.0, -30.0, -20.0),
+                rect(-20.0, 20.0, 20.0, 30.0),
+            ],
+        }
+    }
 
     fn square(lo: f32, hi: f32) -> Building {
         Building {

@@ -97,6 +97,7 @@ def evaluate(
     efficiency: bool = False,
     governor: bool = False,
     escape: bool = False,
+    guide: bool = False,
     known_buildings: bool = False,
 ) -> dict[str, Any]:
     """Scores a controller with ``navbridge eval``'s harness on its seeds and
@@ -124,11 +125,19 @@ def evaluate(
     controller's 20 s stalls to the mapper braking through the loop, as
     ``navbridge eval --escape`` (docs/oracle.md, "The policy with the
     mapper's escape"; not with "mapper" or "mapper-loop").
+    ``guide=True`` (with ``escape=True``) flies the controller towards the
+    escape's planned path instead of straight at the goal, as ``navbridge
+    eval --escape --guide``.
     ``known_buildings=True`` shows the controller each episode's buildings'
     footprints before it flies, as ``navbridge eval --known-buildings``
     (docs/prior-map.md; the mappers and the escape use them).
     """
-    for flag, value in (("governor", governor), ("escape", escape), ("known_buildings", known_buildings)):
+    for flag, value in (
+        ("governor", governor),
+        ("escape", escape),
+        ("guide", guide),
+        ("known_buildings", known_buildings),
+    ):
         if not isinstance(value, bool):
             raise ValueError(f"invalid {flag}: {value!r} is not True or False")
     if execution is None:
@@ -137,7 +146,7 @@ def evaluate(
     s = json.dumps(
         setup(envs, episodes, seed, realism, density, scale, scenario, config, execution, threads)
         | {"efficiency": bool(efficiency), "governor": governor, "escape": escape,
-           "known_buildings": known_buildings}
+           "guide": guide, "known_buildings": known_buildings}
     )
     if spec is not None:
         return json.loads(_navbridge.evaluate(json.dumps(spec), s))

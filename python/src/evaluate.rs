@@ -95,6 +95,7 @@ impl Plan {
         let aids = Aids {
             escape: self.setup.escape,
             governor: self.setup.governor,
+            guide: self.setup.guide,
         };
         aids.wrap(controller, &self.cfg.env)
     }
@@ -128,6 +129,7 @@ impl Plan {
         report.describe_policy(flier.policy().map(|p| p.card()));
         report.governed = self.setup.governor;
         report.escaped = self.setup.escape;
+        report.guided = self.setup.guide;
         serde_json::to_string(&report).map_err(py_err)
     }
 }
@@ -230,6 +232,7 @@ pub fn evaluate_python(
     let mut report = eval::summarize(&plan.cfg, name, "python", &records);
     report.governed = plan.setup.governor;
     report.escaped = plan.setup.escape;
+    report.guided = plan.setup.guide;
     serde_json::to_string(&report).map_err(py_err)
 }
 

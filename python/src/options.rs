@@ -91,6 +91,10 @@ pub struct Setup {
     /// `--escape`: the mapper takes over the controller's stalls; default off.
     #[serde(default)]
     pub escape: bool,
+    /// `--guide`: with the escape, the controller flies towards the
+    /// escape's path; default off.
+    #[serde(default)]
+    pub guide: bool,
     /// `--known-buildings`: each episode's buildings shown to the
     /// controller beforehand; default off.
     #[serde(default)]
@@ -112,6 +116,12 @@ impl Setup {
         .validated()
         .map_err(py_err)?;
         eval::check_episodes(self.episodes).map_err(py_err)?;
+        if self.guide && !self.escape {
+            return Err(bad_arg(
+                "guide",
+                "needs escape=True: it steers by the escape's mapper",
+            ));
+        }
         Ok(EvalConfig {
             scenarios: eval::scenarios(&self.envs, &self.scenario).map_err(py_err)?,
             episodes: self.episodes,

@@ -35,6 +35,11 @@ def test_evaluate_equals_the_cli_json(cli_eval, root) -> None:
         navbridge.evaluate(None, escape=1, **kw)
     with pytest.raises(ValueError, match="escape.*planner"):
         navbridge.evaluate("mapper-loop", escape=True, **kw)
+    guided = navbridge.evaluate(None, realism="px4-like", escape=True, guide=True, **kw)
+    assert guided == cli_eval(*args, *lag, "--escape", "--guide")
+    assert guided["guided"] is True
+    with pytest.raises(ValueError, match="guide.*escape"):
+        navbridge.evaluate(None, guide=True, **kw)
     known = navbridge.evaluate("mapper-loop", realism="px4-like", known_buildings=True, **kw)
     assert known == cli_eval("--controller", "mapper-loop", *args, *lag, "--known-buildings")
     assert known["known_buildings"] is True

@@ -176,6 +176,12 @@ pub struct ControllerArgs {
     /// (docs/deploy.md, "The mapper's escape").
     #[arg(long)]
     pub escape: bool,
+    /// With --escape: the controller flies towards the escape's planned
+    /// path (its map of the ranges, and the buildings if known) instead of
+    /// straight at the goal: the mapper plans, the controller flies
+    /// (docs/deploy.md, "The mapper's escape").
+    #[arg(long)]
+    pub guide: bool,
 }
 
 impl ControllerArgs {
@@ -195,6 +201,7 @@ impl ControllerArgs {
         Aids {
             escape: self.escape,
             governor: self.governor,
+            guide: self.guide,
         }
     }
 
@@ -203,6 +210,12 @@ impl ControllerArgs {
         let choice = self.choice()?;
         if self.escape {
             choice.check_escapable("--escape")?;
+        }
+        if self.guide && !self.escape {
+            return Err(InputError::invalid(
+                "--guide",
+                "needs --escape: it steers by the escape's mapper",
+            ));
         }
         Ok(choice)
     }
@@ -394,6 +407,7 @@ mod tests {
         let aids = Aids {
             escape,
             governor: false,
+            guide: false,
         };
         flags.watchdogs.apply(&mut b, aids).unwrap();
         b.safety.no_progress_after.as_secs_f32()

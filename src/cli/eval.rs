@@ -122,6 +122,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     report.describe_policy(plan.flier.policy().map(Policy::card));
     report.governed = a.controller.governor;
     report.escaped = a.controller.escape;
+    report.guided = a.controller.guide;
     if let Some(l) = &report.lineage {
         println!("{}", l.line());
     }

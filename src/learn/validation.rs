@@ -302,6 +302,7 @@ impl Validator {
                     let aids = Aids {
                         escape: false,
                         governor: self.governed,
+                        guide: false,
                     };
                     aids.wrap(Box::new(policy.clone()), &self.eval.env)
                 },

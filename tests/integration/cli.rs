@@ -1051,3 +1051,34 @@ fn known_buildings_are_recorded_free_a_courtyard_and_a_bad_prior_map_exits_2() {
         &["no/such/dir/prior.json"],
     );
 }
+
+/// `--guide` needs `--escape` (exit 2 on every command that flies), and
+/// a guided run's report and controller name say so.
+#[test]
+fn the_guide_needs_the_escape_and_is_recorded() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("x.json");
+    let json = json.to_str().unwrap();
+    let to = "udpout:127.0.0.1:9";
+    for cmd in [
+        &["eval", "--json", json][..],
+        &["fly", "--connect", to, "--goal", "10,0,5"],
+        &["demo"],
+        &["serve", "--connect", to],
+    ] {
+        let mut args = cmd.to_vec();
+        args.push("--guide");
+        expect_usage_error(&args, &["--guide", "--escape"]);
+    }
+    let missions = ["--envs", "III", "--episodes", "2"];
+    let (out, guided) = eval_px4_like(
+        dir.path(),
+        "guided.json",
+        &missions,
+        &["--escape", "--guide"],
+    );
+    assert!(out.contains("+escape+guide"), "{out}");
+    assert_eq!(guided["guided"], true);
+    let (_, escaped) = eval_px4_like(dir.path(), "escaped.json", &missions, &["--escape"]);
+    assert!(escaped.get("guided").is_none());
+}

@@ -9,6 +9,11 @@
 //! its collisions on the tuning seeds (docs/results.md, "A dynamic window
 //! on the mapper's actions").
 //!
+//! With `guide` (`--guide`) the controller is shown, while it flies, the
+//! goal the way the mapper's path leaves, so that it flies the mapper's
+//! plan: with the buildings known that plan goes through a courtyard's
+//! gate (docs/results.md, "What a map of the buildings is worth").
+//!
 //! The mapper places its ranges by the vehicle's pose estimate, which
 //! `eval` and `fly` both have, so the escape flies over MAVLink as it flies
 //! in `eval` (`fly`, `demo` and `serve` take the flag too).

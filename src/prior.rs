@@ -3,7 +3,7 @@
 //! in the flight's local frame. The mapper marks them on its map before
 //! its first reading ([`crate::mapper::Mapper`]), so it plans round a
 //! courtyard's walls to its gate without searching for it; every other
-//! controller ignores them. `eval --prior-map world` gives each episode
+//! controller ignores them. `eval --known-buildings` gives each episode
 //! its world's buildings, `sitl --prior-map FILE` writes its mission's,
 //! `fly --prior-map FILE` reads them (docs/prior-map.md).
 //!

@@ -79,17 +79,15 @@ impl Building {
 }
 
 impl PriorMap {
-    /// The buildings of `world` (the families [`crate::world::FamilyKind::is_building`]
-    /// counts, standing on the ground: not slabs or bridge decks), in the
-    /// frame whose origin is `origin` in world coordinates: the env's own
-    /// (`[0, 0]`) in `eval`, the SITL's local frame in `sitl`.
+    /// The buildings of `world` ([`crate::world::Obstacle::standing_building`]),
+    /// in the frame whose origin is `origin` in world coordinates: the
+    /// env's own (`[0, 0]`) in `eval`, the SITL's local frame in `sitl`.
     pub fn of_world(world: &World, origin: [f32; 2]) -> Self {
         let buildings = world
             .obstacles()
             .iter()
-            .filter(|o| o.family.is_building() && o.aabb.mins.z <= 0.01)
             .filter_map(|o| {
-                let h = o.shape.as_cuboid()?.half_extents;
+                let h = o.standing_building()?;
                 let corners = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)];
                 let footprint = corners
                     .iter()

@@ -133,6 +133,16 @@ impl Obstacle {
         Obstacle::new(SharedShape::ball(radius), pose, family, structure)
     }
 
+    /// The half extents of a building standing on the ground (a box of a
+    /// family [`FamilyKind::is_building`] counts, its bottom on the
+    /// ground; not a slab or a bridge deck, which float): what the built
+    /// area counts ([`crate::world::WorldStats`]) and a map of footprints
+    /// holds ([`crate::prior::PriorMap::of_world`]). `None` for the rest.
+    pub fn standing_building(&self) -> Option<Vector3<f32>> {
+        let b = self.shape.as_cuboid()?;
+        (self.family.is_building() && self.aabb.mins.z <= 0.01).then_some(b.half_extents)
+    }
+
     /// Footprint area on the ground plane (m²), for coverage statistics.
     pub fn footprint_m2(&self) -> f32 {
         if let Some(c) = self.shape.as_cuboid() {

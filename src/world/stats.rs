@@ -72,15 +72,10 @@ fn built_fraction(world: &World) -> (f32, f32) {
     );
     let mut raster = vec![false; nx * ny];
     for o in world.obstacles() {
-        let Some(b) = o.shape.as_cuboid() else {
+        let Some(h) = o.standing_building() else {
             continue;
         };
-        // Only what stands on the ground: slabs and decks float.
-        if !o.family.is_building() || o.aabb.mins.z > 0.01 {
-            continue;
-        }
         let inv = o.pose.inverse();
-        let h = b.half_extents;
         let i0 = (((o.aabb.mins.x + hx) / cell).floor().max(0.0)) as usize;
         let i1 = (((o.aabb.maxs.x + hx) / cell).ceil() as usize).min(nx);
         let j0 = (((o.aabb.mins.y + hy) / cell).floor().max(0.0)) as usize;

@@ -99,6 +99,18 @@ pub struct Aids {
 }
 
 impl Aids {
+    /// Refuses the guide without the escape, whose mapper it steers by;
+    /// `guide` and `escape` name the two as the caller spells them.
+    pub fn check(self, guide: &str, escape: &str) -> Result<(), InputError> {
+        if self.guide && !self.escape {
+            return Err(InputError::invalid(
+                guide,
+                format!("needs {escape}: it steers by the escape's mapper"),
+            ));
+        }
+        Ok(())
+    }
+
     /// `fly`'s default give-up time under these aids, vehicle seconds
     /// (`--no-progress-after` overrides it).
     pub fn no_progress_after_s(self) -> f32 {

@@ -6,7 +6,7 @@
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 
-use navbridge::controller::{Aids, Choice, Controller, Flier};
+use navbridge::controller::{Choice, Controller, Flier};
 use navbridge::eval::{self, EpisodeRecord, EvalConfig};
 use navbridge::observation::Observation;
 use navbridge::plot::RateChart;
@@ -92,12 +92,7 @@ impl Plan {
     /// `controller` with the mapper's escape and under the speed governor
     /// when the setup asks for them (`navbridge eval --escape --governor`).
     fn wrap(&self, controller: Box<dyn Controller>) -> Box<dyn Controller> {
-        let aids = Aids {
-            escape: self.setup.escape,
-            governor: self.setup.governor,
-            guide: self.setup.guide,
-        };
-        aids.wrap(controller, &self.cfg.env)
+        self.setup.aids().wrap(controller, &self.cfg.env)
     }
 
     /// Flies `jobs` with `flier` (governed as the setup says) on the

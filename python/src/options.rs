@@ -4,6 +4,7 @@
 
 use std::path::PathBuf;
 
+use navbridge::controller::Aids;
 use navbridge::env::{self, EnvConfig};
 use navbridge::eval::{self, EvalConfig};
 use navbridge::observation::Layout;
@@ -116,12 +117,7 @@ impl Setup {
         .validated()
         .map_err(py_err)?;
         eval::check_episodes(self.episodes).map_err(py_err)?;
-        if self.guide && !self.escape {
-            return Err(bad_arg(
-                "guide",
-                "needs escape=True: it steers by the escape's mapper",
-            ));
-        }
+        self.aids().check("guide", "escape=True").map_err(py_err)?;
         Ok(EvalConfig {
             scenarios: eval::scenarios(&self.envs, &self.scenario).map_err(py_err)?,
             episodes: self.episodes,
@@ -131,6 +127,15 @@ impl Setup {
             keep_trajectories: 0,
             known_buildings: self.known_buildings,
         })
+    }
+
+    /// What `escape`, `governor` and `guide` add round the controller.
+    pub fn aids(&self) -> Aids {
+        Aids {
+            escape: self.escape,
+            governor: self.governor,
+            guide: self.guide,
+        }
     }
 
     /// `mean` or `sample`.

@@ -211,12 +211,7 @@ impl ControllerArgs {
         if self.escape {
             choice.check_escapable("--escape")?;
         }
-        if self.guide && !self.escape {
-            return Err(InputError::invalid(
-                "--guide",
-                "needs --escape: it steers by the escape's mapper",
-            ));
-        }
+        self.aids().check("--guide", "--escape")?;
         Ok(choice)
     }
 

@@ -162,11 +162,11 @@ fn config(a: &Args) -> Result<BridgeConfig, InputError> {
 /// Flies to the goal; exit 0 on success or interrupt, 1 otherwise.
 pub fn run(a: Args) -> Result<ExitCode> {
     let cfg = config(&a)?;
-    let prior = a.prior_map.as_deref().map(PriorMap::load).transpose()?;
     let controller = a.controller.blind_choice()?.build(&cfg.env)?;
     let mut controller = a.controller.wrap(controller, &cfg.env);
     println!("controller: {}", controller.name());
-    if let (Some(prior), Some(p)) = (prior, &a.prior_map) {
+    if let Some(p) = &a.prior_map {
+        let prior = PriorMap::load(p)?;
         println!(
             "prior map: {} buildings from {}",
             prior.buildings.len(),

@@ -28,7 +28,7 @@ fn main() -> anyhow::Result<()> {
         &mut oracle as &mut dyn Controller,
         spec,
         false,
-        false,
+        None,
     )?;
     let s = e.state();
     println!(

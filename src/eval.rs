@@ -16,7 +16,7 @@ use crate::env::{Env, EnvConfig, EnvError, EpisodeSpec, Outcome};
 use crate::error::InputError;
 use crate::oracle::{self, Band, OracleConfig};
 use crate::policy::file::LineageSummary;
-use crate::prior::PriorMap;
+use crate::prior::{PriorError, PriorMap};
 use crate::progress::{Progress, NO_PROGRESS_AFTER_S};
 use crate::seed;
 use crate::stats::{self, Interval};
@@ -67,8 +67,9 @@ pub struct EvalConfig {
     pub keep_trajectories: usize,
     /// Show each controller its episode's buildings before it flies, as
     /// `fly --prior-map` shows them from a file (`--known-buildings`;
-    /// [`crate::prior`]).
-    pub known_buildings: bool,
+    /// [`crate::prior`]), as wrong as this says (`--prior-offset`,
+    /// `--prior-missing`); none: it flies without them.
+    pub prior: Option<PriorError>,
 }
 
 /// One evaluated episode (read back from JSON without its trajectory and
@@ -364,6 +365,10 @@ pub struct Report {
     /// before it flew (`--known-buildings`); absent: it was not.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub known_buildings: bool,
+    /// How wrong those footprints were (`--prior-offset`, `--prior-missing`);
+    /// absent: exact, or not shown.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub prior_error: Option<PriorError>,
 }
 
 /// Short row name: "I" for ENV-I, else the scenario's name.
@@ -372,13 +377,13 @@ pub fn row_name(s: &Scenario) -> String {
 }
 
 /// Flies one episode to its end (showing `controller` the world's
-/// buildings first when `known_buildings`).
+/// buildings first, made as wrong as `prior` says, when there is one).
 pub fn run_episode(
     env: &mut Env,
     controller: &mut dyn Controller,
     spec: EpisodeSpec,
     keep: bool,
-    known_buildings: bool,
+    prior: Option<PriorError>,
 ) -> Result<EpisodeRecord, EnvError> {
     controller.reset();
     controller.seed_episode(spec.seed);
@@ -386,8 +391,9 @@ pub fn run_episode(
     let mut obs = env.reset_to(spec.clone());
     let band = Band::of(&env.scenarios()[spec.scenario]);
     controller.plan_episode(env.world(), &spec, band);
-    if known_buildings {
-        controller.see_prior(&Arc::new(PriorMap::of_world(env.world(), [0.0, 0.0])));
+    if let Some(error) = prior {
+        let map = error.apply(PriorMap::of_world(env.world(), [0.0, 0.0]), spec.seed);
+        controller.see_prior(&Arc::new(map));
     }
     let mut trajectory = keep.then(|| vec![env.state().position]);
     let mut altitudes = Vec::new();
@@ -561,7 +567,7 @@ where
                     controller.as_mut(),
                     spec,
                     i < cfg.keep_trajectories,
-                    cfg.known_buildings,
+                    cfg.prior,
                 );
                 if let Ok(rec) = r.as_mut() {
                     rec.row = e;
@@ -640,7 +646,8 @@ pub fn summarize(cfg: &EvalConfig, policy: &str, algo: &str, records: &[EpisodeR
         guided: false,
         time_limit_s: Some(cfg.knobs.time_limit_s(cfg.env.max_time_s)),
         realism: Some(cfg.env.realism()).filter(|r| !r.is_ideal()),
-        known_buildings: cfg.known_buildings,
+        known_buildings: cfg.prior.is_some(),
+        prior_error: cfg.prior.filter(|e| !e.is_exact()),
     }
 }
 
@@ -745,7 +752,7 @@ mod tests {
             knobs: Knobs::default(),
             env: EnvConfig::default(),
             keep_trajectories: 0,
-            known_buildings: false,
+            prior: None,
         }
     }
 

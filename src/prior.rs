@@ -13,10 +13,104 @@
 
 use std::path::Path;
 
+use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::error::InputError;
 use crate::world::World;
+
+/// The largest `--prior-offset`, m: past a block's width the map describes
+/// another street.
+pub const MAX_OFFSET_M: f32 = 50.0;
+
+/// How wrong a map of the buildings is, as a real one is: registered a few
+/// metres off the vehicle's frame (OpenStreetMap's outlines are traced
+/// over imagery offset by 1-5 m), and missing what was built since. Drawn
+/// per episode from its seed, so the same seed gives the same wrong map
+/// (`eval --prior-offset`, `--prior-missing`; `sitl` the same).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PriorError {
+    /// The whole map's offset, m, in a direction drawn per episode.
+    #[serde(default)]
+    pub offset_m: f32,
+    /// The chance that a building (or a part of one) is not on the map,
+    /// drawn per building and episode.
+    #[serde(default)]
+    pub missing: f32,
+}
+
+impl PriorError {
+    /// Whether it leaves the map as it is.
+    pub fn is_exact(&self) -> bool {
+        self.offset_m == 0.0 && self.missing == 0.0
+    }
+
+    /// Itself where a map is shown (`shown`, by what the caller calls
+    /// `shown_by`), checked ([`Self::check`], `names` the caller's for
+    /// offset and missing); a wrong map that nothing shows is refused.
+    pub fn for_map(
+        self,
+        shown: bool,
+        shown_by: &str,
+        names: [&str; 2],
+    ) -> Result<Option<Self>, InputError> {
+        self.check(names[0], names[1])?;
+        if !shown && !self.is_exact() {
+            let name = if self.offset_m != 0.0 {
+                names[0]
+            } else {
+                names[1]
+            };
+            return Err(InputError::invalid(
+                name,
+                format!("needs {shown_by} (it makes that map wrong)"),
+            ));
+        }
+        Ok(shown.then_some(self))
+    }
+
+    /// An offset in `[0, MAX_OFFSET_M]` and a fraction in `[0, 1]`; the
+    /// error names the flag (`offset`, `missing`: the caller's names).
+    pub fn check(&self, offset: &str, missing: &str) -> Result<(), InputError> {
+        if !(self.offset_m.is_finite() && (0.0..=MAX_OFFSET_M).contains(&self.offset_m)) {
+            return Err(InputError::invalid(
+                offset,
+                format!("{} m is outside [0, {MAX_OFFSET_M}]", self.offset_m),
+            ));
+        }
+        if !(self.missing.is_finite() && (0.0..=1.0).contains(&self.missing)) {
+            return Err(InputError::invalid(
+                missing,
+                format!("{} is outside [0, 1]", self.missing),
+            ));
+        }
+        Ok(())
+    }
+
+    /// `map` as wrong as this says, for the episode of `episode_seed`.
+    pub fn apply(&self, map: PriorMap, episode_seed: u64) -> PriorMap {
+        if self.is_exact() {
+            return map;
+        }
+        let mut rng = crate::seed::rng(episode_seed, crate::seed::stream::PRIOR);
+        let bearing = rng.random_range(0.0..std::f32::consts::TAU);
+        let shift = [self.offset_m * bearing.cos(), self.offset_m * bearing.sin()];
+        let buildings = map
+            .buildings
+            .into_iter()
+            .filter(|_| rng.random::<f32>() >= self.missing)
+            .map(|mut b| {
+                for p in &mut b.footprint {
+                    p[0] += shift[0];
+                    p[1] += shift[1];
+                }
+                b
+            })
+            .collect();
+        PriorMap { buildings }
+    }
+}
 
 /// The buildings' footprints known before the flight.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -212,6 +306,58 @@ pub(crate) mod tests {
         let prior = PriorMap::of_world(&world, [15.0, 5.0]);
         assert_eq!(prior.buildings.len(), 1, "the trunk is no building");
         assert_eq!(prior.buildings[0].bounds(), [[0.0, -18.0], [10.0, -12.0]]);
+    }
+
+    #[test]
+    fn a_wrong_map_is_offset_and_thinned_the_same_way_for_the_same_seed() {
+        // Squares 20 m apart: a kept one's index is its corner / 20.
+        let exact = PriorMap {
+            buildings: (0..400)
+                .map(|i| square(i as f32 * 20.0, i as f32 * 20.0 + 5.0))
+                .collect(),
+        };
+        let error = PriorError {
+            offset_m: 3.0,
+            missing: 0.25,
+        };
+        let wrong = error.apply(exact.clone(), 11);
+        assert_eq!(wrong, error.apply(exact.clone(), 11), "seeded");
+        assert_ne!(wrong, error.apply(exact.clone(), 12), "per episode");
+        let kept = wrong.buildings.len() as f32 / 400.0;
+        assert!((0.68..0.82).contains(&kept), "{kept} of the buildings kept");
+        let shifts: Vec<[f32; 2]> = wrong
+            .buildings
+            .iter()
+            .flat_map(|b| {
+                let e = &exact.buildings[(b.footprint[0][0] / 20.0).round() as usize];
+                b.footprint
+                    .iter()
+                    .zip(&e.footprint)
+                    .map(|(p, q)| [p[0] - q[0], p[1] - q[1]])
+            })
+            .collect();
+        let d = shifts[0];
+        assert!((d[0].hypot(d[1]) - 3.0).abs() < 1e-3, "{d:?}");
+        assert!(shifts
+            .iter()
+            .all(|s| (s[0] - d[0]).abs() < 1e-2 && (s[1] - d[1]).abs() < 1e-2));
+        assert_eq!(PriorError::default().apply(exact.clone(), 11), exact);
+    }
+
+    #[test]
+    fn a_wrong_map_out_of_range_is_refused_by_its_flag() {
+        let check = |offset_m, missing| PriorError { offset_m, missing }.check("--off", "--miss");
+        assert!(check(0.0, 0.0).is_ok() && check(MAX_OFFSET_M, 1.0).is_ok());
+        for (offset, missing, needle) in [
+            (-1.0, 0.0, "--off: -1 m is outside"),
+            (f32::NAN, 0.0, "--off"),
+            (51.0, 0.0, "--off"),
+            (0.0, 1.5, "--miss: 1.5 is outside [0, 1]"),
+            (0.0, -0.1, "--miss"),
+        ] {
+            let e = check(offset, missing).unwrap_err().to_string();
+            assert!(e.contains(needle), "{e}");
+        }
     }
 
     #[test]

@@ -59,6 +59,9 @@ pub mod stream {
     /// Domain randomisation: an episode's realism knobs, from its seed
     /// ([`crate::realism::randomised`]).
     pub const RANDOMISE: u64 = NOISE + (3 << 28);
+    /// A map of the buildings made wrong (`crate::prior::PriorError`),
+    /// from the episode's seed.
+    pub const PRIOR: u64 = NOISE + (4 << 28);
 }
 
 /// The parts of the realism model, each with its own generator, so that

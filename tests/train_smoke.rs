@@ -76,7 +76,7 @@ fn a_short_run_on_an_easy_world_beats_a_random_policy() {
         knobs: Knobs { density, scale },
         env: EnvConfig { max_time_s, ..env },
         keep_trajectories: 0,
-        known_buildings: false,
+        prior: None,
     };
     let learned = summarize(
         &ecfg,

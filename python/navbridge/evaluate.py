@@ -99,6 +99,8 @@ def evaluate(
     escape: bool = False,
     guide: bool = False,
     known_buildings: bool = False,
+    prior_offset: float = 0.0,
+    prior_missing: float = 0.0,
 ) -> dict[str, Any]:
     """Scores a controller with ``navbridge eval``'s harness on its seeds and
     returns the same report as ``navbridge eval --json`` (as a dict).
@@ -130,7 +132,9 @@ def evaluate(
     eval --escape --guide``.
     ``known_buildings=True`` shows the controller each episode's buildings'
     footprints before it flies, as ``navbridge eval --known-buildings``
-    (docs/prior-map.md; the mappers and the escape use them).
+    (docs/prior-map.md; the mappers and the escape use them);
+    ``prior_offset`` (m) and ``prior_missing`` (a chance per building) make
+    that map wrong, as ``--prior-offset`` and ``--prior-missing``.
     """
     for flag, value in (
         ("governor", governor),
@@ -146,7 +150,9 @@ def evaluate(
     s = json.dumps(
         setup(envs, episodes, seed, realism, density, scale, scenario, config, execution, threads)
         | {"efficiency": bool(efficiency), "governor": governor, "escape": escape,
-           "guide": guide, "known_buildings": known_buildings}
+           "guide": guide, "known_buildings": known_buildings,
+           "prior_offset": number(prior_offset, "prior_offset"),
+           "prior_missing": number(prior_missing, "prior_missing")}
     )
     if spec is not None:
         return json.loads(_navbridge.evaluate(json.dumps(spec), s))

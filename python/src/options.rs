@@ -9,6 +9,7 @@ use navbridge::env::{self, EnvConfig};
 use navbridge::eval::{self, EvalConfig};
 use navbridge::observation::Layout;
 use navbridge::policy::Execution;
+use navbridge::prior::PriorError;
 use navbridge::world::generate::Knobs;
 use navbridge::world::{EnvKind, Scenario};
 use pyo3::PyResult;
@@ -100,6 +101,12 @@ pub struct Setup {
     /// controller beforehand; default off.
     #[serde(default)]
     pub known_buildings: bool,
+    /// `--prior-offset`: the buildings' map this many metres off; default 0.
+    #[serde(default)]
+    pub prior_offset: f32,
+    /// `--prior-missing`: the chance a building is missing from it; default 0.
+    #[serde(default)]
+    pub prior_missing: f32,
 }
 
 impl Setup {
@@ -125,7 +132,16 @@ impl Setup {
             knobs,
             env: env_config(self.config.as_deref(), self.realism.as_deref())?,
             keep_trajectories: 0,
-            known_buildings: self.known_buildings,
+            prior: PriorError {
+                offset_m: self.prior_offset,
+                missing: self.prior_missing,
+            }
+            .for_map(
+                self.known_buildings,
+                "known_buildings=True",
+                ["prior_offset", "prior_missing"],
+            )
+            .map_err(py_err)?,
         })
     }
 

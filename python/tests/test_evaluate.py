@@ -45,6 +45,15 @@ def test_evaluate_equals_the_cli_json(cli_eval, root) -> None:
     assert known["known_buildings"] is True
     with pytest.raises(ValueError, match="known_buildings"):
         navbridge.evaluate("mapper-loop", known_buildings="yes", **kw)
+    wrong = navbridge.evaluate("mapper-loop", realism="px4-like", known_buildings=True,
+                               prior_offset=2, prior_missing=0.3, **kw)
+    assert wrong == cli_eval("--controller", "mapper-loop", *args, *lag, "--known-buildings",
+                             "--prior-offset", "2", "--prior-missing", "0.3")
+    assert wrong["prior_error"] == {"offset_m": 2.0, "missing": pytest.approx(0.3)}
+    with pytest.raises(ValueError, match="prior_offset.*needs known_buildings=True"):
+        navbridge.evaluate("mapper-loop", prior_offset=2, **kw)
+    with pytest.raises(ValueError, match="prior_missing.*outside"):
+        navbridge.evaluate("mapper-loop", known_buildings=True, prior_missing=2, **kw)
     policy = str(root / "policies" / "frsvg0.safetensors")
     cli = cli_eval("--policy", policy, *args)
     assert navbridge.evaluate(navbridge.Policy.load(policy), **kw) == cli

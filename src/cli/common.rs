@@ -11,6 +11,7 @@ use navbridge::controller::{Aids, Choice, Controller, Kind};
 use navbridge::env::EnvConfig;
 use navbridge::error::InputError;
 use navbridge::link::Flavour;
+use navbridge::prior::PriorError;
 use navbridge::realism::Preset;
 use navbridge::vehicle::Response;
 use navbridge::world::generate::Knobs;
@@ -151,6 +152,43 @@ impl RealismArg {
     /// `env` with the preset as its realism base, checked.
     pub fn apply(&self, env: EnvConfig) -> Result<EnvConfig, InputError> {
         env.with_realism_preset(self.preset()?)
+    }
+}
+
+/// `--prior-offset`, `--prior-missing`: how wrong the map of the buildings
+/// that `eval --known-buildings` shows and `sitl --prior-map` writes is
+/// (docs/prior-map.md, "A wrong map").
+#[derive(clap::Args, Debug, Clone)]
+pub struct PriorErrorArgs {
+    /// The map of the buildings is this many metres off the vehicle's
+    /// frame, in a direction drawn per episode.
+    #[arg(
+        long,
+        value_name = "M",
+        default_value_t = 0.0,
+        allow_negative_numbers = true
+    )]
+    pub prior_offset: f32,
+    /// Each building is missing from the map with this chance, drawn per
+    /// building and episode.
+    #[arg(
+        long,
+        value_name = "FRACTION",
+        default_value_t = 0.0,
+        allow_negative_numbers = true
+    )]
+    pub prior_missing: f32,
+}
+
+impl PriorErrorArgs {
+    /// The error, checked; `Some` only when the map is shown (`shown`, by
+    /// the flag named `shown_by`): a wrong map without one is refused.
+    pub fn error(&self, shown: bool, shown_by: &str) -> Result<Option<PriorError>, InputError> {
+        PriorError {
+            offset_m: self.prior_offset,
+            missing: self.prior_missing,
+        }
+        .for_map(shown, shown_by, ["--prior-offset", "--prior-missing"])
     }
 }
 

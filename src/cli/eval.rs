@@ -18,7 +18,7 @@ use navbridge::policy::file::{self as policy_file, EvaluationCard, EvaluationSet
 use navbridge::policy::{Execution, Policy};
 use navbridge::world::World;
 
-use super::common::{self, ControllerArgs, EnvConfigArg, RealismArg};
+use super::common::{self, ControllerArgs, EnvConfigArg, PriorErrorArgs, RealismArg};
 
 /// Evaluate a controller over many episodes (the paper's Table I).
 #[derive(clap::Args, Debug)]
@@ -89,6 +89,8 @@ pub struct Args {
     /// docs/prior-map.md).
     #[arg(long)]
     known_buildings: bool,
+    #[command(flatten)]
+    prior_error: PriorErrorArgs,
 }
 
 /// Everything checked and loaded before the first episode flies.
@@ -198,7 +200,9 @@ fn plan(a: &Args) -> Result<Plan> {
         knobs,
         env,
         keep_trajectories: if a.plot_dir.is_some() { a.plots } else { 0 },
-        known_buildings: a.known_buildings,
+        prior: a
+            .prior_error
+            .error(a.known_buildings, "--known-buildings")?,
     };
     Ok(Plan {
         cfg,

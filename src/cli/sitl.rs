@@ -13,7 +13,9 @@ use navbridge::link::AddressKind;
 use navbridge::prior::PriorMap;
 use navbridge::sitl::{EstimatorOutage, LinkFaults, SensorFaults, Sitl, SitlConfig};
 
-use super::common::{self, Autopilot, EnvConfigArg, RealismArg, ResponseArg, WorldArgs};
+use super::common::{
+    self, Autopilot, EnvConfigArg, PriorErrorArgs, RealismArg, ResponseArg, WorldArgs,
+};
 use super::security::SigningArgs;
 
 /// The SITL emulator: a MAVLink vehicle (PX4 or ArduPilot flavour) flying in a generated world.
@@ -84,6 +86,8 @@ pub struct Args {
     /// local frame, for `fly --prior-map` (docs/prior-map.md).
     #[arg(long, value_name = "FILE")]
     prior_map: Option<PathBuf>,
+    #[command(flatten)]
+    prior_error: PriorErrorArgs,
 }
 
 /// The emulator's configuration from the flags, checked.
@@ -125,6 +129,7 @@ fn config(a: &Args) -> Result<SitlConfig, InputError> {
     if let Some(p) = &a.prior_map {
         navbridge::fsutil::check_writable(p)?;
     }
+    a.prior_error.error(a.prior_map.is_some(), "--prior-map")?;
     if let Some(d) = a.duration {
         if !(d.is_finite() && d > 0.0) {
             return Err(InputError::invalid(
@@ -162,7 +167,12 @@ pub fn run(a: Args) -> Result<ExitCode> {
         print!("{}", sitl.mission().describe());
         if let Some(p) = &a.prior_map {
             let m = sitl.mission();
-            let prior = PriorMap::of_world(&m.world, [m.origin.x, m.origin.y]);
+            let exact = PriorMap::of_world(&m.world, [m.origin.x, m.origin.y]);
+            let error = a
+                .prior_error
+                .error(true, "--prior-map")?
+                .unwrap_or_default();
+            let prior = error.apply(exact, m.spec.seed);
             prior.save(p)?;
             println!(
                 "  prior map: {} buildings written to {f} (fly with --prior-map {f})",

@@ -190,7 +190,7 @@ impl Validator {
             knobs: Knobs::default(),
             env: cfg.env.clone(),
             keep_trajectories: 0,
-            known_buildings: false,
+            prior: None,
         };
         let mut file = ValidationFile {
             seeds: SEEDS.into(),

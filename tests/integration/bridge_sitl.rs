@@ -690,7 +690,7 @@ async fn the_wire_agrees_with_the_harness() {
         let seed = navbridge::seed::eval_episode_seed(0, 0, i);
         let spec = env.draw(seed).unwrap();
         let mut c = Reactive::for_env(&env_cfg);
-        let harness = navbridge::eval::run_episode(&mut env, &mut c, spec, false, false).unwrap();
+        let harness = navbridge::eval::run_episode(&mut env, &mut c, spec, false, None).unwrap();
         let harness_rules = |b: &mut BridgeConfig| {
             b.safety.max_time = Some(Duration::from_secs_f32(env_cfg.max_time_s));
             b.safety.no_progress_after = Duration::from_secs(400);

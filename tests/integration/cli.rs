@@ -1052,6 +1052,99 @@ fn known_buildings_are_recorded_free_a_courtyard_and_a_bad_prior_map_exits_2() {
     );
 }
 
+/// A map with every building missing is no map: the courtyard mission is
+/// trapped again, and the report records how wrong the map was. A map
+/// offset by 5 m written by `sitl` keeps every building's shape, moved by
+/// the same 5 m; out-of-range or orphaned error flags exit 2 naming them.
+#[test]
+fn a_wrong_prior_map_is_recorded_flown_and_checked() {
+    let dir = tempfile::tempdir().unwrap();
+    let missions = [
+        "--envs",
+        "IV",
+        "--episodes",
+        "4",
+        "--controller",
+        "mapper-loop",
+        "--known-buildings",
+    ];
+    let (_, none) = eval_px4_like(
+        dir.path(),
+        "none.json",
+        &missions,
+        &["--prior-missing", "1"],
+    );
+    assert_eq!(none["prior_error"]["missing"], 1.0, "{none}");
+    assert_eq!(
+        none["average"]["trapped_rate"].as_f64(),
+        Some(0.25),
+        "{none}"
+    );
+
+    let sitl_map = |name: &str, extra: &[&str]| {
+        let path = dir.path().join(name);
+        let mut args = vec!["sitl", "--env", "IV", "--seed", "3", "--mavlink"];
+        args.extend(["udpout:127.0.0.1:9", "--duration", "0.2", "--prior-map"]);
+        args.push(path.to_str().unwrap());
+        args.extend_from_slice(extra);
+        let o = navbridge(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        navbridge::prior::PriorMap::load(&path).unwrap()
+    };
+    let exact = sitl_map("exact.json", &[]);
+    let off = sitl_map("off.json", &["--prior-offset", "5"]);
+    assert_eq!(exact.buildings.len(), off.buildings.len());
+    let shift = |i: usize, k: usize| {
+        let (p, q) = (
+            off.buildings[i].footprint[k],
+            exact.buildings[i].footprint[k],
+        );
+        [p[0] - q[0], p[1] - q[1]]
+    };
+    let d = shift(0, 0);
+    assert!((d[0].hypot(d[1]) - 5.0).abs() < 1e-3, "{d:?}");
+    for i in 0..exact.buildings.len() {
+        for k in 0..exact.buildings[i].footprint.len() {
+            let s = shift(i, k);
+            assert!((s[0] - d[0]).abs() < 1e-3 && (s[1] - d[1]).abs() < 1e-3);
+        }
+    }
+
+    let json = dir.path().join("x.json");
+    let mut eval = vec!["eval", "--json", json.to_str().unwrap()];
+    eval.extend(["--envs", "IV", "--episodes", "1", "--controller"]);
+    for (extra, needles) in [
+        (
+            &["mapper-loop", "--prior-offset", "2"][..],
+            &["--prior-offset", "needs --known-buildings"][..],
+        ),
+        (
+            &["mapper-loop", "--known-buildings", "--prior-offset", "-1"],
+            &["--prior-offset", "-1 m is outside [0, 50]"],
+        ),
+        (
+            &["mapper-loop", "--known-buildings", "--prior-missing", "1.5"],
+            &["--prior-missing", "1.5 is outside [0, 1]"],
+        ),
+    ] {
+        let mut args = eval.to_vec();
+        args.extend_from_slice(extra);
+        expect_usage_error(&args, needles);
+    }
+    expect_usage_error(
+        &[
+            "sitl",
+            "--env",
+            "IV",
+            "--prior-missing",
+            "0.5",
+            "--duration",
+            "0.2",
+        ],
+        &["--prior-missing", "needs --prior-map"],
+    );
+}
+
 /// `--guide` needs `--escape` (exit 2 on every command that flies), and
 /// a guided run's report and controller name say so.
 #[test]

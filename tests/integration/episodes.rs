@@ -292,7 +292,7 @@ fn eval_cfg(envs: &[EnvKind], episodes: usize) -> EvalConfig {
         knobs: Knobs::default(),
         env: EnvConfig::default(),
         keep_trajectories: 0,
-        known_buildings: false,
+        prior: None,
     }
 }
 

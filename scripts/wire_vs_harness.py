@@ -70,13 +70,18 @@ def world(a, env_flag: str) -> list[str]:
     return ["--scenario", str(a.scenario)] if a.scenario else [env_flag, a.env]
 
 
+def wrong_map(a) -> list[str]:
+    """The map's error flags, which eval and sitl take alike."""
+    return ["--prior-offset", str(a.prior_offset), "--prior-missing", str(a.prior_missing)]
+
+
 def run_eval(a, tmp: Path, realism: list[str]) -> list[dict]:
     """The harness's records for the run."""
     records = tmp / "records.json"
     cmd = [a.bin, "eval", *world(a, "--envs"), "--episodes", str(a.episodes),
            "--seed", str(a.eval_seed), "--json", str(tmp / "eval.json"),
            "--records", str(records), *a.controller, *realism,
-           *(["--known-buildings"] if a.known_buildings else [])]
+           *(["--known-buildings", *wrong_map(a)] if a.known_buildings else [])]
     print("harness:", " ".join(cmd), flush=True)
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
     return json.loads(records.read_text())
@@ -131,10 +136,11 @@ def fly_episode(a, rec: dict, tmp: Path, realism: list[str]) -> dict:
            "harness_path_m": rec["path_length_m"], "harness_steps": rec["steps"]}
     # With --known-buildings the SITL writes its mission's buildings and
     # fly reads them, as eval shows them to the controller.
-    prior = ["--prior-map", str(tmp / f"prior-{rec['index']}.json")] if a.known_buildings else []
+    ext = "geojson" if a.geojson else "json"
+    prior = ["--prior-map", str(tmp / f"prior-{rec['index']}.{ext}")] if a.known_buildings else []
     sitl_cmd = [a.bin, "sitl", *world(a, "--env"), "--episode-seed", str(seed),
                 "--speed", str(a.speed), "--mavlink", "udpin:127.0.0.1:0", *realism,
-                *shlex.split(a.link), *prior]
+                *shlex.split(a.link), *prior, *(wrong_map(a) if a.known_buildings else [])]
     sitl = subprocess.Popen(sitl_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     lines = Lines(sitl)
     try:
@@ -346,6 +352,13 @@ def main() -> int:
                         "to look at a disagreement again")
     p.add_argument("--known-buildings", action="store_true",
                    help="eval --known-buildings against sitl/fly --prior-map (docs/prior-map.md)")
+    p.add_argument("--prior-offset", type=float, default=0.0,
+                   help="with --known-buildings: the map this many metres off, in eval and sitl alike")
+    p.add_argument("--prior-missing", type=float, default=0.0,
+                   help="with --known-buildings: each building missing with this chance")
+    p.add_argument("--geojson", action="store_true",
+                   help="with --known-buildings: the map as GeoJSON in longitude and latitude, "
+                        "placed by fly about HOME_POSITION")
     p.add_argument("--guard-s", type=float, default=600.0, help="wall-clock hang guard per mission")
     p.add_argument("--json", type=Path, required=True)
     p.add_argument("controller", nargs="*", help="controller flags for both sides, after --")

@@ -12,6 +12,7 @@ use crate::env::Outcome;
 use crate::error::InputError;
 use crate::link::Address;
 use crate::plot::{view_around, MapPlot, Track};
+use crate::prior::{PriorFile, PriorMap};
 use crate::sitl::{Mission, Sitl, SitlConfig, SitlError, SitlReport};
 
 /// A demo run.
@@ -28,6 +29,9 @@ pub struct DemoConfig {
     /// The bridge's give-up time, vehicle seconds (as `fly
     /// --no-progress-after`: [`crate::controller::Aids::no_progress_after_s`]).
     pub no_progress_after_s: f32,
+    /// Show the controller the mission's buildings before it flies, as
+    /// `sitl --prior-map` + `fly --prior-map` do (`demo --known-buildings`).
+    pub known_buildings: bool,
 }
 
 /// What happened.
@@ -130,6 +134,10 @@ pub async fn run(
     let connect: Address = format!("udpout:127.0.0.1:{port}").parse()?;
     let mut bcfg = bridge_config(connect, &mission, &sitl_cfg, cfg.forward_obstacles);
     bcfg.safety.no_progress_after = Duration::from_secs_f32(cfg.no_progress_after_s);
+    if cfg.known_buildings {
+        let map = PriorMap::of_world(&mission.world, [mission.origin.x, mission.origin.y]);
+        bcfg.prior = Some(std::sync::Arc::new(PriorFile::Local(map)));
+    }
     // The limit is simulated time: a loaded machine slows the simulation
     // (it never skips ticks) and the mission gets the same vehicle seconds.
     let limit_s = f64::from(cfg.time_limit_s);

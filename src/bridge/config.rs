@@ -1,6 +1,7 @@
 //! What `fly` is asked to do, and the checks of what a user can get wrong.
 
 use std::path::PathBuf;
+use std::sync::Arc;
 use std::time::Duration;
 
 use nalgebra::Point3;
@@ -11,6 +12,7 @@ use super::trust::Trust;
 use crate::env::EnvConfig;
 use crate::error::InputError;
 use crate::link::Address;
+use crate::prior::PriorFile;
 
 /// Where to fly.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -65,6 +67,10 @@ pub struct BridgeConfig {
     /// Send what the beams see to the autopilot as OBSTACLE_DISTANCE
     /// ([`obstacles`](super::obstacles)).
     pub forward_obstacles: bool,
+    /// The buildings known before the flight (`--prior-map`): shown to the
+    /// controller before it flies, placed about HOME_POSITION first when
+    /// the file is in longitude and latitude (docs/prior-map.md).
+    pub prior: Option<Arc<PriorFile>>,
 }
 
 impl BridgeConfig {
@@ -86,6 +92,7 @@ impl BridgeConfig {
             component_id: 191,
             trust: Trust::default(),
             forward_obstacles: false,
+            prior: None,
         }
     }
 

@@ -146,6 +146,7 @@ impl Flight {
             let (n, e) = global_to_local(home, lat, lon);
             self.goal = Point3::new(n as f32, e as f32, alt);
         }
+        self.show_prior().await?;
         if let Some(source) = self.cfg.mission.clone() {
             self.plan_mission(flavour, source).await?;
         }
@@ -161,6 +162,42 @@ impl Flight {
             tracing::warn!("no range messages yet: the bridge will brake until they arrive");
         }
         self.engage(flavour).await
+    }
+
+    /// Shows the controller the buildings known before the flight, placed
+    /// about the vehicle's home when the file is in longitude and latitude.
+    async fn show_prior(&mut self) -> Result<(), BridgeError> {
+        let Some(prior) = self.cfg.prior.clone() else {
+            return Ok(());
+        };
+        let home = if prior.needs_home() {
+            self.wait_for(self.scaled(Duration::from_secs(5)), |t| t.home)
+                .await
+                .ok_or(BridgeError::NoTelemetry {
+                    what: "HOME_POSITION (needed for a --prior-map in longitude and latitude)",
+                })?
+        } else {
+            [0.0; 3]
+        };
+        let map = prior.in_local_frame(home)?;
+        let nearest_m = map.nearest_m();
+        match prior.needs_home() {
+            true => tracing::info!(
+                "prior map placed about home ({:.7}, {:.7}): {} buildings, the nearest {nearest_m:.2} m from the origin",
+                home[0],
+                home[1],
+                map.buildings.len()
+            ),
+            false => tracing::info!(
+                "prior map: {} buildings, the nearest {nearest_m:.2} m from the origin",
+                map.buildings.len()
+            ),
+        }
+        self.pilot
+            .get_mut()
+            .expect("pilot lock")
+            .see_prior(Arc::new(map));
+        Ok(())
     }
 
     /// Waits for the autopilot's first heartbeat and announces it.

@@ -56,6 +56,12 @@ impl Pilot {
         self.controller.resume();
     }
 
+    /// Shows the controller the buildings known before the flight
+    /// ([`Controller::see_prior`]).
+    pub fn see_prior(&mut self, prior: std::sync::Arc<crate::prior::PriorMap>) {
+        self.controller.see_prior(&prior);
+    }
+
     /// The controller's name.
     pub fn name(&self) -> String {
         self.controller.name()

@@ -50,6 +50,10 @@ pub struct Args {
     /// The bridge sends OBSTACLE_DISTANCE to the SITL (as `fly --forward-obstacles`).
     #[arg(long)]
     forward_obstacles: bool,
+    /// The bridge shows the controller the mission's buildings before it
+    /// flies, as `sitl --prior-map` + `fly --prior-map` (docs/prior-map.md).
+    #[arg(long)]
+    known_buildings: bool,
 }
 
 /// Flies the mission, prints both sides' summaries; exit 0 on success.
@@ -79,6 +83,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         time_limit_s: 400.0,
         forward_obstacles: a.forward_obstacles,
         no_progress_after_s: a.controller.aids().no_progress_after_s(),
+        known_buildings: a.known_buildings,
     };
     let r = common::runtime()?.block_on(demo::run(cfg, controller, common::signals()))?;
     print_report(&r);

@@ -2,6 +2,7 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::Arc;
 
 use anyhow::Result;
 
@@ -11,7 +12,7 @@ use navbridge::error::InputError;
 use navbridge::fsutil;
 use navbridge::link::Address;
 use navbridge::mission::Mission;
-use navbridge::prior::PriorMap;
+use navbridge::prior::PriorFile;
 
 use super::common::{self, secs, ControllerArgs, EnvConfigArg, WatchdogArgs};
 use super::security::TrustArgs;
@@ -74,9 +75,10 @@ pub struct Args {
     /// Write the flight report as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
-    /// Buildings known before the flight (JSON footprints in the local
-    /// frame, as `sitl --prior-map` writes them): the mapper and the
-    /// escape plan round them from the start (docs/prior-map.md).
+    /// Buildings known before the flight: JSON footprints in the local
+    /// frame, or GeoJSON in longitude and latitude (an OpenStreetMap
+    /// export), placed about HOME_POSITION; the mapper and the escape plan
+    /// round them from the start (docs/prior-map.md).
     #[arg(long, value_name = "FILE")]
     prior_map: Option<PathBuf>,
     /// Send what the level beams see to the autopilot as OBSTACLE_DISTANCE
@@ -148,6 +150,7 @@ fn config(a: &Args) -> Result<BridgeConfig, InputError> {
     };
     cfg.setpoint_hz = a.setpoint_hz;
     cfg.forward_obstacles = a.forward_obstacles;
+    cfg.prior = a.prior_map.as_deref().map(load_prior).transpose()?;
     cfg.connect_timeout = secs("--connect-timeout", a.connect_timeout)?;
     cfg.trust = a.trust.trust()?;
     if let Some(p) = &a.record {
@@ -159,21 +162,19 @@ fn config(a: &Args) -> Result<BridgeConfig, InputError> {
     cfg.validated()
 }
 
+/// The `--prior-map` file, read and checked before the link opens.
+fn load_prior(path: &std::path::Path) -> Result<Arc<PriorFile>, InputError> {
+    let prior = PriorFile::load(path)?;
+    println!("prior map: {} from {}", prior.describe(), path.display());
+    Ok(Arc::new(prior))
+}
+
 /// Flies to the goal; exit 0 on success or interrupt, 1 otherwise.
 pub fn run(a: Args) -> Result<ExitCode> {
     let cfg = config(&a)?;
     let controller = a.controller.blind_choice()?.build(&cfg.env)?;
-    let mut controller = a.controller.wrap(controller, &cfg.env);
+    let controller = a.controller.wrap(controller, &cfg.env);
     println!("controller: {}", controller.name());
-    if let Some(p) = &a.prior_map {
-        let prior = PriorMap::load(p)?;
-        println!(
-            "prior map: {} buildings from {}",
-            prior.buildings.len(),
-            p.display()
-        );
-        controller.see_prior(&std::sync::Arc::new(prior));
-    }
     let rt = common::runtime()?;
     let report = rt.block_on(navbridge::bridge::fly(cfg, controller, common::signals()))?;
     common::print_flight(&report);

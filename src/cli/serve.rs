@@ -10,6 +10,7 @@ use navbridge::bridge::{BridgeConfig, Goal};
 use navbridge::error::InputError;
 use navbridge::link::Address;
 use navbridge::mission::Mission;
+use navbridge::prior::PriorFile;
 use navbridge::serve::status::Sink;
 use navbridge::serve::{self, Notifier, ServeConfig};
 
@@ -50,6 +51,10 @@ pub struct Args {
     watchdogs: WatchdogArgs,
     #[command(flatten)]
     env_config: EnvConfigArg,
+    /// Buildings known before each flight, as `fly --prior-map` (a GeoJSON
+    /// map is placed about the home of each flight; docs/prior-map.md).
+    #[arg(long, value_name = "FILE")]
+    prior_map: Option<PathBuf>,
 }
 
 /// The daemon's configuration from the flags, checked.
@@ -63,6 +68,12 @@ fn config(a: &Args) -> Result<ServeConfig, InputError> {
     // others in flight too; serve's idle loop checks the same list.
     b.trust = a.trust.trust()?;
     b.forward_obstacles = a.forward_obstacles;
+    b.prior = a
+        .prior_map
+        .as_deref()
+        .map(PriorFile::load)
+        .transpose()?
+        .map(std::sync::Arc::new);
     b.connect_timeout = secs("--connect-timeout", a.connect_timeout)?;
     if let Some(p) = &a.status_file {
         navbridge::fsutil::check_writable(p)?;

@@ -10,6 +10,7 @@ use anyhow::Result;
 
 use navbridge::error::InputError;
 use navbridge::link::AddressKind;
+use navbridge::prior::geo::GeoPrior;
 use navbridge::prior::PriorMap;
 use navbridge::sitl::{EstimatorOutage, LinkFaults, SensorFaults, Sitl, SitlConfig};
 
@@ -82,8 +83,9 @@ pub struct Args {
     /// Stop after this many wall-clock seconds (default: run until SIGINT/SIGTERM).
     #[arg(long, allow_negative_numbers = true)]
     duration: Option<f32>,
-    /// Write the mission's buildings' footprints here, in the vehicle's
-    /// local frame, for `fly --prior-map` (docs/prior-map.md).
+    /// Write the mission's buildings' footprints here for `fly --prior-map`:
+    /// in the vehicle's local frame, or as GeoJSON in longitude and
+    /// latitude about the home when FILE ends in `.geojson` (docs/prior-map.md).
     #[arg(long, value_name = "FILE")]
     prior_map: Option<PathBuf>,
     #[command(flatten)]
@@ -159,6 +161,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let cfg = config(&a)?;
     let duration = a.duration;
     let signed = cfg.signing.is_some();
+    let home = cfg.home_global;
     common::runtime()?.block_on(async move {
         let flavour = cfg.flavour;
         let endpoints = cfg.endpoints.clone();
@@ -173,7 +176,11 @@ pub fn run(a: Args) -> Result<ExitCode> {
                 .error(true, "--prior-map")?
                 .unwrap_or_default();
             let prior = error.apply(exact, m.spec.seed);
-            prior.save(p)?;
+            if p.extension().is_some_and(|x| x == "geojson") {
+                GeoPrior::of_local(&prior, home).save(p)?;
+            } else {
+                prior.save(p)?;
+            }
             println!(
                 "  prior map: {} buildings written to {f} (fly with --prior-map {f})",
                 prior.buildings.len(),

@@ -1026,11 +1026,24 @@ fn known_buildings_are_recorded_free_a_courtyard_and_a_bad_prior_map_exits_2() {
         "bad.json",
         r#"{"buildings": [{"footprint": [[0, 0], [10, 0], [10, 10]]}, {"footprint": [[0, 0], [1, 1]]}]}"#,
     );
+    let bad_geojson = write(
+        dir.path(),
+        "bad.geojson",
+        r#"{"type": "Feature", "properties": {}, "geometry": {"type": "Polygon", "coordinates": [[[8.5, 47.3], [8.6, 95.0], [8.6, 47.4], [8.5, 47.3]]]}}"#,
+    );
     let fly = ["fly", "--connect", "udpout:127.0.0.1:9", "--goal", "10,0,5"];
     for (file, needles) in [
         (
             bad.as_str(),
             &["bad.json", "buildings[1].footprint", "2 corners"][..],
+        ),
+        (
+            bad_geojson.as_str(),
+            &[
+                "bad.geojson",
+                "geometry.coordinates[0][1]",
+                "[longitude, latitude]",
+            ][..],
         ),
         ("no/such/prior.json", &["no/such/prior.json"][..]),
     ] {

@@ -98,6 +98,10 @@ fn fly_refuses_bad_input() {
         &["serve", "--env-config", env],
         &["--arrival-margin", "goal radius (0.4 m)"],
     );
+    expect_usage_error(
+        &["serve", "--prior-map", "no/such/city.geojson"],
+        &["no/such/city.geojson"],
+    );
     // One episode or a seed to start from, not both.
     expect_usage_error(
         &["sitl", "--seed", "1", "--episode-seed", "7"],
@@ -356,4 +360,131 @@ fn the_default_demo_flies_the_bundled_policy() {
     assert!(out.contains("controller: frsvg0"), "{out}");
     assert!(out.contains("demo: SUCCESS"), "{out}");
     assert!(png.exists());
+}
+
+/// `demo --known-buildings` hands the mission's buildings to the bridge,
+/// which shows them to the mapper-loop before it flies an ENV-IV mission.
+#[test]
+fn the_demo_shows_the_buildings_when_asked() {
+    let dir = tempfile::tempdir().unwrap();
+    let png = dir.path().join("demo.png");
+    let o = Command::new(env!("CARGO_BIN_EXE_navbridge"))
+        .args(["demo", "--env", "IV", "--controller", "mapper-loop"])
+        .args(["--known-buildings", "--png", png.to_str().unwrap()])
+        .env("RUST_LOG", "info")
+        .output()
+        .unwrap();
+    let (out, err) = (
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr),
+    );
+    assert_eq!(o.status.code(), Some(0), "{out}\n{err}");
+    let shown: usize = err
+        .split("prior map: ")
+        .nth(1)
+        .and_then(|s| s.split(' ').next())
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| panic!("no prior map in the log: {err}"));
+    assert!(shown > 100, "{shown} buildings");
+    assert!(out.contains("demo: SUCCESS"), "{out}");
+}
+
+/// A SITL serving ENV-IV's mission of seed 3 about `home`, and the
+/// `fly with:` arguments and address it prints.
+fn sitl_at(home: &str) -> (std::process::Child, Vec<String>, String) {
+    let mut sitl = Command::new(env!("CARGO_BIN_EXE_navbridge"))
+        .args(["sitl", "--env", "IV", "--seed", "3", "--speed", "4"])
+        .args(["--mavlink", "udpin:127.0.0.1:0", "--duration", "120"])
+        .args(["--home", home])
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut out = BufReader::new(sitl.stdout.take().unwrap());
+    let fly_args = line_with(&mut out, "fly with:");
+    let fly_args = fly_args.split("fly with:").nth(1).unwrap();
+    let fly_args = fly_args.split_whitespace().map(String::from).collect();
+    let addr = line_with(&mut out, "SITL (system 1, component 1) on");
+    let addr = addr.trim().rsplit(' ').next().unwrap().to_string();
+    std::thread::spawn(move || std::io::copy(&mut out, &mut std::io::sink()));
+    (sitl, fly_args, addr)
+}
+
+/// `fly` against `addr` with the prior map `prior`, its stderr piped.
+fn fly_with_prior(addr: &str, fly_args: &[String], prior: &Path) -> std::process::Child {
+    Command::new(env!("CARGO_BIN_EXE_navbridge"))
+        .args(["fly", "--connect", &format!("udpout:{addr}")])
+        .args(["--time-scale", "4", "--controller", "mapper-loop"])
+        .args(["--prior-map", prior.to_str().unwrap()])
+        .args(fly_args)
+        .env("RUST_LOG", "info")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// The buildings that `sitl` writes as GeoJSON in longitude and latitude
+/// are placed by `fly` about the HOME_POSITION it hears where the local
+/// file of the same mission puts them (to the centimetre); about the home
+/// of a SITL 111 km north the map is refused, exit 2, before take-off.
+#[test]
+fn a_geojson_prior_map_is_placed_about_the_home_the_bridge_hears() {
+    const HOME: &str = "47.397742,8.545594,488";
+    let dir = tempfile::tempdir().unwrap();
+    let (local, global) = (dir.path().join("p.json"), dir.path().join("p.geojson"));
+    for p in [&local, &global] {
+        let o = navbridge(&[
+            "sitl",
+            "--env",
+            "IV",
+            "--seed",
+            "3",
+            "--home",
+            HOME,
+            "--mavlink",
+            "udpout:127.0.0.1:9",
+            "--duration",
+            "0.2",
+            "--prior-map",
+            p.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    let expected = navbridge::prior::PriorMap::load(&local)
+        .unwrap()
+        .nearest_m();
+
+    let (mut sitl, fly_args, addr) = sitl_at(HOME);
+    let mut fly = fly_with_prior(&addr, &fly_args, &global);
+    let mut err = BufReader::new(fly.stderr.take().unwrap());
+    let line = line_with(&mut err, "prior map placed about home");
+    let _ = fly.kill();
+    let _ = fly.wait();
+    let _ = sitl.kill();
+    let _ = sitl.wait();
+    let nearest: f32 = line
+        .split("the nearest ")
+        .nth(1)
+        .and_then(|s| s.split(' ').next())
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| panic!("{line}"));
+    assert!(
+        (nearest - expected).abs() < 0.02,
+        "{nearest} m against {expected} m: {line}"
+    );
+
+    let (mut far, fly_args, addr) = sitl_at("48.397742,8.545594,488");
+    let mut fly = fly_with_prior(&addr, &fly_args, &global);
+    let mut text = String::new();
+    std::io::Read::read_to_string(&mut fly.stderr.take().unwrap(), &mut text).unwrap();
+    let status = fly.wait().unwrap();
+    let _ = far.kill();
+    let _ = far.wait();
+    assert_eq!(status.code(), Some(2), "{text}");
+    assert!(
+        text.contains("p.geojson") && text.contains("km from the vehicle's home"),
+        "{text}"
+    );
 }

@@ -9,7 +9,12 @@
 //!
 //! The file is JSON: `{"buildings": [{"footprint": [[n, e], ...]}, ...]}`,
 //! each footprint a simple polygon of at least three corners, metres north
-//! and east of the local origin (the frame of `fly --goal`).
+//! and east of the local origin (the frame of `fly --goal`), with the
+//! courtyards open to the sky as `"holes"`; or GeoJSON in longitude and
+//! latitude, placed in the local frame once the vehicle's home is known
+//! ([`geo`]).
+
+pub mod geo;
 
 use std::path::Path;
 
@@ -101,7 +106,10 @@ impl PriorError {
             .into_iter()
             .filter(|_| rng.random::<f32>() >= self.missing)
             .map(|mut b| {
-                for p in &mut b.footprint {
+                for p in std::iter::once(&mut b.footprint)
+                    .chain(&mut b.holes)
+                    .flatten()
+                {
                     p[0] += shift[0];
                     p[1] += shift[1];
                 }
@@ -126,9 +134,25 @@ pub struct PriorMap {
 pub struct Building {
     /// Corners in order, `[north, east]` m from the local origin.
     pub footprint: Vec<[f32; 2]>,
+    /// Courtyards inside it, open to the sky, each outlined as the footprint.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub holes: Vec<Vec<[f32; 2]>>,
 }
 
 impl Building {
+    /// A building without courtyards.
+    pub fn outline(footprint: Vec<[f32; 2]>) -> Self {
+        Building {
+            footprint,
+            holes: Vec::new(),
+        }
+    }
+
+    /// Every outline, the footprint first, then the holes.
+    fn rings(&self) -> impl Iterator<Item = &Vec<[f32; 2]>> {
+        std::iter::once(&self.footprint).chain(&self.holes)
+    }
+
     /// The corners' bounding box: `[[n_lo, e_lo], [n_hi, e_hi]]`.
     pub fn bounds(&self) -> [[f32; 2]; 2] {
         let mut b = [[f32::INFINITY; 2], [f32::NEG_INFINITY; 2]];
@@ -141,35 +165,131 @@ impl Building {
         b
     }
 
-    /// Whether `p` lies inside the outline (the even-odd rule: a ray from
-    /// `p` crosses its edges an odd number of times). Hand-written: ten
-    /// lines, where a geometry crate would be a dependency for one test.
+    /// Whether `p` lies inside the footprint and outside its holes.
     pub fn contains(&self, p: [f32; 2]) -> bool {
-        let f = &self.footprint;
-        let mut inside = false;
-        let mut j = f.len() - 1;
-        for i in 0..f.len() {
-            let (a, b) = (f[i], f[j]);
-            if (a[1] > p[1]) != (b[1] > p[1])
-                && p[0] < a[0] + (p[1] - a[1]) * (b[0] - a[0]) / (b[1] - a[1])
-            {
-                inside = !inside;
-            }
-            j = i;
+        ring_contains(&self.footprint, p) && !self.holes.iter().any(|h| ring_contains(h, p))
+    }
+}
+
+/// A prior map as a file holds it: in the local frame already, or in
+/// longitude and latitude until the vehicle's home is known (GeoJSON, told
+/// apart by its `"type"` member).
+#[derive(Debug, Clone, PartialEq)]
+pub enum PriorFile {
+    /// Metres north and east of the local origin.
+    Local(PriorMap),
+    /// Longitude and latitude; `source` names the file in later errors.
+    Global {
+        /// The buildings.
+        map: geo::GeoPrior,
+        /// The file.
+        source: String,
+    },
+}
+
+impl PriorFile {
+    /// Reads and checks either kind of file.
+    pub fn load(path: &Path) -> Result<Self, InputError> {
+        /// Only what tells a GeoJSON document from ours.
+        #[derive(Deserialize)]
+        struct Probe {
+            #[serde(rename = "type")]
+            kind: Option<serde::de::IgnoredAny>,
         }
-        inside
+        let text = read(path)?;
+        let probe: Probe = serde_json::from_str(&text).map_err(|e| InputError::Parse {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        if probe.kind.is_none() {
+            return PriorMap::parse(&text, path).map(PriorFile::Local);
+        }
+        let source = path.display().to_string();
+        Ok(PriorFile::Global {
+            map: geo::GeoPrior::parse(&text, &source)?,
+            source,
+        })
     }
 
-    /// Twice the signed area (the shoelace sum).
-    fn doubled_area(&self) -> f32 {
-        let f = &self.footprint;
-        (0..f.len())
-            .map(|i| {
-                let (a, b) = (f[i], f[(i + 1) % f.len()]);
-                a[0] * b[1] - b[0] * a[1]
-            })
-            .sum()
+    /// Whether it waits for the vehicle's home.
+    pub fn needs_home(&self) -> bool {
+        matches!(self, PriorFile::Global { .. })
     }
+
+    /// The map in the local frame of a vehicle whose home is `home`
+    /// (latitude, longitude degrees, altitude; used only when global).
+    pub fn in_local_frame(&self, home: [f64; 3]) -> Result<PriorMap, InputError> {
+        match self {
+            PriorFile::Local(map) => Ok(map.clone()),
+            PriorFile::Global { map, source } => map.in_local_frame(home, source),
+        }
+    }
+
+    /// What it holds, for the log: "812 buildings" and, when global, how
+    /// they are placed and what was left out.
+    pub fn describe(&self) -> String {
+        match self {
+            PriorFile::Local(map) => format!("{} buildings", map.buildings.len()),
+            PriorFile::Global { map, .. } => format!(
+                "{} buildings in longitude and latitude, placed about the vehicle's home once it is known{}",
+                map.buildings.len(),
+                match map.skipped {
+                    0 => String::new(),
+                    n => format!(" ({n} geometries that are no polygon left out)"),
+                }
+            ),
+        }
+    }
+}
+
+/// A file's text, or an error naming it.
+fn read(path: &Path) -> Result<String, InputError> {
+    std::fs::read_to_string(path).map_err(|source| InputError::Read {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// At least three finite corners that enclose an area; else why not.
+fn check_ring(f: &[[f32; 2]]) -> Result<(), String> {
+    if f.len() < 3 {
+        return Err(format!("{} corners; an outline needs at least 3", f.len()));
+    }
+    if let Some(k) = f.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
+        return Err(format!("corner {k} is not a finite number"));
+    }
+    if doubled_area(f).abs() < 1e-3 {
+        return Err("the corners enclose no area".into());
+    }
+    Ok(())
+}
+
+/// Whether `p` lies inside the polygon `f` (the even-odd rule: a ray from
+/// `p` crosses its edges an odd number of times). Hand-written: ten lines,
+/// where a geometry crate would be a dependency for one test.
+fn ring_contains(f: &[[f32; 2]], p: [f32; 2]) -> bool {
+    let mut inside = false;
+    let mut j = f.len() - 1;
+    for i in 0..f.len() {
+        let (a, b) = (f[i], f[j]);
+        if (a[1] > p[1]) != (b[1] > p[1])
+            && p[0] < a[0] + (p[1] - a[1]) * (b[0] - a[0]) / (b[1] - a[1])
+        {
+            inside = !inside;
+        }
+        j = i;
+    }
+    inside
+}
+
+/// Twice the polygon's signed area (the shoelace sum).
+fn doubled_area(f: &[[f32; 2]]) -> f32 {
+    (0..f.len())
+        .map(|i| {
+            let (a, b) = (f[i], f[(i + 1) % f.len()]);
+            a[0] * b[1] - b[0] * a[1]
+        })
+        .sum()
 }
 
 impl PriorMap {
@@ -190,19 +310,30 @@ impl PriorMap {
                         [p.x - origin[0], p.y - origin[1]]
                     })
                     .collect();
-                Some(Building { footprint })
+                Some(Building::outline(footprint))
             })
             .collect();
         PriorMap { buildings }
     }
 
-    /// Reads and checks a prior map file.
+    /// How far the nearest footprint corner is from the local origin, m
+    /// (infinite for an empty map).
+    pub fn nearest_m(&self) -> f32 {
+        self.buildings
+            .iter()
+            .flat_map(|b| &b.footprint)
+            .map(|p| p[0].hypot(p[1]))
+            .fold(f32::INFINITY, f32::min)
+    }
+
+    /// Reads and checks a prior map file in the local frame.
     pub fn load(path: &Path) -> Result<Self, InputError> {
-        let text = std::fs::read_to_string(path).map_err(|source| InputError::Read {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        let map: PriorMap = serde_json::from_str(&text).map_err(|e| InputError::Parse {
+        Self::parse(&read(path)?, path)
+    }
+
+    /// A prior map in the local frame from its JSON text, checked.
+    fn parse(text: &str, path: &Path) -> Result<Self, InputError> {
+        let map: PriorMap = serde_json::from_str(text).map_err(|e| InputError::Parse {
             path: path.to_path_buf(),
             message: e.to_string(),
         })?;
@@ -220,28 +351,12 @@ impl PriorMap {
     /// area; the error names the file (`source`) and the building.
     pub fn check(&self, source: &str) -> Result<(), InputError> {
         for (i, b) in self.buildings.iter().enumerate() {
-            let what = || format!("{source}: buildings[{i}].footprint");
-            if b.footprint.len() < 3 {
-                return Err(InputError::invalid(
-                    what(),
-                    format!(
-                        "{} corners; a footprint needs at least 3",
-                        b.footprint.len()
-                    ),
-                ));
-            }
-            if let Some(k) = b
-                .footprint
-                .iter()
-                .position(|p| !p.iter().all(|v| v.is_finite()))
-            {
-                return Err(InputError::invalid(
-                    what(),
-                    format!("corner {k} is not a finite number"),
-                ));
-            }
-            if b.doubled_area().abs() < 1e-3 {
-                return Err(InputError::invalid(what(), "the corners enclose no area"));
+            for (k, ring) in b.rings().enumerate() {
+                let what = match k {
+                    0 => format!("{source}: buildings[{i}].footprint"),
+                    _ => format!("{source}: buildings[{i}].holes[{}]", k - 1),
+                };
+                check_ring(ring).map_err(|why| InputError::invalid(what, why))?;
             }
         }
         Ok(())
@@ -256,8 +371,8 @@ pub(crate) mod tests {
     /// A courtyard round the origin, its inside 40 m across, walls 10 m
     /// deep, one 6 m gate in the south wall (north is +x).
     pub(crate) fn courtyard() -> PriorMap {
-        let rect = |n0: f32, n1: f32, e0: f32, e1: f32| Building {
-            footprint: vec![[n0, e0], [n1, e0], [n1, e1], [n0, e1]],
+        let rect = |n0: f32, n1: f32, e0: f32, e1: f32| {
+            Building::outline(vec![[n0, e0], [n1, e0], [n1, e1], [n0, e1]])
         };
         PriorMap {
             buildings: vec![
@@ -271,9 +386,7 @@ pub(crate) mod tests {
     }
 
     fn square(lo: f32, hi: f32) -> Building {
-        Building {
-            footprint: vec![[lo, lo], [hi, lo], [hi, hi], [lo, hi]],
-        }
+        Building::outline(vec![[lo, lo], [hi, lo], [hi, hi], [lo, hi]])
     }
 
     #[test]
@@ -282,19 +395,21 @@ pub(crate) mod tests {
         assert!(b.contains([5.0, 5.0]) && b.contains([0.5, 9.5]));
         assert!(!b.contains([-0.5, 5.0]) && !b.contains([5.0, 10.5]));
         // A concave L: the notch is outside.
-        let l = Building {
-            footprint: vec![
-                [0.0, 0.0],
-                [10.0, 0.0],
-                [10.0, 4.0],
-                [4.0, 4.0],
-                [4.0, 10.0],
-                [0.0, 10.0],
-            ],
-        };
+        let l = Building::outline(vec![
+            [0.0, 0.0],
+            [10.0, 0.0],
+            [10.0, 4.0],
+            [4.0, 4.0],
+            [4.0, 10.0],
+            [0.0, 10.0],
+        ]);
         assert!(l.contains([2.0, 8.0]) && l.contains([8.0, 2.0]));
         assert!(!l.contains([8.0, 8.0]));
         assert_eq!(l.bounds(), [[0.0, 0.0], [10.0, 10.0]]);
+        // A perimeter block: its courtyard is open.
+        let mut block = square(0.0, 30.0);
+        block.holes.push(square(10.0, 20.0).footprint);
+        assert!(block.contains([5.0, 15.0]) && !block.contains([15.0, 15.0]));
     }
 
     #[test]
@@ -373,6 +488,10 @@ pub(crate) mod tests {
             (
                 r#"{"buildings": [{"footprint": [[0, 0], [1, 1]]}]}"#,
                 "buildings[0].footprint: 2 corners",
+            ),
+            (
+                r#"{"buildings": [{"footprint": [[0, 0], [9, 0], [9, 9]], "holes": [[[1, 1], [2, 1]]]}]}"#,
+                "buildings[0].holes[0]: 2 corners",
             ),
             (
                 r#"{"buildings": [{"footprint": [[0, 0], [1, 0], [2, 0]]}]}"#,

@@ -17,7 +17,7 @@ use super::offboard::Setpoint;
 use super::safety::{Hazard, Verdict};
 use super::telemetry::TelemetryCache;
 use crate::link::dialect::{MavCmd, MavResult, MavSeverity};
-use crate::link::{global_to_local, Mode};
+use crate::link::Mode;
 
 impl Flight {
     /// Flies until the rules end the flight; returns how and why.
@@ -157,7 +157,7 @@ impl Flight {
         if c.args.command != MavCmd::MAV_CMD_DO_REPOSITION {
             return Err(MavResult::MAV_RESULT_UNSUPPORTED);
         }
-        let Some(home) = self.telemetry.borrow().home else {
+        let (Some(home), Some(flavour)) = (self.telemetry.borrow().home, self.log.flavour) else {
             return Err(MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
         };
         let [_, _, _, _, lat, lon, alt] = c.args.params;
@@ -166,7 +166,7 @@ impl Flight {
         if !(valid && lat.abs() <= 90.0 && lon.abs() <= 180.0) {
             return Err(MavResult::MAV_RESULT_DENIED);
         }
-        let (n, e) = global_to_local(home, lat, lon);
+        let (n, e) = flavour.global_to_local(home, lat, lon);
         Ok(Point3::new(n as f32, e as f32, alt as f32))
     }
 

@@ -22,7 +22,7 @@ use super::streams;
 use super::telemetry::TelemetryCache;
 use crate::controller::Controller;
 use crate::link::dialect::MavSeverity;
-use crate::link::{global_to_local, Flavour, Mode};
+use crate::link::{Flavour, Mode};
 
 /// Everything one flight owns; the tasks share only the connection.
 pub(super) struct Flight {
@@ -143,10 +143,10 @@ impl Flight {
                 .ok_or(BridgeError::NoTelemetry {
                     what: "HOME_POSITION (needed for --goal-global)",
                 })?;
-            let (n, e) = global_to_local(home, lat, lon);
+            let (n, e) = flavour.global_to_local(home, lat, lon);
             self.goal = Point3::new(n as f32, e as f32, alt);
         }
-        self.show_prior().await?;
+        self.show_prior(flavour).await?;
         if let Some(source) = self.cfg.mission.clone() {
             self.plan_mission(flavour, source).await?;
         }
@@ -166,7 +166,7 @@ impl Flight {
 
     /// Shows the controller the buildings known before the flight, placed
     /// about the vehicle's home when the file is in longitude and latitude.
-    async fn show_prior(&mut self) -> Result<(), BridgeError> {
+    async fn show_prior(&mut self, flavour: Flavour) -> Result<(), BridgeError> {
         let Some(prior) = self.cfg.prior.clone() else {
             return Ok(());
         };
@@ -179,7 +179,7 @@ impl Flight {
         } else {
             [0.0; 3]
         };
-        let map = prior.in_local_frame(home)?;
+        let map = prior.in_local_frame(flavour, home)?;
         let nearest_m = map.nearest_m();
         match prior.needs_home() {
             true => tracing::info!(

@@ -65,9 +65,15 @@ pub(super) enum Leg {
     },
 }
 
-/// The legs of `mission` from `home` (lat, lon deg, AMSL m); `cruise_alt`
-/// is the altitude a return home flies at when no waypoint came before it.
-pub(super) fn legs(mission: &Mission, home: [f64; 3], cruise_alt: f32) -> Vec<Leg> {
+/// The legs of `mission` from `home` (lat, lon deg, AMSL m), projected as
+/// `flavour` projects; `cruise_alt` is the altitude a return home flies at
+/// when no waypoint came before it.
+pub(super) fn legs(
+    mission: &Mission,
+    flavour: Flavour,
+    home: [f64; 3],
+    cruise_alt: f32,
+) -> Vec<Leg> {
     let mut out = Vec::new();
     let mut alt = cruise_alt;
     for item in &mission.items {
@@ -75,13 +81,13 @@ pub(super) fn legs(mission: &Mission, home: [f64; 3], cruise_alt: f32) -> Vec<Le
         match item.step {
             Step::Takeoff { .. } => {}
             Step::Waypoint { at, hold_s } => {
-                let to = at.local(home);
+                let to = at.local(flavour, home);
                 alt = to.z;
                 out.push(Leg::Goto { seq, to, hold_s });
             }
             Step::Land { at } => {
                 if let Some(at) = at {
-                    let mut to = at.local(home);
+                    let mut to = at.local(flavour, home);
                     // A land item's altitude is the ground's: arrive at the
                     // cruise altitude above it, then descend.
                     to.z = alt;
@@ -240,7 +246,7 @@ impl Flight {
         }
         let now_alt = self.tel().kinematics.map_or(0.0, |k| k.value.position.z);
         let cruise = self.cfg.takeoff_alt_m.unwrap_or(now_alt).max(2.0);
-        self.legs = legs(&mission, home, cruise);
+        self.legs = legs(&mission, flavour, home, cruise);
         if let Some(Leg::Goto { to, .. }) = self.legs.first() {
             self.goal = *to;
         }
@@ -400,7 +406,7 @@ mod tests {
 4\t0\t2\t20\t0\t0\t0\t0\t0\t0\t0\t1\n\
 5\t0\t3\t16\t0\t0\t0\t0\t47.5\t8.5\t9\t1\n";
         let m = wpl::parse(text, "t").unwrap();
-        let l = legs(&m, home, 5.0);
+        let l = legs(&m, Flavour::Px4, home, 5.0);
         assert_eq!(l.len(), 4, "{l:?}");
         let Leg::Goto { seq, to, hold_s } = l[0] else {
             panic!()
@@ -434,7 +440,7 @@ mod tests {
             }],
             total: 1,
         };
-        let l = legs(&land_there, home, 6.0);
+        let l = legs(&land_there, Flavour::Px4, home, 6.0);
         assert!(matches!(l[0], Leg::Goto { to, .. } if to.z == 6.0));
         assert_eq!(l[1], Leg::Land { seq: 0 });
     }

@@ -2,14 +2,14 @@
 //! flavour) flying in a generated world until a signal or `--duration`.
 
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::Result;
 
 use navbridge::error::InputError;
-use navbridge::link::AddressKind;
+use navbridge::link::{AddressKind, Flavour};
 use navbridge::prior::geo::GeoPrior;
 use navbridge::prior::PriorMap;
 use navbridge::sitl::{EstimatorOutage, LinkFaults, SensorFaults, Sitl, SitlConfig};
@@ -156,6 +156,35 @@ fn exact_episode(a: &Args, m: &navbridge::sitl::Mission) -> Result<(), InputErro
     }
 }
 
+/// Writes the mission's buildings to `path` (`--prior-map`), as wrong as
+/// `--prior-offset` and `--prior-missing` say: GeoJSON about `home` as a
+/// `flavour` autopilot projects when the file ends in `.geojson`.
+fn write_prior(
+    a: &Args,
+    path: &Path,
+    m: &navbridge::sitl::Mission,
+    flavour: Flavour,
+    home: [f64; 3],
+) -> Result<(), InputError> {
+    let exact = PriorMap::of_world(&m.world, [m.origin.x, m.origin.y]);
+    let error = a
+        .prior_error
+        .error(true, "--prior-map")?
+        .unwrap_or_default();
+    let prior = error.apply(exact, m.spec.seed);
+    if path.extension().is_some_and(|x| x == "geojson") {
+        GeoPrior::of_local(&prior, flavour, home).save(path)?;
+    } else {
+        prior.save(path)?;
+    }
+    println!(
+        "  prior map: {} buildings written to {f} (fly with --prior-map {f})",
+        prior.buildings.len(),
+        f = path.display()
+    );
+    Ok(())
+}
+
 /// Serves the vehicle until a signal (or `--duration`), then summarises.
 pub fn run(a: Args) -> Result<ExitCode> {
     let cfg = config(&a)?;
@@ -169,23 +198,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         exact_episode(&a, sitl.mission())?;
         print!("{}", sitl.mission().describe());
         if let Some(p) = &a.prior_map {
-            let m = sitl.mission();
-            let exact = PriorMap::of_world(&m.world, [m.origin.x, m.origin.y]);
-            let error = a
-                .prior_error
-                .error(true, "--prior-map")?
-                .unwrap_or_default();
-            let prior = error.apply(exact, m.spec.seed);
-            if p.extension().is_some_and(|x| x == "geojson") {
-                GeoPrior::of_local(&prior, home).save(p)?;
-            } else {
-                prior.save(p)?;
-            }
-            println!(
-                "  prior map: {} buildings written to {f} (fly with --prior-map {f})",
-                prior.buildings.len(),
-                f = p.display()
-            );
+            write_prior(&a, p, sitl.mission(), flavour, home)?;
         }
         // UDP sockets as the bound address (what scripts read), a TCP
         // listener with the port it got, the others as given.

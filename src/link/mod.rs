@@ -7,6 +7,7 @@
 pub mod address;
 pub mod command;
 pub mod flavour;
+mod projection;
 pub mod ranges;
 pub mod signing;
 pub mod tlog;
@@ -91,35 +92,9 @@ pub fn statustext_str(d: &dialect::STATUSTEXT_DATA) -> String {
     String::from_utf8_lossy(&bytes[..end]).into_owned()
 }
 
-/// Metres per degree of latitude (spherical earth).
-pub const M_PER_DEG: f64 = 6_378_137.0 * std::f64::consts::PI / 180.0;
-
-/// Local north/east offsets (m) to latitude/longitude (deg) around `home`.
-pub fn local_to_global(home: [f64; 3], north: f64, east: f64) -> (f64, f64) {
-    let lat = home[0] + north / M_PER_DEG;
-    let lon = home[1] + east / (M_PER_DEG * home[0].to_radians().cos());
-    (lat, lon)
-}
-
-/// Latitude/longitude (deg) to local north/east offsets (m) around `home`.
-pub fn global_to_local(home: [f64; 3], lat: f64, lon: f64) -> (f64, f64) {
-    (
-        (lat - home[0]) * M_PER_DEG,
-        (lon - home[1]) * M_PER_DEG * home[0].to_radians().cos(),
-    )
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn global_round_trip() {
-        let home = [47.4, 8.5, 500.0];
-        let (lat, lon) = local_to_global(home, 120.0, -75.0);
-        let (n, e) = global_to_local(home, lat, lon);
-        assert!((n - 120.0).abs() < 1e-6 && (e + 75.0).abs() < 1e-6);
-    }
 
     #[test]
     fn decode_skips_garbage_between_frames() {

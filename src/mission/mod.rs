@@ -17,7 +17,7 @@ use std::path::Path;
 use nalgebra::Point3;
 
 use crate::error::InputError;
-use crate::link::global_to_local;
+use crate::link::Flavour;
 
 /// MAV_CMD_NAV_WAYPOINT.
 pub const CMD_WAYPOINT: u16 = 16;
@@ -107,9 +107,10 @@ pub struct Position {
 
 impl Position {
     /// In the vehicle's local frame (north, east from home; altitude above
-    /// home) given home (lat, lon deg, altitude AMSL m).
-    pub fn local(&self, home: [f64; 3]) -> Point3<f32> {
-        let (n, e) = global_to_local(home, self.lat, self.lon);
+    /// home) given home (lat, lon deg, altitude AMSL m), as `flavour`
+    /// projects.
+    pub fn local(&self, flavour: Flavour, home: [f64; 3]) -> Point3<f32> {
+        let (n, e) = flavour.global_to_local(home, self.lat, self.lon);
         let alt = match self.alt {
             Altitude::AboveHome(a) => a,
             Altitude::Amsl(a) => a - home[2] as f32,
@@ -356,7 +357,7 @@ mod tests {
         let Step::Waypoint { at, .. } = m.items[2].step else {
             panic!()
         };
-        assert_eq!(at.local([47.4, 8.5, 488.0]).z, 12.0);
+        assert_eq!(at.local(Flavour::Px4, [47.4, 8.5, 488.0]).z, 12.0);
         assert_eq!(
             m.items[3],
             Item {

@@ -3,8 +3,8 @@
 //! Every Polygon or MultiPolygon is a building, its first ring the
 //! footprint and the others courtyards; points and lines are counted and
 //! left out. They become metres in the vehicle's local frame once its home
-//! is known, by the projection `--goal-global` uses
-//! ([`crate::link::global_to_local`]).
+//! is known, by the autopilot's own projection, as `--goal-global` does
+//! ([`Flavour::global_to_local`]).
 
 use std::path::Path;
 
@@ -12,7 +12,7 @@ use ::geojson::{Feature, FeatureCollection, GeoJson, Geometry, GeometryValue, Po
 
 use super::{Building, PriorMap};
 use crate::error::InputError;
-use crate::link::{global_to_local, local_to_global};
+use crate::link::Flavour;
 
 /// The farthest the nearest building may be from home, m: farther, the
 /// map is of another place (or its longitude and latitude are swapped).
@@ -127,14 +127,19 @@ impl GeoPrior {
         Ok(())
     }
 
-    /// The buildings in the local frame of a vehicle whose home is `home`
-    /// (latitude, longitude in degrees, altitude), checked as a file in the
-    /// local frame is; `source` names the map in errors.
-    pub fn in_local_frame(&self, home: [f64; 3], source: &str) -> Result<PriorMap, InputError> {
+    /// The buildings in the local frame of a `flavour` vehicle whose home
+    /// is `home` (latitude, longitude in degrees, altitude), checked as a
+    /// file in the local frame is; `source` names the map in errors.
+    pub fn in_local_frame(
+        &self,
+        flavour: Flavour,
+        home: [f64; 3],
+        source: &str,
+    ) -> Result<PriorMap, InputError> {
         let local = |ring: &Vec<[f64; 2]>| -> Vec<[f32; 2]> {
             ring.iter()
                 .map(|&[lon, lat]| {
-                    let (n, e) = global_to_local(home, lat, lon);
+                    let (n, e) = flavour.global_to_local(home, lat, lon);
                     [n as f32, e as f32]
                 })
                 .collect()
@@ -166,13 +171,15 @@ impl GeoPrior {
         Ok(map)
     }
 
-    /// `map` (local frame) in longitude and latitude about `home`: what
-    /// `sitl --prior-map FILE.geojson` writes.
-    pub fn of_local(map: &PriorMap, home: [f64; 3]) -> Self {
+    /// `map` (local frame) in longitude and latitude about `home`, as a
+    /// `flavour` autopilot projects: what `sitl --prior-map FILE.geojson`
+    /// writes.
+    pub fn of_local(map: &PriorMap, flavour: Flavour, home: [f64; 3]) -> Self {
         let global = |ring: &Vec<[f32; 2]>| -> Vec<[f64; 2]> {
             ring.iter()
                 .map(|p| {
-                    let (lat, lon) = local_to_global(home, f64::from(p[0]), f64::from(p[1]));
+                    let (lat, lon) =
+                        flavour.local_to_global(home, f64::from(p[0]), f64::from(p[1]));
                     [lon, lat]
                 })
                 .collect()
@@ -245,7 +252,9 @@ mod tests {
         let geo = GeoPrior::parse(EXPORT, "osm.geojson").unwrap();
         assert_eq!((geo.buildings.len(), geo.skipped), (3, 1));
         assert_eq!(geo.buildings[0][0].len(), 4, "the closing corner dropped");
-        let map = geo.in_local_frame(HOME, "osm.geojson").unwrap();
+        let map = geo
+            .in_local_frame(Flavour::Px4, HOME, "osm.geojson")
+            .unwrap();
         let block = &map.buildings[0];
         // 47.3985 is 84 m north of home; 8.5452 is 30 m west.
         let [[n_lo, e_lo], [n_hi, e_hi]] = block.bounds();
@@ -279,10 +288,12 @@ mod tests {
         };
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("city.geojson");
-        GeoPrior::of_local(&local, HOME).save(&path).unwrap();
+        GeoPrior::of_local(&local, Flavour::Px4, HOME)
+            .save(&path)
+            .unwrap();
         let file = PriorFile::load(&path).unwrap();
         assert!(file.needs_home());
-        let back = file.in_local_frame(HOME).unwrap();
+        let back = file.in_local_frame(Flavour::Px4, HOME).unwrap();
         for (b, a) in back.buildings.iter().zip(&local.buildings) {
             for (p, q) in b.rings().flatten().zip(a.rings().flatten()) {
                 assert!(
@@ -294,7 +305,7 @@ mod tests {
         }
         // Placed about another home, the same file is elsewhere.
         let moved = file
-            .in_local_frame([HOME[0] + 0.001, HOME[1], HOME[2]])
+            .in_local_frame(Flavour::Px4, [HOME[0] + 0.001, HOME[1], HOME[2]])
             .unwrap();
         let d = moved.buildings[0].footprint[0][0] - back.buildings[0].footprint[0][0];
         assert!((d + 111.3).abs() < 0.5, "{d}");
@@ -326,7 +337,7 @@ mod tests {
         let swapped = r#"{"type": "Polygon", "coordinates": [[[47.3985, 8.5452], [47.3985, 8.5462], [47.3991, 8.5462], [47.3985, 8.5452]]]}"#;
         let geo = GeoPrior::parse(swapped, "m.geojson").unwrap();
         let e = geo
-            .in_local_frame(HOME, "m.geojson")
+            .in_local_frame(Flavour::Px4, HOME, "m.geojson")
             .unwrap_err()
             .to_string();
         assert!(
@@ -339,7 +350,7 @@ mod tests {
         let flat = r#"{"type": "Polygon", "coordinates": [[[8.5452, 47.3985], [8.5453, 47.3985], [8.5454, 47.3985], [8.5452, 47.3985]]]}"#;
         let e = GeoPrior::parse(flat, "m.geojson")
             .unwrap()
-            .in_local_frame(HOME, "m.geojson")
+            .in_local_frame(Flavour::Px4, HOME, "m.geojson")
             .unwrap_err()
             .to_string();
         assert!(

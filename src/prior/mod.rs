@@ -22,6 +22,7 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::error::InputError;
+use crate::link::Flavour;
 use crate::world::World;
 
 /// The largest `--prior-offset`, m: past a block's width the map describes
@@ -216,12 +217,13 @@ impl PriorFile {
         matches!(self, PriorFile::Global { .. })
     }
 
-    /// The map in the local frame of a vehicle whose home is `home`
-    /// (latitude, longitude degrees, altitude; used only when global).
-    pub fn in_local_frame(&self, home: [f64; 3]) -> Result<PriorMap, InputError> {
+    /// The map in the local frame of a `flavour` vehicle whose home is
+    /// `home` (latitude, longitude degrees, altitude; both used only when
+    /// global).
+    pub fn in_local_frame(&self, flavour: Flavour, home: [f64; 3]) -> Result<PriorMap, InputError> {
         match self {
             PriorFile::Local(map) => Ok(map.clone()),
-            PriorFile::Global { map, source } => map.in_local_frame(home, source),
+            PriorFile::Global { map, source } => map.in_local_frame(flavour, home, source),
         }
     }
 

@@ -191,8 +191,6 @@ pub struct Emitter {
     home_global: [f64; 3],
 }
 
-use crate::link::local_to_global;
-
 impl Emitter {
     /// For a vehicle whose local origin is `origin` (world frame) at
     /// `home_global` = [lat, lon, alt AMSL].
@@ -303,7 +301,9 @@ impl Emitter {
                 vz: -v.z,
             }),
             ids::GLOBAL_POSITION_INT => {
-                let (lat, lon) = local_to_global(self.home_global, f64::from(l.x), f64::from(l.y));
+                let (lat, lon) =
+                    self.flavour
+                        .local_to_global(self.home_global, f64::from(l.x), f64::from(l.y));
                 let hdg =
                     (ap.heading.to_degrees().rem_euclid(360.0) * 100.0).round() as u16 % 36000;
                 Msg::GLOBAL_POSITION_INT(dialect::GLOBAL_POSITION_INT_DATA {

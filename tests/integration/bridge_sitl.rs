@@ -129,7 +129,7 @@ async fn ardupilot_mission_over_udp() {
         let Goal::Local(g) = b.goal else {
             unreachable!()
         };
-        let (lat, lon) = navbridge::link::local_to_global(home, f64::from(g.x), f64::from(g.y));
+        let (lat, lon) = Flavour::ArduPilot.local_to_global(home, f64::from(g.x), f64::from(g.y));
         b.goal = Goal::Global { lat, lon, alt: g.z };
     })
     .await;

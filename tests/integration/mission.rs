@@ -61,7 +61,14 @@ async fn a_plan_file_flies_waypoint_loiter_and_home() {
     )
     .await;
     let dir = tempfile::tempdir().unwrap();
-    let plan = Mission::load(&write_plan(dir.path(), &sitl.mission, 2.0, 20)).unwrap();
+    let plan = Mission::load(&write_plan(
+        dir.path(),
+        Flavour::Px4,
+        &sitl.mission,
+        2.0,
+        20,
+    ))
+    .unwrap();
     let b = bridge_cfg(&sitl, MissionSource::Plan(plan));
     let r = fly_reactive(b).await;
     assert_eq!(r.outcome, FlightEnd::SUCCESS, "{r:#?}");
@@ -112,10 +119,38 @@ async fn a_mission_uploaded_to_the_autopilot_is_downloaded_and_flown() {
     let alt = sitl.mission.takeoff_alt_m;
     // ArduPilot's item 0 is home; then take off, fly to the goal, land there.
     let items = [
-        item(0, MavCmd::MAV_CMD_NAV_WAYPOINT, (0.0, 0.0), 0.0, 0.0),
-        item(1, MavCmd::MAV_CMD_NAV_TAKEOFF, (0.0, 0.0), alt, 0.0),
-        item(2, MavCmd::MAV_CMD_NAV_WAYPOINT, (g.x, g.y), g.z, 0.0),
-        item(3, MavCmd::MAV_CMD_NAV_LAND, (g.x, g.y), 0.0, 0.0),
+        item(
+            Flavour::ArduPilot,
+            0,
+            MavCmd::MAV_CMD_NAV_WAYPOINT,
+            (0.0, 0.0),
+            0.0,
+            0.0,
+        ),
+        item(
+            Flavour::ArduPilot,
+            1,
+            MavCmd::MAV_CMD_NAV_TAKEOFF,
+            (0.0, 0.0),
+            alt,
+            0.0,
+        ),
+        item(
+            Flavour::ArduPilot,
+            2,
+            MavCmd::MAV_CMD_NAV_WAYPOINT,
+            (g.x, g.y),
+            g.z,
+            0.0,
+        ),
+        item(
+            Flavour::ArduPilot,
+            3,
+            MavCmd::MAV_CMD_NAV_LAND,
+            (g.x, g.y),
+            0.0,
+            0.0,
+        ),
     ];
     assert_eq!(
         gcs.upload(&items).await,

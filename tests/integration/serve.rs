@@ -157,7 +157,7 @@ async fn twenty_missions_with_link_drops_reloads_and_flat_memory() {
     let gcs = Gcs::bind().await;
     let endpoints = [format!("udpout:127.0.0.1:{port}"), gcs.endpoint()];
     let sitl = RunningSitl::start(Flavour::Px4, SPEED, &endpoints).await;
-    let plan = write_plan(dir.path(), &sitl.mission, 0.0, 21);
+    let plan = write_plan(dir.path(), Flavour::Px4, &sitl.mission, 0.0, 21);
     let args: Vec<String> = [
         "--connect",
         &format!("udpin:127.0.0.1:{port}"),
@@ -310,14 +310,23 @@ async fn serve_flies_an_uploaded_mission_then_a_goal_from_the_ground_station() {
     let g = m.goal_local;
     let items = [
         support::item(
+            Flavour::Px4,
             0,
             MavCmd::MAV_CMD_NAV_TAKEOFF,
             (0.0, 0.0),
             m.takeoff_alt_m,
             0.0,
         ),
-        support::item(1, MavCmd::MAV_CMD_NAV_WAYPOINT, (g.x, g.y), g.z, 1.0),
         support::item(
+            Flavour::Px4,
+            1,
+            MavCmd::MAV_CMD_NAV_WAYPOINT,
+            (g.x, g.y),
+            g.z,
+            1.0,
+        ),
+        support::item(
+            Flavour::Px4,
             2,
             MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH,
             (0.0, 0.0),
@@ -344,8 +353,7 @@ async fn serve_flies_an_uploaded_mission_then_a_goal_from_the_ground_station() {
         (at - home).xy().norm()
     );
     // Then a goal (DO_REPOSITION, altitude above home) while on the ground.
-    let (lat, lon) =
-        navbridge::link::local_to_global(support::HOME, f64::from(g.x), f64::from(g.y));
+    let (lat, lon) = Flavour::Px4.local_to_global(support::HOME, f64::from(g.x), f64::from(g.y));
     gcs.clear();
     let goal = [-1.0, 1.0, 0.0, f32::NAN, lat as f32, lon as f32, g.z];
     gcs.send_as(255, &to_bridge(MavCmd::MAV_CMD_DO_REPOSITION, goal))

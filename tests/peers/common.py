@@ -1,6 +1,7 @@
 """Helpers shared by the peer tests: start navbridge processes, free ports,
 wait for messages with a deadline (deadlines guard against hangs; they are
 never the thing under test)."""
+import math
 import os
 import socket
 import subprocess
@@ -64,3 +65,18 @@ def stop(proc):
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
+
+
+def px4_to_global(home, north, east):
+    """Latitude and longitude of a point `north`, `east` metres from `home`
+    (lat, lon deg), as PX4 reprojects its local frame (azimuthal
+    equidistant on a sphere of 6371 km; src/link/projection.rs)."""
+    r = 6371000.0
+    x, y = north / r, east / r
+    c = math.hypot(x, y)
+    if c == 0.0:
+        return home[0], home[1]
+    ref_sin, ref_cos = math.sin(math.radians(home[0])), math.cos(math.radians(home[0]))
+    lat = math.asin(math.cos(c) * ref_sin + x * math.sin(c) * ref_cos / c)
+    lon = math.radians(home[1]) + math.atan2(y * math.sin(c), c * ref_cos * math.cos(c) - x * ref_sin * math.sin(c))
+    return math.degrees(lat), math.degrees(lon)

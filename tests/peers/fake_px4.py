@@ -13,7 +13,7 @@ import time
 os.environ["MAVLINK20"] = "1"  # MAVLink 2 with extension fields, as the bridge speaks
 from pymavlink import mavutil  # noqa: E402
 
-from common import check, fail, free_udp_port, start, stop
+from common import check, fail, free_udp_port, px4_to_global, start, stop
 
 ap = argparse.ArgumentParser()
 ap.add_argument("--bin", required=True)
@@ -184,9 +184,9 @@ try:
     # A ground station moves the goal 150 m east (DO_REPOSITION to the bridge).
     gcs = mavutil.mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
     lat0, lon0 = 47.397742, 8.545594
-    east_lon = lon0 + 150.0 / (6378137.0 * math.pi / 180.0 * math.cos(math.radians(lat0)))
+    goal_lat, goal_lon = px4_to_global((lat0, lon0), v.pos[0], 150.0)
     cmd = gcs.command_long_encode(1, 191, m.MAV_CMD_DO_REPOSITION, 0, -1, 0, 0, math.nan,
-                                  lat0 + v.pos[0] / (6378137.0 * math.pi / 180.0), east_lon,
+                                  goal_lat, goal_lon,
                                   488.0 + 5.0)  # param7 AMSL, as PX4 reads it (home 488 m)
     link.write(cmd.pack(gcs))
     t3 = time.time()

@@ -8,7 +8,7 @@ import math
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan
 
-from common import check, fail, free_udp_port, start, stop
+from common import check, fail, free_udp_port, px4_to_global, start, stop
 
 ap = argparse.ArgumentParser()
 ap.add_argument("--bin", required=True)
@@ -17,8 +17,7 @@ HOME = (47.397742, 8.545594)
 
 
 def item(dn, de, alt, loiter):
-    lat = HOME[0] + dn / 111319.49
-    lon = HOME[1] + de / (111319.49 * math.cos(math.radians(HOME[0])))
+    lat, lon = px4_to_global(HOME, dn, de)
     return MissionItem(latitude_deg=lat, longitude_deg=lon, relative_altitude_m=alt, is_fly_through=False,
                        loiter_time_s=loiter)
 

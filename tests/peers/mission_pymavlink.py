@@ -15,7 +15,7 @@ import tempfile
 os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil  # noqa: E402
 
-from common import check, fail, free_udp_port, start, stop, wait_msg
+from common import check, fail, free_udp_port, px4_to_global, start, stop, wait_msg
 
 ap = argparse.ArgumentParser()
 ap.add_argument("--bin", required=True)
@@ -23,11 +23,10 @@ args = ap.parse_args()
 m = mavutil.mavlink
 SPEED = 4.0
 HOME = (47.397742, 8.545594)
-M_PER_DEG = 6378137.0 * math.pi / 180.0
 
 
 def to_global(n, e):
-    return HOME[0] + n / M_PER_DEG, HOME[1] + e / (M_PER_DEG * math.cos(math.radians(HOME[0])))
+    return px4_to_global(HOME, n, e)
 
 
 gcs_port, sitl_port = free_udp_port(), free_udp_port()

@@ -16,7 +16,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use navbridge::link::dialect::{self, MavCmd, MavFrame, MavMissionResult, MavMissionType};
-use navbridge::link::{decode_all, encode_v2, local_to_global, Flavour, Msg, SysComp};
+use navbridge::link::{decode_all, encode_v2, Flavour, Msg, SysComp};
 use navbridge::sitl::{Mission, Sitl, SitlConfig, SitlReport, SitlState};
 use navbridge::world::Scenario;
 use tokio::net::UdpSocket;
@@ -224,15 +224,17 @@ impl Gcs {
 }
 
 /// A MISSION_ITEM_INT `seq` with `command` at local (north, east) and `alt`
-/// above home (frame GLOBAL_RELATIVE_ALT_INT), param1 `p1`.
+/// above home (frame GLOBAL_RELATIVE_ALT_INT), param1 `p1`, in latitude and
+/// longitude as a `flavour` autopilot projects.
 pub fn item(
+    flavour: Flavour,
     seq: u16,
     command: MavCmd,
     ne: (f32, f32),
     alt: f32,
     p1: f32,
 ) -> dialect::MISSION_ITEM_INT_DATA {
-    let (lat, lon) = local_to_global(HOME, f64::from(ne.0), f64::from(ne.1));
+    let (lat, lon) = flavour.local_to_global(HOME, f64::from(ne.0), f64::from(ne.1));
     dialect::MISSION_ITEM_INT_DATA {
         param1: p1,
         param2: 0.0,
@@ -253,10 +255,11 @@ pub fn item(
 }
 
 /// A QGroundControl .plan in `dir`: take off to the mission's altitude,
-/// fly to its goal and hold `hold_s`, then `end` (20: RTL, 21: land there).
-pub fn write_plan(dir: &Path, m: &Mission, hold_s: f32, end: u16) -> PathBuf {
+/// fly to its goal and hold `hold_s`, then `end` (20: RTL, 21: land there);
+/// in latitude and longitude as a `flavour` autopilot projects.
+pub fn write_plan(dir: &Path, flavour: Flavour, m: &Mission, hold_s: f32, end: u16) -> PathBuf {
     let g = m.goal_local;
-    let (lat, lon) = local_to_global(HOME, f64::from(g.x), f64::from(g.y));
+    let (lat, lon) = flavour.local_to_global(HOME, f64::from(g.x), f64::from(g.y));
     let plan = serde_json::json!({
         "fileType": "Plan",
         "groundStation": "QGroundControl",

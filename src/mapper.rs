@@ -27,6 +27,7 @@ use pathfinding::directed::astar::astar;
 use crate::controller::Controller;
 use crate::env::EnvConfig;
 use crate::observation::{Normalisation, Observation};
+use crate::prior::align::Aligner;
 use crate::prior::PriorMap;
 use crate::ranges::{self, StemRate};
 use crate::reactive::{self, Reactive};
@@ -286,7 +287,16 @@ pub struct Mapper {
     hits: Vec<Obstacle>,
     /// The buildings known before the flight ([`Controller::see_prior`]).
     prior: Option<Arc<PriorMap>>,
+    /// Where the walls seen say the prior is ([`Mapper::realign`]).
+    aligner: Option<Aligner>,
+    /// The prior's offset from its file, m (north, east).
+    prior_shift: [i32; 2],
+    /// How often it has been moved this flight.
+    realigned: u32,
 }
+
+/// The most times a flight moves its prior ([`Mapper::realign`]).
+const MAX_REALIGNS: u32 = 3;
 
 /// Stopping distances through a lagging velocity loop: the mapper's speed
 /// rule in [`Mapper::braking_through_loop`]. The reactive rule's own
@@ -491,6 +501,9 @@ impl Mapper {
             window: None,
             hits: Vec::new(),
             prior: None,
+            aligner: None,
+            prior_shift: [0, 0],
+            realigned: 0,
         }
     }
 
@@ -534,6 +547,9 @@ impl Mapper {
             }
             if p.z < GROUND_M || (p.z - s.position.z).abs() > layer {
                 continue;
+            }
+            if let Some(a) = self.aligner.as_mut() {
+                a.add_hit([p.x, p.y]);
             }
             if (p.z - s.position.z).abs() <= WINDOW_LAYER_M {
                 self.hits.push(Obstacle {
@@ -726,18 +742,54 @@ impl Mapper {
     /// as a wall seen four times, which beams clear only by passing
     /// through it [`MAX_SCORE`] / [`MISS`] times.
     fn mark_prior(&mut self) {
-        let Some(prior) = self.prior.clone() else {
-            return;
+        for c in self.prior_cells() {
+            self.map.add(c, MAX_SCORE);
+        }
+    }
+
+    /// The map's cells inside the prior's footprints, moved by its shift.
+    fn prior_cells(&self) -> Vec<Cell> {
+        let Some(prior) = &self.prior else {
+            return Vec::new();
         };
+        let d = [self.prior_shift[0] as f32, self.prior_shift[1] as f32];
+        let mut cells = Vec::new();
         for b in &prior.buildings {
             let [lo, hi] = b.bounds();
-            let (a, z) = (self.map.cell(lo[0], lo[1]), self.map.cell(hi[0], hi[1]));
+            let a = self.map.cell(lo[0] + d[0], lo[1] + d[1]);
+            let z = self.map.cell(hi[0] + d[0], hi[1] + d[1]);
             for c in (a.0..=z.0).flat_map(|i| (a.1..=z.1).map(move |j| (i, j))) {
-                if self.map.index(c).is_some() && b.contains(self.map.centre(c)) {
-                    self.map.add(c, MAX_SCORE);
+                let [x, y] = self.map.centre(c);
+                if self.map.index(c).is_some() && b.contains([x - d[0], y - d[1]]) {
+                    cells.push(c);
                 }
             }
         }
+        cells
+    }
+
+    /// Moves the prior where the walls the beams hit say it is
+    /// ([`Aligner::better_shift`]): its old cells back to unseen, its new
+    /// ones marked, a new plan; at most [`MAX_REALIGNS`] times a flight.
+    fn realign(&mut self) {
+        let Some(aligner) = &self.aligner else {
+            return;
+        };
+        if self.realigned >= MAX_REALIGNS {
+            return;
+        }
+        let Some(shift) = aligner.better_shift(self.prior_shift) else {
+            return;
+        };
+        tracing::debug!(?shift, "mapper: the prior moved to the walls seen");
+        for c in self.prior_cells() {
+            let k = self.map.index(c).expect("a prior cell is on the map");
+            self.map.add(c, -self.map.score[k]);
+        }
+        self.prior_shift = shift;
+        self.realigned += 1;
+        self.mark_prior();
+        self.since_plan = REPLAN_STEPS;
     }
 
     /// `a` through the dynamic window, against this step's hits and the
@@ -787,6 +839,7 @@ impl Mapper {
         self.under_canopy = self.brake.is_some() && self.stays_under_canopy();
         self.follow_goal(&s, obs);
         let changed = self.sense(&s, obs);
+        self.realign();
         self.since_plan += 1;
         if self.since_plan >= REPLAN_STEPS || (changed && self.path_is_stale(&s)) {
             self.plan(&s);
@@ -915,6 +968,11 @@ impl Controller for Mapper {
     fn reset(&mut self) {
         self.resume();
         self.map = SensedMap::default();
+        if let Some(a) = self.aligner.as_mut() {
+            a.clear_hits();
+        }
+        self.prior_shift = [0, 0];
+        self.realigned = 0;
         self.stem_rate = StemRate::default();
         self.under_canopy = false;
     }
@@ -934,6 +992,9 @@ impl Controller for Mapper {
 
     fn see_prior(&mut self, prior: &Arc<PriorMap>) {
         self.prior = Some(Arc::clone(prior));
+        self.aligner = Some(Aligner::new(prior));
+        self.prior_shift = [0, 0];
+        self.realigned = 0;
     }
 
     fn act(&mut self, obs: &Observation) -> Action {

@@ -14,6 +14,7 @@
 //! latitude, placed in the local frame once the vehicle's home is known
 //! ([`geo`]).
 
+pub mod align;
 pub mod geo;
 
 use std::path::Path;

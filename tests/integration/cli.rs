@@ -1066,7 +1066,8 @@ fn known_buildings_are_recorded_free_a_courtyard_and_a_bad_prior_map_exits_2() {
 }
 
 /// A map with every building missing is no map: the courtyard mission is
-/// trapped again, and the report records how wrong the map was. A map
+/// trapped again, and the report records how wrong the map was; one 5 m
+/// off is moved to the walls seen and frees it. A map
 /// offset by 5 m written by `sitl` keeps every building's shape, moved by
 /// the same 5 m; out-of-range or orphaned error flags exit 2 naming them.
 #[test]
@@ -1093,6 +1094,12 @@ fn a_wrong_prior_map_is_recorded_flown_and_checked() {
         Some(0.25),
         "{none}"
     );
+    // 5 m off, the map lies across the courtyard's gate until the mapper
+    // moves it to the walls it sees (prior::align): before it did, this
+    // mission was trapped.
+    let (_, off) = eval_px4_like(dir.path(), "off.json", &missions, &["--prior-offset", "5"]);
+    assert_eq!(off["prior_error"]["offset_m"], 5.0, "{off}");
+    assert_eq!(off["average"]["success_rate"].as_f64(), Some(1.0), "{off}");
 
     let sitl_map = |name: &str, extra: &[&str]| {
         let path = dir.path().join(name);

@@ -36,6 +36,8 @@ use rand_chacha::ChaCha8Rng;
 
 use navbridge::env::{Env, EnvConfig, EpisodeSpec};
 use navbridge::observation::NUM_BEAMS;
+use navbridge::prior::align::Aligner;
+use navbridge::prior::PriorMap;
 use navbridge::sensing::SensorConfig;
 use navbridge::vehicle::Action;
 use navbridge::world::generate::Knobs;
@@ -322,5 +324,62 @@ fn bench_generate(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench_env_steps, bench_rays, bench_generate);
+/// A map of the buildings on a flight: rastering ENV-IV's footprints for
+/// the alignment (once a flight) and one new hit cell's votes (once a
+/// distinct cell the beams hit), beside the world's generation.
+fn bench_prior(c: &mut Criterion) {
+    let world = world_of(EnvKind::IV);
+    let prior = PriorMap::of_world(&world, [0.0, 0.0]);
+    // What the mapper keeps: hits within 2 m of the flight altitude.
+    let mut scratch = Scratch::default();
+    let mut hits = Vec::new();
+    for (p, dirs) in scans(&world, 512, 22) {
+        for d in &dirs {
+            let r = world.cast_ray(&p, d, RANGE_M, &mut scratch);
+            let q = p + d * r;
+            if r < 0.98 * RANGE_M && (q.z - p.z).abs() <= 2.0 {
+                hits.push([q.x, q.y]);
+            }
+        }
+    }
+    eprintln!(
+        "prior: {} buildings, {} hits from 512 scans",
+        prior.buildings.len(),
+        hits.len()
+    );
+    let mut group = c.benchmark_group("prior");
+    group.sample_size(10);
+    group.warm_up_time(Duration::from_millis(300));
+    group.measurement_time(Duration::from_secs(2));
+    group.bench_function("aligner_new/ENV-IV", |b| {
+        b.iter(|| black_box(Aligner::new(&prior, None)))
+    });
+    // A mission's map: 250 m between start and goal, 200 m round them.
+    let mission = Some([[-325.0, -325.0], [325.0, 325.0]]);
+    group.bench_function("aligner_new/ENV-IV-mission", |b| {
+        b.iter(|| black_box(Aligner::new(&prior, mission)))
+    });
+    group.throughput(Throughput::Elements(hits.len() as u64));
+    group.bench_function("add_hits/ENV-IV", |b| {
+        b.iter_batched(
+            || Aligner::new(&prior, None),
+            |mut a| {
+                for &h in &hits {
+                    a.add_hit(h);
+                }
+                black_box(a.better_shift([0, 0]))
+            },
+            criterion::BatchSize::LargeInput,
+        )
+    });
+    group.finish();
+}
+
+criterion_group!(
+    benches,
+    bench_env_steps,
+    bench_rays,
+    bench_generate,
+    bench_prior
+);
 criterion_main!(benches);

@@ -287,7 +287,8 @@ pub struct Mapper {
     hits: Vec<Obstacle>,
     /// The buildings known before the flight ([`Controller::see_prior`]).
     prior: Option<Arc<PriorMap>>,
-    /// Where the walls seen say the prior is ([`Mapper::realign`]).
+    /// Where the walls seen say the prior is ([`Mapper::realign`]), over
+    /// the map's area: made with the map.
     aligner: Option<Aligner>,
     /// The prior's offset from its file, m (north, east).
     prior_shift: [i32; 2],
@@ -730,6 +731,11 @@ impl Mapper {
             let lo = [p.x.min(g.x) - m, p.y.min(g.y) - m];
             let hi = [p.x.max(g.x) + m, p.y.max(g.y) + m];
             self.map = SensedMap::new(lo, hi);
+            self.aligner = self
+                .prior
+                .as_deref()
+                .map(|p| Aligner::new(p, Some([lo, hi])));
+            self.prior_shift = [0, 0];
             self.mark_prior();
         }
         self.goal = goal;
@@ -968,9 +974,7 @@ impl Controller for Mapper {
     fn reset(&mut self) {
         self.resume();
         self.map = SensedMap::default();
-        if let Some(a) = self.aligner.as_mut() {
-            a.clear_hits();
-        }
+        self.aligner = None;
         self.prior_shift = [0, 0];
         self.realigned = 0;
         self.stem_rate = StemRate::default();
@@ -992,9 +996,6 @@ impl Controller for Mapper {
 
     fn see_prior(&mut self, prior: &Arc<PriorMap>) {
         self.prior = Some(Arc::clone(prior));
-        self.aligner = Some(Aligner::new(prior));
-        self.prior_shift = [0, 0];
-        self.realigned = 0;
     }
 
     fn act(&mut self, obs: &Observation) -> Action {

@@ -51,8 +51,10 @@ pub struct Aligner {
 }
 
 impl Aligner {
-    /// The raster of `prior` (metres in the vehicle's frame, 1 m cells).
-    pub fn new(prior: &PriorMap) -> Self {
+    /// The raster of `prior` (metres in the vehicle's frame, 1 m cells)
+    /// over the box `area` (`[[n_lo, e_lo], [n_hi, e_hi]]`: where the
+    /// flight's hits can land), or over all of it.
+    pub fn new(prior: &PriorMap, area: Option<[[f32; 2]; 2]>) -> Self {
         let pad = MAX_SHIFT_M + 3;
         let (mut lo, mut hi) = ([i32::MAX; 2], [i32::MIN; 2]);
         for b in &prior.buildings {
@@ -62,39 +64,44 @@ impl Aligner {
                 hi[k] = hi[k].max(h[k].ceil() as i32 + pad);
             }
         }
-        if prior.buildings.is_empty() {
+        if let Some([l, h]) = area {
+            for k in 0..2 {
+                lo[k] = lo[k].max(l[k].floor() as i32 - pad);
+                hi[k] = hi[k].min(h[k].ceil() as i32 + pad);
+            }
+        }
+        if lo[0] > hi[0] || lo[1] > hi[1] {
             (lo, hi) = ([0; 2], [0; 2]);
         }
         let dims = [hi[0] - lo[0] + 1, hi[1] - lo[1] + 1];
         let mut inside = vec![false; (dims[0] * dims[1]) as usize];
         for b in &prior.buildings {
             let [l, h] = b.bounds();
-            for i in l[0].floor() as i32..=h[0].ceil() as i32 {
-                for j in l[1].floor() as i32..=h[1].ceil() as i32 {
+            let (i0, i1) = (
+                (l[0].floor() as i32).max(lo[0]),
+                (h[0].ceil() as i32).min(hi[0]),
+            );
+            let (j0, j1) = (
+                (l[1].floor() as i32).max(lo[1]),
+                (h[1].ceil() as i32).min(hi[1]),
+            );
+            for i in i0..=i1 {
+                for j in j0..=j1 {
                     if b.contains([i as f32, j as f32]) {
                         inside[((i - lo[0]) * dims[1] + (j - lo[1])) as usize] = true;
                     }
                 }
             }
         }
-        let at = |i: i32, j: i32| {
-            (0..dims[0]).contains(&i)
-                && (0..dims[1]).contains(&j)
-                && inside[(i * dims[1] + j) as usize]
-        };
-        let mut kind = vec![Kind::Open; inside.len()];
-        for i in 0..dims[0] {
-            for j in 0..dims[1] {
-                let near = |r: i32| (-r..=r).flat_map(move |di| (-r..=r).map(move |dj| (di, dj)));
-                let any_in = near(1).any(|(di, dj)| at(i + di, j + dj));
-                let all_in = near(2).all(|(di, dj)| at(i + di, j + dj));
-                kind[(i * dims[1] + j) as usize] = match (all_in, any_in) {
-                    (true, _) => Kind::Deep,
-                    (false, true) if near(1).any(|(di, dj)| !at(i + di, j + dj)) => Kind::Edge,
-                    _ => Kind::Open,
-                };
-            }
-        }
+        let (near, deep) = (dilate(&inside, dims, 1), erode(&inside, dims, 2));
+        let walled = erode(&inside, dims, 1);
+        let kind = (0..inside.len())
+            .map(|k| match (deep[k], near[k] && !walled[k]) {
+                (true, _) => Kind::Deep,
+                (false, true) => Kind::Edge,
+                _ => Kind::Open,
+            })
+            .collect();
         let n = (2 * MAX_SHIFT_M + 1).pow(2) as usize;
         Aligner {
             origin: lo,
@@ -104,13 +111,6 @@ impl Aligner {
             votes: vec![0; n],
             on_edge: vec![0; n],
         }
-    }
-
-    /// Forgets the hits (a new flight), keeping the raster.
-    pub fn clear_hits(&mut self) {
-        self.hits.clear();
-        self.votes.iter_mut().for_each(|v| *v = 0);
-        self.on_edge.iter_mut().for_each(|v| *v = 0);
     }
 
     fn kind_at(&self, c: [i32; 2]) -> Kind {
@@ -161,6 +161,48 @@ impl Aligner {
     }
 }
 
+/// Whether any cell within `r` (either axis) is set: two passes of a
+/// `2r + 1` window, along the rows and then the columns.
+fn dilate(cells: &[bool], dims: [i32; 2], r: i32) -> Vec<bool> {
+    window(
+        &window(cells, dims, r, [0, 1], false),
+        dims,
+        r,
+        [1, 0],
+        false,
+    )
+}
+
+/// Whether every cell within `r` is set (off the raster counts as unset).
+fn erode(cells: &[bool], dims: [i32; 2], r: i32) -> Vec<bool> {
+    window(&window(cells, dims, r, [0, 1], true), dims, r, [1, 0], true)
+}
+
+/// One pass along `step` (`[0, 1]` the rows, `[1, 0]` the columns):
+/// whether each cell's `2r + 1` neighbours along it are all set (`all`)
+/// or any set, by a running count of the set cells in the window.
+fn window(cells: &[bool], dims: [i32; 2], r: i32, step: [i32; 2], all: bool) -> Vec<bool> {
+    let (lines, len) = if step[1] == 1 {
+        (dims[0], dims[1])
+    } else {
+        (dims[1], dims[0])
+    };
+    let index = |line: i32, k: i32| {
+        let (i, j) = if step[1] == 1 { (line, k) } else { (k, line) };
+        (i * dims[1] + j) as usize
+    };
+    let mut out = vec![false; cells.len()];
+    for line in 0..lines {
+        let set = |k: i32| i32::from((0..len).contains(&k) && cells[index(line, k)]);
+        let mut count: i32 = (-r..=r).map(set).sum();
+        for k in 0..len {
+            out[index(line, k)] = if all { count == 2 * r + 1 } else { count > 0 };
+            count += set(k + r + 1) - set(k - r);
+        }
+    }
+    out
+}
+
 /// Every shift looked at, row-major.
 fn shifts() -> impl Iterator<Item = [i32; 2]> {
     (-MAX_SHIFT_M..=MAX_SHIFT_M).flat_map(|i| (-MAX_SHIFT_M..=MAX_SHIFT_M).map(move |j| [i, j]))
@@ -195,7 +237,7 @@ mod tests {
 
     #[test]
     fn the_walls_seen_find_how_far_the_map_is_off() {
-        let mut aligner = Aligner::new(&courtyard());
+        let mut aligner = Aligner::new(&courtyard(), None);
         for p in hits_inside([3.0, -4.0]) {
             aligner.add_hit(p);
         }
@@ -212,13 +254,13 @@ mod tests {
 
     #[test]
     fn an_exact_map_stays_where_it_is() {
-        let mut aligner = Aligner::new(&courtyard());
+        let mut aligner = Aligner::new(&courtyard(), Some([[-100.0, -100.0], [100.0, 100.0]]));
         for p in hits_inside([0.0, 0.0]) {
             aligner.add_hit(p);
         }
         assert_eq!(aligner.better_shift([0, 0]), None);
         // Too few hits say nothing.
-        let mut few = Aligner::new(&courtyard());
+        let mut few = Aligner::new(&courtyard(), None);
         for p in hits_inside([3.0, -4.0]).into_iter().take(20) {
             few.add_hit(p);
         }

@@ -953,6 +953,17 @@ fn the_oracle_flies_in_eval_only_and_unsolvable_scenarios_exit_2() {
     );
 }
 
+/// Eval seed 7's first four ENV-IV missions for the mapper-loop: the
+/// fourth starts in a courtyard whose gate it does not find on its ranges.
+const COURTYARD_MISSIONS: [&str; 6] = [
+    "--envs",
+    "IV",
+    "--episodes",
+    "4",
+    "--controller",
+    "mapper-loop",
+];
+
 /// `--known-buildings` shows the mapper each episode's buildings: the
 /// report says so, and the courtyard mission it is trapped in without
 /// (ENV-IV's fourth on seed 7) is flown. A prior map file that `sitl`
@@ -962,14 +973,7 @@ fn the_oracle_flies_in_eval_only_and_unsolvable_scenarios_exit_2() {
 #[test]
 fn known_buildings_are_recorded_free_a_courtyard_and_a_bad_prior_map_exits_2() {
     let dir = tempfile::tempdir().unwrap();
-    let missions = [
-        "--envs",
-        "IV",
-        "--episodes",
-        "4",
-        "--controller",
-        "mapper-loop",
-    ];
+    let missions = COURTYARD_MISSIONS;
     let (_, plain) = eval_px4_like(dir.path(), "plain.json", &missions, &[]);
     assert!(plain.get("known_buildings").is_none());
     let (_, known) = eval_px4_like(dir.path(), "known.json", &missions, &["--known-buildings"]);
@@ -1073,15 +1077,7 @@ fn known_buildings_are_recorded_free_a_courtyard_and_a_bad_prior_map_exits_2() {
 #[test]
 fn a_wrong_prior_map_is_recorded_flown_and_checked() {
     let dir = tempfile::tempdir().unwrap();
-    let missions = [
-        "--envs",
-        "IV",
-        "--episodes",
-        "4",
-        "--controller",
-        "mapper-loop",
-        "--known-buildings",
-    ];
+    let missions = [&COURTYARD_MISSIONS[..], &["--known-buildings"]].concat();
     let (_, none) = eval_px4_like(
         dir.path(),
         "none.json",

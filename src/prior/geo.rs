@@ -2,7 +2,10 @@
 //! them (GeoJSON, RFC 7946: Overpass turbo's export, osmtogeojson, QGIS).
 //! Every Polygon or MultiPolygon is a building, its first ring the
 //! footprint and the others courtyards; points and lines are counted and
-//! left out. They become metres in the vehicle's local frame once its home
+//! left out. Where any feature carries OpenStreetMap's `building` (or
+//! `building:part`) tag, only the features tagged so (and not `no`) are
+//! buildings: an export of a whole district keeps its parks and car parks
+//! off the map. They become metres in the vehicle's local frame once its home
 //! is known, by the autopilot's own projection, as `--goal-global` does
 //! ([`Flavour::global_to_local`]).
 
@@ -19,13 +22,15 @@ use crate::link::Flavour;
 pub const MAX_DISTANCE_M: f32 = 20_000.0;
 
 /// Buildings in longitude and latitude.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct GeoPrior {
     /// Each building's outlines, `[longitude, latitude]` degrees, the
     /// footprint first, open (the closing corner dropped).
     pub buildings: Vec<Vec<Vec<[f64; 2]>>>,
     /// Geometries that are no polygon (points, lines), left out.
     pub skipped: usize,
+    /// Features without a building tag where others have one, left out.
+    pub untagged: usize,
 }
 
 impl GeoPrior {
@@ -38,33 +43,43 @@ impl GeoPrior {
                 path: source.into(),
                 message: e.to_string(),
             })?;
-        let geometries: Vec<(String, Option<Geometry>)> = match doc {
-            GeoJson::FeatureCollection(fc) => fc
-                .features
-                .into_iter()
-                .enumerate()
-                .map(|(i, f)| (format!("features[{i}].geometry"), f.geometry))
-                .collect(),
-            GeoJson::Feature(f) => vec![("geometry".into(), f.geometry)],
-            GeoJson::Geometry(g) => vec![("the geometry".into(), Some(g))],
+        let features = match doc {
+            GeoJson::FeatureCollection(fc) => fc.features,
+            GeoJson::Feature(f) => vec![f],
+            GeoJson::Geometry(g) => {
+                let mut prior = GeoPrior::default();
+                prior.add(&format!("{source}: the geometry"), Some(g.value))?;
+                return prior.checked(source);
+            }
         };
-        let mut prior = GeoPrior {
-            buildings: Vec::new(),
-            skipped: 0,
-        };
+        let tagged = features.iter().any(|f| building_tag(f).is_some());
+        let mut prior = GeoPrior::default();
+        let mut geometries = Vec::new();
+        for (i, f) in features.into_iter().enumerate() {
+            if tagged && building_tag(&f) != Some(true) {
+                prior.untagged += 1;
+            } else {
+                geometries.push((format!("features[{i}].geometry"), f.geometry));
+            }
+        }
         for (at, g) in geometries {
             prior.add(&format!("{source}: {at}"), g.map(|g| g.value))?;
         }
-        if prior.buildings.is_empty() {
+        prior.checked(source)
+    }
+
+    /// Itself, if it holds a building.
+    fn checked(self, source: &str) -> Result<Self, InputError> {
+        if self.buildings.is_empty() {
             return Err(InputError::invalid(
                 source,
                 format!(
-                    "no Polygon or MultiPolygon in it ({} other geometries): a map of the buildings needs their outlines",
-                    prior.skipped
+                    "no building's Polygon or MultiPolygon in it ({} geometries that are no polygon, {} features without a building tag): a map of the buildings needs their outlines",
+                    self.skipped, self.untagged
                 ),
             ));
         }
-        Ok(prior)
+        Ok(self)
     }
 
     /// One geometry at `at` (its path in the document).
@@ -191,6 +206,7 @@ impl GeoPrior {
                 .map(|b| b.rings().map(global).collect())
                 .collect(),
             skipped: 0,
+            untagged: 0,
         }
     }
 
@@ -225,6 +241,23 @@ impl GeoPrior {
     }
 }
 
+/// OpenStreetMap's word on whether `f` is a building: its `building` or
+/// `building:part` tag (flat in the properties, as Overpass turbo and
+/// osmtogeojson write them, or under `tags`) is there and not `no`;
+/// `None` where it has neither.
+fn building_tag(f: &Feature) -> Option<bool> {
+    let props = f.properties.as_ref()?;
+    let tags = props
+        .get("tags")
+        .and_then(|t| t.as_object())
+        .unwrap_or(props);
+    let values: Vec<_> = ["building", "building:part"]
+        .iter()
+        .filter_map(|k| tags.get(*k).or_else(|| props.get(*k)))
+        .collect();
+    (!values.is_empty()).then(|| values.iter().any(|v| v.as_str() != Some("no")))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -234,7 +267,8 @@ mod tests {
 
     /// Two buildings of an OpenStreetMap export (osmtogeojson's shape): a
     /// perimeter block about 100 m north of home with its courtyard as an
-    /// inner ring, a two-part MultiPolygon, and an entrance node (a Point).
+    /// inner ring, a two-part MultiPolygon; and what is no building: an
+    /// entrance node (a Point), a park, a ruin tagged `building=no`.
     const EXPORT: &str = r#"{"type": "FeatureCollection", "features": [
       {"type": "Feature", "id": "way/1", "properties": {"building": "apartments"},
        "geometry": {"type": "Polygon", "coordinates": [
@@ -245,12 +279,20 @@ mod tests {
          [[[8.5440, 47.3970], [8.5445, 47.3970], [8.5445, 47.3973], [8.5440, 47.3970]]],
          [[[8.5470, 47.3970], [8.5474, 47.3970], [8.5474, 47.3974], [8.5470, 47.3974], [8.5470, 47.3970]]]]}},
       {"type": "Feature", "id": "node/3", "properties": {"entrance": "main"},
-       "geometry": {"type": "Point", "coordinates": [8.5457, 47.3985]}}]}"#;
+       "geometry": {"type": "Point", "coordinates": [8.5457, 47.3985]}},
+      {"type": "Feature", "id": "way/4", "properties": {"leisure": "park"},
+       "geometry": {"type": "Polygon", "coordinates": [[[8.5450, 47.3980], [8.5451, 47.3980], [8.5451, 47.3981], [8.5450, 47.3980]]]}},
+      {"type": "Feature", "id": "way/5", "properties": {"tags": {"building": "no"}},
+       "geometry": {"type": "Polygon", "coordinates": [[[8.5460, 47.3980], [8.5461, 47.3980], [8.5461, 47.3981], [8.5460, 47.3980]]]}}]}"#;
 
     #[test]
     fn an_openstreetmap_export_becomes_buildings_in_the_local_frame() {
         let geo = GeoPrior::parse(EXPORT, "osm.geojson").unwrap();
-        assert_eq!((geo.buildings.len(), geo.skipped), (3, 1));
+        assert_eq!((geo.buildings.len(), geo.untagged, geo.skipped), (3, 3, 0));
+        // Without a building tag anywhere, every polygon is a building.
+        let untagged = EXPORT.replace("\"building\"", "\"roof\"");
+        let all = GeoPrior::parse(&untagged, "osm.geojson").unwrap();
+        assert_eq!((all.buildings.len(), all.untagged, all.skipped), (5, 0, 1));
         assert_eq!(geo.buildings[0][0].len(), 4, "the closing corner dropped");
         let map = geo
             .in_local_frame(Flavour::Px4, HOME, "osm.geojson")
@@ -323,7 +365,11 @@ mod tests {
             ),
             (
                 r#"{"type": "FeatureCollection", "features": [{"type": "Feature", "properties": {}, "geometry": {"type": "Point", "coordinates": [8.5, 47.3]}}]}"#,
-                &["m.geojson", "no Polygon or MultiPolygon", "1 other"],
+                &[
+                    "m.geojson",
+                    "no building's Polygon or MultiPolygon",
+                    "1 geometries that are no polygon",
+                ],
             ),
             (
                 r#"{"type": "Polygonal", "coordinates": []}"#,

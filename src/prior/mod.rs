@@ -233,14 +233,23 @@ impl PriorFile {
     pub fn describe(&self) -> String {
         match self {
             PriorFile::Local(map) => format!("{} buildings", map.buildings.len()),
-            PriorFile::Global { map, .. } => format!(
-                "{} buildings in longitude and latitude, placed about the vehicle's home once it is known{}",
-                map.buildings.len(),
-                match map.skipped {
-                    0 => String::new(),
-                    n => format!(" ({n} geometries that are no polygon left out)"),
+            PriorFile::Global { map, .. } => {
+                let mut left = Vec::new();
+                if map.untagged > 0 {
+                    left.push(format!("{} features without a building tag", map.untagged));
                 }
-            ),
+                if map.skipped > 0 {
+                    left.push(format!("{} geometries that are no polygon", map.skipped));
+                }
+                format!(
+                    "{} buildings in longitude and latitude, placed about the vehicle's home once it is known{}",
+                    map.buildings.len(),
+                    match left.is_empty() {
+                        true => String::new(),
+                        false => format!(" ({} left out)", left.join(", ")),
+                    }
+                )
+            }
         }
     }
 }

@@ -235,7 +235,8 @@ def gap_line(report: dict) -> str:
             f"missions (success over the wire alone {wire}, in the harness alone {harness})")
 
 
-POOLED_SETUP = ("env", "scenario", "realism", "link", "controller", "max_time_s", "fly_defaults")
+POOLED_SETUP = ("env", "scenario", "realism", "link", "controller", "max_time_s", "fly_defaults",
+                "known_buildings", "prior_offset", "prior_missing", "geojson")
 
 
 def pooled(reports: list[dict]) -> dict:
@@ -252,6 +253,15 @@ def pooled(reports: list[dict]) -> dict:
     if len(set(seeds)) != len(seeds):
         raise ValueError(f"eval seeds {seeds}: a seed twice flies the same missions twice")
     return {"setup": first, "episodes_detail": [e for r in reports for e in r["episodes_detail"]]}
+
+
+def map_setup(a) -> dict:
+    """The map of the buildings both sides were shown, when they were
+    (absent otherwise, as in reports from before the flag)."""
+    if not a.known_buildings:
+        return {}
+    return {"known_buildings": True, "prior_offset": a.prior_offset, "prior_missing": a.prior_missing,
+            "geojson": a.geojson}
 
 
 def summarise(a, eps: list[dict]) -> dict:
@@ -277,7 +287,7 @@ def summarise(a, eps: list[dict]) -> dict:
     return {
         "setup": {"env": a.env, "scenario": str(a.scenario) if a.scenario else None, "episodes": a.episodes, "eval_seed": a.eval_seed, "speed": a.speed,
                   "max_time_s": a.max_time, "fly_defaults": a.fly_defaults, "realism": a.realism, "link": a.link,
-                  "controller": a.controller or ["bundled frsvg0"]},
+                  "controller": a.controller or ["bundled frsvg0"], **map_setup(a)},
         "flown": n, "not_flown": len(eps) - n,
         "harness": rows["harness"], "wire": rows["wire"],
         "agreement": {"episodes": len(agree), "rate": len(agree) / n if n else 0.0},

@@ -76,6 +76,14 @@ def test_pooled_reports_are_one_setup_on_different_seeds() -> None:
         wire_vs_harness.pooled([a, report(1, "ideal", [win])])
     with pytest.raises(ValueError, match="eval seeds"):
         wire_vs_harness.pooled([a, report(0, "px4-like", [win])])
+    # A map of the buildings 5 m off is another setup than an exact one.
+    exact, off = report(2, "px4-like", [win]), report(3, "px4-like", [win])
+    exact["setup"] |= {"known_buildings": True, "prior_offset": 0.0, "prior_missing": 0.0, "geojson": False}
+    off["setup"] |= {"known_buildings": True, "prior_offset": 5.0, "prior_missing": 0.0, "geojson": False}
+    with pytest.raises(ValueError, match="setup.prior_offset"):
+        wire_vs_harness.pooled([exact, off])
+    with pytest.raises(ValueError, match="setup.known_buildings"):
+        wire_vs_harness.pooled([a, exact])
 
 
 def test_success_is_binned_by_the_oracle_s_time_on_the_same_missions() -> None:

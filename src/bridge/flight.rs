@@ -138,11 +138,8 @@ impl Flight {
         })?;
         if let Goal::Global { lat, lon, alt } = self.cfg.goal {
             let home = self
-                .wait_for(self.scaled(Duration::from_secs(5)), |t| t.home)
-                .await
-                .ok_or(BridgeError::NoTelemetry {
-                    what: "HOME_POSITION (needed for --goal-global)",
-                })?;
+                .home("HOME_POSITION (needed for --goal-global)")
+                .await?;
             let (n, e) = flavour.global_to_local(home, lat, lon);
             self.goal = Point3::new(n as f32, e as f32, alt);
         }
@@ -170,34 +167,35 @@ impl Flight {
         let Some(prior) = self.cfg.prior.clone() else {
             return Ok(());
         };
-        let home = if prior.needs_home() {
-            self.wait_for(self.scaled(Duration::from_secs(5)), |t| t.home)
-                .await
-                .ok_or(BridgeError::NoTelemetry {
-                    what: "HOME_POSITION (needed for a --prior-map in longitude and latitude)",
-                })?
+        let (home, placed) = if prior.needs_home() {
+            let what = "HOME_POSITION (needed for a --prior-map in longitude and latitude)";
+            let home = self.home(what).await?;
+            (
+                home,
+                format!(" placed about home ({:.7}, {:.7})", home[0], home[1]),
+            )
         } else {
-            [0.0; 3]
+            ([0.0; 3], String::new())
         };
         let map = prior.in_local_frame(flavour, home)?;
-        let nearest_m = map.nearest_m();
-        match prior.needs_home() {
-            true => tracing::info!(
-                "prior map placed about home ({:.7}, {:.7}): {} buildings, the nearest {nearest_m:.2} m from the origin",
-                home[0],
-                home[1],
-                map.buildings.len()
-            ),
-            false => tracing::info!(
-                "prior map: {} buildings, the nearest {nearest_m:.2} m from the origin",
-                map.buildings.len()
-            ),
-        }
+        tracing::info!(
+            "prior map{placed}: {} buildings, the nearest {:.2} m from the origin",
+            map.buildings.len(),
+            map.nearest_m()
+        );
         self.pilot
             .get_mut()
             .expect("pilot lock")
             .see_prior(Arc::new(map));
         Ok(())
+    }
+
+    /// The vehicle's home (latitude, longitude, altitude AMSL), waited for
+    /// 5 s of vehicle time; `what` says why it is needed when it does not come.
+    pub(super) async fn home(&self, what: &'static str) -> Result<[f64; 3], BridgeError> {
+        self.wait_for(self.scaled(Duration::from_secs(5)), |t| t.home)
+            .await
+            .ok_or(BridgeError::NoTelemetry { what })
     }
 
     /// Waits for the autopilot's first heartbeat and announces it.
@@ -274,11 +272,8 @@ impl Flight {
         // PX4 would climb to MIS_TAKEOFF_ALT instead of `target`.
         let home = match (flavour, t.home) {
             (Flavour::Px4, None) => Some(
-                self.wait_for(self.scaled(Duration::from_secs(5)), |t| t.home)
-                    .await
-                    .ok_or(BridgeError::NoTelemetry {
-                        what: "HOME_POSITION (PX4 takes the takeoff altitude AMSL)",
-                    })?,
+                self.home("HOME_POSITION (PX4 takes the takeoff altitude AMSL)")
+                    .await?,
             ),
             (_, home) => home,
         };

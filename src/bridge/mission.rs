@@ -228,12 +228,7 @@ impl Flight {
             MissionSource::Plan(m) => m,
             MissionSource::Autopilot => download(&self.conn, flavour, self.cfg.time_scale).await?,
         };
-        let home = self
-            .wait_for(self.scaled(Duration::from_secs(5)), |t| t.home)
-            .await
-            .ok_or(BridgeError::NoTelemetry {
-                what: "HOME_POSITION (needed for a mission)",
-            })?;
+        let home = self.home("HOME_POSITION (needed for a mission)").await?;
         if let Some(a) = mission.takeoff_alt(home[2]) {
             if !(a.is_finite() && (1.0..=500.0).contains(&a)) {
                 return Err(InputError::invalid(

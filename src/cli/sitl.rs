@@ -11,7 +11,7 @@ use anyhow::Result;
 use navbridge::error::InputError;
 use navbridge::link::{AddressKind, Flavour};
 use navbridge::prior::geo::GeoPrior;
-use navbridge::prior::PriorMap;
+use navbridge::prior::{PriorError, PriorMap};
 use navbridge::sitl::{EstimatorOutage, LinkFaults, SensorFaults, Sitl, SitlConfig};
 
 use super::common::{
@@ -131,7 +131,6 @@ fn config(a: &Args) -> Result<SitlConfig, InputError> {
     if let Some(p) = &a.prior_map {
         navbridge::fsutil::check_writable(p)?;
     }
-    a.prior_error.error(a.prior_map.is_some(), "--prior-map")?;
     if let Some(d) = a.duration {
         if !(d.is_finite() && d > 0.0) {
             return Err(InputError::invalid(
@@ -157,20 +156,16 @@ fn exact_episode(a: &Args, m: &navbridge::sitl::Mission) -> Result<(), InputErro
 }
 
 /// Writes the mission's buildings to `path` (`--prior-map`), as wrong as
-/// `--prior-offset` and `--prior-missing` say: GeoJSON about `home` as a
-/// `flavour` autopilot projects when the file ends in `.geojson`.
+/// `error` says: GeoJSON about `home` as a `flavour` autopilot projects
+/// when the file ends in `.geojson`.
 fn write_prior(
-    a: &Args,
     path: &Path,
+    error: PriorError,
     m: &navbridge::sitl::Mission,
     flavour: Flavour,
     home: [f64; 3],
 ) -> Result<(), InputError> {
     let exact = PriorMap::of_world(&m.world, [m.origin.x, m.origin.y]);
-    let error = a
-        .prior_error
-        .error(true, "--prior-map")?
-        .unwrap_or_default();
     let prior = error.apply(exact, m.spec.seed);
     if path.extension().is_some_and(|x| x == "geojson") {
         GeoPrior::of_local(&prior, flavour, home).save(path)?;
@@ -188,6 +183,8 @@ fn write_prior(
 /// Serves the vehicle until a signal (or `--duration`), then summarises.
 pub fn run(a: Args) -> Result<ExitCode> {
     let cfg = config(&a)?;
+    // The map's error, checked before the sockets open (exit 2).
+    let prior_error = a.prior_error.error(a.prior_map.is_some(), "--prior-map")?;
     let duration = a.duration;
     let signed = cfg.signing.is_some();
     let home = cfg.home_global;
@@ -197,8 +194,8 @@ pub fn run(a: Args) -> Result<ExitCode> {
         let sitl = Sitl::bind(cfg).await?;
         exact_episode(&a, sitl.mission())?;
         print!("{}", sitl.mission().describe());
-        if let Some(p) = &a.prior_map {
-            write_prior(&a, p, sitl.mission(), flavour, home)?;
+        if let (Some(p), Some(error)) = (&a.prior_map, prior_error) {
+            write_prior(p, error, sitl.mission(), flavour, home)?;
         }
         // UDP sockets as the bound address (what scripts read), a TCP
         // listener with the port it got, the others as given.
